@@ -1,0 +1,23 @@
+//! evgest's library: everything the stages share, as plain functions and types.
+//!
+//! Wire types ([`wire`]) and service wiring ([`ipc`]) are the only parts that know about
+//! iceoryx2; the rest (codecs, TBR, colour map, resize, windows, stats) is pure and tested
+//! on its own.
+
+pub mod aedat;
+pub mod colormap;
+pub mod frame;
+pub mod ipc;
+pub mod jaer;
+pub mod model;
+pub mod npy;
+pub mod pipeline;
+pub mod recording;
+pub mod replay;
+pub mod resize;
+pub mod sensor;
+pub mod stats;
+pub mod tbr;
+pub mod time;
+pub mod window;
+pub mod wire;

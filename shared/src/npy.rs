@@ -1,0 +1,152 @@
+//! EDAT24 `.npy` events: an integer array of shape (4, N) with rows x, y, ts, pol.
+//!
+//! The rows hold jAER's raw address fields: x is *not* flipped and y counts from the bottom,
+//! so the reader keeps them raw and [`crate::sensor::Sensor::to_image`] does the rest.
+
+use crate::recording::{RawEvent, Recording, RecordingError};
+use crate::sensor::Sensor;
+use ndarray::Array2;
+use ndarray_npy::{ReadNpyError, ReadNpyExt};
+use std::fs::File;
+use std::io::{BufReader, Seek};
+use std::path::Path;
+
+const EXPECTED: &str = "expected an EDAT24 events file: an int32 (or int64) array of shape (4, N) \
+                        with rows x, y, ts (µs), pol";
+
+/// Reads an EDAT24 `*_events.npy` file.
+pub fn read_events(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
+    let io = |source| RecordingError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut reader = BufReader::new(File::open(path).map_err(io)?);
+    let rows: Array2<i64> = match Array2::<i32>::read_npy(&mut reader) {
+        Ok(a) => a.mapv(i64::from),
+        Err(ReadNpyError::WrongDescriptor(_)) => {
+            reader.rewind().map_err(io)?;
+            Array2::<i64>::read_npy(&mut reader).map_err(|e| bad(path, e))?
+        }
+        Err(e) => return Err(bad(path, e)),
+    };
+    if rows.nrows() != 4 {
+        return Err(RecordingError::format(
+            path,
+            format!("{EXPECTED}; this array has shape {:?}", rows.shape()),
+        ));
+    }
+    let mut events = Vec::with_capacity(rows.ncols());
+    for (i, col) in rows.columns().into_iter().enumerate() {
+        let (x, y, t, p) = (col[0], col[1], col[2], col[3]);
+        let field = |v: i64, name: &str| {
+            u16::try_from(v).map_err(|_| {
+                RecordingError::format(
+                    path,
+                    format!("event {i}: {name}={v} is not a pixel coordinate"),
+                )
+            })
+        };
+        let on = match p {
+            0 => false,
+            1 => true,
+            _ => {
+                return Err(RecordingError::format(
+                    path,
+                    format!("event {i}: pol={p}; EDAT24 polarity is 0 (OFF) or 1 (ON)"),
+                ));
+            }
+        };
+        events.push(RawEvent {
+            t,
+            raw_x: field(x, "x")?,
+            raw_y: field(y, "y")?,
+            on,
+        });
+    }
+    Ok(Recording {
+        sensor,
+        events,
+        source: path.to_path_buf(),
+        skipped_words: 0,
+    })
+}
+
+fn bad(path: &Path, e: ReadNpyError) -> RecordingError {
+    let why = match e {
+        ReadNpyError::WrongNdim(_, n) => format!("the array has {n} dimensions"),
+        ReadNpyError::WrongDescriptor(d) => format!("its element type is {d}"),
+        ReadNpyError::MissingData => "the file is truncated".to_string(),
+        other => other.to_string(),
+    };
+    RecordingError::format(path, format!("{EXPECTED}; {why}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+    use ndarray_npy::write_npy;
+
+    fn tmp(name: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("evgest-npy-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join(name)
+    }
+
+    #[test]
+    fn reads_int32_and_int64() {
+        let p = tmp("ok32.npy");
+        write_npy(&p, &array![[1i32, 2], [3, 4], [10, 20], [0, 1]]).unwrap();
+        let r = read_events(&p, Sensor::Davis240c).unwrap();
+        assert_eq!(
+            r.events[1],
+            RawEvent {
+                t: 20,
+                raw_x: 2,
+                raw_y: 4,
+                on: true
+            }
+        );
+        let p = tmp("ok64.npy");
+        write_npy(&p, &array![[1i64], [3], [10], [0]]).unwrap();
+        assert_eq!(read_events(&p, Sensor::Davis240c).unwrap().events.len(), 1);
+    }
+
+    #[test]
+    fn malformed_files_give_clear_errors() {
+        let p = tmp("shape.npy");
+        write_npy(&p, &array![[1i32, 2], [3, 4]]).unwrap();
+        let e = read_events(&p, Sensor::Davis240c).unwrap_err().to_string();
+        assert!(e.contains("shape [2, 2]") && e.contains("(4, N)"), "{e}");
+
+        let p = tmp("dtype.npy");
+        write_npy(&p, &array![[1f32], [3.], [1.], [0.]]).unwrap();
+        let e = read_events(&p, Sensor::Davis240c).unwrap_err().to_string();
+        assert!(e.contains("element type"), "{e}");
+
+        let p = tmp("ndim.npy");
+        write_npy(&p, &array![1i32, 2, 3]).unwrap();
+        let e = read_events(&p, Sensor::Davis240c).unwrap_err().to_string();
+        assert!(e.contains("1 dimensions"), "{e}");
+
+        let p = tmp("trunc.npy");
+        write_npy(&p, &array![[1i32, 2], [3, 4], [10, 20], [0, 1]]).unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() - 3]).unwrap();
+        let e = read_events(&p, Sensor::Davis240c).unwrap_err().to_string();
+        assert!(e.contains("truncated"), "{e}");
+
+        let p = tmp("pol.npy");
+        write_npy(&p, &array![[1i32], [3], [10], [7]]).unwrap();
+        let e = read_events(&p, Sensor::Davis240c).unwrap_err().to_string();
+        assert!(e.contains("pol=7"), "{e}");
+
+        let p = tmp("garbage.npy");
+        std::fs::write(&p, b"not a numpy file at all").unwrap();
+        assert!(read_events(&p, Sensor::Davis240c).is_err());
+        let e = read_events(&tmp("missing.npy"), Sensor::Davis240c)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cannot read"), "{e}");
+    }
+}

@@ -1,0 +1,198 @@
+//! Recordings: a sensor and its DVS events in raw address fields, read from a file.
+//!
+//! Readers: EDAT24 `.npy` ([`crate::npy`]) and jAER AEDAT 2.0 `.aedat` ([`crate::aedat`]).
+//! Events stay in raw fields so the replayer can send them exactly as jAER would; image
+//! coordinates come from [`Sensor::to_image`], the one conversion every path uses.
+
+use crate::sensor::Sensor;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// One DVS event as a recording stores it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RawEvent {
+    /// Sensor time in µs.
+    pub t: i64,
+    pub raw_x: u16,
+    pub raw_y: u16,
+    pub on: bool,
+}
+
+/// A recording held in memory.
+#[derive(Clone, Debug)]
+pub struct Recording {
+    pub sensor: Sensor,
+    pub events: Vec<RawEvent>,
+    pub source: PathBuf,
+    /// Non-DVS words (APS, IMU, external) that the reader skipped.
+    pub skipped_words: u64,
+}
+
+/// Why a recording could not be read. Every message names the file and what to do.
+#[derive(Debug, Error)]
+pub enum RecordingError {
+    #[error("{path}: cannot read the file: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {msg}")]
+    Format { path: PathBuf, msg: String },
+    #[error(
+        "{path}: unknown recording type; expected a .npy (EDAT24 events) or .aedat (jAER AEDAT 2.0) file"
+    )]
+    UnknownType { path: PathBuf },
+}
+
+impl RecordingError {
+    pub(crate) fn format(path: &Path, msg: impl Into<String>) -> Self {
+        RecordingError::Format {
+            path: path.to_path_buf(),
+            msg: msg.into(),
+        }
+    }
+}
+
+impl Recording {
+    /// Reads a `.npy` or `.aedat` recording, chosen by the file extension.
+    pub fn open(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .unwrap_or("")
+            .to_ascii_lowercase();
+        let rec = match ext.as_str() {
+            "npy" => crate::npy::read_events(path, sensor)?,
+            "aedat" => crate::aedat::read(path, sensor)?,
+            _ => {
+                return Err(RecordingError::UnknownType {
+                    path: path.to_path_buf(),
+                });
+            }
+        };
+        rec.check()?;
+        Ok(rec)
+    }
+
+    /// Duration from first to last event in µs (0 for fewer than two events).
+    pub fn duration_us(&self) -> i64 {
+        match (self.events.first(), self.events.last()) {
+            (Some(a), Some(b)) => b.t - a.t,
+            _ => 0,
+        }
+    }
+
+    /// Coordinates inside the sensor and time never going back: what replay and framing need.
+    fn check(&self) -> Result<(), RecordingError> {
+        let (w, h) = (self.sensor.width(), self.sensor.height());
+        for (i, e) in self.events.iter().enumerate() {
+            if e.raw_x >= w || e.raw_y >= h {
+                return Err(RecordingError::format(
+                    &self.source,
+                    format!(
+                        "event {i} at x={} y={} lies outside the {}'s {w}×{h} pixels; \
+                         pass the right --sensor",
+                        e.raw_x, e.raw_y, self.sensor
+                    ),
+                ));
+            }
+            if i > 0 && e.t < self.events[i - 1].t {
+                return Err(RecordingError::format(
+                    &self.source,
+                    format!(
+                        "timestamps go back at event {i} ({} µs after {} µs); \
+                         split the recording where the camera was reset",
+                        e.t,
+                        self.events[i - 1].t
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Where each recording of a back-to-back sequence starts and ends in the joined timeline.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Segment {
+    pub source: PathBuf,
+    pub t_start: i64,
+    pub t_end: i64,
+}
+
+/// Joins recordings into one continuous stream: each one starts `gap_us` after the previous
+/// one's last event. The replayer and the offline framer both call this, so they agree.
+pub fn concatenate(recordings: &[Recording], gap_us: i64) -> (Vec<RawEvent>, Vec<Segment>) {
+    let mut events = Vec::with_capacity(recordings.iter().map(|r| r.events.len()).sum());
+    let mut segments = Vec::new();
+    let mut next_start: Option<i64> = None;
+    for rec in recordings {
+        let Some(first) = rec.events.first() else {
+            continue;
+        };
+        let shift = match next_start {
+            None => 0,
+            Some(start) => start - first.t,
+        };
+        events.extend(rec.events.iter().map(|e| RawEvent {
+            t: e.t + shift,
+            ..*e
+        }));
+        let (t_start, t_end) = (first.t + shift, rec.events.last().unwrap().t + shift);
+        segments.push(Segment {
+            source: rec.source.clone(),
+            t_start,
+            t_end,
+        });
+        next_start = Some(t_end + gap_us);
+    }
+    (events, segments)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(ts: &[i64]) -> Recording {
+        Recording {
+            sensor: Sensor::Davis240c,
+            events: ts
+                .iter()
+                .map(|&t| RawEvent {
+                    t,
+                    raw_x: 1,
+                    raw_y: 2,
+                    on: true,
+                })
+                .collect(),
+            source: PathBuf::from("r"),
+            skipped_words: 0,
+        }
+    }
+
+    #[test]
+    fn concatenation_continues_the_timeline() {
+        let (ev, seg) = concatenate(&[rec(&[0, 10]), rec(&[500, 520]), rec(&[])], 1);
+        assert_eq!(
+            ev.iter().map(|e| e.t).collect::<Vec<_>>(),
+            vec![0, 10, 11, 31]
+        );
+        assert_eq!(seg.len(), 2);
+        assert_eq!((seg[1].t_start, seg[1].t_end), (11, 31));
+    }
+
+    #[test]
+    fn check_rejects_outside_and_backwards() {
+        let mut r = rec(&[0, 5]);
+        r.events[1].raw_x = 240;
+        assert!(r.check().unwrap_err().to_string().contains("outside"));
+        let r = rec(&[5, 0]);
+        assert!(r.check().unwrap_err().to_string().contains("go back"));
+    }
+
+    #[test]
+    fn unknown_extension_is_refused() {
+        let err = Recording::open(Path::new("x.txt"), Sensor::Davis240c).unwrap_err();
+        assert!(err.to_string().contains("unknown recording type"));
+    }
+}

@@ -1,0 +1,168 @@
+//! Bilinear resize of 8-bit interleaved images with OpenCV's `INTER_LINEAR` semantics.
+//!
+//! OpenCV maps destination pixel centres to the source with `(d + 0.5)·scale − 0.5`, clamps
+//! at the borders, and for 8-bit images computes in fixed point: 11-bit weights, a
+//! horizontal pass into `i32`, then a vertical pass that rounds like its SIMD kernel
+//! (`((h0>>4)·b0 >> 16) + ((h1>>4)·b1 >> 16) + 2) >> 2`). Reproducing that arithmetic makes
+//! the result equal to `cv2.resize(img, (w, h))` bit for bit (tested against fixtures made
+//! with OpenCV), so models trained in Python see the same frames.
+
+const COEF_BITS: u32 = 11;
+const COEF_SCALE: f32 = (1 << COEF_BITS) as f32;
+
+/// One axis of the mapping: source index and the two fixed-point weights per output index.
+#[derive(Clone, Debug)]
+struct Axis {
+    /// First source index (may be −1 on the vertical axis, clamped when read).
+    src: Vec<i64>,
+    w0: Vec<i32>,
+    w1: Vec<i32>,
+}
+
+impl Axis {
+    /// `reset_edges`: OpenCV zeroes the fraction at the borders horizontally; vertically it
+    /// only clamps the two source rows and keeps the fraction (matters when upscaling).
+    fn new(src_len: usize, dst_len: usize, reset_edges: bool) -> Axis {
+        let scale = src_len as f64 / dst_len as f64;
+        let mut axis = Axis {
+            src: vec![],
+            w0: vec![],
+            w1: vec![],
+        };
+        for d in 0..dst_len {
+            let f = ((d as f64 + 0.5) * scale - 0.5) as f32;
+            let mut s = f.floor() as i64;
+            let mut frac = f - s as f32;
+            if reset_edges && s < 0 {
+                s = 0;
+                frac = 0.0;
+            }
+            if reset_edges && s >= src_len as i64 - 1 {
+                s = src_len as i64 - 1;
+                frac = 0.0;
+            }
+            axis.src.push(s);
+            axis.w0
+                .push(((1.0 - frac) * COEF_SCALE).round_ties_even() as i32);
+            axis.w1.push((frac * COEF_SCALE).round_ties_even() as i32);
+        }
+        axis
+    }
+}
+
+/// A precomputed resize from one image size to another, for `channels` interleaved bytes.
+#[derive(Clone, Debug)]
+pub struct Resizer {
+    src_w: usize,
+    src_h: usize,
+    dst_w: usize,
+    dst_h: usize,
+    channels: usize,
+    x: Axis,
+    y: Axis,
+    rows: [Vec<i32>; 2],
+    row_of: [usize; 2],
+}
+
+impl Resizer {
+    pub fn new(src_w: usize, src_h: usize, dst_w: usize, dst_h: usize, channels: usize) -> Self {
+        assert!(src_w > 0 && src_h > 0 && dst_w > 0 && dst_h > 0 && channels > 0);
+        Resizer {
+            src_w,
+            src_h,
+            dst_w,
+            dst_h,
+            channels,
+            x: Axis::new(src_w, dst_w, true),
+            y: Axis::new(src_h, dst_h, false),
+            rows: [vec![0; dst_w * channels], vec![0; dst_w * channels]],
+            row_of: [usize::MAX; 2],
+        }
+    }
+
+    pub fn src_size(&self) -> (usize, usize) {
+        (self.src_w, self.src_h)
+    }
+
+    /// Horizontal pass of source row `r` into buffer `slot`.
+    fn hpass(&mut self, src: &[u8], r: usize, slot: usize) {
+        if self.row_of[slot] == r {
+            return;
+        }
+        let c = self.channels;
+        let row = &src[r * self.src_w * c..(r + 1) * self.src_w * c];
+        let out = &mut self.rows[slot];
+        for d in 0..self.dst_w {
+            let s = self.x.src[d] as usize * c;
+            let (a0, a1) = (self.x.w0[d], self.x.w1[d]);
+            let s1 = if s + c < row.len() { s + c } else { s };
+            for k in 0..c {
+                out[d * c + k] = row[s + k] as i32 * a0 + row[s1 + k] as i32 * a1;
+            }
+        }
+        self.row_of[slot] = r;
+    }
+
+    /// Resizes `src` (`src_h × src_w × channels`) into `dst` (`dst_h × dst_w × channels`).
+    pub fn resize(&mut self, src: &[u8], dst: &mut [u8]) {
+        assert_eq!(
+            src.len(),
+            self.src_w * self.src_h * self.channels,
+            "source size"
+        );
+        assert_eq!(
+            dst.len(),
+            self.dst_w * self.dst_h * self.channels,
+            "destination size"
+        );
+        self.row_of = [usize::MAX; 2];
+        let n = self.dst_w * self.channels;
+        for d in 0..self.dst_h {
+            let last = self.src_h as i64 - 1;
+            let r0 = self.y.src[d].clamp(0, last) as usize;
+            let r1 = (self.y.src[d] + 1).clamp(0, last) as usize;
+            // Keep a row already computed for the previous output row.
+            let (slot0, slot1) = if self.row_of[1] == r0 { (1, 0) } else { (0, 1) };
+            self.hpass(src, r0, slot0);
+            self.hpass(src, r1, slot1);
+            let (b0, b1) = (self.y.w0[d], self.y.w1[d]);
+            let (h0, h1) = (&self.rows[slot0], &self.rows[slot1]);
+            for i in 0..n {
+                let v = (((h0[i] >> 4) * b0) >> 16) + (((h1[i] >> 4) * b1) >> 16) + 2;
+                dst[d * n + i] = (v >> 2).clamp(0, 255) as u8;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn identity_size_keeps_the_image() {
+        let src: Vec<u8> = (0..4 * 3 * 3).map(|v| (v * 7) as u8).collect();
+        let mut r = Resizer::new(4, 3, 4, 3, 3);
+        let mut dst = vec![0; src.len()];
+        r.resize(&src, &mut dst);
+        assert_eq!(dst, src);
+    }
+
+    #[test]
+    fn halving_averages_pairs() {
+        // 4x1 → 2x1: centres map to 0.5 and 2.5, the mean of each pair.
+        let mut r = Resizer::new(4, 1, 2, 1, 1);
+        let mut dst = [0u8; 2];
+        r.resize(&[0, 100, 200, 250], &mut dst);
+        assert_eq!(dst, [50, 225]);
+    }
+
+    #[test]
+    fn constant_image_stays_constant() {
+        let src = vec![77u8; 240 * 180 * 3];
+        let mut r = Resizer::new(240, 180, 64, 64, 3);
+        let mut dst = vec![0; 64 * 64 * 3];
+        r.resize(&src, &mut dst);
+        assert!(dst.iter().all(|&v| v == 77));
+    }
+}

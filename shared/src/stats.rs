@@ -1,0 +1,193 @@
+//! Per-stage statistics: named counters and step timings, summarised once per interval.
+//!
+//! Recording a timing is a push into a preallocated vector; the summary (sort, percentiles)
+//! happens once per interval, off the per-event path.
+
+use crate::wire::{Counter, MAX_COUNTERS, MAX_TIMINGS, Name, StageId, StageStats, Timing, now_ns};
+use std::time::{Duration, Instant};
+
+/// Samples kept per timing and interval; beyond that only count and max are exact.
+const MAX_SAMPLES: usize = 1 << 16;
+
+/// Collects one stage's counters and timings and turns them into [`StageStats`].
+#[derive(Debug)]
+pub struct StatsRecorder {
+    stage: StageId,
+    instance: Name,
+    seq: u64,
+    interval: Duration,
+    last: Instant,
+    counter_names: Vec<&'static str>,
+    counters: Vec<u64>,
+    timing_names: Vec<&'static str>,
+    samples: Vec<Vec<f32>>,
+    counts: Vec<u64>,
+    maxima: Vec<f32>,
+    rate_from: (usize, usize),
+    last_rate_values: (u64, u64),
+}
+
+impl StatsRecorder {
+    /// `rate_from` names the counters whose growth gives the input and output rates.
+    pub fn new(
+        stage: StageId,
+        instance: &str,
+        counters: &[&'static str],
+        timings: &[&'static str],
+        rate_from: (usize, usize),
+        interval: Duration,
+    ) -> Self {
+        assert!(counters.len() <= MAX_COUNTERS && timings.len() <= MAX_TIMINGS);
+        StatsRecorder {
+            stage,
+            instance: Name::new(instance),
+            seq: 0,
+            interval,
+            last: Instant::now(),
+            counter_names: counters.to_vec(),
+            counters: vec![0; counters.len()],
+            timing_names: timings.to_vec(),
+            samples: timings.iter().map(|_| Vec::with_capacity(1024)).collect(),
+            counts: vec![0; timings.len()],
+            maxima: vec![0.0; timings.len()],
+            rate_from,
+            last_rate_values: (0, 0),
+        }
+    }
+
+    #[inline]
+    pub fn add(&mut self, counter: usize, n: u64) {
+        self.counters[counter] += n;
+    }
+
+    pub fn get(&self, counter: usize) -> u64 {
+        self.counters[counter]
+    }
+
+    /// Records one duration of step `timing`.
+    #[inline]
+    pub fn time(&mut self, timing: usize, d: Duration) {
+        let us = d.as_secs_f32() * 1e6;
+        self.counts[timing] += 1;
+        if us > self.maxima[timing] {
+            self.maxima[timing] = us;
+        }
+        let s = &mut self.samples[timing];
+        if s.len() < MAX_SAMPLES {
+            s.push(us);
+        }
+    }
+
+    /// Is an interval over?
+    pub fn due(&self) -> bool {
+        self.last.elapsed() >= self.interval
+    }
+
+    /// Summarises the interval and starts the next one.
+    pub fn snapshot(&mut self, backlog: u32, lag_us: i64) -> StageStats {
+        let elapsed = self.last.elapsed().as_secs_f64().max(1e-9);
+        self.last = Instant::now();
+        let (i, o) = (
+            self.counters[self.rate_from.0],
+            self.counters[self.rate_from.1],
+        );
+        let rate_in = (i - self.last_rate_values.0) as f64 / elapsed;
+        let rate_out = (o - self.last_rate_values.1) as f64 / elapsed;
+        self.last_rate_values = (i, o);
+        let mut counters = [Counter::default(); MAX_COUNTERS];
+        for (k, (n, v)) in self.counter_names.iter().zip(&self.counters).enumerate() {
+            counters[k] = Counter {
+                name: Name::new(n),
+                value: *v,
+            };
+        }
+        let mut timings = [Timing::default(); MAX_TIMINGS];
+        for k in 0..self.timing_names.len() {
+            timings[k] = summarise(
+                self.timing_names[k],
+                &mut self.samples[k],
+                self.counts[k],
+                self.maxima[k],
+            );
+            self.samples[k].clear();
+            self.counts[k] = 0;
+            self.maxima[k] = 0.0;
+        }
+        self.seq += 1;
+        StageStats {
+            stage: self.stage,
+            pid: std::process::id(),
+            instance: self.instance,
+            seq: self.seq,
+            produced_ns: now_ns(),
+            interval_ms: (elapsed * 1e3) as u32,
+            backlog,
+            lag_us,
+            rate_in: rate_in as f32,
+            rate_out: rate_out as f32,
+            n_counters: self.counter_names.len() as u32,
+            n_timings: self.timing_names.len() as u32,
+            counters,
+            timings,
+        }
+    }
+}
+
+/// p50, p99, max and mean of one interval's samples.
+pub fn summarise(name: &str, samples: &mut [f32], count: u64, max: f32) -> Timing {
+    if samples.is_empty() {
+        return Timing {
+            name: Name::new(name),
+            ..Default::default()
+        };
+    }
+    samples.sort_unstable_by(f32::total_cmp);
+    let n = samples.len();
+    let pct = |p: f64| samples[(((p * n as f64).ceil() as usize).max(1) - 1).min(n - 1)];
+    Timing {
+        name: Name::new(name),
+        count,
+        p50_us: pct(0.50),
+        p99_us: pct(0.99),
+        max_us: max,
+        mean_us: samples.iter().sum::<f32>() / n as f32,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_by_hand() {
+        let mut s: Vec<f32> = (1..=100).rev().map(|v| v as f32).collect();
+        let t = summarise("x", &mut s, 100, 100.0);
+        assert_eq!(
+            (t.p50_us, t.p99_us, t.max_us, t.mean_us),
+            (50.0, 99.0, 100.0, 50.5)
+        );
+        assert_eq!(summarise("e", &mut [], 0, 0.0).count, 0);
+    }
+
+    #[test]
+    fn snapshot_carries_counters_and_resets_timings() {
+        let mut r = StatsRecorder::new(
+            StageId::FRAMER,
+            "f",
+            &["in", "out"],
+            &["step"],
+            (0, 1),
+            Duration::ZERO,
+        );
+        r.add(0, 10);
+        r.add(1, 2);
+        r.time(0, Duration::from_micros(7));
+        let s = r.snapshot(3, 42);
+        assert_eq!(s.counter("in"), Some(10));
+        assert_eq!(s.counter("out"), Some(2));
+        assert_eq!(s.timings()[0].count, 1);
+        assert!((s.timings()[0].p50_us - 7.0).abs() < 0.01);
+        assert_eq!((s.backlog, s.lag_us, s.seq), (3, 42, 1));
+        assert_eq!(r.snapshot(0, 0).timings()[0].count, 0);
+    }
+}

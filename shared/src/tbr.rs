@@ -1,0 +1,333 @@
+//! Temporal Binary Representation (TBR): N binary bins per frame period packed into one byte.
+//!
+//! A frame covers `[t_start, t_start + T)` of sensor time, cut into N bins of `T/N`. A pixel's
+//! bit i is 1 when it saw any event in bin i; the most recent bin is the most significant bit,
+//! so with the defaults (T = 100 ms, N = 8) a pixel's value is 0..=255. Polarity is ignored.
+//! Frames are anchored at the first event of a stream (epoch): frame k covers
+//! `[t0 + k·T, t0 + (k+1)·T)`. Time is sensor time only, so any replay speed, and the offline
+//! path, give bit-identical frames.
+
+use crate::wire::Event;
+use serde::{Deserialize, Serialize};
+
+/// Frame period and number of bins.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TbrParams {
+    /// Frame period T in µs (default 100 000).
+    pub period_us: i64,
+    /// Bins per frame N, 1..=8 (default 8).
+    pub bins: u32,
+}
+
+impl Default for TbrParams {
+    fn default() -> Self {
+        TbrParams {
+            period_us: 100_000,
+            bins: 8,
+        }
+    }
+}
+
+impl TbrParams {
+    /// Refuses impossible parameters with a message that says which one is wrong.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(1..=8).contains(&self.bins) {
+            return Err(format!(
+                "TBR bins = {}: must be 1..=8 (one byte per pixel)",
+                self.bins
+            ));
+        }
+        if self.period_us < self.bins as i64 {
+            return Err(format!(
+                "TBR period = {} µs: must be at least one µs per bin ({} bins)",
+                self.period_us, self.bins
+            ));
+        }
+        Ok(())
+    }
+
+    /// The bin of an event `dt` µs after the frame start (`0 <= dt < period`).
+    #[inline]
+    pub fn bin(&self, dt: i64) -> u32 {
+        ((dt * self.bins as i64) / self.period_us) as u32
+    }
+}
+
+/// A finished TBR frame, borrowed from the framer until the next call.
+#[derive(Debug)]
+pub struct GreyFrame<'a> {
+    /// Index of the frame since the framer started (it keeps growing across epochs).
+    pub index: u64,
+    /// Sensor time covered: `[t_start, t_end)` µs.
+    pub t_start: i64,
+    pub t_end: i64,
+    /// Events that fell into the frame.
+    pub event_count: u32,
+    pub width: u16,
+    pub height: u16,
+    /// Row-major grey image, 0..=255.
+    pub pixels: &'a [u8],
+}
+
+/// Builds TBR frames from a stream of events in image coordinates.
+#[derive(Debug)]
+pub struct TbrFramer {
+    params: TbrParams,
+    width: u16,
+    height: u16,
+    /// Start of the current frame, once the first event anchored the stream.
+    t_start: Option<i64>,
+    index: u64,
+    bits: Vec<u8>,
+    event_count: u32,
+    late_events: u64,
+    outside_events: u64,
+}
+
+impl TbrFramer {
+    pub fn new(params: TbrParams, width: u16, height: u16) -> Self {
+        TbrFramer {
+            params,
+            width,
+            height,
+            t_start: None,
+            index: 0,
+            bits: vec![0; width as usize * height as usize],
+            event_count: 0,
+            late_events: 0,
+            outside_events: 0,
+        }
+    }
+
+    pub fn params(&self) -> TbrParams {
+        self.params
+    }
+
+    /// Events older than the frame being built (they arrived after their frame was closed).
+    pub fn late_events(&self) -> u64 {
+        self.late_events
+    }
+
+    /// Events whose coordinates lie outside the image.
+    pub fn outside_events(&self) -> u64 {
+        self.outside_events
+    }
+
+    /// End of the frame being built, if the stream is anchored.
+    pub fn current_end(&self) -> Option<i64> {
+        self.t_start.map(|s| s + self.params.period_us)
+    }
+
+    /// Adds events; every frame that they complete is passed to `emit`, in order.
+    pub fn push(&mut self, events: &[Event], emit: &mut impl FnMut(&GreyFrame)) {
+        for e in events {
+            let start = *self.t_start.get_or_insert(e.t);
+            if e.t < start {
+                self.late_events += 1;
+                continue;
+            }
+            if e.t >= start + self.params.period_us {
+                self.close_until(e.t, emit);
+            }
+            let start = self.t_start.unwrap();
+            if e.x >= self.width || e.y >= self.height {
+                self.outside_events += 1;
+                continue;
+            }
+            let bin = self.params.bin(e.t - start);
+            self.bits[e.y as usize * self.width as usize + e.x as usize] |= 1 << bin;
+            self.event_count += 1;
+        }
+    }
+
+    /// Emits every frame that ends at or before `t` (empty ones too): the sensor time has
+    /// passed them, so no event of theirs can still come.
+    pub fn close_until(&mut self, t: i64, emit: &mut impl FnMut(&GreyFrame)) {
+        while let Some(end) = self.current_end() {
+            if end > t {
+                break;
+            }
+            self.emit_current(emit);
+            self.t_start = Some(end);
+        }
+    }
+
+    /// Emits the frame being built if it holds events, and forgets the anchor: the next
+    /// event starts a new stream (a new epoch, or the end of a recording).
+    pub fn finish(&mut self, emit: &mut impl FnMut(&GreyFrame)) {
+        if self.t_start.is_some() && self.event_count > 0 {
+            self.emit_current(emit);
+        }
+        self.t_start = None;
+    }
+
+    fn emit_current(&mut self, emit: &mut impl FnMut(&GreyFrame)) {
+        let t_start = self.t_start.expect("anchored");
+        let full = (1u32 << self.params.bins) - 1;
+        if full != 255 {
+            for p in &mut self.bits {
+                *p = ((*p as u32 * 255 + full / 2) / full) as u8;
+            }
+        }
+        emit(&GreyFrame {
+            index: self.index,
+            t_start,
+            t_end: t_start + self.params.period_us,
+            event_count: self.event_count,
+            width: self.width,
+            height: self.height,
+            pixels: &self.bits,
+        });
+        self.index += 1;
+        self.event_count = 0;
+        self.bits.fill(0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashMap;
+
+    fn ev(t: i64, x: u16, y: u16) -> Event {
+        Event::new(t, x, y, t % 2 == 0)
+    }
+
+    fn collect(f: &mut TbrFramer, events: &[Event], finish: bool) -> Vec<(u64, i64, u32, Vec<u8>)> {
+        let mut out = Vec::new();
+        let mut emit =
+            |g: &GreyFrame| out.push((g.index, g.t_start, g.event_count, g.pixels.to_vec()));
+        f.push(events, &mut emit);
+        if finish {
+            f.finish(&mut emit);
+        }
+        out
+    }
+
+    #[test]
+    fn hand_computed_bits() {
+        // 4x1 image, T = 100 ms, N = 8 (bins of 12.5 ms), anchored at t = 1000.
+        let mut f = TbrFramer::new(TbrParams::default(), 4, 1);
+        let events = [
+            ev(1000, 0, 0),           // bin 0 → bit 0 → 1
+            ev(1000 + 12_499, 0, 0),  // still bin 0
+            ev(1000 + 12_500, 1, 0),  // bin 1 → 2
+            ev(1000 + 99_999, 2, 0),  // bin 7 (most recent) → 128
+            ev(1000 + 50_000, 2, 0),  // bin 4 → 16, so pixel 2 = 144
+            ev(1000 + 100_000, 3, 0), // next frame
+        ];
+        let frames = collect(&mut f, &events, true);
+        assert_eq!(frames.len(), 2);
+        assert_eq!(frames[0], (0, 1000, 5, vec![1, 2, 144, 0]));
+        assert_eq!(frames[1], (1, 101_000, 1, vec![0, 0, 0, 1]));
+    }
+
+    #[test]
+    fn gaps_give_empty_frames_and_late_events_are_counted() {
+        let mut f = TbrFramer::new(TbrParams::default(), 2, 1);
+        let frames = collect(
+            &mut f,
+            &[ev(0, 0, 0), ev(350_000, 1, 0), ev(10, 0, 0)],
+            false,
+        );
+        assert_eq!(
+            frames.iter().map(|f| f.2).collect::<Vec<_>>(),
+            vec![1, 0, 0]
+        );
+        assert_eq!(f.late_events(), 1);
+        let mut n = 0;
+        f.close_until(399_999, &mut |_| n += 1);
+        assert_eq!(n, 0);
+        f.close_until(400_000, &mut |_| n += 1);
+        assert_eq!(n, 1);
+    }
+
+    #[test]
+    fn fewer_bins_scale_to_the_byte() {
+        let p = TbrParams {
+            period_us: 100,
+            bins: 2,
+        };
+        let mut f = TbrFramer::new(p, 3, 1);
+        let frames = collect(
+            &mut f,
+            &[ev(0, 0, 0), ev(60, 1, 0), ev(10, 2, 0), ev(70, 2, 0)],
+            true,
+        );
+        // bits 1, 2, 3 of a full 3 → 85, 170, 255
+        assert_eq!(frames[0].3, vec![85, 170, 255]);
+    }
+
+    #[test]
+    fn params_are_validated() {
+        assert!(
+            TbrParams {
+                period_us: 100_000,
+                bins: 9
+            }
+            .validate()
+            .unwrap_err()
+            .contains("bins")
+        );
+        assert!(
+            TbrParams {
+                period_us: 4,
+                bins: 8
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(TbrParams::default().validate().is_ok());
+    }
+
+    /// An independent TBR, written from the definition only, used as the test oracle.
+    fn oracle(events: &[Event], w: usize, period: i64, bins: i64) -> Vec<Vec<u8>> {
+        let t0 = events[0].t;
+        let last = events.iter().map(|e| e.t).max().unwrap();
+        let n_frames = ((last - t0) / period + 1) as usize;
+        let mut seen: HashMap<(usize, usize, i64), bool> = HashMap::new();
+        for e in events {
+            let k = ((e.t - t0) as f64 / period as f64).floor() as usize;
+            let within = (e.t - t0) as f64 - (k as f64) * period as f64;
+            let bin = (within / (period as f64 / bins as f64)).floor() as i64;
+            seen.insert((k, e.y as usize * w + e.x as usize, bin), true);
+        }
+        (0..n_frames)
+            .map(|k| {
+                (0..w * 3)
+                    .map(|px| {
+                        (0..bins)
+                            .filter(|b| seen.contains_key(&(k, px, *b)))
+                            .map(|b| 2u32.pow(b as u32))
+                            .sum::<u32>() as u8
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn matches_the_oracle_on_pseudo_random_events() {
+        let (w, h) = (7u16, 3u16);
+        let mut state = 12345u64;
+        let mut rnd = |m: u64| {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) % m
+        };
+        let mut t = 5_000i64;
+        let mut events = Vec::new();
+        for _ in 0..5000 {
+            t += rnd(300) as i64;
+            events.push(ev(t, rnd(w as u64) as u16, rnd(h as u64) as u16));
+        }
+        let mut f = TbrFramer::new(TbrParams::default(), w, h);
+        let got: Vec<Vec<u8>> = collect(&mut f, &events, true)
+            .into_iter()
+            .map(|f| f.3)
+            .collect();
+        assert_eq!(got, oracle(&events, w as usize, 100_000, 8));
+    }
+}

@@ -1,0 +1,293 @@
+//! The types that cross process boundaries, each defined once.
+//!
+//! All are `#[repr(C)]`, fixed-size and [`ZeroCopySend`], so iceoryx2 moves them through
+//! shared memory without copying or serialising. Times: `*_ns` are wall-clock UNIX-epoch
+//! nanoseconds (comparable across processes); `t_*` are sensor µs.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Frame edge in pixels, as the model sees it.
+pub const FRAME_SIDE: usize = 64;
+/// Colour channels of a model frame.
+pub const FRAME_CHANNELS: usize = 3;
+/// f32 values in one model frame (64×64×3, HWC).
+pub const FRAME_VALUES: usize = FRAME_SIDE * FRAME_SIDE * FRAME_CHANNELS;
+/// The largest sensor a frame can carry the TBR image of (DAVIS346).
+pub const MAX_SENSOR_PIXELS: usize = 346 * 260;
+/// The most classes a classification carries.
+pub const MAX_CLASSES: usize = 16;
+/// Bytes of a short fixed-size name (class, model, counter).
+pub const NAME_LEN: usize = 32;
+
+/// A short UTF-8 name in a fixed buffer, zero-padded.
+#[derive(Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct Name(pub [u8; NAME_LEN]);
+
+impl Name {
+    /// Truncates at a character boundary to fit.
+    pub fn new(s: &str) -> Name {
+        let mut buf = [0u8; NAME_LEN];
+        let mut n = s.len().min(NAME_LEN);
+        while !s.is_char_boundary(n) {
+            n -= 1;
+        }
+        buf[..n].copy_from_slice(&s.as_bytes()[..n]);
+        Name(buf)
+    }
+
+    pub fn as_str(&self) -> &str {
+        let n = self.0.iter().position(|&b| b == 0).unwrap_or(NAME_LEN);
+        std::str::from_utf8(&self.0[..n]).unwrap_or("?")
+    }
+}
+
+impl Default for Name {
+    fn default() -> Self {
+        Name([0; NAME_LEN])
+    }
+}
+
+impl std::fmt::Debug for Name {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:?}", self.as_str())
+    }
+}
+
+/// One DVS event in image coordinates (column `x`, row `y`, row 0 at the top).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct Event {
+    /// Unwrapped sensor time in µs within the batch's epoch.
+    pub t: i64,
+    pub x: u16,
+    pub y: u16,
+    /// 1 = ON, 0 = OFF.
+    pub on: u8,
+    pub _pad: [u8; 3],
+}
+
+impl Event {
+    pub fn new(t: i64, x: u16, y: u16, on: bool) -> Event {
+        Event {
+            t,
+            x,
+            y,
+            on: on as u8,
+            _pad: [0; 3],
+        }
+    }
+}
+
+/// Header of an event batch (`evgest/events`); the payload is a slice of [`Event`].
+#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct BatchHeader {
+    /// Batches published since acquire started.
+    pub batch_seq: u64,
+    /// jAER sequence numbers of the first and last datagram in the batch (0 when off).
+    pub first_udp_seq: u32,
+    pub last_udp_seq: u32,
+    /// Datagrams lost (sequence gaps) just before this batch.
+    pub datagrams_lost_before: u64,
+    /// When the datagram arrived (wall clock, ns).
+    pub recv_ns: u64,
+    pub sensor_width: u16,
+    pub sensor_height: u16,
+    /// Time epoch: grows by one when the camera is reset (time jumps back).
+    pub epoch: u32,
+}
+
+/// A TBR frame as the model sees it, plus the grey TBR image it came from (`evgest/frames`).
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[repr(C)]
+pub struct FrameHeader {
+    pub index: u64,
+    /// Sensor time covered, `[t_start, t_end)` µs.
+    pub t_start: i64,
+    pub t_end: i64,
+    pub event_count: u32,
+    pub epoch: u32,
+    /// When the latest batch feeding this frame arrived at acquire (wall ns; 0 for none).
+    pub input_recv_ns: u64,
+    /// When the framer published it (wall ns).
+    pub produced_ns: u64,
+    /// TBR parameters it was made with, so a classifier can refuse a mismatch.
+    pub tbr_period_us: i64,
+    pub tbr_bins: u32,
+    /// 0 = RGB, 1 = BGR.
+    pub channel_order: u8,
+    pub _pad: [u8; 3],
+    pub tbr_width: u16,
+    pub tbr_height: u16,
+    pub _pad2: [u8; 4],
+}
+
+/// One frame sample: header, 64×64×3 f32 HWC in [0, 1], and the grey TBR image.
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[repr(C)]
+pub struct Frame {
+    pub header: FrameHeader,
+    pub values: [f32; FRAME_VALUES],
+    /// Row-major grey TBR image, `tbr_width × tbr_height` bytes used.
+    pub tbr: [u8; MAX_SENSOR_PIXELS],
+}
+
+impl Frame {
+    /// The used part of the TBR image.
+    pub fn tbr_pixels(&self) -> &[u8] {
+        let n = self.header.tbr_width as usize * self.header.tbr_height as usize;
+        &self.tbr[..n.min(MAX_SENSOR_PIXELS)]
+    }
+}
+
+/// A classification of one window (`evgest/classifications`).
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[repr(C)]
+pub struct Classification {
+    /// Frame indices of the window, inclusive.
+    pub first_frame: u64,
+    pub last_frame: u64,
+    /// Sensor time spanned by the window, µs.
+    pub t_start: i64,
+    pub t_end: i64,
+    pub n_classes: u32,
+    /// Index of the most probable class.
+    pub label: u32,
+    pub probabilities: [f32; MAX_CLASSES],
+    pub class_names: [Name; MAX_CLASSES],
+    pub model: Name,
+    /// Time spent in the network, µs.
+    pub inference_us: u32,
+    pub _pad: u32,
+    /// From the arrival of the window's newest data at acquire to publication, µs.
+    pub latency_us: u64,
+    pub produced_ns: u64,
+    /// Classifications this classifier published before this one.
+    pub seq: u64,
+}
+
+impl Classification {
+    pub fn label_name(&self) -> &str {
+        self.class_names[self.label as usize % MAX_CLASSES].as_str()
+    }
+    pub fn probabilities(&self) -> &[f32] {
+        &self.probabilities[..(self.n_classes as usize).min(MAX_CLASSES)]
+    }
+}
+
+/// Which stage a stats sample comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct StageId(pub u32);
+
+impl StageId {
+    pub const ACQUIRE: StageId = StageId(1);
+    pub const FRAMER: StageId = StageId(2);
+    pub const CLASSIFIER: StageId = StageId(3);
+    pub const REPLAY: StageId = StageId(4);
+    pub const MONITOR: StageId = StageId(5);
+
+    pub fn name(self) -> &'static str {
+        match self {
+            StageId::ACQUIRE => "acquire",
+            StageId::FRAMER => "framer",
+            StageId::CLASSIFIER => "classifier",
+            StageId::REPLAY => "replay",
+            StageId::MONITOR => "monitor",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Most named counters one stats sample carries.
+pub const MAX_COUNTERS: usize = 16;
+/// Most named timings one stats sample carries.
+pub const MAX_TIMINGS: usize = 8;
+
+/// A named, monotonically growing count (events in, drops of one kind, ...).
+#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct Counter {
+    pub name: Name,
+    pub value: u64,
+}
+
+/// The distribution of one step's duration over the last interval, µs.
+#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct Timing {
+    pub name: Name,
+    pub count: u64,
+    pub p50_us: f32,
+    pub p99_us: f32,
+    pub max_us: f32,
+    pub mean_us: f32,
+}
+
+/// What a stage reports about itself about once a second (`evgest/stats`).
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[repr(C)]
+pub struct StageStats {
+    pub stage: StageId,
+    pub pid: u32,
+    /// A name that tells instances apart (the model for a classifier).
+    pub instance: Name,
+    pub seq: u64,
+    pub produced_ns: u64,
+    /// Length of the interval the rates and timings cover, ms.
+    pub interval_ms: u32,
+    /// Samples waiting at the stage's input when the stats were taken.
+    pub backlog: u32,
+    /// Wall clock now minus the wall-clock arrival of the newest data processed, µs.
+    pub lag_us: i64,
+    /// Items in and out per second over the interval.
+    pub rate_in: f32,
+    pub rate_out: f32,
+    pub n_counters: u32,
+    pub n_timings: u32,
+    pub counters: [Counter; MAX_COUNTERS],
+    pub timings: [Timing; MAX_TIMINGS],
+}
+
+impl StageStats {
+    pub fn counters(&self) -> &[Counter] {
+        &self.counters[..(self.n_counters as usize).min(MAX_COUNTERS)]
+    }
+    pub fn timings(&self) -> &[Timing] {
+        &self.timings[..(self.n_timings as usize).min(MAX_TIMINGS)]
+    }
+    pub fn counter(&self, name: &str) -> Option<u64> {
+        self.counters()
+            .iter()
+            .find(|c| c.name.as_str() == name)
+            .map(|c| c.value)
+    }
+}
+
+/// Wall clock now, UNIX-epoch ns.
+pub fn now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_truncate_on_char_boundaries() {
+        assert_eq!(Name::new("screw").as_str(), "screw");
+        let long = "é".repeat(40);
+        let n = Name::new(&long);
+        assert_eq!(n.as_str().len(), 32);
+        assert!(n.as_str().chars().all(|c| c == 'é'));
+    }
+
+    #[test]
+    fn event_is_sixteen_bytes() {
+        assert_eq!(std::mem::size_of::<Event>(), 16);
+    }
+}
