@@ -16,6 +16,17 @@ use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::fmt::Debug;
 
+/// The iceoryx2 service variant evgest uses: inter-process shared memory.
+pub type Service = ipc::Service;
+
+/// A WaitSet that leaves signals to the process (see [`crate::process::Shutdown`]).
+pub fn waitset() -> Result<WaitSet<ipc::Service>, IpcError> {
+    WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| err("creating the WaitSet", e))
+}
+
 /// The default prefix of every service name ("evgest/events", ...).
 pub const DEFAULT_PREFIX: &str = "evgest";
 /// Frames kept as history so a newly started classifier has a full window at once.
@@ -99,6 +110,9 @@ pub const STATS_QOS: Qos = Qos {
 /// A node for this process. Dead nodes (from a crashed stage) are cleaned first, so their
 /// stale shared memory never blocks this one.
 pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
+    // iceoryx2 warns that it runs on its default config; only errors matter to an operator
+    // (IOX2_LOG_LEVEL overrides).
+    set_log_level_from_env_or(LogLevel::Error);
     let node_name = NodeName::new(name).map_err(|e| err("node name", e))?;
     let node = NodeBuilder::new()
         .name(&node_name)
@@ -265,3 +279,16 @@ stream!(
     STATS_QOS,
     |b| b.create()
 );
+
+impl<P: Debug + ZeroCopySend + IceoryxSend + Copy + 'static> Sender<P, ()> {
+    /// Sends a copy of a small value and wakes the receivers; returns the subscribers that
+    /// missed it (full queue) so the caller can count them.
+    pub fn send_value(&self, value: P) -> usize {
+        let missed = match self.publisher.send_copy(value) {
+            Ok(delivered) => self.undelivered(delivered),
+            Err(_) => self.subscribers().max(1),
+        };
+        self.notify();
+        missed
+    }
+}

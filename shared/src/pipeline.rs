@@ -7,6 +7,7 @@ use crate::recording::RawEvent;
 use crate::sensor::Sensor;
 use crate::tbr::{GreyFrame, TbrFramer, TbrParams};
 use crate::wire::{Event, FRAME_VALUES};
+use std::time::{Duration, Instant};
 
 /// A DVS event from raw fields to image coordinates (`None` outside the sensor).
 pub fn image_event(sensor: Sensor, e: &RawEvent) -> Option<Event> {
@@ -40,30 +41,32 @@ impl FramePipeline {
         self.processor.channel_order()
     }
 
-    /// Adds events; each completed frame goes to `emit` as (TBR image, model values).
-    pub fn push(&mut self, events: &[Event], emit: &mut impl FnMut(&GreyFrame, &[f32])) {
-        let (tbr, processor, values) = (&mut self.tbr, &mut self.processor, &mut self.values);
-        tbr.push(events, &mut |g| {
-            processor.process(g.pixels, values);
-            emit(g, values);
-        });
+    /// Adds events; each completed frame goes to `emit` as (TBR image, model values, time
+    /// spent on Jet + resize + normalise).
+    pub fn push(&mut self, events: &[Event], emit: &mut dyn FnMut(&GreyFrame, &[f32], Duration)) {
+        self.run(|tbr, e| tbr.push(events, e), emit)
     }
 
     /// Closes the frames that sensor time `t` has passed (see [`TbrFramer::close_until`]).
-    pub fn close_until(&mut self, t: i64, emit: &mut impl FnMut(&GreyFrame, &[f32])) {
-        let (tbr, processor, values) = (&mut self.tbr, &mut self.processor, &mut self.values);
-        tbr.close_until(t, &mut |g| {
-            processor.process(g.pixels, values);
-            emit(g, values);
-        });
+    pub fn close_until(&mut self, t: i64, emit: &mut dyn FnMut(&GreyFrame, &[f32], Duration)) {
+        self.run(|tbr, e| tbr.close_until(t, e), emit)
     }
 
     /// Emits the last partial frame and forgets the anchor (see [`TbrFramer::finish`]).
-    pub fn finish(&mut self, emit: &mut impl FnMut(&GreyFrame, &[f32])) {
+    pub fn finish(&mut self, emit: &mut dyn FnMut(&GreyFrame, &[f32], Duration)) {
+        self.run(|tbr, e| tbr.finish(e), emit)
+    }
+
+    fn run(
+        &mut self,
+        step: impl FnOnce(&mut TbrFramer, &mut dyn FnMut(&GreyFrame)),
+        emit: &mut dyn FnMut(&GreyFrame, &[f32], Duration),
+    ) {
         let (tbr, processor, values) = (&mut self.tbr, &mut self.processor, &mut self.values);
-        tbr.finish(&mut |g| {
+        step(tbr, &mut |g: &GreyFrame| {
+            let t0 = Instant::now();
             processor.process(g.pixels, values);
-            emit(g, values);
+            emit(g, values, t0.elapsed());
         });
     }
 }
@@ -109,7 +112,7 @@ pub fn frame_events(
         width: w,
         height: h,
     };
-    let mut emit = |g: &GreyFrame, v: &[f32]| {
+    let mut emit = |g: &GreyFrame, v: &[f32], _: Duration| {
         out.tbr.extend_from_slice(g.pixels);
         out.values.extend_from_slice(v);
         out.spans.push((g.t_start, g.t_end, g.event_count));

@@ -120,7 +120,7 @@ impl TbrFramer {
     }
 
     /// Adds events; every frame that they complete is passed to `emit`, in order.
-    pub fn push(&mut self, events: &[Event], emit: &mut impl FnMut(&GreyFrame)) {
+    pub fn push(&mut self, events: &[Event], emit: &mut dyn FnMut(&GreyFrame)) {
         for e in events {
             let start = *self.t_start.get_or_insert(e.t);
             if e.t < start {
@@ -143,7 +143,7 @@ impl TbrFramer {
 
     /// Emits every frame that ends at or before `t` (empty ones too): the sensor time has
     /// passed them, so no event of theirs can still come.
-    pub fn close_until(&mut self, t: i64, emit: &mut impl FnMut(&GreyFrame)) {
+    pub fn close_until(&mut self, t: i64, emit: &mut dyn FnMut(&GreyFrame)) {
         while let Some(end) = self.current_end() {
             if end > t {
                 break;
@@ -155,14 +155,14 @@ impl TbrFramer {
 
     /// Emits the frame being built if it holds events, and forgets the anchor: the next
     /// event starts a new stream (a new epoch, or the end of a recording).
-    pub fn finish(&mut self, emit: &mut impl FnMut(&GreyFrame)) {
+    pub fn finish(&mut self, emit: &mut dyn FnMut(&GreyFrame)) {
         if self.t_start.is_some() && self.event_count > 0 {
             self.emit_current(emit);
         }
         self.t_start = None;
     }
 
-    fn emit_current(&mut self, emit: &mut impl FnMut(&GreyFrame)) {
+    fn emit_current(&mut self, emit: &mut dyn FnMut(&GreyFrame)) {
         let t_start = self.t_start.expect("anchored");
         let full = (1u32 << self.params.bins) - 1;
         if full != 255 {

@@ -1,0 +1,357 @@
+//! The UDP receiver: decode, check, unwrap time, publish without ever blocking.
+
+use anyhow::{Context, Result, bail};
+use evgest::ipc;
+use evgest::jaer::DatagramFormat;
+use evgest::process::{IpcArgs, Shutdown, announce_ready};
+use evgest::sensor::{AddressKind, Sensor};
+use evgest::stats::StatsRecorder;
+use evgest::time::TimeUnwrapper;
+use evgest::wire::{BatchHeader, Event, StageId, now_ns};
+use std::net::{IpAddr, SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+/// jAER datagram layout options, as in jAER's AEUnicastOutput dialog.
+#[derive(clap::Args, Clone, Debug)]
+pub struct FormatArgs {
+    /// Datagrams carry no 4-byte sequence number (jAER: "Use sequence number" off).
+    #[arg(long)]
+    pub no_sequence_number: bool,
+    /// Timestamp before address in each event (jAER: "Address first" off).
+    #[arg(long)]
+    pub timestamp_first: bool,
+    /// Little-endian words (jAER: "Swap bytes" on).
+    #[arg(long)]
+    pub swap_bytes: bool,
+}
+
+impl FormatArgs {
+    pub fn format(&self) -> DatagramFormat {
+        DatagramFormat {
+            sequence_number: !self.no_sequence_number,
+            address_first: !self.timestamp_first,
+            swap_bytes: self.swap_bytes,
+        }
+    }
+}
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct ListenArgs {
+    /// Address to receive jAER datagrams on. Loopback by default; binding another
+    /// interface (e.g. 0.0.0.0:8991) exposes the port to the network: add --allow-sender.
+    #[arg(long, default_value = "127.0.0.1:8991", value_name = "ADDR:PORT")]
+    pub bind: SocketAddr,
+    /// Accept datagrams only from these IP addresses (repeatable); others are dropped and counted.
+    #[arg(long = "allow-sender", value_name = "IP")]
+    pub allow_sender: Vec<IpAddr>,
+    /// The camera: sets the address layout and the image size.
+    #[arg(long, default_value = "davis240c")]
+    pub sensor: Sensor,
+    /// Kernel receive buffer to ask for, bytes (absorbs bursts while a batch is published).
+    #[arg(long, default_value_t = 8 << 20, value_name = "BYTES")]
+    pub recv_buffer: usize,
+    #[command(flatten)]
+    pub format: FormatArgs,
+    #[command(flatten)]
+    pub ipc: IpcArgs,
+}
+
+// Counter indices (names: drop_* are data lost, skipped_* are words that carry no DVS event).
+const DATAGRAMS: usize = 0;
+const EVENTS: usize = 1;
+const BATCHES: usize = 2;
+const LOST: usize = 3;
+const MALFORMED: usize = 4;
+const FOREIGN: usize = 5;
+const DUPLICATE: usize = 6;
+const OUTSIDE: usize = 7;
+const UNDELIVERED: usize = 8;
+const NO_SUBSCRIBER: usize = 9;
+const LOAN_FAILED: usize = 10;
+const APS_IMU: usize = 11;
+const EXTERNAL: usize = 12;
+const EPOCHS: usize = 13;
+const STREAM_RESTARTS: usize = 14;
+const COUNTERS: [&str; 15] = [
+    "datagrams",
+    "events",
+    "batches",
+    "drop_udp_lost",
+    "drop_malformed",
+    "drop_foreign_sender",
+    "drop_duplicate_reordered",
+    "drop_outside_sensor",
+    "drop_ipc_undelivered",
+    "drop_no_subscriber",
+    "drop_loan_failed",
+    "skipped_aps_imu",
+    "skipped_external",
+    "epochs",
+    "stream_restarts",
+];
+const T_DECODE: usize = 0;
+const T_PUBLISH: usize = 1;
+const T_CYCLE: usize = 2;
+const TIMINGS: [&str; 3] = ["decode", "publish", "cycle"];
+
+/// Tracks jAER sequence numbers: gaps are losses, repeats are duplicates or reordering.
+#[derive(Default)]
+struct Sequence {
+    last: Option<u32>,
+}
+
+enum SeqVerdict {
+    InOrder { lost: u64 },
+    Restart,
+    Stale,
+}
+
+impl Sequence {
+    fn check(&mut self, seq: u32) -> SeqVerdict {
+        let Some(last) = self.last else {
+            self.last = Some(seq);
+            return SeqVerdict::InOrder { lost: 0 };
+        };
+        if seq > last {
+            self.last = Some(seq);
+            SeqVerdict::InOrder {
+                lost: (seq - last - 1) as u64,
+            }
+        } else if seq == 1 {
+            // jAER numbers a new stream from 1 again.
+            self.last = Some(seq);
+            SeqVerdict::Restart
+        } else {
+            SeqVerdict::Stale
+        }
+    }
+}
+
+struct Acquire {
+    sensor: Sensor,
+    format: DatagramFormat,
+    allow: Vec<IpAddr>,
+    sequence: Sequence,
+    time: TimeUnwrapper,
+    batch_seq: u64,
+    lost_pending: u64,
+    events: Vec<Event>,
+    stats: StatsRecorder,
+    sender: ipc::Sender<[Event], BatchHeader>,
+}
+
+impl Acquire {
+    fn datagram(&mut self, buf: &[u8], from: SocketAddr, recv_ns: u64) {
+        self.stats.add(DATAGRAMS, 1);
+        if !self.allow.is_empty() && !self.allow.contains(&from.ip()) {
+            self.stats.add(FOREIGN, 1);
+            return;
+        }
+        let t0 = Instant::now();
+        let datagram = match self.format.decode(buf) {
+            Ok(d) => d,
+            Err(_) => {
+                self.stats.add(MALFORMED, 1);
+                return;
+            }
+        };
+        let seq = datagram.sequence.unwrap_or(0);
+        if datagram.sequence.is_some() {
+            match self.sequence.check(seq) {
+                SeqVerdict::InOrder { lost } => {
+                    self.stats.add(LOST, lost);
+                    self.lost_pending += lost;
+                }
+                SeqVerdict::Restart => self.stats.add(STREAM_RESTARTS, 1),
+                SeqVerdict::Stale => {
+                    self.stats.add(DUPLICATE, 1);
+                    return;
+                }
+            }
+        }
+        self.events.clear();
+        let mut epoch = self.time.epoch();
+        for (addr, ts) in datagram.events() {
+            match self.sensor.decode_address(addr) {
+                AddressKind::Dvs(d) => {
+                    let Some((x, y)) = self.sensor.to_image(d.raw_x, d.raw_y) else {
+                        self.stats.add(OUTSIDE, 1);
+                        continue;
+                    };
+                    let (t, new_epoch) = self.time.unwrap(ts);
+                    if new_epoch {
+                        self.stats.add(EPOCHS, 1);
+                        self.stats.time(T_DECODE, t0.elapsed());
+                        self.publish(seq, recv_ns, epoch);
+                        self.events.clear();
+                        epoch = self.time.epoch();
+                    }
+                    self.events.push(Event::new(t, x, y, d.on));
+                }
+                AddressKind::ApsImu => self.stats.add(APS_IMU, 1),
+                AddressKind::External => self.stats.add(EXTERNAL, 1),
+            }
+        }
+        self.stats.time(T_DECODE, t0.elapsed());
+        self.publish(seq, recv_ns, epoch);
+    }
+
+    /// Publishes the decoded events; never waits for a subscriber.
+    fn publish(&mut self, seq: u32, recv_ns: u64, epoch: u32) {
+        if self.events.is_empty() {
+            return;
+        }
+        let t0 = Instant::now();
+        let n = self.events.len() as u64;
+        if self.sender.subscribers() == 0 {
+            self.stats.add(NO_SUBSCRIBER, n);
+            return;
+        }
+        let mut sample = match self.sender.publisher.loan_slice_uninit(self.events.len()) {
+            Ok(s) => s,
+            Err(_) => {
+                self.stats.add(LOAN_FAILED, n);
+                return;
+            }
+        };
+        *sample.user_header_mut() = BatchHeader {
+            batch_seq: self.batch_seq,
+            first_udp_seq: seq,
+            last_udp_seq: seq,
+            datagrams_lost_before: std::mem::take(&mut self.lost_pending),
+            recv_ns,
+            sensor_width: self.sensor.width(),
+            sensor_height: self.sensor.height(),
+            epoch,
+        };
+        let sample = sample.write_from_slice(&self.events);
+        match sample.send() {
+            Ok(delivered) => {
+                let missed = self.sender.undelivered(delivered) as u64;
+                self.stats.add(UNDELIVERED, missed * n);
+            }
+            Err(_) => self.stats.add(UNDELIVERED, n),
+        }
+        self.sender.notify();
+        self.batch_seq += 1;
+        self.stats.add(BATCHES, 1);
+        self.stats.add(EVENTS, n);
+        self.stats.time(T_PUBLISH, t0.elapsed());
+    }
+}
+
+fn open_socket(args: &ListenArgs) -> Result<UdpSocket> {
+    use socket2::{Domain, Protocol, Socket, Type};
+    let domain = if args.bind.is_ipv4() {
+        Domain::IPV4
+    } else {
+        Domain::IPV6
+    };
+    let socket = Socket::new(domain, Type::DGRAM, Some(Protocol::UDP))?;
+    let _ = socket.set_recv_buffer_size(args.recv_buffer);
+    socket.bind(&args.bind.into()).with_context(|| {
+        format!(
+            "cannot bind UDP {}: is another acquire (or jAER) using the port? pass --bind",
+            args.bind
+        )
+    })?;
+    let socket: UdpSocket = socket.into();
+    socket.set_read_timeout(Some(Duration::from_millis(20)))?;
+    Ok(socket)
+}
+
+pub fn run(args: ListenArgs) -> Result<()> {
+    if !args.bind.ip().is_loopback() && args.allow_sender.is_empty() {
+        eprintln!(
+            "evgest-acquire: warning: listening on {} accepts datagrams from the network; \
+             restrict senders with --allow-sender",
+            args.bind
+        );
+    }
+    let shutdown = Shutdown::install()?;
+    let socket = open_socket(&args)?;
+    let names = args.ipc.names();
+    let node = ipc::node("evgest-acquire").map_err(anyhow::Error::msg)?;
+    let sender = ipc::events_sender(&node, &names).map_err(anyhow::Error::msg)?;
+    let stats_out = ipc::stats_sender(&node, &names).map_err(anyhow::Error::msg)?;
+    let mut acq = Acquire {
+        sensor: args.sensor,
+        format: args.format.format(),
+        allow: args.allow_sender.clone(),
+        sequence: Sequence::default(),
+        time: TimeUnwrapper::default(),
+        batch_seq: 0,
+        lost_pending: 0,
+        events: Vec::with_capacity(evgest::jaer::MAX_EVENTS_PER_DATAGRAM),
+        stats: StatsRecorder::new(
+            StageId::ACQUIRE,
+            "acquire",
+            &COUNTERS,
+            &TIMINGS,
+            (EVENTS, BATCHES),
+            args.ipc.stats_interval(),
+        ),
+        sender,
+    };
+    announce_ready(
+        "evgest-acquire",
+        &format!(
+            "udp {} → {}, sensor {}",
+            socket.local_addr()?,
+            names.events(),
+            args.sensor
+        ),
+    );
+    let mut buf = vec![0u8; 65_536];
+    let mut last_recv_ns = 0;
+    while !shutdown.requested() {
+        match socket.recv_from(&mut buf) {
+            Ok((n, from)) => {
+                let t0 = Instant::now();
+                last_recv_ns = now_ns();
+                acq.datagram(&buf[..n], from, last_recv_ns);
+                acq.stats.time(T_CYCLE, t0.elapsed());
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => bail!("receiving from UDP {}: {e}", args.bind),
+        }
+        if acq.stats.due() {
+            let lag = if last_recv_ns == 0 {
+                0
+            } else {
+                (now_ns() - last_recv_ns) as i64 / 1000
+            };
+            stats_out.send_value(acq.stats.snapshot(0, lag));
+        }
+    }
+    eprintln!(
+        "evgest-acquire: stopping: {} datagrams, {} events, {} lost, {} malformed",
+        acq.stats.get(DATAGRAMS),
+        acq.stats.get(EVENTS),
+        acq.stats.get(LOST),
+        acq.stats.get(MALFORMED)
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sequence_gaps_restarts_and_duplicates() {
+        let mut s = Sequence::default();
+        assert!(matches!(s.check(5), SeqVerdict::InOrder { lost: 0 }));
+        assert!(matches!(s.check(6), SeqVerdict::InOrder { lost: 0 }));
+        assert!(matches!(s.check(9), SeqVerdict::InOrder { lost: 2 }));
+        assert!(matches!(s.check(9), SeqVerdict::Stale));
+        assert!(matches!(s.check(7), SeqVerdict::Stale));
+        assert!(matches!(s.check(1), SeqVerdict::Restart));
+        assert!(matches!(s.check(2), SeqVerdict::InOrder { lost: 0 }));
+    }
+}

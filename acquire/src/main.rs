@@ -1,0 +1,42 @@
+//! `evgest-acquire`: jAER UDP datagrams → event batches on `evgest/events`;
+//! `evgest-acquire replay`: plays recordings over UDP exactly as jAER would send them.
+
+mod listen;
+mod replay;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "evgest-acquire",
+    version,
+    about,
+    args_conflicts_with_subcommands = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    listen: listen::ListenArgs,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Play .npy / .aedat recordings over UDP in jAER's format, paced by their timestamps.
+    Replay(replay::ReplayArgs),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Some(Command::Replay(args)) => replay::run(args),
+        None => listen::run(cli.listen),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("evgest-acquire: error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,267 @@
+//! The live classifier: fills a window from the frames service (its history gives a new
+//! classifier a full window at once), classifies every `stride` frames, publishes.
+
+use crate::network::{Network, argmax};
+use anyhow::{Result, bail};
+use evgest::colormap::ChannelOrder;
+use evgest::ipc;
+use evgest::process::{IpcArgs, Shutdown, announce_ready};
+use evgest::stats::StatsRecorder;
+use evgest::window::{SlidingWindow, WindowSpec};
+use evgest::wire::{
+    Classification, FRAME_VALUES, Frame, FrameHeader, MAX_CLASSES, Name, StageId, now_ns,
+};
+use iceoryx2::prelude::CallbackProgression;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// What to do when frames arrive faster than the network classifies them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum WhenBehind {
+    /// Classify only the newest due window; the skipped ones are counted.
+    Skip,
+    /// Classify every window in order; the backlog grows (bounded by the frames queue).
+    Queue,
+}
+
+#[derive(clap::Parser, Clone, Debug)]
+#[command(name = "evgest-classifier", version, about)]
+pub struct LiveArgs {
+    /// The ONNX model; its sidecar JSON (same name, .json) must sit next to it.
+    #[arg(
+        long,
+        default_value = "models/test/untrained-ndhwc.onnx",
+        value_name = "PATH"
+    )]
+    pub model: PathBuf,
+    /// New frames per classification; default: the sidecar's (2 = a classification every 200 ms).
+    #[arg(long)]
+    pub stride: Option<usize>,
+    #[arg(long, value_enum, default_value_t = WhenBehind::Skip)]
+    pub when_behind: WhenBehind,
+    #[command(flatten)]
+    pub ipc: IpcArgs,
+}
+
+const FRAMES: usize = 0;
+const CLASSIFIED: usize = 1;
+const SKIPPED: usize = 2;
+const GAPS: usize = 3;
+const UNDELIVERED: usize = 4;
+const COUNTERS: [&str; 5] = [
+    "frames",
+    "classifications",
+    "drop_skipped_windows",
+    "frame_gaps",
+    "drop_ipc_undelivered",
+];
+const T_READ: usize = 0;
+const T_CLASSIFY: usize = 1;
+const T_CYCLE: usize = 2;
+const TIMINGS: [&str; 3] = ["read_queue", "classification", "cycle"];
+
+/// A frame kept in the window: its header and values.
+struct Held {
+    header: FrameHeader,
+    values: Box<[f32]>,
+}
+
+/// Refuses frames made with other TBR parameters than the model was trained on.
+fn check_contract(net: &Network, h: &FrameHeader) -> Result<()> {
+    let tbr = net.card.tbr;
+    if h.tbr_period_us != tbr.period_us || h.tbr_bins != tbr.bins {
+        bail!(
+            "the frames are TBR T = {} µs, N = {}, but model '{}' was trained on T = {} µs, N = {}; \
+             start the framer with --period-us {} --bins {}",
+            h.tbr_period_us,
+            h.tbr_bins,
+            net.card.name,
+            tbr.period_us,
+            tbr.bins,
+            tbr.period_us,
+            tbr.bins
+        );
+    }
+    Ok(())
+}
+
+pub fn run(args: LiveArgs) -> Result<()> {
+    let mut net = Network::load(&args.model).map_err(anyhow::Error::msg)?;
+    let spec = WindowSpec {
+        length: net.card.window,
+        stride: args.stride.unwrap_or(net.card.stride),
+    };
+    spec.validate().map_err(anyhow::Error::msg)?;
+    if !net.card.trained {
+        eprintln!(
+            "evgest-classifier: warning: model '{}' is UNTRAINED (random weights, for tests); its labels mean nothing",
+            net.card.name
+        );
+    }
+    let shutdown = Shutdown::install()?;
+    let names = args.ipc.names();
+    let node = ipc::node("evgest-classifier").map_err(anyhow::Error::msg)?;
+    let frames = ipc::frames_receiver(&node, &names).map_err(anyhow::Error::msg)?;
+    let out = ipc::classifications_sender(&node, &names).map_err(anyhow::Error::msg)?;
+    let stats_out = ipc::stats_sender(&node, &names).map_err(anyhow::Error::msg)?;
+    let mut stats = StatsRecorder::new(
+        StageId::CLASSIFIER,
+        &net.card.name,
+        &COUNTERS,
+        &TIMINGS,
+        (FRAMES, CLASSIFIED),
+        args.ipc.stats_interval(),
+    );
+    let waitset = ipc::waitset().map_err(anyhow::Error::msg)?;
+    let on_frames = waitset
+        .attach_notification(&frames.listener)
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let _tick = waitset
+        .attach_interval(Duration::from_millis(100))
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+
+    let mut class_names = [Name::default(); MAX_CLASSES];
+    for (i, c) in net.card.classes.iter().enumerate() {
+        class_names[i] = Name::new(c);
+    }
+    let model_name = Name::new(&net.card.name);
+    let mut window: SlidingWindow<Held> = SlidingWindow::new(spec);
+    let mut spare: Vec<Box<[f32]>> = Vec::new();
+    let mut pending: Vec<Held> = Vec::new();
+    let mut seq = 0u64;
+    let mut last_recv_ns = 0u64;
+    announce_ready(
+        "evgest-classifier",
+        &format!(
+            "model '{}' ({:?}, {} classes), window {}, stride {} ({:.0} % overlap), {} → {}",
+            net.card.name,
+            net.layout,
+            net.card.classes.len(),
+            spec.length,
+            spec.stride,
+            spec.overlap() * 100.0,
+            names.frames(),
+            names.classifications()
+        ),
+    );
+    while !shutdown.requested() {
+        let mut woke = false;
+        waitset
+            .wait_and_process_once_with_timeout(
+                |id| {
+                    woke |= id.has_event_from(&on_frames);
+                    CallbackProgression::Continue
+                },
+                Duration::from_millis(100),
+            )
+            .map_err(|e| anyhow::anyhow!("waiting for frames: {e:?}"))?;
+        if woke {
+            frames.clear_wakeups();
+        }
+        let cycle = Instant::now();
+        // Read everything waiting: the backlog tells whether we keep up.
+        loop {
+            let t0 = Instant::now();
+            let Some(sample) = frames
+                .subscriber
+                .receive()
+                .map_err(|e| anyhow::anyhow!("receiving frames: {e:?}"))?
+            else {
+                break;
+            };
+            let f: &Frame = sample.payload();
+            check_contract(&net, &f.header)?;
+            let mut values = spare
+                .pop()
+                .unwrap_or_else(|| vec![0.0; FRAME_VALUES].into_boxed_slice());
+            values.copy_from_slice(&f.values);
+            pending.push(Held {
+                header: f.header,
+                values,
+            });
+            stats.time(T_READ, t0.elapsed());
+        }
+        let backlog = pending.len() as u32;
+        stats.add(FRAMES, pending.len() as u64);
+        // With `skip`, only the newest due window of this batch is classified.
+        let last_due = if args.when_behind == WhenBehind::Skip {
+            pending.iter().rposition(|h| spec.ends_at(h.header.index))
+        } else {
+            None
+        };
+        for (i, held) in pending.drain(..).enumerate() {
+            let index = held.header.index;
+            let gaps_before = window.gaps();
+            let (due, recycled) = window.push(index, held);
+            if let Some(v) = recycled {
+                spare.push(v.values);
+            }
+            if window.gaps() > gaps_before {
+                stats.add(GAPS, 1);
+            }
+            if !due {
+                continue;
+            }
+            if matches!(last_due, Some(j) if j != i) {
+                stats.add(SKIPPED, 1);
+                continue;
+            }
+            let swap = ChannelOrder::from_tag(window.frames().last().unwrap().header.channel_order)
+                .is_some_and(|o| o != net.card.channel_order);
+            let t0 = Instant::now();
+            let probs = net
+                .classify(window.frames().map(|h| &h.values[..]), swap)
+                .map_err(anyhow::Error::msg)?;
+            let inference = t0.elapsed();
+            stats.time(T_CLASSIFY, inference);
+            let first = window.frames().next().unwrap().header;
+            let last = window.frames().last().unwrap().header;
+            let mut probabilities = [0.0f32; MAX_CLASSES];
+            probabilities[..probs.len()].copy_from_slice(&probs);
+            let now = now_ns();
+            let since = if last.input_recv_ns > 0 {
+                last.input_recv_ns
+            } else {
+                last.produced_ns
+            };
+            last_recv_ns = since;
+            let c = Classification {
+                first_frame: first.index,
+                last_frame: last.index,
+                t_start: first.t_start,
+                t_end: last.t_end,
+                n_classes: probs.len() as u32,
+                label: argmax(&probs) as u32,
+                probabilities,
+                class_names,
+                model: model_name,
+                inference_us: inference.as_micros() as u32,
+                _pad: 0,
+                latency_us: now.saturating_sub(since) / 1000,
+                produced_ns: now,
+                seq,
+            };
+            seq += 1;
+            stats.add(UNDELIVERED, out.send_value(c) as u64);
+            stats.add(CLASSIFIED, 1);
+        }
+        if backlog > 0 {
+            stats.time(T_CYCLE, cycle.elapsed());
+        }
+        if stats.due() {
+            let lag = if last_recv_ns == 0 {
+                0
+            } else {
+                now_ns().saturating_sub(last_recv_ns) as i64 / 1000
+            };
+            stats_out.send_value(stats.snapshot(backlog, lag));
+        }
+    }
+    eprintln!(
+        "evgest-classifier: stopping: {} frames, {} classifications, {} skipped",
+        stats.get(FRAMES),
+        stats.get(CLASSIFIED),
+        stats.get(SKIPPED)
+    );
+    Ok(())
+}

@@ -1,0 +1,319 @@
+//! The live framer: wakes on event batches, frames them in sensor time, and keeps the
+//! 100 ms beat on the wall clock when no events come.
+
+use crate::FrameArgs;
+use anyhow::Result;
+use evgest::ipc;
+use evgest::pipeline::FramePipeline;
+use evgest::process::{IpcArgs, Shutdown, announce_ready};
+use evgest::stats::StatsRecorder;
+use evgest::tbr::{GreyFrame, TbrParams};
+use evgest::wire::{Frame, FrameHeader, MAX_SENSOR_PIXELS, StageId, now_ns};
+use iceoryx2::prelude::CallbackProgression;
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct LiveArgs {
+    #[command(flatten)]
+    pub frame: FrameArgs,
+    /// How long past a frame's end (on the wall clock, after the last event) the framer
+    /// waits for late events before it closes the frame anyway, ms.
+    #[arg(long, default_value_t = 50, value_name = "MS")]
+    pub late_grace_ms: u64,
+    #[command(flatten)]
+    pub ipc: IpcArgs,
+}
+
+const BATCHES: usize = 0;
+const EVENTS: usize = 1;
+const FRAMES: usize = 2;
+const EMPTY: usize = 3;
+const LATE: usize = 4;
+const OUTSIDE: usize = 5;
+const BATCH_GAPS: usize = 6;
+const UNDELIVERED: usize = 7;
+const NO_SUBSCRIBER: usize = 8;
+const LOAN_FAILED: usize = 9;
+const EPOCHS: usize = 10;
+const RESIZES: usize = 11;
+const COUNTERS: [&str; 12] = [
+    "batches",
+    "events",
+    "frames",
+    "empty_frames",
+    "drop_late_events",
+    "drop_outside_sensor",
+    "drop_ipc_batches_lost",
+    "drop_ipc_undelivered",
+    "drop_no_subscriber",
+    "drop_loan_failed",
+    "epochs",
+    "sensor_changes",
+];
+const T_READ: usize = 0;
+const T_CREATE: usize = 1;
+const T_PROCESS: usize = 2;
+const T_PUBLISH: usize = 3;
+const T_CYCLE: usize = 4;
+const TIMINGS: [&str; 5] = [
+    "read_queue",
+    "create_frame",
+    "frame_processing",
+    "publish",
+    "cycle",
+];
+
+struct Framer {
+    tbr: TbrParams,
+    order: evgest::colormap::ChannelOrder,
+    pipeline: Option<(u16, u16, FramePipeline)>,
+    epoch: u32,
+    next_batch: Option<u64>,
+    last_recv_ns: u64,
+    last_batch_at: Instant,
+    last_event_t: i64,
+    reported_late: u64,
+    reported_outside: u64,
+    stats: StatsRecorder,
+    frames: ipc::Sender<Frame, ()>,
+}
+
+impl Framer {
+    fn publish(
+        frames: &ipc::Sender<Frame, ()>,
+        stats: &mut StatsRecorder,
+        g: &GreyFrame,
+        values: &[f32],
+        meta: (u32, u64, TbrParams, u8),
+    ) {
+        let (epoch, recv_ns, tbr, order) = meta;
+        let t0 = Instant::now();
+        stats.add(FRAMES, 1);
+        if g.event_count == 0 {
+            stats.add(EMPTY, 1);
+        }
+        if frames.subscribers() == 0 {
+            stats.add(NO_SUBSCRIBER, 1);
+            // Still publish: the history keeps the last window for a classifier that starts later.
+        }
+        let Ok(mut sample) = frames.publisher.loan_uninit() else {
+            stats.add(LOAN_FAILED, 1);
+            return;
+        };
+        let p = sample.payload_mut().as_mut_ptr();
+        let n_tbr = g.pixels.len().min(MAX_SENSOR_PIXELS);
+        // SAFETY: every field of the Frame is written below before `assume_init`.
+        unsafe {
+            std::ptr::addr_of_mut!((*p).header).write(FrameHeader {
+                index: g.index,
+                t_start: g.t_start,
+                t_end: g.t_end,
+                event_count: g.event_count,
+                epoch,
+                input_recv_ns: recv_ns,
+                produced_ns: now_ns(),
+                tbr_period_us: tbr.period_us,
+                tbr_bins: tbr.bins,
+                channel_order: order,
+                _pad: [0; 3],
+                tbr_width: g.width,
+                tbr_height: g.height,
+                _pad2: [0; 4],
+            });
+            let v = std::ptr::addr_of_mut!((*p).values).cast::<f32>();
+            std::ptr::copy_nonoverlapping(values.as_ptr(), v, values.len());
+            let t = std::ptr::addr_of_mut!((*p).tbr).cast::<u8>();
+            std::ptr::copy_nonoverlapping(g.pixels.as_ptr(), t, n_tbr);
+            std::ptr::write_bytes(t.add(n_tbr), 0, MAX_SENSOR_PIXELS - n_tbr);
+        }
+        let sample = unsafe { sample.assume_init() };
+        match sample.send() {
+            Ok(delivered) => stats.add(UNDELIVERED, frames.undelivered(delivered) as u64),
+            Err(_) => stats.add(UNDELIVERED, 1),
+        }
+        frames.notify();
+        stats.time(T_PUBLISH, t0.elapsed());
+    }
+
+    /// Runs one pipeline step and publishes what it emits.
+    fn step(
+        &mut self,
+        f: impl FnOnce(&mut FramePipeline, &mut dyn FnMut(&GreyFrame, &[f32], Duration)),
+    ) {
+        let Some((_, _, pipe)) = self.pipeline.as_mut() else {
+            return;
+        };
+        let (frames, stats) = (&self.frames, &mut self.stats);
+        let meta = (self.epoch, self.last_recv_ns, self.tbr, self.order.tag());
+        f(pipe, &mut |g, values, processing| {
+            stats.time(T_PROCESS, processing);
+            Framer::publish(frames, stats, g, values, meta);
+        });
+        let (late, outside) = (pipe.tbr().late_events(), pipe.tbr().outside_events());
+        self.stats.add(LATE, late - self.reported_late);
+        self.stats.add(OUTSIDE, outside - self.reported_outside);
+        (self.reported_late, self.reported_outside) = (late, outside);
+    }
+
+    fn batch(&mut self, h: &evgest::wire::BatchHeader, events: &[evgest::wire::Event]) {
+        self.stats.add(BATCHES, 1);
+        self.stats.add(EVENTS, events.len() as u64);
+        if let Some(next) = self.next_batch {
+            if h.batch_seq > next {
+                self.stats.add(BATCH_GAPS, h.batch_seq - next);
+            }
+        }
+        self.next_batch = Some(h.batch_seq + 1);
+        let size_changed = self
+            .pipeline
+            .as_ref()
+            .is_some_and(|(w, hh, _)| (*w, *hh) != (h.sensor_width, h.sensor_height));
+        if size_changed || h.epoch != self.epoch {
+            // A new camera or a camera reset: finish the old stream, start anew.
+            self.step(|p, e| p.finish(&mut |g, v, d| e(g, v, d)));
+            if size_changed {
+                self.stats.add(RESIZES, 1);
+                self.pipeline = None;
+            } else {
+                self.stats.add(EPOCHS, 1);
+            }
+            self.epoch = h.epoch;
+        }
+        if self.pipeline.is_none() {
+            let pipe = FramePipeline::new(self.tbr, h.sensor_width, h.sensor_height, self.order);
+            self.pipeline = Some((h.sensor_width, h.sensor_height, pipe));
+            (self.reported_late, self.reported_outside) = (0, 0);
+        }
+        self.last_recv_ns = h.recv_ns;
+        self.last_batch_at = Instant::now();
+        if let Some(last) = events.last() {
+            self.last_event_t = self.last_event_t.max(last.t);
+        }
+        let t0 = Instant::now();
+        let mut processing = Duration::ZERO;
+        self.step(|p, e| {
+            p.push(events, &mut |g, v, d| {
+                processing += d;
+                e(g, v, d)
+            })
+        });
+        self.stats
+            .time(T_CREATE, t0.elapsed().saturating_sub(processing));
+    }
+
+    /// No events for a while: close the frames the wall clock says are over.
+    fn idle(&mut self, grace: Duration) {
+        let Some((_, _, pipe)) = self.pipeline.as_ref() else {
+            return;
+        };
+        let Some(end) = pipe.tbr().current_end() else {
+            return;
+        };
+        let waited = self.last_batch_at.elapsed();
+        if waited < grace {
+            return;
+        }
+        let sensor_now = self.last_event_t + (waited - grace).as_micros() as i64;
+        if sensor_now >= end {
+            self.step(|p, e| p.close_until(sensor_now, e));
+        }
+    }
+}
+
+pub fn run(args: LiveArgs) -> Result<()> {
+    let tbr = args.frame.tbr()?;
+    let shutdown = Shutdown::install()?;
+    let names = args.ipc.names();
+    let node = ipc::node("evgest-framer").map_err(anyhow::Error::msg)?;
+    let events = ipc::events_receiver(&node, &names).map_err(anyhow::Error::msg)?;
+    let frames = ipc::frames_sender(&node, &names).map_err(anyhow::Error::msg)?;
+    let stats_out = ipc::stats_sender(&node, &names).map_err(anyhow::Error::msg)?;
+    let mut framer = Framer {
+        tbr,
+        order: args.frame.channel_order,
+        pipeline: None,
+        epoch: 0,
+        next_batch: None,
+        last_recv_ns: 0,
+        last_batch_at: Instant::now(),
+        last_event_t: i64::MIN,
+        reported_late: 0,
+        reported_outside: 0,
+        stats: StatsRecorder::new(
+            StageId::FRAMER,
+            "framer",
+            &COUNTERS,
+            &TIMINGS,
+            (EVENTS, FRAMES),
+            args.ipc.stats_interval(),
+        ),
+        frames,
+    };
+    let waitset = ipc::waitset().map_err(anyhow::Error::msg)?;
+    let on_events = waitset
+        .attach_notification(&events.listener)
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let _tick = waitset
+        .attach_interval(Duration::from_millis(10))
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let grace = Duration::from_millis(args.late_grace_ms);
+    announce_ready(
+        "evgest-framer",
+        &format!(
+            "{} → {}, T = {} µs, N = {}",
+            names.events(),
+            names.frames(),
+            tbr.period_us,
+            tbr.bins
+        ),
+    );
+    while !shutdown.requested() {
+        let mut woke_for_events = false;
+        let r = waitset.wait_and_process_once_with_timeout(
+            |id| {
+                woke_for_events |= id.has_event_from(&on_events);
+                CallbackProgression::Continue
+            },
+            Duration::from_millis(50),
+        );
+        if let Err(e) = r {
+            anyhow::bail!("waiting for events: {e:?}");
+        }
+        let cycle = Instant::now();
+        if woke_for_events {
+            events.clear_wakeups();
+        }
+        let mut backlog = 0u32;
+        loop {
+            let t0 = Instant::now();
+            let sample = match events.subscriber.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => break,
+                Err(e) => anyhow::bail!("receiving event batches: {e:?}"),
+            };
+            framer.stats.time(T_READ, t0.elapsed());
+            backlog += 1;
+            let header = *sample.user_header();
+            framer.batch(&header, sample.payload());
+        }
+        framer.idle(grace);
+        if backlog > 0 {
+            framer.stats.time(T_CYCLE, cycle.elapsed());
+        }
+        if framer.stats.due() {
+            let lag = if framer.last_recv_ns == 0 {
+                0
+            } else {
+                now_ns().saturating_sub(framer.last_recv_ns) as i64 / 1000
+            };
+            stats_out.send_value(framer.stats.snapshot(backlog, lag));
+        }
+    }
+    eprintln!(
+        "evgest-framer: stopping: {} batches, {} events, {} frames",
+        framer.stats.get(BATCHES),
+        framer.stats.get(EVENTS),
+        framer.stats.get(FRAMES)
+    );
+    Ok(())
+}

@@ -1,0 +1,69 @@
+//! `evgest-framer`: event batches → TBR frames → 64×64×3 model frames on `evgest/frames`;
+//! `evgest-framer offline`: the same frames from a recording, written as `.npy`.
+
+mod live;
+mod offline;
+
+use clap::{Parser, Subcommand};
+use evgest::colormap::ChannelOrder;
+use evgest::tbr::TbrParams;
+
+#[derive(Parser)]
+#[command(
+    name = "evgest-framer",
+    version,
+    about,
+    args_conflicts_with_subcommands = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    live: live::LiveArgs,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Frame recordings offline through the same code path and write them as .npy.
+    Offline(offline::OfflineArgs),
+}
+
+/// How frames are made; shared by the live and offline paths.
+#[derive(clap::Args, Clone, Debug)]
+pub struct FrameArgs {
+    /// TBR frame period T, µs.
+    #[arg(long, default_value_t = 100_000, value_name = "US")]
+    pub period_us: i64,
+    /// TBR bins per frame N (1..=8).
+    #[arg(long, default_value_t = 8)]
+    pub bins: u32,
+    /// Channel order of the Jet frames (OpenCV's, and the paper's, is BGR).
+    #[arg(long, default_value = "BGR", value_name = "RGB|BGR")]
+    pub channel_order: ChannelOrder,
+}
+
+impl FrameArgs {
+    pub fn tbr(&self) -> anyhow::Result<TbrParams> {
+        let p = TbrParams {
+            period_us: self.period_us,
+            bins: self.bins,
+        };
+        p.validate().map_err(anyhow::Error::msg)?;
+        Ok(p)
+    }
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Some(Command::Offline(args)) => offline::run(args),
+        None => live::run(cli.live),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("evgest-framer: error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,116 @@
+//! What the monitor knows: the latest stats of every stage, classifications, totals.
+
+use evgest::report::total_drops;
+use evgest::wire::{Classification, StageStats};
+use std::collections::{BTreeMap, VecDeque};
+use std::fmt::Write;
+use std::time::Duration;
+
+/// Labels kept for the timeline.
+pub const TIMELINE: usize = 120;
+
+#[derive(Default)]
+pub struct State {
+    /// Latest stats per (stage, pid).
+    pub stages: BTreeMap<(u32, u32), StageStats>,
+    pub latest: Option<Classification>,
+    pub timeline: VecDeque<(String, f32)>,
+    pub classifications: u64,
+    pub per_label: BTreeMap<String, u64>,
+    pub per_model: BTreeMap<String, u64>,
+}
+
+impl State {
+    pub fn stats(&mut self, s: StageStats) {
+        self.stages.insert((s.stage.0, s.pid), s);
+    }
+
+    pub fn classification(&mut self, c: Classification) {
+        self.classifications += 1;
+        let label = c.label_name().to_string();
+        *self.per_label.entry(label.clone()).or_default() += 1;
+        *self
+            .per_model
+            .entry(c.model.as_str().to_string())
+            .or_default() += 1;
+        let p = c.probabilities()[c.label as usize];
+        self.timeline.push_back((label, p));
+        while self.timeline.len() > TIMELINE {
+            self.timeline.pop_front();
+        }
+        self.latest = Some(c);
+    }
+
+    /// The stage that limits the pipeline: the one with the largest backlog, then lag.
+    pub fn bottleneck(&self) -> Option<(u32, u32)> {
+        self.stages
+            .iter()
+            .filter(|(_, s)| s.backlog > 1 || s.lag_us > 500_000)
+            .max_by_key(|(_, s)| (s.backlog, s.lag_us))
+            .map(|(k, _)| *k)
+    }
+
+    pub fn status_line(&self) -> String {
+        let mut line = String::new();
+        for s in self.stages.values() {
+            let _ = write!(
+                line,
+                "{}[{}] in {:.0}/s out {:.0}/s backlog {} lag {:.1} ms drops {} | ",
+                s.stage.name(),
+                s.pid,
+                s.rate_in,
+                s.rate_out,
+                s.backlog,
+                s.lag_us as f64 / 1e3,
+                total_drops(s)
+            );
+        }
+        match &self.latest {
+            Some(c) => {
+                let _ = write!(
+                    line,
+                    "latest: {} ({:.2}) frames {}..{} by {}",
+                    c.label_name(),
+                    c.probabilities()[c.label as usize],
+                    c.first_frame,
+                    c.last_frame,
+                    c.model.as_str()
+                );
+            }
+            None => line.push_str("no classification yet"),
+        }
+        line
+    }
+
+    pub fn summary(&self, elapsed: Duration) -> String {
+        let mut s = format!(
+            "evgest-monitor: summary after {:.1} s: {} classifications",
+            elapsed.as_secs_f64(),
+            self.classifications
+        );
+        for (label, n) in &self.per_label {
+            let _ = write!(s, ", {label} {n}");
+        }
+        for st in self.stages.values() {
+            let drops: Vec<String> = st
+                .counters()
+                .iter()
+                .filter(|c| c.name.as_str().starts_with("drop_") && c.value > 0)
+                .map(|c| format!("{} {}", c.name.as_str(), c.value))
+                .collect();
+            let _ = write!(
+                s,
+                "\n  {}[{}] {}: drops {}",
+                st.stage.name(),
+                st.pid,
+                st.instance.as_str(),
+                if drops.is_empty() {
+                    "none".to_string()
+                } else {
+                    drops.join(", ")
+                }
+            );
+        }
+        s
+    }
+}
