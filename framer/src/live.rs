@@ -158,10 +158,10 @@ impl Framer {
     fn batch(&mut self, h: &evgest::wire::BatchHeader, events: &[evgest::wire::Event]) {
         self.stats.add(BATCHES, 1);
         self.stats.add(EVENTS, events.len() as u64);
-        if let Some(next) = self.next_batch {
-            if h.batch_seq > next {
-                self.stats.add(BATCH_GAPS, h.batch_seq - next);
-            }
+        if let Some(next) = self.next_batch
+            && h.batch_seq > next
+        {
+            self.stats.add(BATCH_GAPS, h.batch_seq - next);
         }
         self.next_batch = Some(h.batch_seq + 1);
         let size_changed = self

@@ -115,7 +115,8 @@ fn run(args: Args) -> Result<()> {
         drop(out);
         match &mut view {
             View::Tui(t) => {
-                if t.draw(&state)? {
+                let quit = t.draw(&state)?;
+                if quit {
                     break;
                 }
             }

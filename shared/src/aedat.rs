@@ -47,7 +47,7 @@ pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<(Vec<RawEvent>, u64), Strin
         }
     }
     let data = &bytes[pos..];
-    if data.len() % 8 != 0 {
+    if !data.len().is_multiple_of(8) {
         return Err(format!(
             "truncated data: {} bytes after the header is not a whole number of 8-byte events \
              ({} bytes left over)",

@@ -225,6 +225,6 @@ mod tests {
     #[test]
     fn max_events_fill_63000_bytes() {
         assert_eq!(MAX_EVENTS_PER_DATAGRAM, 7874);
-        assert!(4 + MAX_EVENTS_PER_DATAGRAM * 8 <= MAX_DATAGRAM_BYTES);
+        const { assert!(4 + MAX_EVENTS_PER_DATAGRAM * 8 <= MAX_DATAGRAM_BYTES) };
     }
 }

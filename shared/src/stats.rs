@@ -102,8 +102,8 @@ impl StatsRecorder {
             };
         }
         let mut timings = [Timing::default(); MAX_TIMINGS];
-        for k in 0..self.timing_names.len() {
-            timings[k] = summarise(
+        for (k, slot) in timings.iter_mut().enumerate().take(self.timing_names.len()) {
+            *slot = summarise(
                 self.timing_names[k],
                 &mut self.samples[k],
                 self.counts[k],

@@ -33,7 +33,7 @@ impl WindowSpec {
     /// Does a window end at frame `index`?
     pub fn ends_at(&self, index: u64) -> bool {
         index + 1 >= self.length as u64
-            && (index + 1 - self.length as u64) % self.stride as u64 == 0
+            && (index + 1 - self.length as u64).is_multiple_of(self.stride as u64)
     }
 }
 
@@ -69,11 +69,11 @@ impl<T> SlidingWindow<T> {
     /// evicted from the window is handed back for reuse.
     pub fn push(&mut self, index: u64, frame: T) -> (bool, Option<T>) {
         let mut recycled = None;
-        if let Some(&(last, _)) = self.frames.back() {
-            if index != last + 1 {
-                self.gaps += 1;
-                self.frames.clear();
-            }
+        if let Some(&(last, _)) = self.frames.back()
+            && index != last + 1
+        {
+            self.gaps += 1;
+            self.frames.clear();
         }
         self.frames.push_back((index, frame));
         if self.frames.len() > self.spec.length {

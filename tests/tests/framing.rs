@@ -50,8 +50,7 @@ fn assert_same_frames(live: &Received, offline: &OfflineFrames) {
         live.headers.len()
     );
     let spans = offline.meta["frames"].as_array().unwrap();
-    for i in 0..n {
-        let h = &live.headers[i];
+    for (i, h) in live.headers.iter().enumerate().take(n) {
         assert_eq!(h.index, i as u64, "frame order");
         assert_eq!(
             h.t_start,

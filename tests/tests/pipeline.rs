@@ -159,11 +159,7 @@ fn classifications_follow_the_stride_cover_the_recording_and_every_stage_reports
     }
     let distinct: BTreeSet<u32> = pids.iter().map(|p| p.1).collect();
     assert_eq!(distinct.len(), 4, "each stage runs as its own process");
-    let framer_stats = stats
-        .iter()
-        .filter(|s| s["stage"] == "framer")
-        .last()
-        .unwrap();
+    let framer_stats = stats.iter().rfind(|s| s["stage"] == "framer").unwrap();
     assert!(
         framer_stats["counters"]["events"].as_u64().unwrap() >= 42_177,
         "framer saw every event: {framer_stats}"
