@@ -1,6 +1,7 @@
 //! `evgest-framer`: event batches → TBR frames → 64×64×3 model frames on `evgest/frames`;
 //! `evgest-framer offline`: the same frames from a recording, written as `.npy`.
 
+mod dataset;
 mod live;
 mod offline;
 
@@ -26,6 +27,8 @@ struct Cli {
 enum Command {
     /// Frame recordings offline through the same code path and write them as .npy.
     Offline(offline::OfflineArgs),
+    /// Build training windows (.npy + manifest) from a folder of recordings, one sub-folder per class.
+    Dataset(dataset::DatasetArgs),
 }
 
 /// How frames are made; shared by the live and offline paths.
@@ -57,6 +60,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Some(Command::Offline(args)) => offline::run(args),
+        Some(Command::Dataset(args)) => dataset::run(args),
         None => live::run(cli.live),
     };
     match result {

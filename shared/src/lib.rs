@@ -5,13 +5,16 @@
 //! on its own.
 
 pub mod aedat;
+pub mod augment;
 pub mod colormap;
+pub mod dataset;
 pub mod frame;
 pub mod ipc;
 pub mod jaer;
 pub mod model;
 pub mod npy;
 pub mod pipeline;
+pub mod plot;
 pub mod process;
 pub mod recording;
 pub mod replay;

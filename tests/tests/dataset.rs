@@ -1,0 +1,54 @@
+//! The dataset builder frames recordings through the live framer's code: a training window
+//! equals the frames `evgest-framer offline` makes of the same recording, bit for bit.
+
+use evgest_tests::*;
+use ndarray::{Array1, Array5, Axis, s};
+use ndarray_npy::read_npy;
+
+#[test]
+fn training_windows_are_live_frames_and_the_split_is_in_time() {
+    let out = temp_dir("dataset");
+    let root = repo().join("data/edat24");
+    run(
+        "evgest-framer",
+        &[
+            "dataset",
+            root.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--classes",
+            "screw,idle",
+            "--balance",
+            "false",
+            "--test-fraction",
+            "0.3",
+        ],
+    );
+    let x: Array5<f32> = read_npy(out.join("train_x.npy")).unwrap();
+    let y: Array1<i64> = read_npy(out.join("train_y.npy")).unwrap();
+    let tx: Array5<f32> = read_npy(out.join("test_x.npy")).unwrap();
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["classes"], serde_json::json!(["screw", "idle"]));
+    assert_eq!(&x.shape()[1..], &[15, 64, 64, 3]);
+    assert_eq!(x.shape()[0], y.len());
+    assert!(
+        tx.shape()[0] > 0,
+        "the last 30 % of each recording gives test windows"
+    );
+    // Screw (class 0): 3.38 s → the first 70 % is 24 frames → 10 windows at step 1.
+    let screw_windows = y.iter().filter(|&&c| c == 0).count();
+    assert_eq!(screw_windows, 10);
+    assert_eq!(manifest["counts"]["screw"]["train"], 10);
+
+    let offline = offline_frames(&[&recording("screw")], &[]);
+    for w in [0usize, 9] {
+        let window = x.index_axis(Axis(0), w);
+        let want = offline.values.slice(s![w..w + 15, .., .., ..]);
+        assert!(
+            window == want,
+            "training window {w} differs from the offline frames {w}..{}",
+            w + 15
+        );
+    }
+}
