@@ -42,7 +42,8 @@ fn training_windows_are_live_frames_and_the_split_is_in_time() {
     assert_eq!(manifest["counts"]["screw"]["train"], 10);
 
     let offline = offline_frames(&[&recording("screw")], &[]);
-    for w in [0usize, 9] {
+    // The cut at 70 % (2.37 s) falls inside frame 23, so windows 0..=8 lie wholly before it.
+    for w in [0usize, 8] {
         let window = x.index_axis(Axis(0), w);
         let want = offline.values.slice(s![w..w + 15, .., .., ..]);
         assert!(
