@@ -11,7 +11,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-model=${EVGEST_MODEL:-models/test/untrained-ndhwc.onnx}
+model=${EVGEST_MODEL:-models/evgest-default/evgest-default.onnx}
 port=${EVGEST_PORT:-8991}
 speed=${EVGEST_SPEED:-1}
 prefix="evgest-demo-$$"

@@ -24,15 +24,13 @@ pub enum WhenBehind {
     Queue,
 }
 
-#[derive(clap::Parser, Clone, Debug)]
-#[command(name = "evgest-classifier", version, about)]
+/// The model used when none is named: the default model trained on the bundled recordings.
+pub const DEFAULT_MODEL: &str = "models/evgest-default/evgest-default.onnx";
+
+#[derive(clap::Args, Clone, Debug)]
 pub struct LiveArgs {
     /// The ONNX model; its sidecar JSON (same name, .json) must sit next to it.
-    #[arg(
-        long,
-        default_value = "models/test/untrained-ndhwc.onnx",
-        value_name = "PATH"
-    )]
+    #[arg(long, default_value = DEFAULT_MODEL, value_name = "PATH")]
     pub model: PathBuf,
     /// New frames per classification; default: the sidecar's (2 = a classification every 200 ms).
     #[arg(long)]

@@ -246,3 +246,35 @@ mod tests {
         assert!(e.contains("sidecar"), "{e}");
     }
 }
+
+#[cfg(test)]
+mod default_model {
+    use super::*;
+    use ndarray::{Array2, Array5};
+
+    /// The shipped model in tract must give what Keras gave at export time, so a broken
+    /// export or a layout or channel mix-up fails here.
+    #[test]
+    fn tract_matches_keras_on_the_stored_windows() {
+        let dir =
+            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/evgest-default");
+        let windows: Array5<f32> = ndarray_npy::read_npy(dir.join("parity_windows.npy")).unwrap();
+        let keras: Array2<f32> =
+            ndarray_npy::read_npy(dir.join("parity_keras_outputs.npy")).unwrap();
+        let mut net = Network::load(&dir.join("evgest-default.onnx")).unwrap();
+        assert!(net.card.trained);
+        assert_eq!(net.layout, Layout::Ndhwc);
+        for (w, want) in windows.outer_iter().zip(keras.outer_iter()) {
+            let frames: Vec<Vec<f32>> = w
+                .outer_iter()
+                .map(|f| f.iter().copied().collect())
+                .collect();
+            let got = net
+                .classify(frames.iter().map(|f| f.as_slice()), false)
+                .unwrap();
+            for (g, k) in got.iter().zip(want.iter()) {
+                assert!((g - k).abs() <= 1e-4, "tract {got:?} vs Keras {want:?}");
+            }
+        }
+    }
+}

@@ -54,7 +54,7 @@ impl Tui {
             let n_classes = names.len().max(1) as u16;
             let [stages_area, class_area, timeline_area, help] = Layout::vertical([
                 Constraint::Length(state.stages.len() as u16 + 3),
-                Constraint::Length(n_classes + 3),
+                Constraint::Length(n_classes + 2),
                 Constraint::Length(3),
                 Constraint::Length(1),
             ])
@@ -145,21 +145,24 @@ impl Tui {
                     f.render_widget(g, rows[i]);
                 }
             }
+            // One coloured cell per classification; the title is the colour legend.
             let spans: Vec<Span> = state
                 .timeline
                 .iter()
-                .map(|(l, _)| {
-                    Span::styled(
-                        l.chars().next().unwrap_or('?').to_string(),
-                        Style::default().fg(colour_of(l, &names)),
-                    )
-                })
+                .map(|(l, _)| Span::styled("█", Style::default().fg(colour_of(l, &names))))
                 .collect();
+            let mut legend = vec![Span::raw(" timeline, newest right: ")];
+            for n in &names {
+                legend.push(Span::styled(
+                    format!("█ {n} "),
+                    Style::default().fg(colour_of(n, &names)),
+                ));
+            }
             f.render_widget(
                 Paragraph::new(Line::from(spans)).block(
                     Block::default()
                         .borders(Borders::ALL)
-                        .title(" timeline (newest right) "),
+                        .title(Line::from(legend)),
                 ),
                 timeline_area,
             );

@@ -1,0 +1,107 @@
+//! `evgest-classifier offline` on the bundled recordings back to back, with the default
+//! trained model: per-window CSV, summary, confusion matrix and the timeline picture.
+
+use evgest_tests::*;
+
+#[test]
+fn offline_evaluation_writes_windows_summary_and_timeline() {
+    let out = temp_dir("offline-eval");
+    let recs: Vec<String> = ["idle", "pick", "place", "screw"]
+        .iter()
+        .map(|c| recording(c).display().to_string())
+        .collect();
+    let mut args: Vec<&str> = vec!["offline"];
+    args.extend(recs.iter().map(|s| s.as_str()));
+    args.extend(["--out", out.to_str().unwrap()]);
+    let text = run("evgest-classifier", &args);
+    assert!(
+        text.contains("accuracy") && text.contains("truth\\pred"),
+        "{text}"
+    );
+
+    let offline = offline_frames(
+        &recs.iter().map(std::path::Path::new).collect::<Vec<_>>(),
+        &[],
+    );
+    let n_frames = offline.values.shape()[0];
+    let csv = std::fs::read_to_string(out.join("windows.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    // Stride 1: one window per frame from the 15th on.
+    assert_eq!(rows.len(), n_frames - 14);
+    assert!(csv.starts_with("window_start_us,window_end_us,first_frame,last_frame,predicted,truth,p_idle,p_pick,p_place,p_screw"));
+    let truths: std::collections::BTreeSet<&str> =
+        rows.iter().map(|r| r.split(',').nth(5).unwrap()).collect();
+    for c in ["idle", "pick", "place", "screw"] {
+        assert!(
+            truths.contains(c),
+            "ground truth from the folder names covers {c}"
+        );
+    }
+
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["model"], "evgest-default");
+    assert_eq!(summary["trained"], true);
+    let confusion = summary["confusion"].as_array().unwrap();
+    let total: u64 = confusion
+        .iter()
+        .flat_map(|r| r.as_array().unwrap())
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(total as usize, rows.len());
+    assert!(
+        summary["realtime_factor"].as_f64().unwrap() > 1.0,
+        "offline runs faster than real time"
+    );
+
+    let png = std::fs::read(out.join("timeline.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+}
+
+#[test]
+fn offline_evaluation_reads_a_continuous_labels_file() {
+    let dir = temp_dir("labels");
+    let labels = dir.join("labels.csv");
+    // The screw recording labelled as idle for its first second, screw after
+    // (its timestamps start at 0).
+    std::fs::write(&labels, "idle, 0, 1000000\nscrew, 1000000, 3400000\n").unwrap();
+    let out = dir.join("out");
+    run(
+        "evgest-classifier",
+        &[
+            "offline",
+            recording("screw").to_str().unwrap(),
+            "--labels",
+            labels.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    let csv = std::fs::read_to_string(out.join("windows.csv")).unwrap();
+    let truth: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|r| r.split(',').nth(5).unwrap())
+        .collect();
+    // A 1.5 s window starting at s overlaps idle by 1 − s and screw by 0.5 + s seconds:
+    // the windows starting at 0, 0.1 and 0.2 s are idle, the rest screw.
+    assert_eq!(
+        truth.iter().filter(|&&t| t == "idle").count(),
+        3,
+        "{truth:?}"
+    );
+    assert!(truth[3..].iter().all(|&t| t == "screw"), "{truth:?}");
+    let (code, text) = run_status(
+        "evgest-classifier",
+        &[
+            "offline",
+            recording("screw").to_str().unwrap(),
+            "--labels",
+            "/nonexistent.csv",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(code, 2);
+    assert!(text.contains("/nonexistent.csv"), "{text}");
+}
