@@ -5,6 +5,7 @@ use evgest::ipc;
 use evgest::jaer::DatagramFormat;
 use evgest::process::{IpcArgs, Shutdown, announce_ready};
 use evgest::sensor::{AddressKind, Sensor};
+use evgest::sequence::{SequenceTracker, Verdict};
 use evgest::stats::StatsRecorder;
 use evgest::time::TimeUnwrapper;
 use evgest::wire::{BatchHeader, Event, StageId, now_ns};
@@ -72,14 +73,16 @@ const APS_IMU: usize = 11;
 const EXTERNAL: usize = 12;
 const EPOCHS: usize = 13;
 const STREAM_RESTARTS: usize = 14;
-const COUNTERS: [&str; 15] = [
+const REORDERED: usize = 15;
+const STALE: usize = 16;
+const COUNTERS: [&str; 17] = [
     "datagrams",
     "events",
     "batches",
     "drop_udp_lost",
     "drop_malformed",
     "drop_foreign_sender",
-    "drop_duplicate_reordered",
+    "drop_duplicate",
     "drop_outside_sensor",
     "drop_ipc_undelivered",
     "drop_no_subscriber",
@@ -88,50 +91,19 @@ const COUNTERS: [&str; 15] = [
     "skipped_external",
     "epochs",
     "stream_restarts",
+    "reordered",
+    "drop_stale",
 ];
 const T_DECODE: usize = 0;
 const T_PUBLISH: usize = 1;
 const T_CYCLE: usize = 2;
 const TIMINGS: [&str; 3] = ["decode", "publish", "cycle"];
 
-/// Tracks jAER sequence numbers: gaps are losses, repeats are duplicates or reordering.
-#[derive(Default)]
-struct Sequence {
-    last: Option<u32>,
-}
-
-enum SeqVerdict {
-    InOrder { lost: u64 },
-    Restart,
-    Stale,
-}
-
-impl Sequence {
-    fn check(&mut self, seq: u32) -> SeqVerdict {
-        let Some(last) = self.last else {
-            self.last = Some(seq);
-            return SeqVerdict::InOrder { lost: 0 };
-        };
-        if seq > last {
-            self.last = Some(seq);
-            SeqVerdict::InOrder {
-                lost: (seq - last - 1) as u64,
-            }
-        } else if seq == 1 {
-            // jAER numbers a new stream from 1 again.
-            self.last = Some(seq);
-            SeqVerdict::Restart
-        } else {
-            SeqVerdict::Stale
-        }
-    }
-}
-
 struct Acquire {
     sensor: Sensor,
     format: DatagramFormat,
     allow: Vec<IpAddr>,
-    sequence: Sequence,
+    sequence: SequenceTracker,
     time: TimeUnwrapper,
     batch_seq: u64,
     lost_pending: u64,
@@ -158,13 +130,22 @@ impl Acquire {
         let seq = datagram.sequence.unwrap_or(0);
         if datagram.sequence.is_some() {
             match self.sequence.check(seq) {
-                SeqVerdict::InOrder { lost } => {
+                Verdict::InOrder { lost } => {
                     self.stats.add(LOST, lost);
                     self.lost_pending += lost;
                 }
-                SeqVerdict::Restart => self.stats.add(STREAM_RESTARTS, 1),
-                SeqVerdict::Stale => {
+                Verdict::Reordered => {
+                    // It was counted lost when the gap appeared; it arrived after all.
+                    self.stats.sub(LOST, 1);
+                    self.stats.add(REORDERED, 1);
+                }
+                Verdict::Restart => self.stats.add(STREAM_RESTARTS, 1),
+                Verdict::Duplicate => {
                     self.stats.add(DUPLICATE, 1);
+                    return;
+                }
+                Verdict::Stale => {
+                    self.stats.add(STALE, 1);
                     return;
                 }
             }
@@ -278,7 +259,7 @@ pub fn run(args: ListenArgs) -> Result<()> {
         sensor: args.sensor,
         format: args.format.format(),
         allow: args.allow_sender.clone(),
-        sequence: Sequence::default(),
+        sequence: SequenceTracker::default(),
         time: TimeUnwrapper::default(),
         batch_seq: 0,
         lost_pending: 0,
@@ -337,21 +318,4 @@ pub fn run(args: ListenArgs) -> Result<()> {
         acq.stats.get(MALFORMED)
     );
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn sequence_gaps_restarts_and_duplicates() {
-        let mut s = Sequence::default();
-        assert!(matches!(s.check(5), SeqVerdict::InOrder { lost: 0 }));
-        assert!(matches!(s.check(6), SeqVerdict::InOrder { lost: 0 }));
-        assert!(matches!(s.check(9), SeqVerdict::InOrder { lost: 2 }));
-        assert!(matches!(s.check(9), SeqVerdict::Stale));
-        assert!(matches!(s.check(7), SeqVerdict::Stale));
-        assert!(matches!(s.check(1), SeqVerdict::Restart));
-        assert!(matches!(s.check(2), SeqVerdict::InOrder { lost: 0 }));
-    }
 }

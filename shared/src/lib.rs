@@ -21,6 +21,7 @@ pub mod replay;
 pub mod report;
 pub mod resize;
 pub mod sensor;
+pub mod sequence;
 pub mod stats;
 pub mod tbr;
 pub mod time;

@@ -60,6 +60,12 @@ impl StatsRecorder {
         self.counters[counter] += n;
     }
 
+    /// Takes back part of a count that turned out wrong (a "lost" datagram that arrived late).
+    #[inline]
+    pub fn sub(&mut self, counter: usize, n: u64) {
+        self.counters[counter] = self.counters[counter].saturating_sub(n);
+    }
+
     pub fn get(&self, counter: usize) -> u64 {
         self.counters[counter]
     }

@@ -201,7 +201,7 @@ impl StageId {
 }
 
 /// Most named counters one stats sample carries.
-pub const MAX_COUNTERS: usize = 16;
+pub const MAX_COUNTERS: usize = 24;
 /// Most named timings one stats sample carries.
 pub const MAX_TIMINGS: usize = 8;
 

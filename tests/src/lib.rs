@@ -1,6 +1,8 @@
 //! Test harness: starts the real stage binaries as child processes, waits until each says
 //! it is ready, and stops them with SIGTERM (checking they exit cleanly).
 
+use evgest::ipc;
+use evgest::wire::{FrameHeader, StageStats};
 use std::io::{BufRead, BufReader};
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
@@ -224,4 +226,144 @@ pub fn offline_frames(recordings: &[&Path], extra: &[&str]) -> OfflineFrames {
     let meta =
         serde_json::from_str(&std::fs::read_to_string(out.join("frames.json")).unwrap()).unwrap();
     OfflineFrames { values, tbr, meta }
+}
+
+/// One datagram of a jAER stream, with the sensor time of its last event.
+pub struct Datagram {
+    pub last_t: i64,
+    pub bytes: Vec<u8>,
+}
+
+/// A recording cut into jAER datagrams as the replayer cuts them (1000 events, 10 ms), with
+/// `time_offset` µs added to every timestamp (wrapping into jAER's int32) and sequence
+/// numbers from `first_seq`. Tests alter these to play a hostile network.
+pub fn jaer_datagrams(recording: &Path, time_offset: i64, first_seq: u32) -> Vec<Datagram> {
+    use evgest::jaer::DatagramFormat;
+    use evgest::replay::{Packing, datagrams};
+    use evgest::sensor::{RawDvs, Sensor};
+    let rec = evgest::recording::Recording::open(recording, Sensor::Davis240c).unwrap();
+    let mut seq = first_seq;
+    datagrams(&rec.events, Packing::default())
+        .into_iter()
+        .map(|r| {
+            let words: Vec<(u32, i32)> = rec.events[r.clone()]
+                .iter()
+                .map(|e| {
+                    let addr = Sensor::Davis240c.encode_address(RawDvs {
+                        raw_x: e.raw_x,
+                        raw_y: e.raw_y,
+                        on: e.on,
+                    });
+                    (addr, (e.t + time_offset) as i32)
+                })
+                .collect();
+            let mut bytes = Vec::new();
+            DatagramFormat::default().encode(seq, &words, &mut bytes);
+            seq += 1;
+            Datagram {
+                last_t: rec.events[r.end - 1].t,
+                bytes,
+            }
+        })
+        .collect()
+}
+
+/// Sends datagrams paced by their sensor time at `speed`× real time.
+pub fn send_paced(socket: &UdpSocket, to: &str, datagrams: &[Datagram], speed: f64) {
+    let start = Instant::now();
+    let t0 = datagrams.first().map(|d| d.last_t).unwrap_or(0);
+    for d in datagrams {
+        let due = start + Duration::from_secs_f64((d.last_t - t0).max(0) as f64 / 1e6 / speed);
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        socket.send_to(&d.bytes, to).unwrap();
+    }
+}
+
+/// What a test subscriber saw of frames and stats.
+pub struct Received {
+    pub headers: Vec<FrameHeader>,
+    pub values: Vec<Vec<f32>>,
+    pub tbr: Vec<Vec<u8>>,
+    pub stats: Vec<StageStats>,
+}
+
+/// Subscribes to frames and stats under `prefix` until `until` returns true or 60 s pass.
+pub fn collect(prefix: &str, mut until: impl FnMut(&Received) -> bool) -> Received {
+    let names = ipc::Names::new(prefix);
+    let node = ipc::node("evgest-test").unwrap();
+    let frames = ipc::frames_receiver(&node, &names).unwrap();
+    let stats = ipc::stats_receiver(&node, &names).unwrap();
+    let mut r = Received {
+        headers: vec![],
+        values: vec![],
+        tbr: vec![],
+        stats: vec![],
+    };
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !until(&r) && Instant::now() < deadline {
+        while let Some(f) = frames.subscriber.receive().unwrap() {
+            r.headers.push(f.payload().header);
+            r.values.push(f.payload().values.to_vec());
+            r.tbr.push(f.payload().tbr_pixels().to_vec());
+        }
+        while let Some(s) = stats.subscriber.receive().unwrap() {
+            r.stats.push(*s.payload());
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    r
+}
+
+/// The first frames of `live` equal `offline`: values, TBR image, event count, and (with
+/// `same_time`) the time span; frames past them are empty (the idle beat).
+pub fn assert_same_frames(live: &Received, offline: &OfflineFrames, same_time: bool) {
+    let n = offline.values.shape()[0];
+    assert!(n > 5, "offline gave only {n} frames");
+    assert!(
+        live.headers.len() >= n,
+        "live framer published {} frames, offline {n}",
+        live.headers.len()
+    );
+    let spans = offline.meta["frames"].as_array().unwrap();
+    for (i, h) in live.headers.iter().enumerate().take(n) {
+        assert_eq!(h.index, i as u64, "frame order");
+        if same_time {
+            assert_eq!(
+                h.t_start,
+                spans[i]["t_start"].as_i64().unwrap(),
+                "frame {i} start"
+            );
+        }
+        assert_eq!(
+            h.event_count as u64,
+            spans[i]["events"].as_u64().unwrap(),
+            "frame {i} events"
+        );
+        let want: Vec<f32> = offline
+            .values
+            .index_axis(ndarray::Axis(0), i)
+            .iter()
+            .copied()
+            .collect();
+        assert!(
+            live.values[i] == want,
+            "frame {i}: model values differ from the offline frame"
+        );
+        let want: Vec<u8> = offline
+            .tbr
+            .index_axis(ndarray::Axis(0), i)
+            .iter()
+            .copied()
+            .collect();
+        assert!(
+            live.tbr[i] == want,
+            "frame {i}: TBR image differs from the offline frame"
+        );
+    }
+    // Past the recording the framer keeps its beat with empty frames.
+    for h in &live.headers[n..] {
+        assert_eq!(h.event_count, 0);
+    }
 }

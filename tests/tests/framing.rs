@@ -1,93 +1,9 @@
 //! Real recordings replayed over real UDP through acquire and framer give exactly the frames
 //! of `evgest-framer offline`; hostile datagrams in the stream are counted and change nothing.
 
-use evgest::ipc;
-use evgest::wire::{FrameHeader, StageStats};
 use evgest_tests::*;
 use std::net::UdpSocket;
 use std::time::{Duration, Instant};
-
-struct Received {
-    headers: Vec<FrameHeader>,
-    values: Vec<Vec<f32>>,
-    tbr: Vec<Vec<u8>>,
-    stats: Vec<StageStats>,
-}
-
-/// Subscribes to frames and stats under `prefix` until `until` returns true or 60 s pass.
-fn collect(prefix: &str, mut until: impl FnMut(&Received) -> bool) -> Received {
-    let names = ipc::Names::new(prefix);
-    let node = ipc::node("evgest-test").unwrap();
-    let frames = ipc::frames_receiver(&node, &names).unwrap();
-    let stats = ipc::stats_receiver(&node, &names).unwrap();
-    let mut r = Received {
-        headers: vec![],
-        values: vec![],
-        tbr: vec![],
-        stats: vec![],
-    };
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while !until(&r) && Instant::now() < deadline {
-        while let Some(f) = frames.subscriber.receive().unwrap() {
-            r.headers.push(f.payload().header);
-            r.values.push(f.payload().values.to_vec());
-            r.tbr.push(f.payload().tbr_pixels().to_vec());
-        }
-        while let Some(s) = stats.subscriber.receive().unwrap() {
-            r.stats.push(*s.payload());
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    r
-}
-
-fn assert_same_frames(live: &Received, offline: &OfflineFrames) {
-    let n = offline.values.shape()[0];
-    assert!(n > 20, "offline gave only {n} frames");
-    assert!(
-        live.headers.len() >= n,
-        "live framer published {} frames, offline {n}",
-        live.headers.len()
-    );
-    let spans = offline.meta["frames"].as_array().unwrap();
-    for (i, h) in live.headers.iter().enumerate().take(n) {
-        assert_eq!(h.index, i as u64, "frame order");
-        assert_eq!(
-            h.t_start,
-            spans[i]["t_start"].as_i64().unwrap(),
-            "frame {i} start"
-        );
-        assert_eq!(
-            h.event_count as u64,
-            spans[i]["events"].as_u64().unwrap(),
-            "frame {i} events"
-        );
-        let want: Vec<f32> = offline
-            .values
-            .index_axis(ndarray::Axis(0), i)
-            .iter()
-            .copied()
-            .collect();
-        assert!(
-            live.values[i] == want,
-            "frame {i}: model values differ from the offline frame"
-        );
-        let want: Vec<u8> = offline
-            .tbr
-            .index_axis(ndarray::Axis(0), i)
-            .iter()
-            .copied()
-            .collect();
-        assert!(
-            live.tbr[i] == want,
-            "frame {i}: TBR image differs from the offline frame"
-        );
-    }
-    // Past the recording the framer keeps its beat with empty frames.
-    for h in &live.headers[n..] {
-        assert_eq!(h.event_count, 0);
-    }
-}
 
 #[test]
 fn replayed_frames_equal_offline_frames_bit_for_bit() {
@@ -131,7 +47,7 @@ fn replayed_frames_equal_offline_frames_bit_for_bit() {
     // Frames beyond the recording prove the idle beat; wait for a few.
     let live = collect(&prefix, |r| r.headers.len() >= n + 3);
     replay.join().unwrap();
-    assert_same_frames(&live, &offline);
+    assert_same_frames(&live, &offline, true);
     let acq = live
         .stats
         .iter()
@@ -195,7 +111,7 @@ fn hostile_datagrams_are_counted_and_change_no_frame() {
                 .any(|s| s.stage.0 == 1 && s.counter("drop_malformed") == Some(3))
     });
     replay.join().unwrap();
-    assert_same_frames(&live, &offline);
+    assert_same_frames(&live, &offline, true);
     let acq = live.stats.iter().rev().find(|s| s.stage.0 == 1).unwrap();
     assert_eq!(
         acq.counter("drop_malformed"),
