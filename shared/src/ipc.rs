@@ -123,6 +123,19 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
     Ok(node)
 }
 
+/// Nodes whose process died without cleaning up (their shared memory is still there).
+/// Every stage removes them when it starts; this tells whether any are left.
+pub fn dead_nodes() -> usize {
+    let mut dead = 0;
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(_) = state {
+            dead += 1;
+        }
+        CallbackProgression::Continue
+    });
+    dead
+}
+
 fn service_name(name: &str) -> Result<ServiceName, IpcError> {
     ServiceName::new(name).map_err(|e| err(&format!("service name '{name}'"), e))
 }

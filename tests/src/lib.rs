@@ -63,7 +63,8 @@ pub struct Stage {
     pub name: String,
     child: Option<Child>,
     log: Arc<Mutex<Vec<String>>>,
-    stdout: Option<std::thread::JoinHandle<Vec<String>>>,
+    out: Arc<Mutex<Vec<String>>>,
+    stdout: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Stage {
@@ -90,16 +91,18 @@ impl Stage {
             }
         });
         let stdout = child.stdout.take().unwrap();
+        let out = Arc::new(Mutex::new(Vec::new()));
+        let out2 = Arc::clone(&out);
         let stdout = std::thread::spawn(move || {
-            BufReader::new(stdout)
-                .lines()
-                .map_while(Result::ok)
-                .collect()
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                out2.lock().unwrap().push(line);
+            }
         });
         let mut stage = Stage {
             name: binary.to_string(),
             child: Some(child),
             log,
+            out,
             stdout: Some(stdout),
         };
         if ready_rx.recv_timeout(Duration::from_secs(30)).is_err() {
@@ -109,6 +112,20 @@ impl Stage {
             panic!("{binary} exited at start ({status}):\n{}", stage.log());
         }
         stage
+    }
+
+    /// Kills the process with SIGKILL, as a crash would: no cleanup of any kind.
+    pub fn kill9(mut self) {
+        let mut child = self.child.take().unwrap();
+        signal(child.id(), "KILL");
+        let _ = child.wait();
+    }
+
+    /// Is the process still running?
+    pub fn alive(&mut self) -> bool {
+        self.child
+            .as_mut()
+            .is_some_and(|c| c.try_wait().unwrap().is_none())
     }
 
     pub fn pid(&self) -> u32 {
@@ -144,7 +161,13 @@ impl Stage {
             }
             std::thread::sleep(Duration::from_millis(20));
         }
-        self.stdout.take().unwrap().join().unwrap()
+        self.stdout.take().unwrap().join().unwrap();
+        std::mem::take(&mut *self.out.lock().unwrap())
+    }
+
+    /// What the process printed on stdout so far.
+    pub fn stdout_lines(&self) -> Vec<String> {
+        self.out.lock().unwrap().clone()
     }
 }
 
