@@ -13,6 +13,8 @@ use evgest::wire::{
 };
 use iceoryx2::prelude::CallbackProgression;
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// What to do when frames arrive faster than the network classifies them.
@@ -46,12 +48,16 @@ const CLASSIFIED: usize = 1;
 const SKIPPED: usize = 2;
 const GAPS: usize = 3;
 const UNDELIVERED: usize = 4;
-const COUNTERS: [&str; 5] = [
+const RELOADS: usize = 5;
+const RELOAD_FAILURES: usize = 6;
+const COUNTERS: [&str; 7] = [
     "frames",
     "classifications",
     "drop_skipped_windows",
     "frame_gaps",
     "drop_ipc_undelivered",
+    "reloads",
+    "reload_failures",
 ];
 const T_READ: usize = 0;
 const T_CLASSIFY: usize = 1;
@@ -83,20 +89,61 @@ fn check_contract(net: &Network, h: &FrameHeader) -> Result<()> {
     Ok(())
 }
 
-pub fn run(args: LiveArgs) -> Result<()> {
-    let mut net = Network::load(&args.model).map_err(anyhow::Error::msg)?;
-    let spec = WindowSpec {
-        length: net.card.window,
-        stride: args.stride.unwrap_or(net.card.stride),
-    };
-    spec.validate().map_err(anyhow::Error::msg)?;
-    if !net.card.trained {
-        eprintln!(
-            "evgest-classifier: warning: model '{}' is UNTRAINED (random weights, for tests); its labels mean nothing",
-            net.card.name
-        );
+/// A model with everything derived from its sidecar; replaced as a whole on reload.
+struct Loaded {
+    net: Network,
+    spec: WindowSpec,
+    class_names: [Name; MAX_CLASSES],
+    model_name: Name,
+}
+
+impl Loaded {
+    /// Loads and validates the model (including a test run) before anything uses it.
+    fn load(args: &LiveArgs) -> Result<Loaded> {
+        let net = Network::load(&args.model).map_err(anyhow::Error::msg)?;
+        let spec = WindowSpec {
+            length: net.card.window,
+            stride: args.stride.unwrap_or(net.card.stride),
+        };
+        spec.validate().map_err(anyhow::Error::msg)?;
+        if !net.card.trained {
+            eprintln!(
+                "evgest-classifier: warning: model '{}' is UNTRAINED (random weights, for tests); its labels mean nothing",
+                net.card.name
+            );
+        }
+        let mut class_names = [Name::default(); MAX_CLASSES];
+        for (i, c) in net.card.classes.iter().enumerate() {
+            class_names[i] = Name::new(c);
+        }
+        let model_name = Name::new(&net.card.name);
+        Ok(Loaded {
+            net,
+            spec,
+            class_names,
+            model_name,
+        })
     }
+
+    fn describe(&self) -> String {
+        format!(
+            "model '{}' ({:?}, {} classes), window {}, stride {} ({:.0} % overlap)",
+            self.net.card.name,
+            self.net.layout,
+            self.net.card.classes.len(),
+            self.spec.length,
+            self.spec.stride,
+            self.spec.overlap() * 100.0
+        )
+    }
+}
+
+pub fn run(args: LiveArgs) -> Result<()> {
+    let mut model = Loaded::load(&args)?;
     let shutdown = Shutdown::install()?;
+    // SIGHUP: load the model file again; keep the running model if the new one fails.
+    let reload = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGHUP, Arc::clone(&reload))?;
     let names = args.ipc.names();
     let node = ipc::node("evgest-classifier").map_err(anyhow::Error::msg)?;
     let frames = ipc::frames_receiver(&node, &names).map_err(anyhow::Error::msg)?;
@@ -104,7 +151,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
     let stats_out = ipc::stats_sender(&node, &names).map_err(anyhow::Error::msg)?;
     let mut stats = StatsRecorder::new(
         StageId::CLASSIFIER,
-        &net.card.name,
+        &model.net.card.name,
         &COUNTERS,
         &TIMINGS,
         (FRAMES, CLASSIFIED),
@@ -117,13 +164,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
     let _tick = waitset
         .attach_interval(Duration::from_millis(100))
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-
-    let mut class_names = [Name::default(); MAX_CLASSES];
-    for (i, c) in net.card.classes.iter().enumerate() {
-        class_names[i] = Name::new(c);
-    }
-    let model_name = Name::new(&net.card.name);
-    let mut window: SlidingWindow<Held> = SlidingWindow::new(spec);
+    let mut window: SlidingWindow<Held> = SlidingWindow::new(model.spec);
     let mut spare: Vec<Box<[f32]>> = Vec::new();
     let mut pending: Vec<Held> = Vec::new();
     let mut seq = 0u64;
@@ -131,18 +172,33 @@ pub fn run(args: LiveArgs) -> Result<()> {
     announce_ready(
         "evgest-classifier",
         &format!(
-            "model '{}' ({:?}, {} classes), window {}, stride {} ({:.0} % overlap), {} → {}",
-            net.card.name,
-            net.layout,
-            net.card.classes.len(),
-            spec.length,
-            spec.stride,
-            spec.overlap() * 100.0,
+            "{}, {} → {}",
+            model.describe(),
             names.frames(),
             names.classifications()
         ),
     );
     while !shutdown.requested() {
+        if reload.swap(false, Ordering::Relaxed) {
+            match Loaded::load(&args) {
+                Ok(new) => {
+                    eprintln!("evgest-classifier: reloaded {}", new.describe());
+                    if new.spec != model.spec {
+                        window = SlidingWindow::new(new.spec);
+                    }
+                    stats.set_instance(&new.net.card.name);
+                    model = new;
+                    stats.add(RELOADS, 1);
+                }
+                Err(e) => {
+                    eprintln!(
+                        "evgest-classifier: reload failed, keeping model '{}': {e:#}",
+                        model.net.card.name
+                    );
+                    stats.add(RELOAD_FAILURES, 1);
+                }
+            }
+        }
         let mut woke = false;
         waitset
             .wait_and_process_once_with_timeout(
@@ -168,7 +224,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
                 break;
             };
             let f: &Frame = sample.payload();
-            check_contract(&net, &f.header)?;
+            check_contract(&model.net, &f.header)?;
             let mut values = spare
                 .pop()
                 .unwrap_or_else(|| vec![0.0; FRAME_VALUES].into_boxed_slice());
@@ -181,6 +237,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
         }
         let backlog = pending.len() as u32;
         stats.add(FRAMES, pending.len() as u64);
+        let spec = model.spec;
         // With `skip`, only the newest due window of this batch is classified.
         let last_due = if args.when_behind == WhenBehind::Skip {
             pending.iter().rposition(|h| spec.ends_at(h.header.index))
@@ -205,9 +262,10 @@ pub fn run(args: LiveArgs) -> Result<()> {
                 continue;
             }
             let swap = ChannelOrder::from_tag(window.frames().last().unwrap().header.channel_order)
-                .is_some_and(|o| o != net.card.channel_order);
+                .is_some_and(|o| o != model.net.card.channel_order);
             let t0 = Instant::now();
-            let probs = net
+            let probs = model
+                .net
                 .classify(window.frames().map(|h| &h.values[..]), swap)
                 .map_err(anyhow::Error::msg)?;
             let inference = t0.elapsed();
@@ -231,8 +289,8 @@ pub fn run(args: LiveArgs) -> Result<()> {
                 n_classes: probs.len() as u32,
                 label: argmax(&probs) as u32,
                 probabilities,
-                class_names,
-                model: model_name,
+                class_names: model.class_names,
+                model: model.model_name,
                 inference_us: inference.as_micros() as u32,
                 _pad: 0,
                 latency_us: now.saturating_sub(since) / 1000,

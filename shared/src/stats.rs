@@ -55,6 +55,11 @@ impl StatsRecorder {
         }
     }
 
+    /// Renames the instance (a classifier that reloaded another model).
+    pub fn set_instance(&mut self, instance: &str) {
+        self.instance = Name::new(instance);
+    }
+
     #[inline]
     pub fn add(&mut self, counter: usize, n: u64) {
         self.counters[counter] += n;

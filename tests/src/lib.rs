@@ -121,6 +121,11 @@ impl Stage {
         let _ = child.wait();
     }
 
+    /// Sends a signal by name (HUP, TERM, ...).
+    pub fn signal(&self, sig: &str) {
+        signal(self.child.as_ref().unwrap().id(), sig);
+    }
+
     /// Is the process still running?
     pub fn alive(&mut self) -> bool {
         self.child
