@@ -3,7 +3,7 @@
 use anyhow::{Context, Result, bail};
 use evgest::ipc;
 use evgest::jaer::DatagramFormat;
-use evgest::process::{IpcArgs, Shutdown, announce_ready};
+use evgest::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
 use evgest::sensor::{AddressKind, Sensor};
 use evgest::sequence::{SequenceTracker, Verdict};
 use evgest::stats::StatsRecorder;
@@ -285,7 +285,9 @@ pub fn run(args: ListenArgs) -> Result<()> {
     );
     let mut buf = vec![0u8; 65_536];
     let mut last_recv_ns = 0;
+    let mut watchdog = Watchdog::from_env();
     while !shutdown.requested() {
+        watchdog.tick();
         match socket.recv_from(&mut buf) {
             Ok((n, from)) => {
                 let t0 = Instant::now();
@@ -310,6 +312,7 @@ pub fn run(args: ListenArgs) -> Result<()> {
             stats_out.send_value(acq.stats.snapshot(0, lag));
         }
     }
+    announce_stopping();
     eprintln!(
         "evgest-acquire: stopping: {} datagrams, {} events, {} lost, {} malformed",
         acq.stats.get(DATAGRAMS),

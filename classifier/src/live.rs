@@ -5,7 +5,7 @@ use crate::network::{Network, argmax};
 use anyhow::{Result, bail};
 use evgest::colormap::ChannelOrder;
 use evgest::ipc;
-use evgest::process::{IpcArgs, Shutdown, announce_ready};
+use evgest::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
 use evgest::stats::StatsRecorder;
 use evgest::window::{SlidingWindow, WindowSpec};
 use evgest::wire::{
@@ -178,7 +178,9 @@ pub fn run(args: LiveArgs) -> Result<()> {
             names.classifications()
         ),
     );
+    let mut watchdog = Watchdog::from_env();
     while !shutdown.requested() {
+        watchdog.tick();
         if reload.swap(false, Ordering::Relaxed) {
             match Loaded::load(&args) {
                 Ok(new) => {
@@ -313,6 +315,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
             stats_out.send_value(stats.snapshot(backlog, lag));
         }
     }
+    announce_stopping();
     eprintln!(
         "evgest-classifier: stopping: {} frames, {} classifications, {} skipped",
         stats.get(FRAMES),

@@ -5,7 +5,7 @@ use crate::FrameArgs;
 use anyhow::Result;
 use evgest::ipc;
 use evgest::pipeline::FramePipeline;
-use evgest::process::{IpcArgs, Shutdown, announce_ready};
+use evgest::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
 use evgest::stats::StatsRecorder;
 use evgest::tbr::{GreyFrame, TbrParams};
 use evgest::wire::{Frame, FrameHeader, MAX_SENSOR_PIXELS, StageId, now_ns};
@@ -178,6 +178,8 @@ impl Framer {
                 self.stats.add(EPOCHS, 1);
             }
             self.epoch = h.epoch;
+            // Sensor time starts over: the idle clock must follow the new stream.
+            self.last_event_t = i64::MIN;
         }
         if self.pipeline.is_none() {
             let pipe = FramePipeline::new(self.tbr, h.sensor_width, h.sensor_height, self.order);
@@ -267,7 +269,9 @@ pub fn run(args: LiveArgs) -> Result<()> {
             tbr.bins
         ),
     );
+    let mut watchdog = Watchdog::from_env();
     while !shutdown.requested() {
+        watchdog.tick();
         let mut woke_for_events = false;
         let r = waitset.wait_and_process_once_with_timeout(
             |id| {
@@ -309,6 +313,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
             stats_out.send_value(framer.stats.snapshot(backlog, lag));
         }
     }
+    announce_stopping();
     eprintln!(
         "evgest-framer: stopping: {} batches, {} events, {} frames",
         framer.stats.get(BATCHES),

@@ -6,7 +6,7 @@ mod tui;
 use anyhow::Result;
 use clap::Parser;
 use evgest::ipc;
-use evgest::process::{IpcArgs, Shutdown};
+use evgest::process::{IpcArgs, Shutdown, Watchdog, announce_stopping};
 use evgest::report::{classification_json, stats_json};
 use iceoryx2::prelude::CallbackProgression;
 use std::io::{IsTerminal, Write};
@@ -75,7 +75,9 @@ fn run(args: Args) -> Result<()> {
     let started = Instant::now();
     let mut last_plain = Instant::now();
     let stdout = std::io::stdout();
+    let mut watchdog = Watchdog::from_env();
     while !shutdown.requested() {
+        watchdog.tick();
         if args
             .duration_s
             .is_some_and(|d| started.elapsed().as_secs_f64() >= d)
@@ -130,6 +132,7 @@ fn run(args: Args) -> Result<()> {
     if let View::Tui(t) = view {
         t.stop()?;
     }
+    announce_stopping();
     eprintln!("{}", state.summary(started.elapsed()));
     Ok(())
 }

@@ -8,7 +8,7 @@ use crate::sensor::Sensor;
 use ndarray::Array2;
 use ndarray_npy::{ReadNpyError, ReadNpyExt};
 use std::fs::File;
-use std::io::{BufReader, Seek};
+use std::io::{BufReader, Read, Seek};
 use std::path::Path;
 
 const EXPECTED: &str = "expected an EDAT24 events file: an int32 (or int64) array of shape (4, N) \
@@ -16,11 +16,23 @@ const EXPECTED: &str = "expected an EDAT24 events file: an int32 (or int64) arra
 
 /// Reads an EDAT24 `*_events.npy` file.
 pub fn read_events(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
+    let file = File::open(path).map_err(|source| RecordingError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    read_events_from(BufReader::new(file), path, sensor)
+}
+
+/// Reads EDAT24 events from any seekable reader (`path` names the source in errors).
+pub fn read_events_from(
+    mut reader: impl Read + Seek,
+    path: &Path,
+    sensor: Sensor,
+) -> Result<Recording, RecordingError> {
     let io = |source| RecordingError::Io {
         path: path.to_path_buf(),
         source,
     };
-    let mut reader = BufReader::new(File::open(path).map_err(io)?);
     let rows: Array2<i64> = match Array2::<i32>::read_npy(&mut reader) {
         Ok(a) => a.mapv(i64::from),
         Err(ReadNpyError::WrongDescriptor(_)) => {

@@ -29,10 +29,46 @@ impl Shutdown {
     }
 }
 
-/// The line a stage prints on stderr once its services are open; supervisors and tests
-/// wait for it.
+/// Says the stage is ready once its services are open: a line on stderr (tests and
+/// scripts wait for it) and, under systemd (`Type=notify`), `READY=1` with a status text.
 pub fn announce_ready(stage: &str, detail: &str) {
     eprintln!("{stage}: ready ({detail})");
+    let _ = sd_notify::notify(&[
+        sd_notify::NotifyState::Ready,
+        sd_notify::NotifyState::Status(detail),
+    ]);
+}
+
+/// Tells systemd the stage is stopping (no effect outside systemd).
+pub fn announce_stopping() {
+    let _ = sd_notify::notify(&[sd_notify::NotifyState::Stopping]);
+}
+
+/// The systemd watchdog: when the unit sets `WatchdogSec=`, the main loop calls
+/// [`Watchdog::tick`] every cycle and a heartbeat goes out at half the period, so a loop
+/// that gets stuck stops the heartbeats and systemd restarts the stage.
+pub struct Watchdog {
+    every: Option<std::time::Duration>,
+    last: std::time::Instant,
+}
+
+impl Watchdog {
+    pub fn from_env() -> Watchdog {
+        Watchdog {
+            every: sd_notify::watchdog_enabled().map(|d| d / 2),
+            last: std::time::Instant::now(),
+        }
+    }
+
+    #[inline]
+    pub fn tick(&mut self) {
+        if let Some(every) = self.every
+            && self.last.elapsed() >= every
+        {
+            self.last = std::time::Instant::now();
+            let _ = sd_notify::notify(&[sd_notify::NotifyState::Watchdog]);
+        }
+    }
 }
 
 /// Common command-line options of the stages.

@@ -1,0 +1,118 @@
+//! Supervision under systemd: the units in deploy/systemd pass `systemd-analyze verify`, and
+//! every stage speaks the notify protocol: READY=1 once its services are open, WATCHDOG=1
+//! heartbeats from its main loop, STOPPING=1 on SIGTERM.
+
+use evgest_tests::*;
+use std::os::unix::net::UnixDatagram;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+#[test]
+fn units_pass_systemd_analyze_verify() {
+    if Command::new("systemd-analyze")
+        .arg("--version")
+        .output()
+        .is_err()
+    {
+        eprintln!("SKIPPED: systemd-analyze is not installed (.ci/run installs it)");
+        return;
+    }
+    let dir = temp_dir("units");
+    let release = bin("evgest-acquire")
+        .parent()
+        .unwrap()
+        .display()
+        .to_string();
+    let mut files = Vec::new();
+    for entry in std::fs::read_dir(repo().join("deploy/systemd")).unwrap() {
+        let p = entry.unwrap().path();
+        let text = std::fs::read_to_string(&p)
+            .unwrap()
+            .replace("/usr/local/bin", &release);
+        let to = dir.join(p.file_name().unwrap());
+        std::fs::write(&to, text).unwrap();
+        files.push(to);
+    }
+    assert_eq!(files.len(), 5, "four services and a target");
+    let out = Command::new("systemd-analyze")
+        .args(["verify", "--man=no"])
+        .args(&files)
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.status.success() && text.trim().is_empty(),
+        "systemd-analyze verify:\n{text}"
+    );
+}
+
+#[test]
+fn every_stage_notifies_ready_watchdog_and_stopping() {
+    let dir = temp_dir("notify");
+    let prefix = unique_prefix("notify");
+    let port = free_port().to_string();
+    for (binary, args) in [
+        (
+            "evgest-acquire",
+            vec!["--bind".to_string(), format!("127.0.0.1:{port}")],
+        ),
+        ("evgest-framer", vec![]),
+        ("evgest-classifier", vec![]),
+        ("evgest-monitor", vec!["--plain".to_string()]),
+    ] {
+        let path = dir.join(format!("{binary}.sock"));
+        let socket = UnixDatagram::bind(&path).unwrap();
+        socket
+            .set_read_timeout(Some(Duration::from_millis(100)))
+            .unwrap();
+        let mut child = Command::new(bin(binary))
+            .args(&args)
+            .args(["--ipc-prefix", &prefix])
+            .current_dir(repo())
+            .env("NOTIFY_SOCKET", &path)
+            .env("WATCHDOG_USEC", "200000")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut messages = Vec::new();
+        let mut buf = [0u8; 4096];
+        let deadline = Instant::now() + Duration::from_secs(3);
+        while Instant::now() < deadline {
+            if let Ok(n) = socket.recv(&mut buf) {
+                messages.push(String::from_utf8_lossy(&buf[..n]).into_owned());
+            }
+            let beats = messages.iter().filter(|m| m.contains("WATCHDOG=1")).count();
+            if beats >= 3 {
+                break;
+            }
+        }
+        assert!(
+            messages.first().is_some_and(|m| m.contains("READY=1")),
+            "{binary}: first message {messages:?}"
+        );
+        let beats = messages.iter().filter(|m| m.contains("WATCHDOG=1")).count();
+        assert!(
+            beats >= 3,
+            "{binary}: watchdog heartbeats every 100 ms expected, got {messages:?}"
+        );
+        Command::new("kill")
+            .args(["-TERM", &child.id().to_string()])
+            .status()
+            .unwrap();
+        let status = child.wait().unwrap();
+        assert!(status.success(), "{binary} exits 0 on SIGTERM");
+        let mut rest = Vec::new();
+        while let Ok(n) = socket.recv(&mut buf) {
+            rest.push(String::from_utf8_lossy(&buf[..n]).into_owned());
+        }
+        assert!(
+            rest.iter().any(|m| m.contains("STOPPING=1")),
+            "{binary}: no STOPPING=1 in {rest:?}"
+        );
+    }
+}
