@@ -254,7 +254,7 @@ pub fn run(args: ListenArgs) -> Result<()> {
     let names = args.ipc.names();
     let node = ipc::node("evgest-acquire").map_err(anyhow::Error::msg)?;
     let sender = ipc::events_sender(&node, &names).map_err(anyhow::Error::msg)?;
-    let stats_out = ipc::stats_sender(&node, &names).map_err(anyhow::Error::msg)?;
+    let outputs = ipc::StageOutputs::open(&node, &names).map_err(anyhow::Error::msg)?;
     let mut acq = Acquire {
         sensor: args.sensor,
         format: args.format.format(),
@@ -284,16 +284,17 @@ pub fn run(args: ListenArgs) -> Result<()> {
         ),
     );
     let mut buf = vec![0u8; 65_536];
-    let mut last_recv_ns = 0;
     let mut watchdog = Watchdog::from_env();
     while !shutdown.requested() {
         watchdog.tick();
         match socket.recv_from(&mut buf) {
             Ok((n, from)) => {
                 let t0 = Instant::now();
-                last_recv_ns = now_ns();
-                acq.datagram(&buf[..n], from, last_recv_ns);
+                acq.datagram(&buf[..n], from, now_ns());
                 acq.stats.time(T_CYCLE, t0.elapsed());
+                // acquire's lag is its own processing time: data is "now" when it arrives.
+                outputs.cycle(&mut acq.stats, 0, t0.elapsed().as_micros() as i64);
+                continue;
             }
             Err(e)
                 if matches!(
@@ -303,14 +304,7 @@ pub fn run(args: ListenArgs) -> Result<()> {
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
             Err(e) => bail!("receiving from UDP {}: {e}", args.bind),
         }
-        if acq.stats.due() {
-            let lag = if last_recv_ns == 0 {
-                0
-            } else {
-                (now_ns() - last_recv_ns) as i64 / 1000
-            };
-            stats_out.send_value(acq.stats.snapshot(0, lag));
-        }
+        outputs.stats_if_due(&mut acq.stats, 0, 0);
     }
     announce_stopping();
     eprintln!(

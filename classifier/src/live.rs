@@ -148,7 +148,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
     let node = ipc::node("evgest-classifier").map_err(anyhow::Error::msg)?;
     let frames = ipc::frames_receiver(&node, &names).map_err(anyhow::Error::msg)?;
     let out = ipc::classifications_sender(&node, &names).map_err(anyhow::Error::msg)?;
-    let stats_out = ipc::stats_sender(&node, &names).map_err(anyhow::Error::msg)?;
+    let outputs = ipc::StageOutputs::open(&node, &names).map_err(anyhow::Error::msg)?;
     let mut stats = StatsRecorder::new(
         StageId::CLASSIFIER,
         &model.net.card.name,
@@ -303,16 +303,16 @@ pub fn run(args: LiveArgs) -> Result<()> {
             stats.add(UNDELIVERED, out.send_value(c) as u64);
             stats.add(CLASSIFIED, 1);
         }
+        let lag = if last_recv_ns == 0 {
+            0
+        } else {
+            now_ns().saturating_sub(last_recv_ns) as i64 / 1000
+        };
         if backlog > 0 {
             stats.time(T_CYCLE, cycle.elapsed());
-        }
-        if stats.due() {
-            let lag = if last_recv_ns == 0 {
-                0
-            } else {
-                now_ns().saturating_sub(last_recv_ns) as i64 / 1000
-            };
-            stats_out.send_value(stats.snapshot(backlog, lag));
+            outputs.cycle(&mut stats, backlog, lag);
+        } else {
+            outputs.stats_if_due(&mut stats, backlog, lag);
         }
     }
     announce_stopping();

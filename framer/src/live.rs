@@ -229,7 +229,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
     let node = ipc::node("evgest-framer").map_err(anyhow::Error::msg)?;
     let events = ipc::events_receiver(&node, &names).map_err(anyhow::Error::msg)?;
     let frames = ipc::frames_sender(&node, &names).map_err(anyhow::Error::msg)?;
-    let stats_out = ipc::stats_sender(&node, &names).map_err(anyhow::Error::msg)?;
+    let outputs = ipc::StageOutputs::open(&node, &names).map_err(anyhow::Error::msg)?;
     let mut framer = Framer {
         tbr,
         order: args.frame.channel_order,
@@ -301,16 +301,16 @@ pub fn run(args: LiveArgs) -> Result<()> {
             framer.batch(&header, sample.payload());
         }
         framer.idle(grace);
+        let lag = if framer.last_recv_ns == 0 {
+            0
+        } else {
+            now_ns().saturating_sub(framer.last_recv_ns) as i64 / 1000
+        };
         if backlog > 0 {
             framer.stats.time(T_CYCLE, cycle.elapsed());
-        }
-        if framer.stats.due() {
-            let lag = if framer.last_recv_ns == 0 {
-                0
-            } else {
-                now_ns().saturating_sub(framer.last_recv_ns) as i64 / 1000
-            };
-            stats_out.send_value(framer.stats.snapshot(backlog, lag));
+            outputs.cycle(&mut framer.stats, backlog, lag);
+        } else {
+            outputs.stats_if_due(&mut framer.stats, backlog, lag);
         }
     }
     announce_stopping();

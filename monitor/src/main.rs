@@ -1,26 +1,57 @@
-//! `evgest-monitor`: watches every stage: a live terminal view, JSON lines, a summary.
+//! `evgest-monitor`: watches every stage: a live terminal view, JSON lines, a per-cycle
+//! trace, Prometheus metrics and a summary; `evgest-monitor plot` draws recorded traces.
 
+mod metrics;
+mod plot;
+mod record;
 mod state;
 mod tui;
 
 use anyhow::Result;
-use clap::Parser;
+use clap::{Parser, Subcommand};
 use evgest::ipc;
-use evgest::process::{IpcArgs, Shutdown, Watchdog, announce_stopping};
+use evgest::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
 use evgest::report::{classification_json, stats_json};
 use iceoryx2::prelude::CallbackProgression;
 use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-#[derive(Parser, Clone, Debug)]
-#[command(name = "evgest-monitor", version, about)]
-struct Args {
+#[derive(Parser)]
+#[command(
+    name = "evgest-monitor",
+    version,
+    about,
+    args_conflicts_with_subcommands = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    watch: WatchArgs,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Draw the paper's Figs. 8 and 9 from traces recorded with --record.
+    Plot(plot::PlotArgs),
+}
+
+#[derive(clap::Args, Clone, Debug)]
+struct WatchArgs {
     /// Write one JSON object per line (every stats sample and classification) to stdout.
     #[arg(long)]
     json: bool,
     /// Print a plain text status line per second instead of the terminal view.
     #[arg(long)]
     plain: bool,
+    /// Record every processing cycle of every stage to this CSV file (for `plot`).
+    #[arg(long, value_name = "TRACE.csv")]
+    record: Option<PathBuf>,
+    /// Serve Prometheus metrics at http://ADDR/metrics (e.g. 127.0.0.1:9898).
+    #[arg(long, value_name = "ADDR")]
+    prometheus: Option<std::net::SocketAddr>,
     /// Stop after this many seconds (default: until Ctrl-C).
     #[arg(long, value_name = "S")]
     duration_s: Option<f64>,
@@ -31,11 +62,17 @@ struct Args {
 enum View {
     Json,
     Plain,
-    Tui(tui::Tui),
+    Quiet,
+    Tui(Box<tui::Tui>),
 }
 
 fn main() -> std::process::ExitCode {
-    match run(Args::parse()) {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Some(Command::Plot(args)) => plot::run(args),
+        None => watch(cli.watch),
+    };
+    match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("evgest-monitor: error: {e:#}");
@@ -44,34 +81,67 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-fn run(args: Args) -> Result<()> {
+fn attach(
+    ws: &iceoryx2::waitset::WaitSet<ipc::Service>,
+    l: &iceoryx2::port::listener::Listener<ipc::Service>,
+) -> Result<()> {
+    // The guard only detaches on drop; the listener lives as long as the WaitSet here.
+    std::mem::forget(
+        ws.attach_notification(l)
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?,
+    );
+    Ok(())
+}
+
+fn watch(args: WatchArgs) -> Result<()> {
     let shutdown = Shutdown::install()?;
     let names = args.ipc.names();
     let node = ipc::node("evgest-monitor").map_err(anyhow::Error::msg)?;
     let stats = ipc::stats_receiver(&node, &names).map_err(anyhow::Error::msg)?;
     let classes = ipc::classifications_receiver(&node, &names).map_err(anyhow::Error::msg)?;
+    let mut view = if args.json {
+        View::Json
+    } else if args.plain {
+        View::Plain
+    } else if !std::io::stdout().is_terminal() {
+        if args.record.is_some() || args.prometheus.is_some() {
+            View::Quiet
+        } else {
+            View::Plain
+        }
+    } else {
+        View::Tui(Box::new(tui::Tui::start()?))
+    };
+    // The trace is only subscribed to when something uses it: stages send it only then.
+    let trace = if args.record.is_some() || args.prometheus.is_some() {
+        Some(ipc::trace_receiver(&node, &names).map_err(anyhow::Error::msg)?)
+    } else {
+        None
+    };
+    let frames = if matches!(view, View::Tui(_)) {
+        Some(ipc::frames_receiver(&node, &names).map_err(anyhow::Error::msg)?)
+    } else {
+        None
+    };
     let waitset = ipc::waitset().map_err(anyhow::Error::msg)?;
-    let _a = waitset
-        .attach_notification(&stats.listener)
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let _b = waitset
-        .attach_notification(&classes.listener)
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    attach(&waitset, &stats.listener)?;
+    attach(&waitset, &classes.listener)?;
     let _tick = waitset
         .attach_interval(Duration::from_millis(250))
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let mut view = if args.json {
-        View::Json
-    } else if args.plain || !std::io::stdout().is_terminal() {
-        View::Plain
-    } else {
-        View::Tui(tui::Tui::start()?)
-    };
-    evgest::process::announce_ready(
+    let mut recorder = args
+        .record
+        .as_deref()
+        .map(record::Recorder::create)
+        .transpose()?;
+    let state = Arc::new(Mutex::new(state::State::default()));
+    if let Some(addr) = args.prometheus {
+        metrics::serve(addr, Arc::clone(&state))?;
+    }
+    announce_ready(
         "evgest-monitor",
         &format!("watching {}/*", args.ipc.ipc_prefix),
     );
-    let mut state = state::State::default();
     let started = Instant::now();
     let mut last_plain = Instant::now();
     let stdout = std::io::stdout();
@@ -87,11 +157,12 @@ fn run(args: Args) -> Result<()> {
         waitset
             .wait_and_process_once_with_timeout(
                 |_| CallbackProgression::Continue,
-                Duration::from_millis(250),
+                Duration::from_millis(100),
             )
             .map_err(|e| anyhow::anyhow!("waiting: {e:?}"))?;
         stats.clear_wakeups();
         classes.clear_wakeups();
+        let mut st = state.lock().unwrap();
         let mut out = stdout.lock();
         while let Some(s) = stats
             .subscriber
@@ -101,7 +172,7 @@ fn run(args: Args) -> Result<()> {
             if let View::Json = view {
                 writeln!(out, "{}", stats_json(s.payload()))?;
             }
-            state.stats(*s.payload());
+            st.stats(*s.payload());
         }
         while let Some(c) = classes
             .subscriber
@@ -111,20 +182,46 @@ fn run(args: Args) -> Result<()> {
             if let View::Json = view {
                 writeln!(out, "{}", classification_json(c.payload()))?;
             }
-            state.classification(*c.payload());
+            st.classification(*c.payload());
         }
+        if let Some(trace) = &trace {
+            while let Some(r) = trace
+                .subscriber
+                .receive()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?
+            {
+                st.trace(r.payload());
+                if let Some(rec) = recorder.as_mut() {
+                    rec.record(r.payload())?;
+                }
+            }
+        }
+        if let Some(frames) = &frames {
+            let mut newest = None;
+            while let Some(f) = frames
+                .subscriber
+                .receive()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?
+            {
+                newest = Some(f);
+            }
+            if let Some(f) = newest {
+                st.frame(f.payload());
+            }
+        }
+        st.prune();
         out.flush()?;
         drop(out);
         match &mut view {
             View::Tui(t) => {
-                let quit = t.draw(&state)?;
+                let quit = t.draw(&st)?;
                 if quit {
                     break;
                 }
             }
             View::Plain if last_plain.elapsed() >= Duration::from_secs(1) => {
                 last_plain = Instant::now();
-                println!("{}", state.status_line());
+                println!("{}", st.status_line());
             }
             _ => {}
         }
@@ -133,6 +230,14 @@ fn run(args: Args) -> Result<()> {
         t.stop()?;
     }
     announce_stopping();
-    eprintln!("{}", state.summary(started.elapsed()));
+    if let Some(rec) = recorder.as_mut() {
+        rec.flush()?;
+        eprintln!(
+            "evgest-monitor: recorded {} trace rows to {}",
+            rec.rows,
+            args.record.as_ref().unwrap().display()
+        );
+    }
+    eprintln!("{}", state.lock().unwrap().summary(started.elapsed()));
     Ok(())
 }

@@ -1,7 +1,8 @@
 //! What the monitor knows: the latest stats of every stage, classifications, totals.
 
+use crate::metrics::Histogram;
 use evgest::report::total_drops;
-use evgest::wire::{Classification, StageStats};
+use evgest::wire::{Classification, Frame, StageStats, TraceRecord, now_ns};
 use std::collections::{BTreeMap, VecDeque};
 use std::fmt::Write;
 use std::time::Duration;
@@ -18,15 +19,59 @@ pub struct State {
     pub classifications: u64,
     pub per_label: BTreeMap<String, u64>,
     pub per_model: BTreeMap<String, u64>,
+    pub per_model_label: BTreeMap<(String, String), u64>,
+    pub latest_by_model: BTreeMap<String, Classification>,
+    /// Per-cycle step times from the trace, by (stage, instance, step).
+    pub steps: BTreeMap<(String, String, String), Histogram>,
+    /// Classification latency by model.
+    pub latency: BTreeMap<String, Histogram>,
+    /// The newest grey TBR image: (width, height, pixels, frame index).
+    pub picture: Option<(u16, u16, Vec<u8>, u64)>,
 }
+
+/// A stage that has not reported for this long is gone from the view.
+const STALE_NS: u64 = 5_000_000_000;
 
 impl State {
     pub fn stats(&mut self, s: StageStats) {
         self.stages.insert((s.stage.0, s.pid), s);
     }
 
+    /// Forgets stages that stopped reporting (a killed or stopped process).
+    pub fn prune(&mut self) {
+        let now = now_ns();
+        self.stages
+            .retain(|_, s| now.saturating_sub(s.produced_ns) < STALE_NS);
+    }
+
+    pub fn trace(&mut self, r: &TraceRecord) {
+        for (step, us) in r.steps() {
+            let key = (
+                r.stage.name().to_string(),
+                r.instance.as_str().to_string(),
+                step.to_string(),
+            );
+            self.steps.entry(key).or_default().observe(us as f64 / 1e6);
+        }
+    }
+
+    pub fn frame(&mut self, f: &Frame) {
+        let h = &f.header;
+        self.picture = Some((h.tbr_width, h.tbr_height, f.tbr_pixels().to_vec(), h.index));
+    }
+
     pub fn classification(&mut self, c: Classification) {
         self.classifications += 1;
+        let model = c.model.as_str().to_string();
+        *self
+            .per_model_label
+            .entry((model.clone(), c.label_name().to_string()))
+            .or_default() += 1;
+        self.latency
+            .entry(model.clone())
+            .or_default()
+            .observe(c.latency_us as f64 / 1e6);
+        self.latest_by_model.insert(model, c);
         let label = c.label_name().to_string();
         *self.per_label.entry(label.clone()).or_default() += 1;
         *self

@@ -10,6 +10,56 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Cell, Gauge, Paragraph, Row, Table};
 use std::time::Duration;
 
+/// A grey TBR image as terminal cells: each cell is two pixels stacked (`▀`, upper pixel in
+/// the foreground colour, lower in the background), coloured with Jet. Each pixel shows the
+/// maximum of the block it covers, so sparse events stay visible when scaled down.
+pub fn picture(pixels: &[u8], w: usize, h: usize, cols: usize, rows: usize) -> Vec<Line<'static>> {
+    if w == 0 || h == 0 || cols == 0 || rows == 0 || pixels.len() < w * h {
+        return vec![];
+    }
+    // Keep the aspect ratio: a cell is about twice as high as wide, i.e. two pixels.
+    let scale = (w as f64 / cols as f64).max(h as f64 / (2 * rows) as f64);
+    let (pw, ph) = (
+        ((w as f64 / scale) as usize).max(1),
+        ((h as f64 / scale) as usize).max(1),
+    );
+    let lut = evgest::colormap::JET_RGB;
+    let sample = |px: usize, py: usize| -> Color {
+        let (x0, x1) = (
+            (px as f64 * scale) as usize,
+            (((px + 1) as f64 * scale) as usize).min(w).max(1),
+        );
+        let (y0, y1) = (
+            (py as f64 * scale) as usize,
+            (((py + 1) as f64 * scale) as usize).min(h).max(1),
+        );
+        let mut v = 0u8;
+        for y in y0.min(h - 1)..y1.max(y0 + 1).min(h) {
+            for x in x0.min(w - 1)..x1.max(x0 + 1).min(w) {
+                v = v.max(pixels[y * w + x]);
+            }
+        }
+        let [r, g, b] = lut[v as usize];
+        Color::Rgb(r, g, b)
+    };
+    (0..ph.div_ceil(2))
+        .map(|row| {
+            let spans: Vec<Span> = (0..pw)
+                .map(|px| {
+                    let top = sample(px, 2 * row);
+                    let bottom = if 2 * row + 1 < ph {
+                        sample(px, 2 * row + 1)
+                    } else {
+                        Color::Reset
+                    };
+                    Span::styled("▀", Style::default().fg(top).bg(bottom))
+                })
+                .collect();
+            Line::from(spans)
+        })
+        .collect()
+}
+
 pub struct Tui {
     terminal: DefaultTerminal,
 }
@@ -52,13 +102,39 @@ impl Tui {
                 })
                 .unwrap_or_default();
             let n_classes = names.len().max(1) as u16;
-            let [stages_area, class_area, timeline_area, help] = Layout::vertical([
+            let [stages_area, middle, help] = Layout::vertical([
                 Constraint::Length(state.stages.len() as u16 + 3),
-                Constraint::Length(n_classes + 2),
-                Constraint::Length(3),
+                Constraint::Min(n_classes + 5),
                 Constraint::Length(1),
             ])
             .areas(f.area());
+            let [left, picture_area] =
+                Layout::horizontal([Constraint::Min(40), Constraint::Length(62)]).areas(middle);
+            let [class_area, timeline_area, _] = Layout::vertical([
+                Constraint::Length(n_classes + 2),
+                Constraint::Length(3),
+                Constraint::Min(0),
+            ])
+            .areas(left);
+            let title = match &state.picture {
+                Some((w, h, _, i)) => format!(" TBR frame {i} ({w}×{h}) "),
+                None => " TBR frame: waiting ".to_string(),
+            };
+            let block = Block::default().borders(Borders::ALL).title(title);
+            let inner = block.inner(picture_area);
+            f.render_widget(block, picture_area);
+            if let Some((w, h, pixels, _)) = &state.picture {
+                f.render_widget(
+                    Paragraph::new(picture(
+                        pixels,
+                        *w as usize,
+                        *h as usize,
+                        inner.width as usize,
+                        inner.height as usize,
+                    )),
+                    inner,
+                );
+            }
             let bottleneck = state.bottleneck();
             let rows = state.stages.iter().map(|(key, s)| {
                 let steps: Vec<String> = s
@@ -178,5 +254,31 @@ impl Tui {
             }
         }
         Ok(false)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn picture_keeps_a_single_event_visible_and_the_aspect() {
+        let (w, h) = (240, 180);
+        let mut px = vec![0u8; w * h];
+        px[90 * w + 120] = 255;
+        let lines = picture(&px, w, h, 60, 22);
+        assert_eq!(lines.len(), 22);
+        assert!(lines.iter().all(|l| l.spans.len() <= 60));
+        let hot = Color::Rgb(
+            evgest::colormap::JET_RGB[255][0],
+            evgest::colormap::JET_RGB[255][1],
+            evgest::colormap::JET_RGB[255][2],
+        );
+        let lit = lines
+            .iter()
+            .flat_map(|l| &l.spans)
+            .filter(|s| s.style.fg == Some(hot) || s.style.bg == Some(hot))
+            .count();
+        assert_eq!(lit, 1, "the one event shows as one half-cell");
     }
 }

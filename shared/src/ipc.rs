@@ -6,7 +6,7 @@
 //! no safe overflow and `DiscardData`, so a full or dead subscriber never blocks a publisher;
 //! what was not delivered is counted by the sender (iceoryx2 keeps no drop counters).
 
-use crate::wire::{BatchHeader, Classification, Event, Frame, StageStats};
+use crate::wire::{BatchHeader, Classification, Event, Frame, StageStats, TraceRecord};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -67,6 +67,9 @@ impl Names {
     pub fn stats(&self) -> String {
         format!("{}/stats", self.prefix)
     }
+    pub fn trace(&self) -> String {
+        format!("{}/trace", self.prefix)
+    }
 }
 
 /// Queue sizes of one stream.
@@ -98,6 +101,13 @@ pub const CLASSIFICATIONS_QOS: Qos = Qos {
     buffer: 64,
     max_publishers: 4,
     max_subscribers: 8,
+};
+/// Trace: a record per processing cycle of every stage; only sent while someone listens.
+pub const TRACE_QOS: Qos = Qos {
+    history: 0,
+    buffer: 4096,
+    max_publishers: 16,
+    max_subscribers: 4,
 };
 /// Stats: every stage publishes.
 pub const STATS_QOS: Qos = Qos {
@@ -292,6 +302,47 @@ stream!(
     STATS_QOS,
     |b| b.create()
 );
+stream!(
+    trace_sender,
+    trace_receiver,
+    trace,
+    TraceRecord,
+    (),
+    TRACE_QOS,
+    |b| b.create()
+);
+
+/// The statistics and trace outputs every stage has.
+pub struct StageOutputs {
+    pub stats: Sender<StageStats, ()>,
+    pub trace: Sender<TraceRecord, ()>,
+}
+
+impl StageOutputs {
+    pub fn open(node: &Node<ipc::Service>, names: &Names) -> Result<StageOutputs, IpcError> {
+        Ok(StageOutputs {
+            stats: stats_sender(node, names)?,
+            trace: trace_sender(node, names)?,
+        })
+    }
+
+    /// Ends a cycle: its trace record goes out when a recorder listens (otherwise this costs
+    /// one look at the subscriber count), and the interval's stats when they are due.
+    pub fn cycle(&self, stats: &mut crate::stats::StatsRecorder, backlog: u32, lag_us: i64) {
+        let record = stats.end_cycle(backlog, lag_us);
+        if self.trace.subscribers() > 0 {
+            self.trace.send_value(record);
+        }
+        self.stats_if_due(stats, backlog, lag_us);
+    }
+
+    /// Sends the interval's stats when they are due (also when no cycle ran).
+    pub fn stats_if_due(&self, stats: &mut crate::stats::StatsRecorder, backlog: u32, lag_us: i64) {
+        if stats.due() {
+            self.stats.send_value(stats.snapshot(backlog, lag_us));
+        }
+    }
+}
 
 impl<P: Debug + ZeroCopySend + IceoryxSend + Copy + 'static> Sender<P, ()> {
     /// Sends a copy of a small value and wakes the receivers; returns the subscribers that

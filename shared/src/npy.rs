@@ -8,7 +8,7 @@ use crate::sensor::Sensor;
 use ndarray::Array2;
 use ndarray_npy::{ReadNpyError, ReadNpyExt};
 use std::fs::File;
-use std::io::{BufReader, Read, Seek};
+use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::Path;
 
 const EXPECTED: &str = "expected an EDAT24 events file: an int32 (or int64) array of shape (4, N) \
@@ -33,6 +33,23 @@ pub fn read_events_from(
         path: path.to_path_buf(),
         source,
     };
+    // A header may declare more data than the file holds (truncated, or hostile): check
+    // before anything is allocated for it.
+    if let Some(declared) = declared_bytes(&mut reader).map_err(io)? {
+        let total = reader.seek(SeekFrom::End(0)).map_err(io)?;
+        let held = total.saturating_sub(declared.header);
+        if declared.header > total || declared.data > held {
+            return Err(RecordingError::format(
+                path,
+                format!(
+                    "{EXPECTED}; the header declares {} bytes of header and data but the file \
+                     holds {total}: the file is truncated",
+                    declared.header.saturating_add(declared.data)
+                ),
+            ));
+        }
+    }
+    reader.rewind().map_err(io)?;
     let rows: Array2<i64> = match Array2::<i32>::read_npy(&mut reader) {
         Ok(a) => a.mapv(i64::from),
         Err(ReadNpyError::WrongDescriptor(_)) => {
@@ -81,6 +98,74 @@ pub fn read_events_from(
         source: path.to_path_buf(),
         skipped_words: 0,
     })
+}
+
+/// Header length and data size a `.npy` header declares, when it can be read.
+struct Declared {
+    header: u64,
+    data: u64,
+}
+
+fn declared_bytes(r: &mut impl Read) -> std::io::Result<Option<Declared>> {
+    let mut pre = [0u8; 10];
+    if r.read_exact(&mut pre).is_err() || &pre[..6] != b"\x93NUMPY" {
+        return Ok(None);
+    }
+    let (len, start) = if pre[6] == 1 {
+        (u16::from_le_bytes([pre[8], pre[9]]) as usize, 10)
+    } else {
+        let mut more = [0u8; 2];
+        if r.read_exact(&mut more).is_err() {
+            return Ok(None);
+        }
+        (
+            u32::from_le_bytes([pre[8], pre[9], more[0], more[1]]) as usize,
+            12,
+        )
+    };
+    if len > 1 << 20 {
+        // No real header is this long; let the size check below refuse what the file lacks.
+        return Ok(Some(Declared {
+            header: (start + len) as u64,
+            data: 0,
+        }));
+    }
+    let mut text = vec![0u8; len];
+    if r.read_exact(&mut text).is_err() {
+        return Ok(None);
+    }
+    let text = String::from_utf8_lossy(&text);
+    let item: u64 = if text.contains("8'") {
+        8
+    } else if text.contains("4'") {
+        4
+    } else {
+        1
+    };
+    let Some(shape) = text
+        .split("'shape':")
+        .nth(1)
+        .and_then(|t| t.split(')').next())
+    else {
+        return Ok(None);
+    };
+    let mut data = item;
+    for dim in shape
+        .trim()
+        .trim_start_matches('(')
+        .split(',')
+        .map(str::trim)
+        .filter(|d| !d.is_empty())
+    {
+        let Ok(d) = dim.parse::<u64>() else {
+            return Ok(None);
+        };
+        data = data.saturating_mul(d);
+    }
+    Ok(Some(Declared {
+        header: (start + len) as u64,
+        data,
+    }))
 }
 
 fn bad(path: &Path, e: ReadNpyError) -> RecordingError {
@@ -152,6 +237,21 @@ mod tests {
         write_npy(&p, &array![[1i32], [3], [10], [7]]).unwrap();
         let e = read_events(&p, Sensor::Davis240c).unwrap_err().to_string();
         assert!(e.contains("pol=7"), "{e}");
+
+        // A header that declares far more data than there is must not allocate it.
+        let p = tmp("huge.npy");
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        let header = "{'descr': '<i4', 'fortran_order': False, 'shape': (4, 1000000000), }";
+        let padded = format!("{header:<118}\n");
+        bytes.extend_from_slice(&(padded.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(padded.as_bytes());
+        bytes.extend_from_slice(&[0u8; 64]);
+        std::fs::write(&p, &bytes).unwrap();
+        let e = read_events(&p, Sensor::Davis240c).unwrap_err().to_string();
+        assert!(
+            e.contains("declares 16000000129 bytes") && e.contains("truncated"),
+            "{e}"
+        );
 
         let p = tmp("garbage.npy");
         std::fs::write(&p, b"not a numpy file at all").unwrap();

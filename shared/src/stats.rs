@@ -3,7 +3,9 @@
 //! Recording a timing is a push into a preallocated vector; the summary (sort, percentiles)
 //! happens once per interval, off the per-event path.
 
-use crate::wire::{Counter, MAX_COUNTERS, MAX_TIMINGS, Name, StageId, StageStats, Timing, now_ns};
+use crate::wire::{
+    Counter, MAX_COUNTERS, MAX_TIMINGS, Name, StageId, StageStats, Timing, TraceRecord, now_ns,
+};
 use std::time::{Duration, Instant};
 
 /// Samples kept per timing and interval; beyond that only count and max are exact.
@@ -25,6 +27,9 @@ pub struct StatsRecorder {
     maxima: Vec<f32>,
     rate_from: (usize, usize),
     last_rate_values: (u64, u64),
+    /// Step time accumulated in the current cycle (for the trace), µs.
+    cycle_us: [f32; MAX_TIMINGS],
+    cycles: u64,
 }
 
 impl StatsRecorder {
@@ -52,6 +57,8 @@ impl StatsRecorder {
             maxima: vec![0.0; timings.len()],
             rate_from,
             last_rate_values: (0, 0),
+            cycle_us: [0.0; MAX_TIMINGS],
+            cycles: 0,
         }
     }
 
@@ -83,10 +90,35 @@ impl StatsRecorder {
         if us > self.maxima[timing] {
             self.maxima[timing] = us;
         }
+        self.cycle_us[timing] += us;
         let s = &mut self.samples[timing];
         if s.len() < MAX_SAMPLES {
             s.push(us);
         }
+    }
+
+    /// Ends a processing cycle: the per-step times of the cycle as a trace record, and a
+    /// fresh accumulator for the next one.
+    pub fn end_cycle(&mut self, backlog: u32, lag_us: i64) -> TraceRecord {
+        self.cycles += 1;
+        let mut step_names = [Name::default(); MAX_TIMINGS];
+        for (slot, n) in step_names.iter_mut().zip(&self.timing_names) {
+            *slot = Name::new(n);
+        }
+        let record = TraceRecord {
+            stage: self.stage,
+            pid: std::process::id(),
+            instance: self.instance,
+            cycle: self.cycles,
+            wall_ns: now_ns(),
+            backlog,
+            n_steps: self.timing_names.len() as u32,
+            lag_us,
+            steps_us: self.cycle_us,
+            step_names,
+        };
+        self.cycle_us = [0.0; MAX_TIMINGS];
+        record
     }
 
     /// Is an interval over?
@@ -200,5 +232,13 @@ mod tests {
         assert!((s.timings()[0].p50_us - 7.0).abs() < 0.01);
         assert_eq!((s.backlog, s.lag_us, s.seq), (3, 42, 1));
         assert_eq!(r.snapshot(0, 0).timings()[0].count, 0);
+        // A cycle sums its steps: 7 µs so far, then 3 + 4 in the next cycle.
+        assert_eq!(r.end_cycle(0, 0).steps().next(), Some(("step", 7.0)));
+        r.time(0, Duration::from_micros(3));
+        r.time(0, Duration::from_micros(4));
+        let t = r.end_cycle(2, 5);
+        assert_eq!(t.steps().collect::<Vec<_>>(), vec![("step", 7.0)]);
+        assert_eq!((t.cycle, t.backlog), (2, 2));
+        assert_eq!(r.end_cycle(0, 0).steps().next(), Some(("step", 0.0)));
     }
 }

@@ -265,6 +265,35 @@ impl StageStats {
     }
 }
 
+/// One processing cycle of one stage (`evgest/trace`): what the paper's per-step timing
+/// plots are made of. Step `k` has the name of the stage's timing `k`.
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[repr(C)]
+pub struct TraceRecord {
+    pub stage: StageId,
+    pub pid: u32,
+    pub instance: Name,
+    pub cycle: u64,
+    pub wall_ns: u64,
+    /// Samples waiting at the input when the cycle began.
+    pub backlog: u32,
+    pub n_steps: u32,
+    pub lag_us: i64,
+    /// Time spent in each step during the cycle, µs.
+    pub steps_us: [f32; MAX_TIMINGS],
+    pub step_names: [Name; MAX_TIMINGS],
+}
+
+impl TraceRecord {
+    pub fn steps(&self) -> impl Iterator<Item = (&str, f32)> {
+        let n = (self.n_steps as usize).min(MAX_TIMINGS);
+        self.step_names[..n]
+            .iter()
+            .map(Name::as_str)
+            .zip(self.steps_us[..n].iter().copied())
+    }
+}
+
 /// Wall clock now, UNIX-epoch ns.
 pub fn now_ns() -> u64 {
     std::time::SystemTime::now()

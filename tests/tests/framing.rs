@@ -3,7 +3,7 @@
 
 use evgest_tests::*;
 use std::net::UdpSocket;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 #[test]
 fn replayed_frames_equal_offline_frames_bit_for_bit() {
