@@ -2,6 +2,7 @@
 //! `evgest-acquire replay`: plays recordings over UDP exactly as jAER would send them.
 
 mod listen;
+mod loadgen;
 mod replay;
 
 use clap::{Parser, Subcommand};
@@ -24,12 +25,15 @@ struct Cli {
 enum Command {
     /// Play .npy / .aedat recordings over UDP in jAER's format, paced by their timestamps.
     Replay(replay::ReplayArgs),
+    /// Send a synthetic jAER stream at a chosen event rate (uniform or bursty).
+    Loadgen(loadgen::LoadArgs),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Some(Command::Replay(args)) => replay::run(args),
+        Some(Command::Loadgen(args)) => loadgen::run(args),
         None => listen::run(cli.listen),
     };
     match result {

@@ -1,6 +1,7 @@
 //! `evgest-monitor`: watches every stage: a live terminal view, JSON lines, a per-cycle
 //! trace, Prometheus metrics and a summary; `evgest-monitor plot` draws recorded traces.
 
+mod bench;
 mod metrics;
 mod plot;
 mod record;
@@ -36,6 +37,8 @@ struct Cli {
 enum Command {
     /// Draw the paper's Figs. 8 and 9 from traces recorded with --record.
     Plot(plot::PlotArgs),
+    /// End-to-end benchmark: start the stages, feed them, report throughput, latency, CPU, memory.
+    Bench(bench::BenchArgs),
 }
 
 #[derive(clap::Args, Clone, Debug)]
@@ -70,6 +73,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Some(Command::Plot(args)) => plot::run(args),
+        Some(Command::Bench(args)) => bench::run(args),
         None => watch(cli.watch),
     };
     match result {
