@@ -36,11 +36,5 @@ fn main() -> std::process::ExitCode {
         Some(Command::Loadgen(args)) => loadgen::run(args),
         None => listen::run(cli.listen),
     };
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("evgest-acquire: error: {e:#}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    evgest::process::exit_code("evgest-acquire", result)
 }

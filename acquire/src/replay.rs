@@ -3,7 +3,7 @@
 use crate::listen::FormatArgs;
 use anyhow::{Context, Result};
 use evgest::process::Shutdown;
-use evgest::recording::{Recording, concatenate};
+use evgest::recording::{concatenate, open_all};
 use evgest::replay::{Packing, datagrams, due_after};
 use evgest::sensor::{RawDvs, Sensor};
 use std::net::{SocketAddr, UdpSocket};
@@ -47,11 +47,7 @@ pub fn run(args: ReplayArgs) -> Result<()> {
         args.speed
     );
     let shutdown = Shutdown::install()?;
-    let recordings = args
-        .recordings
-        .iter()
-        .map(|p| Recording::open(p, args.sensor))
-        .collect::<Result<Vec<_>, _>>()?;
+    let recordings = open_all(&args.recordings, args.sensor)?;
     let (events, segments) = concatenate(&recordings, args.gap_us);
     anyhow::ensure!(!events.is_empty(), "the recordings hold no events");
     let packing = Packing {

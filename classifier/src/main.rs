@@ -33,11 +33,5 @@ fn main() -> std::process::ExitCode {
         Some(Command::Offline(args)) => offline::run(args),
         None => live::run(cli.live),
     };
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("evgest-classifier: error: {e:#}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    evgest::process::exit_code("evgest-classifier", result)
 }

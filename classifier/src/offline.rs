@@ -7,7 +7,7 @@ use crate::network::{Network, argmax};
 use anyhow::{Context, Result, bail};
 use evgest::pipeline::frame_events;
 use evgest::plot::{Span, timeline_png};
-use evgest::recording::{Recording, Segment, concatenate};
+use evgest::recording::{Segment, concatenate, open_all};
 use evgest::sensor::Sensor;
 use evgest::window::{SlidingWindow, WindowSpec};
 use std::fmt::Write as _;
@@ -132,11 +132,7 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         stride: args.stride,
     };
     spec.validate().map_err(anyhow::Error::msg)?;
-    let recordings = args
-        .recordings
-        .iter()
-        .map(|p| Recording::open(p, args.sensor))
-        .collect::<Result<Vec<_>, _>>()?;
+    let recordings = open_all(&args.recordings, args.sensor)?;
     let (events, segments) = concatenate(&recordings, 0);
     let truth = match &args.labels {
         Some(p) => parse_labels(

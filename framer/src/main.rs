@@ -63,11 +63,5 @@ fn main() -> std::process::ExitCode {
         Some(Command::Dataset(args)) => dataset::run(args),
         None => live::run(cli.live),
     };
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("evgest-framer: error: {e:#}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    evgest::process::exit_code("evgest-framer", result)
 }

@@ -4,7 +4,7 @@
 use crate::FrameArgs;
 use anyhow::{Context, Result};
 use evgest::pipeline::frame_events;
-use evgest::recording::{Recording, concatenate};
+use evgest::recording::{concatenate, open_all};
 use evgest::sensor::Sensor;
 use evgest::wire::FRAME_SIDE;
 use ndarray::{Array3, Array4};
@@ -30,11 +30,7 @@ pub struct OfflineArgs {
 
 pub fn run(args: OfflineArgs) -> Result<()> {
     let tbr = args.frame.tbr()?;
-    let recordings = args
-        .recordings
-        .iter()
-        .map(|p| Recording::open(p, args.sensor))
-        .collect::<Result<Vec<_>, _>>()?;
+    let recordings = open_all(&args.recordings, args.sensor)?;
     let (events, segments) = concatenate(&recordings, args.gap_us);
     let frames = frame_events(&events, args.sensor, tbr, args.frame.channel_order);
     std::fs::create_dir_all(&args.out)

@@ -76,13 +76,7 @@ fn main() -> std::process::ExitCode {
         Some(Command::Bench(args)) => bench::run(args),
         None => watch(cli.watch),
     };
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("evgest-monitor: error: {e:#}");
-            std::process::ExitCode::from(2)
-        }
-    }
+    evgest::process::exit_code("evgest-monitor", result)
 }
 
 fn attach(

@@ -91,3 +91,17 @@ impl IpcArgs {
         std::time::Duration::from_millis(self.stats_interval_ms.max(10))
     }
 }
+
+/// The exit status of a stage's `main`: 0, or 2 with the error (and its causes) on stderr.
+pub fn exit_code<E: std::fmt::Display>(
+    binary: &str,
+    result: Result<(), E>,
+) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{binary}: error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}

@@ -112,6 +112,11 @@ impl Recording {
     }
 }
 
+/// Reads every recording of a list, in order (the first bad one stops it with its error).
+pub fn open_all(paths: &[PathBuf], sensor: Sensor) -> Result<Vec<Recording>, RecordingError> {
+    paths.iter().map(|p| Recording::open(p, sensor)).collect()
+}
+
 /// Where each recording of a back-to-back sequence starts and ends in the joined timeline.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Segment {
