@@ -1,10 +1,11 @@
 //! The UDP receiver: decode, check, unwrap time, publish without ever blocking.
 
 use anyhow::{Context, Result, bail};
+use evgest::decode::decode_events;
 use evgest::ipc;
 use evgest::jaer::DatagramFormat;
 use evgest::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
-use evgest::sensor::{AddressKind, Sensor};
+use evgest::sensor::Sensor;
 use evgest::sequence::{SequenceTracker, Verdict};
 use evgest::stats::StatsRecorder;
 use evgest::time::TimeUnwrapper;
@@ -108,6 +109,7 @@ struct Acquire {
     batch_seq: u64,
     lost_pending: u64,
     events: Vec<Event>,
+    epoch_starts: Vec<usize>,
     stats: StatsRecorder,
     sender: ipc::Sender<[Event], BatchHeader>,
 }
@@ -151,44 +153,46 @@ impl Acquire {
             }
         }
         self.events.clear();
-        let mut epoch = self.time.epoch();
-        for (addr, ts) in datagram.events() {
-            match self.sensor.decode_address(addr) {
-                AddressKind::Dvs(d) => {
-                    let Some((x, y)) = self.sensor.to_image(d.raw_x, d.raw_y) else {
-                        self.stats.add(OUTSIDE, 1);
-                        continue;
-                    };
-                    let (t, new_epoch) = self.time.unwrap(ts);
-                    if new_epoch {
-                        self.stats.add(EPOCHS, 1);
-                        self.stats.time(T_DECODE, t0.elapsed());
-                        self.publish(seq, recv_ns, epoch);
-                        self.events.clear();
-                        epoch = self.time.epoch();
-                    }
-                    self.events.push(Event::new(t, x, y, d.on));
-                }
-                AddressKind::ApsImu => self.stats.add(APS_IMU, 1),
-                AddressKind::External => self.stats.add(EXTERNAL, 1),
-            }
-        }
+        self.epoch_starts.clear();
+        let epoch_before = self.time.epoch();
+        let skipped = decode_events(
+            &datagram,
+            self.sensor,
+            &mut self.time,
+            &mut self.events,
+            &mut self.epoch_starts,
+        );
+        self.stats.add(OUTSIDE, skipped.outside);
+        self.stats.add(APS_IMU, skipped.aps_imu);
+        self.stats.add(EXTERNAL, skipped.external);
+        self.stats.add(EPOCHS, self.epoch_starts.len() as u64);
         self.stats.time(T_DECODE, t0.elapsed());
-        self.publish(seq, recv_ns, epoch);
+        // A camera reset inside the datagram: one batch per epoch.
+        let mut start = 0;
+        for (k, end) in self
+            .epoch_starts
+            .clone()
+            .into_iter()
+            .chain([self.events.len()])
+            .enumerate()
+        {
+            self.publish(seq, recv_ns, epoch_before + k as u32, start..end);
+            start = end;
+        }
     }
 
     /// Publishes the decoded events; never waits for a subscriber.
-    fn publish(&mut self, seq: u32, recv_ns: u64, epoch: u32) {
-        if self.events.is_empty() {
+    fn publish(&mut self, seq: u32, recv_ns: u64, epoch: u32, range: std::ops::Range<usize>) {
+        if range.is_empty() {
             return;
         }
         let t0 = Instant::now();
-        let n = self.events.len() as u64;
+        let n = range.len() as u64;
         if self.sender.subscribers() == 0 {
             self.stats.add(NO_SUBSCRIBER, n);
             return;
         }
-        let mut sample = match self.sender.publisher.loan_slice_uninit(self.events.len()) {
+        let mut sample = match self.sender.publisher.loan_slice_uninit(range.len()) {
             Ok(s) => s,
             Err(_) => {
                 self.stats.add(LOAN_FAILED, n);
@@ -205,7 +209,7 @@ impl Acquire {
             sensor_height: self.sensor.height(),
             epoch,
         };
-        let sample = sample.write_from_slice(&self.events);
+        let sample = sample.write_from_slice(&self.events[range]);
         match sample.send() {
             Ok(delivered) => {
                 let missed = self.sender.undelivered(delivered) as u64;
@@ -264,6 +268,7 @@ pub fn run(args: ListenArgs) -> Result<()> {
         batch_seq: 0,
         lost_pending: 0,
         events: Vec::with_capacity(evgest::jaer::MAX_EVENTS_PER_DATAGRAM),
+        epoch_starts: Vec::new(),
         stats: StatsRecorder::new(
             StageId::ACQUIRE,
             "acquire",

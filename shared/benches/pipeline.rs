@@ -6,6 +6,7 @@
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use evgest::colormap::{self, ChannelOrder};
+use evgest::decode::{Skipped, decode_events};
 use evgest::frame::{FrameProcessor, normalize_by_max};
 use evgest::jaer::{DatagramFormat, MAX_EVENTS_PER_DATAGRAM};
 use evgest::pipeline::{OfflineFrames, frame_events, image_event};
@@ -52,45 +53,20 @@ fn recording() -> Recording {
 // ---------------------------------------------------------------------------------------
 // 1. acquire: one jAER datagram → image events
 
-/// What acquire counts while it decodes (`acquire/src/listen.rs`).
-#[derive(Default)]
-struct Counts {
-    outside: u64,
-    aps_imu: u64,
-    external: u64,
-    epochs: u64,
-}
-
 /// The per-datagram work of `Acquire::datagram` in `acquire/src/listen.rs`, without the
-/// sequence check and the publish: split the datagram, and for every event decode the
-/// address, map it to image coordinates, unwrap the timestamp and append the event.
+/// sequence check and the publish: the library's `decode_events`, which acquire calls.
 fn decode_datagram(
     sensor: Sensor,
     format: DatagramFormat,
     buf: &[u8],
     time: &mut TimeUnwrapper,
     events: &mut Vec<Event>,
-    counts: &mut Counts,
-) {
+    epochs: &mut Vec<usize>,
+) -> Skipped {
     let datagram = format.decode(buf).expect("a well-formed datagram");
     events.clear();
-    for (addr, ts) in datagram.events() {
-        match sensor.decode_address(addr) {
-            AddressKind::Dvs(d) => {
-                let Some((x, y)) = sensor.to_image(d.raw_x, d.raw_y) else {
-                    counts.outside += 1;
-                    continue;
-                };
-                let (t, new_epoch) = time.unwrap(ts);
-                if new_epoch {
-                    counts.epochs += 1;
-                }
-                events.push(Event::new(t, x, y, d.on));
-            }
-            AddressKind::ApsImu => counts.aps_imu += 1,
-            AddressKind::External => counts.external += 1,
-        }
-    }
+    epochs.clear();
+    decode_events(&datagram, sensor, time, events, epochs)
 }
 
 /// A datagram of the recording's first `n` events, as jAER (and the replayer) sends it.
@@ -122,29 +98,29 @@ fn datagram_decode(c: &mut Criterion) {
         g.throughput(Throughput::Elements(n as u64));
         // Everything acquire does per event.
         let mut events = Vec::with_capacity(MAX_EVENTS_PER_DATAGRAM);
-        let mut counts = Counts::default();
-        decode_datagram(
+        let mut epochs = Vec::new();
+        let skipped = decode_datagram(
             sensor,
             format,
             &buf,
             &mut TimeUnwrapper::default(),
             &mut events,
-            &mut counts,
+            &mut epochs,
         );
         assert_eq!(events.len(), n, "every event decoded");
-        assert_eq!(counts.outside + counts.aps_imu + counts.external, 0);
+        assert_eq!(skipped, Skipped::default());
         g.bench_with_input(BenchmarkId::new("full", n), &buf, |b, buf| {
             b.iter(|| {
                 // A fresh unwrapper: the same datagram again would be a camera reset.
                 let mut time = TimeUnwrapper::default();
-                decode_datagram(
+                black_box(decode_datagram(
                     sensor,
                     format,
                     black_box(buf),
                     &mut time,
                     &mut events,
-                    &mut counts,
-                );
+                    &mut epochs,
+                ));
                 black_box(&events);
             })
         });

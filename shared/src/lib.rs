@@ -8,6 +8,7 @@ pub mod aedat;
 pub mod augment;
 pub mod colormap;
 pub mod dataset;
+pub mod decode;
 pub mod frame;
 pub mod ipc;
 pub mod jaer;

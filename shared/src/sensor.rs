@@ -59,6 +59,7 @@ impl Sensor {
     pub const ALL: [Sensor; 3] = [Sensor::Davis240c, Sensor::Davis346, Sensor::Dvs128];
 
     /// Width in pixels.
+    #[inline]
     pub fn width(self) -> u16 {
         match self {
             Sensor::Davis240c => 240,
@@ -68,6 +69,7 @@ impl Sensor {
     }
 
     /// Height in pixels.
+    #[inline]
     pub fn height(self) -> u16 {
         match self {
             Sensor::Davis240c => 180,
@@ -93,6 +95,7 @@ impl Sensor {
     }
 
     /// Splits a raw jAER address word into its fields (no range check, no flip).
+    #[inline]
     pub fn decode_address(self, addr: u32) -> AddressKind {
         match self {
             Sensor::Davis240c | Sensor::Davis346 => {
@@ -144,6 +147,7 @@ impl Sensor {
     ///
     /// jAER decodes `x = width-1-raw_x` for every chip here; its `y` counts from the bottom,
     /// so the image row is `height-1-raw_y`. This is the single coordinate convention.
+    #[inline]
     pub fn to_image(self, raw_x: u16, raw_y: u16) -> Option<(u16, u16)> {
         let (w, h) = (self.width(), self.height());
         if raw_x >= w || raw_y >= h {

@@ -43,6 +43,7 @@ impl TimeUnwrapper {
     }
 
     /// The 64-bit time of `raw`, and whether it opened a new epoch.
+    #[inline]
     pub fn unwrap(&mut self, raw: i32) -> (i64, bool) {
         let Some(last) = self.last_raw else {
             self.last_raw = Some(raw);
