@@ -169,13 +169,12 @@ impl Acquire {
         self.stats.time(T_DECODE, t0.elapsed());
         // A camera reset inside the datagram: one batch per epoch.
         let mut start = 0;
-        for (k, end) in self
-            .epoch_starts
-            .clone()
-            .into_iter()
-            .chain([self.events.len()])
-            .enumerate()
-        {
+        for k in 0..=self.epoch_starts.len() {
+            let end = self
+                .epoch_starts
+                .get(k)
+                .copied()
+                .unwrap_or(self.events.len());
             self.publish(seq, recv_ns, epoch_before + k as u32, start..end);
             start = end;
         }

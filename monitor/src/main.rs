@@ -79,18 +79,6 @@ fn main() -> std::process::ExitCode {
     evgest::process::exit_code("evgest-monitor", result)
 }
 
-fn attach(
-    ws: &iceoryx2::waitset::WaitSet<ipc::Service>,
-    l: &iceoryx2::port::listener::Listener<ipc::Service>,
-) -> Result<()> {
-    // The guard only detaches on drop; the listener lives as long as the WaitSet here.
-    std::mem::forget(
-        ws.attach_notification(l)
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?,
-    );
-    Ok(())
-}
-
 fn watch(args: WatchArgs) -> Result<()> {
     let shutdown = Shutdown::install()?;
     let names = args.ipc.names();
@@ -122,8 +110,12 @@ fn watch(args: WatchArgs) -> Result<()> {
         None
     };
     let waitset = ipc::waitset().map_err(anyhow::Error::msg)?;
-    attach(&waitset, &stats.listener)?;
-    attach(&waitset, &classes.listener)?;
+    let _on_stats = waitset
+        .attach_notification(&stats.listener)
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let _on_classes = waitset
+        .attach_notification(&classes.listener)
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     let _tick = waitset
         .attach_interval(Duration::from_millis(250))
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;

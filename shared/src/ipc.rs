@@ -329,9 +329,10 @@ impl StageOutputs {
     /// Ends a cycle: its trace record goes out when a recorder listens (otherwise this costs
     /// one look at the subscriber count), and the interval's stats when they are due.
     pub fn cycle(&self, stats: &mut crate::stats::StatsRecorder, backlog: u32, lag_us: i64) {
-        let record = stats.end_cycle(backlog, lag_us);
         if self.trace.subscribers() > 0 {
-            self.trace.send_value(record);
+            self.trace.send_value(stats.end_cycle(backlog, lag_us));
+        } else {
+            stats.reset_cycle();
         }
         self.stats_if_due(stats, backlog, lag_us);
     }

@@ -97,6 +97,12 @@ impl StatsRecorder {
         }
     }
 
+    /// Ends a processing cycle nobody traces: only the accumulator starts over.
+    pub fn reset_cycle(&mut self) {
+        self.cycles += 1;
+        self.cycle_us = [0.0; MAX_TIMINGS];
+    }
+
     /// Ends a processing cycle: the per-step times of the cycle as a trace record, and a
     /// fresh accumulator for the next one.
     pub fn end_cycle(&mut self, backlog: u32, lag_us: i64) -> TraceRecord {

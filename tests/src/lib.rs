@@ -194,21 +194,8 @@ fn signal(pid: u32, sig: &str) {
 
 /// Runs a binary to completion; panics with its output unless it exits 0.
 pub fn run(binary: &str, args: &[&str]) -> String {
-    let out = Command::new(bin(binary))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        out.status.success(),
-        "{binary} {args:?} failed ({}):\n{text}",
-        out.status
-    );
+    let (code, text) = run_status(binary, args);
+    assert_eq!(code, 0, "{binary} {args:?} failed (exit {code}):\n{text}");
     text
 }
 
@@ -225,6 +212,18 @@ pub fn run_status(binary: &str, args: &[&str]) -> (i32, String) {
         String::from_utf8_lossy(&out.stderr)
     );
     (out.status.code().unwrap_or(-1), text)
+}
+
+/// `evgest-acquire replay --loop` of the four bundled recordings to `to` at `speed`× real
+/// time, until the test kills it.
+pub fn loop_replay(to: &str, speed: &str) -> Child {
+    Command::new(bin("evgest-acquire"))
+        .args(["replay", "--loop", "--speed", speed, "--to", to])
+        .args(["idle", "pick", "place", "screw"].map(|c| recording(c).display().to_string()))
+        .current_dir(repo())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
 }
 
 /// A fresh temporary folder for one test.

@@ -4,7 +4,7 @@
 use evgest::ipc;
 use evgest::wire::{Classification, Frame};
 use evgest_tests::*;
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 struct Pipeline {
@@ -14,7 +14,7 @@ struct Pipeline {
     framer: Option<Stage>,
     classifier: Option<Stage>,
     monitor: Option<Stage>,
-    replay: Child,
+    replay: Option<Child>,
 }
 
 impl Pipeline {
@@ -28,17 +28,12 @@ impl Pipeline {
             framer: None,
             classifier: None,
             monitor: None,
-            replay: spawn_dummy(),
+            replay: None,
         };
         for s in ["acquire", "framer", "classifier", "monitor"] {
             p.restart(s);
         }
-        p.replay = Command::new(bin("evgest-acquire"))
-            .args(["replay", "--loop", "--to", &p.addr])
-            .args(["idle", "pick", "place", "screw"].map(|c| recording(c).display().to_string()))
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
+        p.replay = Some(loop_replay(&p.addr, "1"));
         p
     }
 
@@ -77,14 +72,12 @@ impl Pipeline {
     }
 }
 
-fn spawn_dummy() -> Child {
-    Command::new("true").spawn().unwrap()
-}
-
 impl Drop for Pipeline {
     fn drop(&mut self) {
-        let _ = self.replay.kill();
-        let _ = self.replay.wait();
+        if let Some(r) = self.replay.as_mut() {
+            let _ = r.kill();
+            let _ = r.wait();
+        }
     }
 }
 

@@ -5,7 +5,6 @@
 use evgest::ipc;
 use evgest::wire::{Classification, StageStats};
 use evgest_tests::*;
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn rss_kb(pid: u32) -> u64 {
@@ -16,15 +15,6 @@ fn rss_kb(pid: u32) -> u64 {
         .and_then(|l| l.split_whitespace().nth(1))
         .unwrap()
         .parse()
-        .unwrap()
-}
-
-fn replay(addr: &str, speed: &str) -> Child {
-    Command::new(bin("evgest-acquire"))
-        .args(["replay", "--loop", "--speed", speed, "--to", addr])
-        .args(["idle", "pick", "place", "screw"].map(|c| recording(c).display().to_string()))
-        .stderr(Stdio::null())
-        .spawn()
         .unwrap()
 }
 
@@ -85,7 +75,7 @@ fn overload(mode: &str) {
     let rss_start = rss_kb(classifier.pid());
 
     // 16× real time at stride 1: 160 windows/s for a network that takes about 80.
-    let mut fast = replay(&addr, "16");
+    let mut fast = loop_replay(&addr, "16");
     let during = watch(&prefix, Duration::from_secs(5));
     fast.kill().unwrap();
     let _ = fast.wait();
@@ -131,7 +121,7 @@ fn overload(mode: &str) {
     );
 
     // The load drops to real time: classifications are prompt again and nothing is skipped.
-    let mut slow = replay(&addr, "1");
+    let mut slow = loop_replay(&addr, "1");
     let _settle = watch(&prefix, Duration::from_secs(2));
     let after = watch(&prefix, Duration::from_secs(2));
     slow.kill().unwrap();

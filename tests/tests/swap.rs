@@ -64,12 +64,7 @@ fn pipeline(prefix: &str) -> (Stage, Stage, std::process::Child) {
         "evgest-framer",
         &["--ipc-prefix", prefix, "--stats-interval-ms", "200"],
     );
-    let replay = std::process::Command::new(bin("evgest-acquire"))
-        .args(["replay", "--loop", "--to", &addr])
-        .args(["idle", "pick", "place", "screw"].map(|c| recording(c).display().to_string()))
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let replay = loop_replay(&addr, "1");
     (acquire, framer, replay)
 }
 
