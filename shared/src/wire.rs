@@ -187,6 +187,7 @@ impl StageId {
     pub const CLASSIFIER: StageId = StageId(3);
     pub const REPLAY: StageId = StageId(4);
     pub const MONITOR: StageId = StageId(5);
+    pub const BRIDGE: StageId = StageId(6);
 
     pub fn name(self) -> &'static str {
         match self {
@@ -195,6 +196,7 @@ impl StageId {
             StageId::CLASSIFIER => "classifier",
             StageId::REPLAY => "replay",
             StageId::MONITOR => "monitor",
+            StageId::BRIDGE => "bridge",
             _ => "unknown",
         }
     }
