@@ -5,8 +5,10 @@
 //! on its own.
 
 pub mod aedat;
+pub mod aedat4;
 pub mod augment;
 pub mod colormap;
+pub mod config;
 pub mod dataset;
 pub mod decode;
 pub mod frame;
@@ -15,6 +17,7 @@ pub mod jaer;
 pub mod model;
 pub mod npy;
 pub mod pipeline;
+pub mod plan;
 pub mod plot;
 pub mod process;
 pub mod recording;
@@ -26,5 +29,6 @@ pub mod sequence;
 pub mod stats;
 pub mod tbr;
 pub mod time;
+pub mod validate;
 pub mod window;
 pub mod wire;

@@ -1,0 +1,123 @@
+//! The robot-side configuration file: validation parameters and the assembly plan.
+//!
+//! One TOML file, read by `evgest-bridge --config` and `evgest-classifier offline --config`,
+//! so what was evaluated offline is what runs beside the robot:
+//!
+//! ```toml
+//! [validation]          # omit the section to publish raw classifications only
+//! smoothing = 3         # classifications averaged
+//! min_confidence = 0.7  # smoothed probability needed, else `uncertain`
+//! min_dwell_ms = 200    # how long a new state must hold before it is reported
+//!
+//! plan = "gearbox.toml" # an assembly plan file (relative to this file), or inline:
+//! # [plan]
+//! # steps = ["pick", "place", "screw"]
+//! ```
+
+use crate::plan::Plan;
+use crate::validate::ValidationConfig;
+use serde::Deserialize;
+use std::path::Path;
+
+/// The parsed configuration.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Config {
+    /// Validation parameters; `None` = publish raw classifications only.
+    pub validation: Option<ValidationConfig>,
+    /// The assembly plan; `None` = no next-action prediction.
+    pub plan: Option<Plan>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    validation: Option<ValidationConfig>,
+    /// A path string or an inline table; told apart by hand for clear errors.
+    plan: Option<toml::Value>,
+}
+
+impl Config {
+    /// Reads and checks a config file; every error names the file and the setting.
+    pub fn from_path(path: &Path) -> Result<Config, String> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("{}: cannot read the config: {e}", path.display()))?;
+        Config::parse(&text, path.parent().unwrap_or(Path::new(".")))
+            .map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// Parses config text; a plan path is taken relative to `dir`.
+    pub fn parse(text: &str, dir: &Path) -> Result<Config, String> {
+        let file: File = toml::from_str(text).map_err(|e| e.to_string())?;
+        if let Some(v) = &file.validation {
+            v.validate()?;
+        }
+        let plan = match file.plan {
+            None => None,
+            Some(toml::Value::String(p)) => Some(Plan::from_path(&dir.join(p))?),
+            Some(table @ toml::Value::Table(_)) => {
+                let p = Plan::deserialize(table).map_err(|e| format!("[plan]: {e}"))?;
+                p.validate().map_err(|e| format!("[plan]: {e}"))?;
+                Some(p)
+            }
+            Some(other) => {
+                return Err(format!(
+                    "plan = {other}: give a plan file's path or a [plan] table with steps"
+                ));
+            }
+        };
+        if plan.is_some() && file.validation.is_none() {
+            return Err(
+                "a plan needs validated actions: add a [validation] section (the defaults \
+                 are fine: an empty [validation] line)"
+                    .into(),
+            );
+        }
+        Ok(Config {
+            validation: file.validation,
+            plan,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn inline_plan_and_defaults() {
+        let c = Config::parse(
+            "[validation]\nmin_dwell_ms = 300\n[plan]\nsteps = [\"pick\", \"place\"]\n",
+            Path::new("."),
+        )
+        .unwrap();
+        let v = c.validation.unwrap();
+        assert_eq!((v.min_dwell_ms, v.smoothing), (300, 3));
+        assert_eq!(c.plan.unwrap().steps, vec!["pick", "place"]);
+        assert_eq!(
+            Config::parse("", Path::new(".")).unwrap(),
+            Config::default()
+        );
+    }
+
+    #[test]
+    fn plan_file_is_relative_to_the_config() {
+        let dir = std::env::temp_dir().join(format!("evgest-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("a.json"), r#"{"name": "a", "steps": ["screw"]}"#).unwrap();
+        let cfg = dir.join("evgest.toml");
+        std::fs::write(&cfg, "plan = \"a.json\"\n[validation]\n").unwrap();
+        assert_eq!(Config::from_path(&cfg).unwrap().plan.unwrap().name, "a");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn mistakes_are_named() {
+        let e = |t: &str| Config::parse(t, Path::new(".")).unwrap_err();
+        assert!(e("[validation]\nsmoothin = 3\n").contains("unknown field"));
+        assert!(e("[validation]\nmin_confidence = 2.0\n").contains("min_confidence"));
+        assert!(e("[plan]\nsteps = [\"pick\"]\n").contains("[validation]"));
+        assert!(e("[validation]\n[plan]\nstep = [\"pick\"]\n").contains("[plan]: unknown field"));
+        assert!(e("plan = 3\n[validation]\n").contains("path"));
+        assert!(e("plan = \"missing.toml\"\n[validation]\n").contains("missing.toml"));
+    }
+}

@@ -1,0 +1,334 @@
+//! Validation before a robot acts: temporal smoothing, a confidence gate, a minimum dwell
+//! time, and an explicit `uncertain` state.
+//!
+//! A raw classification is one window's opinion; a robot should move on a decision that has
+//! held. The [`Validator`] averages the probabilities of the last `smoothing` windows; when
+//! the best smoothed class is below `min_confidence` the observation is *uncertain*. The
+//! reported state changes only after the new observation (an action, or uncertain) has been
+//! seen without a break for `min_dwell_ms` of sensor time, so a flicker shorter than the
+//! dwell never reaches the robot, and a long transition shows as `uncertain` instead of a
+//! wrong action. Time is sensor time (the window's end), so offline evaluation and the live
+//! bridge give the same stream.
+
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+/// The validation parameters (the `[validation]` section of the config).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ValidationConfig {
+    /// Classifications averaged, newest included: 1 = no smoothing.
+    pub smoothing: usize,
+    /// The smoothed probability the best class needs; below it the observation is uncertain.
+    pub min_confidence: f32,
+    /// How long, in sensor ms, a new observation must hold before it is reported.
+    pub min_dwell_ms: u32,
+}
+
+impl Default for ValidationConfig {
+    fn default() -> Self {
+        ValidationConfig {
+            smoothing: 3,
+            min_confidence: 0.7,
+            min_dwell_ms: 200,
+        }
+    }
+}
+
+impl ValidationConfig {
+    /// Refuses parameters that cannot work, saying which and why.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.smoothing == 0 || self.smoothing > 100 {
+            return Err(format!(
+                "validation.smoothing = {}: use 1 (off) to 100 classifications",
+                self.smoothing
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.min_confidence) {
+            return Err(format!(
+                "validation.min_confidence = {}: use a probability between 0 and 1",
+                self.min_confidence
+            ));
+        }
+        if self.min_dwell_ms > 60_000 {
+            return Err(format!(
+                "validation.min_dwell_ms = {}: over a minute would hide every action; use 0 to 60000",
+                self.min_dwell_ms
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What the validator reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum State {
+    /// No action is trustworthy now: a transition, low confidence, or not enough evidence yet.
+    Uncertain,
+    /// The action with this class index has held for the dwell time.
+    Action(usize),
+}
+
+impl State {
+    /// The class index, if this is an action.
+    pub fn action(self) -> Option<usize> {
+        match self {
+            State::Action(c) => Some(c),
+            State::Uncertain => None,
+        }
+    }
+
+    /// The name to publish: the class name, or `uncertain`.
+    pub fn name<'a>(self, classes: &'a [impl AsRef<str>]) -> &'a str {
+        match self {
+            State::Action(c) => classes.get(c).map(|s| s.as_ref()).unwrap_or("unknown"),
+            State::Uncertain => UNCERTAIN,
+        }
+    }
+}
+
+/// The published name of [`State::Uncertain`].
+pub const UNCERTAIN: &str = "uncertain";
+
+/// One validated step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Validated {
+    pub state: State,
+    /// Smoothed probability of the state's class (of the best class when uncertain).
+    pub confidence: f32,
+    /// Sensor time (µs) at which the reported state was first observed.
+    pub since_us: i64,
+    /// The reported state differs from the previous step's.
+    pub changed: bool,
+}
+
+/// Turns a stream of raw class probabilities into a validated state.
+#[derive(Clone, Debug)]
+pub struct Validator {
+    config: ValidationConfig,
+    history: VecDeque<Vec<f32>>,
+    smoothed: Vec<f32>,
+    current: State,
+    current_since: Option<i64>,
+    pending: Option<(State, i64)>,
+}
+
+impl Validator {
+    pub fn new(config: ValidationConfig) -> Self {
+        Validator {
+            config,
+            history: VecDeque::new(),
+            smoothed: Vec::new(),
+            current: State::Uncertain,
+            current_since: None,
+            pending: None,
+        }
+    }
+
+    pub fn config(&self) -> &ValidationConfig {
+        &self.config
+    }
+
+    /// Forgets all evidence (a restarted stream or a swapped model): back to uncertain.
+    pub fn reset(&mut self) {
+        *self = Validator::new(self.config.clone());
+    }
+
+    /// The mean of the last `smoothing` probability vectors.
+    pub fn smoothed(&self) -> &[f32] {
+        &self.smoothed
+    }
+
+    /// Feeds one classification: its window's end in sensor µs and its probabilities.
+    pub fn push(&mut self, t_us: i64, probabilities: &[f32]) -> Validated {
+        if self
+            .history
+            .front()
+            .is_some_and(|h| h.len() != probabilities.len())
+        {
+            // Another model with other classes: old evidence means nothing now.
+            self.reset();
+        }
+        if self.history.len() == self.config.smoothing {
+            self.history.pop_front();
+        }
+        self.history.push_back(probabilities.to_vec());
+        self.smoothed.clear();
+        self.smoothed.resize(probabilities.len(), 0.0);
+        for h in &self.history {
+            for (s, p) in self.smoothed.iter_mut().zip(h) {
+                *s += p;
+            }
+        }
+        let n = self.history.len() as f32;
+        self.smoothed.iter_mut().for_each(|s| *s /= n);
+        let (best, best_p) =
+            self.smoothed
+                .iter()
+                .copied()
+                .enumerate()
+                .fold(
+                    (0, f32::NEG_INFINITY),
+                    |a, (i, p)| if p > a.1 { (i, p) } else { a },
+                );
+        let observed = if best_p >= self.config.min_confidence && !self.smoothed.is_empty() {
+            State::Action(best)
+        } else {
+            State::Uncertain
+        };
+        // The initial uncertain state dates from the first classification.
+        self.current_since.get_or_insert(t_us);
+        let mut changed = false;
+        if observed == self.current {
+            self.pending = None;
+        } else {
+            let first_seen = match self.pending {
+                Some((s, t)) if s == observed => t,
+                _ => {
+                    self.pending = Some((observed, t_us));
+                    t_us
+                }
+            };
+            if t_us - first_seen >= self.config.min_dwell_ms as i64 * 1000 {
+                self.current = observed;
+                self.current_since = Some(first_seen);
+                self.pending = None;
+                changed = true;
+            }
+        }
+        let confidence = match self.current {
+            State::Action(c) => self.smoothed.get(c).copied().unwrap_or(0.0),
+            State::Uncertain => best_p.max(0.0),
+        };
+        Validated {
+            state: self.current,
+            confidence,
+            since_us: self.current_since.unwrap_or(t_us),
+            changed,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: i64 = 1000;
+
+    fn one_hot(c: usize) -> Vec<f32> {
+        let mut p = vec![0.0; 4];
+        p[c] = 1.0;
+        p
+    }
+
+    /// Feeds one class per 100 ms step and returns the reported states.
+    fn run(config: ValidationConfig, classes: &[usize]) -> Vec<State> {
+        let mut v = Validator::new(config);
+        classes
+            .iter()
+            .enumerate()
+            .map(|(i, &c)| v.push(i as i64 * 100 * MS, &one_hot(c)).state)
+            .collect()
+    }
+
+    fn cfg(smoothing: usize, min_confidence: f32, min_dwell_ms: u32) -> ValidationConfig {
+        ValidationConfig {
+            smoothing,
+            min_confidence,
+            min_dwell_ms,
+        }
+    }
+
+    #[test]
+    fn starts_uncertain_and_confirms_after_the_dwell() {
+        use State::*;
+        // Dwell 200 ms at 100 ms steps: the third agreeing step confirms.
+        assert_eq!(
+            run(cfg(1, 0.5, 200), &[3, 3, 3, 3]),
+            vec![Uncertain, Uncertain, Action(3), Action(3)]
+        );
+        // No dwell, no smoothing: the raw stream itself.
+        assert_eq!(
+            run(cfg(1, 0.0, 0), &[3, 2, 3]),
+            vec![Action(3), Action(2), Action(3)]
+        );
+    }
+
+    #[test]
+    fn a_flicker_shorter_than_the_dwell_never_shows() {
+        use State::*;
+        // screw, one window of place, screw again (the paper's screw→place flicker).
+        let out = run(cfg(1, 0.5, 200), &[3, 3, 3, 3, 2, 3, 3, 3]);
+        assert!(out[2..].iter().all(|&s| s == Action(3)), "{out:?}");
+        // Two windows of place are still shorter than 200 ms of holding.
+        let out = run(cfg(1, 0.5, 200), &[3, 3, 3, 2, 2, 3, 3]);
+        assert!(out[2..].iter().all(|&s| s == Action(3)), "{out:?}");
+    }
+
+    #[test]
+    fn a_real_change_is_reported_after_the_dwell_with_its_start_time() {
+        let mut v = Validator::new(cfg(1, 0.5, 200));
+        let mut last = None;
+        for (i, c) in [1, 1, 1, 1, 2, 2, 2, 2].into_iter().enumerate() {
+            last = Some(v.push(i as i64 * 100 * MS, &one_hot(c)));
+            if i == 6 {
+                // Place first seen at 400 ms, held until 600 ms: reported now.
+                let r = last.unwrap();
+                assert_eq!(r.state, State::Action(2));
+                assert!(r.changed);
+                assert_eq!(r.since_us, 400 * MS);
+            }
+        }
+        assert!(!last.unwrap().changed);
+    }
+
+    #[test]
+    fn low_confidence_for_longer_than_the_dwell_is_uncertain() {
+        let mut v = Validator::new(cfg(1, 0.7, 100));
+        let even = [0.5, 0.5, 0.0, 0.0];
+        let mut states = vec![];
+        for i in 0..3 {
+            states.push(v.push(i * 100 * MS, &one_hot(0)).state);
+        }
+        for i in 3..6 {
+            states.push(v.push(i * 100 * MS, &even).state);
+        }
+        assert_eq!(states[2], State::Action(0));
+        assert_eq!(states[5], State::Uncertain);
+        assert_eq!(v.push(600 * MS, &even).confidence, 0.5);
+    }
+
+    #[test]
+    fn smoothing_averages_the_last_k() {
+        let mut v = Validator::new(cfg(2, 0.0, 0));
+        v.push(0, &[1.0, 0.0]);
+        v.push(100, &[0.0, 1.0]);
+        assert_eq!(v.smoothed(), &[0.5, 0.5]);
+        v.push(200, &[0.0, 1.0]);
+        assert_eq!(v.smoothed(), &[0.0, 1.0]);
+        // Another model (3 classes) resets the evidence.
+        let r = v.push(300, &[0.0, 0.0, 1.0]);
+        assert_eq!(v.smoothed(), &[0.0, 0.0, 1.0]);
+        assert_eq!(r.state, State::Action(2));
+    }
+
+    #[test]
+    fn config_is_checked() {
+        assert!(ValidationConfig::default().validate().is_ok());
+        assert!(cfg(0, 0.5, 0).validate().unwrap_err().contains("smoothing"));
+        assert!(
+            cfg(3, 1.5, 0)
+                .validate()
+                .unwrap_err()
+                .contains("min_confidence")
+        );
+        assert!(
+            cfg(3, 0.5, 70_000)
+                .validate()
+                .unwrap_err()
+                .contains("min_dwell_ms")
+        );
+        assert_eq!(State::Uncertain.name(&["idle"]), "uncertain");
+        assert_eq!(State::Action(0).name(&["idle"]), "idle");
+    }
+}
