@@ -1,6 +1,7 @@
 //! Recordings: a sensor and its DVS events in raw address fields, read from a file.
 //!
-//! Readers: EDAT24 `.npy` ([`crate::npy`]) and jAER AEDAT 2.0 `.aedat` ([`crate::aedat`]).
+//! Readers: EDAT24 `.npy` ([`crate::npy`]), jAER AEDAT 2.0 `.aedat` ([`crate::aedat`]) and
+//! iniVation DV AEDAT 4.0 `.aedat4` ([`crate::aedat4`]).
 //! Events stay in raw fields so the replayer can send them exactly as jAER would; image
 //! coordinates come from [`Sensor::to_image`], the one conversion every path uses.
 
@@ -39,7 +40,7 @@ pub enum RecordingError {
     #[error("{path}: {msg}")]
     Format { path: PathBuf, msg: String },
     #[error(
-        "{path}: unknown recording type; expected a .npy (EDAT24 events) or .aedat (jAER AEDAT 2.0) file"
+        "{path}: unknown recording type; expected a .npy (EDAT24 events), .aedat (jAER AEDAT 2.0) or .aedat4 (iniVation DV AEDAT 4.0) file"
     )]
     UnknownType { path: PathBuf },
 }
@@ -54,7 +55,7 @@ impl RecordingError {
 }
 
 impl Recording {
-    /// Reads a `.npy` or `.aedat` recording, chosen by the file extension.
+    /// Reads a `.npy`, `.aedat` or `.aedat4` recording, chosen by the file extension.
     pub fn open(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
         let ext = path
             .extension()
@@ -64,6 +65,7 @@ impl Recording {
         let rec = match ext.as_str() {
             "npy" => crate::npy::read_events(path, sensor)?,
             "aedat" => crate::aedat::read(path, sensor)?,
+            "aedat4" => crate::aedat4::read(path, sensor)?,
             _ => {
                 return Err(RecordingError::UnknownType {
                     path: path.to_path_buf(),
