@@ -5,10 +5,15 @@
 
 use crate::network::{Network, argmax};
 use anyhow::{Context, Result, bail};
+use evgest::augment::Augment;
+use evgest::config::Config;
+use evgest::evaluate::{Decision, Truth, score, truth_at, truth_of};
 use evgest::pipeline::frame_events;
+use evgest::plan::PlanTracker;
 use evgest::plot::{Span, timeline_png};
-use evgest::recording::{Segment, concatenate, open_all};
+use evgest::recording::{Recording, Segment, concatenate, open_all};
 use evgest::sensor::Sensor;
+use evgest::validate::Validator;
 use evgest::window::{SlidingWindow, WindowSpec};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -34,24 +39,42 @@ pub struct OfflineArgs {
     pub out: PathBuf,
     #[arg(long, default_value = "davis240c")]
     pub sensor: Sensor,
+    /// Robot-side config (`[validation]`, `plan`): also run the validator and the plan
+    /// tracker, write validated.csv and compare raw and validated streams.
+    #[arg(long, value_name = "TOML")]
+    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub degrade: DegradeArgs,
 }
 
-/// A labelled stretch of sensor time.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Truth {
-    pub class: usize,
-    pub t_start: i64,
-    pub t_end: i64,
+/// A harder test than the clean recordings: events dropped and noise added (a less
+/// sensitive bias, a noisier sensor), drawn from a seed so a run can be repeated.
+#[derive(clap::Args, Clone, Debug)]
+pub struct DegradeArgs {
+    /// Fraction of events dropped, 0..1.
+    #[arg(long, default_value_t = 0.0, value_name = "FRACTION")]
+    pub degrade_dropout: f64,
+    /// Uniform noise events added per pixel per second.
+    #[arg(long, default_value_t = 0.0, value_name = "RATE")]
+    pub degrade_noise: f64,
+    #[arg(long, default_value_t = 1, value_name = "SEED")]
+    pub degrade_seed: u64,
 }
 
-/// The class whose stretch overlaps `[t0, t1)` most, if any does.
-pub fn truth_of(truth: &[Truth], t0: i64, t1: i64) -> Option<usize> {
-    truth
-        .iter()
-        .map(|s| (s.class, s.t_end.min(t1) - s.t_start.max(t0)))
-        .filter(|(_, overlap)| *overlap > 0)
-        .max_by_key(|(_, overlap)| *overlap)
-        .map(|(c, _)| c)
+impl DegradeArgs {
+    fn apply(&self, recordings: &mut [Recording]) -> Result<()> {
+        if !(0.0..=1.0).contains(&self.degrade_dropout) || self.degrade_noise < 0.0 {
+            bail!("--degrade-dropout takes 0..1 and --degrade-noise a rate ≥ 0");
+        }
+        if self.degrade_dropout == 0.0 && self.degrade_noise == 0.0 {
+            return Ok(());
+        }
+        let a = Augment::degradation(self.degrade_dropout, self.degrade_noise);
+        for (i, r) in recordings.iter_mut().enumerate() {
+            r.events = a.apply_seeded(&r.events, r.sensor, self.degrade_seed + i as u64);
+        }
+        Ok(())
+    }
 }
 
 fn class_index(classes: &[String], name: &str, what: &str) -> Result<usize> {
@@ -132,7 +155,17 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         stride: args.stride,
     };
     spec.validate().map_err(anyhow::Error::msg)?;
-    let recordings = open_all(&args.recordings, args.sensor)?;
+    let config = match &args.config {
+        Some(p) => Config::from_path(p).map_err(anyhow::Error::msg)?,
+        None => Config::default(),
+    };
+    if let Some(plan) = &config.plan {
+        plan.check_classes(&classes).map_err(anyhow::Error::msg)?;
+    }
+    let mut validator = config.validation.clone().map(Validator::new);
+    let mut tracker = config.plan.clone().map(PlanTracker::new);
+    let mut recordings = open_all(&args.recordings, args.sensor)?;
+    args.degrade.apply(&mut recordings)?;
     let (events, segments) = concatenate(&recordings, 0);
     let truth = match &args.labels {
         Some(p) => parse_labels(
@@ -156,6 +189,11 @@ pub fn run(args: OfflineArgs) -> Result<()> {
     let t_origin = frames.spans.first().map(|s| s.0).unwrap_or(0);
     let secs = |t: i64| (t - t_origin) as f64 / 1e6;
     let mut inference = std::time::Duration::ZERO;
+    let (mut raw_stream, mut validated_stream) = (Vec::new(), Vec::new());
+    let mut validated_spans = Vec::new();
+    let mut validated_csv = String::from(
+        "window_end_us,truth_now,raw,raw_p,validated,confidence,plan_step,expected_next,progress\n",
+    );
     for i in 0..frames.len() {
         if !window.push(i as u64, i).0 {
             continue;
@@ -172,6 +210,39 @@ pub fn run(args: OfflineArgs) -> Result<()> {
             frames.spans[last as usize].1,
         );
         let gt = truth_of(&truth, t_start, t_end);
+        raw_stream.push(Decision {
+            t: t_end,
+            label: Some(pred),
+        });
+        if let Some(v) = validator.as_mut() {
+            let out = v.push(t_end, &probs);
+            validated_stream.push(Decision {
+                t: t_end,
+                label: out.state.action(),
+            });
+            let name = out.state.name(&classes);
+            let progress = match tracker.as_mut() {
+                Some(tr) if out.changed => tr.observe(name).to_string(),
+                _ => String::new(),
+            };
+            let position = tracker.as_ref().map(|t| t.position());
+            let _ = writeln!(
+                validated_csv,
+                "{t_end},{},{},{:.4},{name},{:.4},{},{},{progress}",
+                truth_at(&truth, t_end).map_or("", |g| classes[g].as_str()),
+                classes[pred],
+                probs[pred],
+                out.confidence,
+                position
+                    .as_ref()
+                    .and_then(|p| p.step.clone())
+                    .unwrap_or_default(),
+                position
+                    .as_ref()
+                    .and_then(|p| p.expected_next.clone())
+                    .unwrap_or_default(),
+            );
+        }
         if let Some(g) = gt {
             confusion[g][pred] += 1;
         }
@@ -192,6 +263,14 @@ pub fn run(args: OfflineArgs) -> Result<()> {
             t_end: secs(t_end),
             class: pred,
         });
+        if let Some(d) = validated_stream.last() {
+            validated_spans.push(Span {
+                t_start: secs(newest),
+                t_end: secs(t_end),
+                // Uncertain is drawn as one more class after the model's.
+                class: d.label.unwrap_or(classes.len()),
+            });
+        }
     }
     for t in &truth {
         truth_spans.push(Span {
@@ -204,17 +283,21 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         .with_context(|| format!("creating {}", args.out.display()))?;
     std::fs::write(args.out.join("windows.csv"), &csv)?;
     let t_max = frames.spans.last().map(|s| secs(s.1)).unwrap_or(0.0);
+    let mut rows = vec![("prediction", predicted_spans)];
+    let mut legend = classes.clone();
+    if validator.is_some() {
+        rows.push(("validated", validated_spans));
+        legend.push(evgest::validate::UNCERTAIN.to_string());
+    }
+    rows.push(("ground truth", truth_spans));
     timeline_png(
         &args.out.join("timeline.png"),
         &format!(
             "{}: prediction vs ground truth (stride {})",
             net.card.name, spec.stride
         ),
-        &classes,
-        &[
-            ("prediction", predicted_spans),
-            ("ground truth", truth_spans),
-        ],
+        &legend,
+        &rows,
         0.0,
         t_max,
     )?;
@@ -240,12 +323,28 @@ pub fn run(args: OfflineArgs) -> Result<()> {
             net.card.name
         );
     }
+    let validation = validator.as_ref().map(|v| {
+        let (raw, val) = (score(&raw_stream, &truth), score(&validated_stream, &truth));
+        println!("{}", validation_table(&raw, &val));
+        serde_json::json!({
+            "config": v.config(), "raw": raw, "validated": val,
+            "added_delay_ms_mean": val.delay_ms_mean - raw.delay_ms_mean,
+            "plan": tracker.as_ref().map(|t| serde_json::json!({
+                "name": t.plan().name, "final": t.position(),
+            })),
+        })
+    });
+    if validator.is_some() {
+        std::fs::write(args.out.join("validated.csv"), &validated_csv)?;
+    }
     let json = serde_json::json!({
         "model": net.card.name, "trained": net.card.trained, "stride": spec.stride, "classes": classes,
         "confusion": confusion, "accuracy": summary.accuracy, "per_class_recall": summary.recall,
         "frames": frames.len(), "windows": windows_n, "recording_s": sensor_s, "wall_s": wall,
         "realtime_factor": sensor_s / wall,
-        "recordings": args.recordings,
+        "recordings": args.recordings, "validation": validation,
+        "degrade": {"dropout": args.degrade.degrade_dropout, "noise": args.degrade.degrade_noise,
+                    "seed": args.degrade.degrade_seed},
     });
     std::fs::write(
         args.out.join("summary.json"),
@@ -256,6 +355,47 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         args.out.display()
     );
     Ok(())
+}
+
+/// The raw and validated streams side by side, judged at each window's end.
+fn validation_table(raw: &evgest::evaluate::Score, val: &evgest::evaluate::Score) -> String {
+    let mut t = String::from("judged at each window's end   raw       validated\n");
+    let mut row = |name: &str, a: String, b: String| {
+        let _ = writeln!(t, "{name:<29} {a:<9} {b}");
+    };
+    let pct = |x: f64| format!("{:.1} %", x * 100.0);
+    row("accuracy (decided)", pct(raw.accuracy), pct(val.accuracy));
+    row(
+        "coverage (not uncertain)",
+        pct(raw.coverage),
+        pct(val.coverage),
+    );
+    row(
+        "wrong decisions",
+        (raw.decided - raw.correct).to_string(),
+        (val.decided - val.correct).to_string(),
+    );
+    row(
+        "wrong episodes (flicker)",
+        raw.wrong_episodes.to_string(),
+        val.wrong_episodes.to_string(),
+    );
+    row(
+        "changes followed",
+        format!("{}/{}", raw.transitions_followed, raw.transitions),
+        format!("{}/{}", val.transitions_followed, val.transitions),
+    );
+    row(
+        "delay mean (ms)",
+        format!("{:.0}", raw.delay_ms_mean),
+        format!("{:.0}", val.delay_ms_mean),
+    );
+    row(
+        "delay max (ms)",
+        format!("{:.0}", raw.delay_ms_max),
+        format!("{:.0}", val.delay_ms_max),
+    );
+    t
 }
 
 /// Accuracy, per-class recall and a printable confusion matrix.
@@ -317,25 +457,6 @@ mod tests {
 
     fn classes() -> Vec<String> {
         ["idle", "pick"].iter().map(|s| s.to_string()).collect()
-    }
-
-    #[test]
-    fn truth_is_the_largest_overlap() {
-        let t = vec![
-            Truth {
-                class: 0,
-                t_start: 0,
-                t_end: 100,
-            },
-            Truth {
-                class: 1,
-                t_start: 100,
-                t_end: 300,
-            },
-        ];
-        assert_eq!(truth_of(&t, 50, 140), Some(0));
-        assert_eq!(truth_of(&t, 60, 200), Some(1));
-        assert_eq!(truth_of(&t, 400, 500), None);
     }
 
     #[test]

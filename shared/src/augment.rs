@@ -57,6 +57,27 @@ impl Augment {
         }
     }
 
+    /// Drop-out and noise only: a harder test of a recording, not a training variation.
+    pub fn degradation(dropout: f64, noise_rate: f64) -> Augment {
+        Augment {
+            shift_x: 0,
+            shift_y: 0,
+            time_scale: 1.0,
+            dropout,
+            noise_rate,
+        }
+    }
+
+    /// [`Augment::apply`] with a generator seeded from `seed`, for repeatable runs.
+    pub fn apply_seeded(&self, events: &[RawEvent], sensor: Sensor, seed: u64) -> Vec<RawEvent> {
+        use rand::SeedableRng;
+        self.apply(
+            events,
+            sensor,
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed),
+        )
+    }
+
     /// Applies the augmentation; the result is sorted in time and stays inside the sensor.
     pub fn apply(&self, events: &[RawEvent], sensor: Sensor, rng: &mut impl Rng) -> Vec<RawEvent> {
         let Some(first) = events.first() else {

@@ -4,14 +4,13 @@
 //! so what was evaluated offline is what runs beside the robot:
 //!
 //! ```toml
+//! plan = "gearbox.toml" # an assembly plan file (relative to this file), or an inline
+//!                       # [plan] table with steps = ["pick", "place", "screw"]
+//!
 //! [validation]          # omit the section to publish raw classifications only
 //! smoothing = 3         # classifications averaged
 //! min_confidence = 0.7  # smoothed probability needed, else `uncertain`
 //! min_dwell_ms = 200    # how long a new state must hold before it is reported
-//!
-//! plan = "gearbox.toml" # an assembly plan file (relative to this file), or inline:
-//! # [plan]
-//! # steps = ["pick", "place", "screw"]
 //! ```
 
 use crate::plan::Plan;

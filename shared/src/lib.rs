@@ -11,6 +11,7 @@ pub mod colormap;
 pub mod config;
 pub mod dataset;
 pub mod decode;
+pub mod evaluate;
 pub mod frame;
 pub mod ipc;
 pub mod jaer;

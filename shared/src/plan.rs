@@ -125,6 +125,22 @@ pub enum Progress {
     Ignored,
 }
 
+impl std::fmt::Display for Progress {
+    /// `advanced`, `skipped:2`, …: the serde names, for CSV files and logs.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Progress::Started => f.write_str("started"),
+            Progress::Advanced => f.write_str("advanced"),
+            Progress::Repeated => f.write_str("repeated"),
+            Progress::Skipped { steps } => write!(f, "skipped:{steps}"),
+            Progress::WentBack { steps } => write!(f, "went_back:{steps}"),
+            Progress::OffPlan => f.write_str("off_plan"),
+            Progress::NewCycle => f.write_str("new_cycle"),
+            Progress::Ignored => f.write_str("ignored"),
+        }
+    }
+}
+
 /// The tracker's view after an action.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Position {
@@ -330,6 +346,11 @@ mod tests {
         );
         assert_eq!(t.position().cycles, 1);
         assert_eq!(t.position().expected_next.as_deref(), Some("pick"));
+        assert_eq!(Progress::Skipped { steps: 2 }.to_string(), "skipped:2");
+        assert_eq!(
+            serde_json::to_string(&Progress::WentBack { steps: 1 }).unwrap(),
+            r#"{"kind":"went_back","steps":1}"#
+        );
     }
 
     #[test]

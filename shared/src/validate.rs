@@ -3,11 +3,12 @@
 //!
 //! A raw classification is one window's opinion; a robot should move on a decision that has
 //! held. The [`Validator`] averages the probabilities of the last `smoothing` windows; when
-//! the best smoothed class is below `min_confidence` the observation is *uncertain*. The
-//! reported state changes only after the new observation (an action, or uncertain) has been
-//! seen without a break for `min_dwell_ms` of sensor time, so a flicker shorter than the
-//! dwell never reaches the robot, and a long transition shows as `uncertain` instead of a
-//! wrong action. Time is sensor time (the window's end), so offline evaluation and the live
+//! the best smoothed class is below `min_confidence` the observation is *uncertain*. An
+//! action is reported only once it has been observed without a break for `min_dwell_ms` of
+//! sensor time; until then, and whenever the evidence stops supporting it, the state is
+//! `uncertain`. So a one-window flicker is absorbed by the smoothing, a longer one becomes
+//! a short `uncertain` instead of a wrong action, and a transition is `uncertain` until the
+//! new action has held. Time is sensor time (the window's end), so offline evaluation and the live
 //! bridge give the same stream.
 
 use serde::{Deserialize, Serialize};
@@ -29,8 +30,8 @@ impl Default for ValidationConfig {
     fn default() -> Self {
         ValidationConfig {
             smoothing: 3,
-            min_confidence: 0.7,
-            min_dwell_ms: 200,
+            min_confidence: 0.6,
+            min_dwell_ms: 100,
         }
     }
 }
@@ -98,7 +99,7 @@ pub struct Validated {
     pub confidence: f32,
     /// Sensor time (µs) at which the reported state was first observed.
     pub since_us: i64,
-    /// The reported state differs from the previous step's.
+    /// The reported state differs from the previous step's (true on the first step).
     pub changed: bool,
 }
 
@@ -110,7 +111,8 @@ pub struct Validator {
     smoothed: Vec<f32>,
     current: State,
     current_since: Option<i64>,
-    pending: Option<(State, i64)>,
+    /// The latest observation and when it began without a break.
+    observed_since: Option<(State, i64)>,
 }
 
 impl Validator {
@@ -121,7 +123,7 @@ impl Validator {
             smoothed: Vec::new(),
             current: State::Uncertain,
             current_since: None,
-            pending: None,
+            observed_since: None,
         }
     }
 
@@ -171,30 +173,38 @@ impl Validator {
                     (0, f32::NEG_INFINITY),
                     |a, (i, p)| if p > a.1 { (i, p) } else { a },
                 );
-        let observed = if best_p >= self.config.min_confidence && !self.smoothed.is_empty() {
+        // The newest window must agree with the smoothed vote: at a change the old action is
+        // not carried on by its history, and a one-window flicker is not an action either.
+        let latest_agrees = argmax(probabilities) == Some(best);
+        let observed = if best_p >= self.config.min_confidence && latest_agrees {
             State::Action(best)
         } else {
             State::Uncertain
         };
-        // The initial uncertain state dates from the first classification.
-        self.current_since.get_or_insert(t_us);
-        let mut changed = false;
-        if observed == self.current {
-            self.pending = None;
-        } else {
-            let first_seen = match self.pending {
-                Some((s, t)) if s == observed => t,
-                _ => {
-                    self.pending = Some((observed, t_us));
-                    t_us
-                }
-            };
-            if t_us - first_seen >= self.config.min_dwell_ms as i64 * 1000 {
-                self.current = observed;
-                self.current_since = Some(first_seen);
-                self.pending = None;
-                changed = true;
+        // How long the observation has held without a break.
+        let first_seen = match self.observed_since {
+            Some((o, t)) if o == observed => t,
+            _ => {
+                self.observed_since = Some((observed, t_us));
+                t_us
             }
+        };
+        // An action is reported once it has held for the dwell; anything else (a new action
+        // not yet confirmed, or low confidence) is uncertain at once: the robot never gets
+        // an action the evidence no longer supports.
+        let state = match observed {
+            State::Action(_) if t_us - first_seen >= self.config.min_dwell_ms as i64 * 1000 => {
+                observed
+            }
+            _ => State::Uncertain,
+        };
+        let changed = state != self.current || self.current_since.is_none();
+        if changed {
+            self.current = state;
+            self.current_since = Some(match state {
+                State::Action(_) => first_seen,
+                State::Uncertain => t_us,
+            });
         }
         let confidence = match self.current {
             State::Action(c) => self.smoothed.get(c).copied().unwrap_or(0.0),
@@ -207,6 +217,17 @@ impl Validator {
             changed,
         }
     }
+}
+
+/// Index of the largest probability (the first of equals); `None` when empty.
+fn argmax(p: &[f32]) -> Option<usize> {
+    p.iter()
+        .enumerate()
+        .fold(None, |best: Option<(usize, f32)>, (i, &v)| match best {
+            Some((_, b)) if b >= v => best,
+            _ => Some((i, v)),
+        })
+        .map(|(i, _)| i)
 }
 
 #[cfg(test)]
@@ -255,14 +276,37 @@ mod tests {
     }
 
     #[test]
-    fn a_flicker_shorter_than_the_dwell_never_shows() {
+    fn a_flicker_never_shows_as_an_action() {
         use State::*;
-        // screw, one window of place, screw again (the paper's screw→place flicker).
-        let out = run(cfg(1, 0.5, 200), &[3, 3, 3, 3, 2, 3, 3, 3]);
-        assert!(out[2..].iter().all(|&s| s == Action(3)), "{out:?}");
-        // Two windows of place are still shorter than 200 ms of holding.
-        let out = run(cfg(1, 0.5, 200), &[3, 3, 3, 2, 2, 3, 3]);
-        assert!(out[2..].iter().all(|&s| s == Action(3)), "{out:?}");
+        // screw, one window of place, screw again (the paper's screw→place flicker): that
+        // window and the dwell after it are uncertain, never place.
+        let out = run(cfg(3, 0.6, 200), &[3, 3, 3, 3, 2, 3, 3, 3]);
+        assert_eq!(out[3], Action(3));
+        assert_eq!(out[4], Uncertain);
+        assert_eq!(out[7], Action(3));
+        assert!(!out.contains(&Action(2)), "{out:?}");
+        // Two windows of place: the smoothed vote turns to place, but it does not hold.
+        let out = run(cfg(3, 0.6, 200), &[3, 3, 3, 3, 2, 2, 3, 3, 3, 3]);
+        assert!(!out.contains(&Action(2)), "{out:?}");
+        assert_eq!(out[9], Action(3));
+    }
+
+    #[test]
+    fn the_old_action_is_not_carried_across_a_change() {
+        use State::*;
+        // The newest window says place while the smoothed vote is still screw: uncertain.
+        let out = run(cfg(3, 0.6, 0), &[3, 3, 3, 2, 2, 2]);
+        assert_eq!(
+            out,
+            vec![
+                Action(3),
+                Action(3),
+                Action(3),
+                Uncertain,
+                Action(2),
+                Action(2)
+            ]
+        );
     }
 
     #[test]
