@@ -33,7 +33,7 @@ fn units_pass_systemd_analyze_verify() {
         std::fs::write(&to, text).unwrap();
         files.push(to);
     }
-    assert_eq!(files.len(), 5, "four services and a target");
+    assert_eq!(files.len(), 6, "five services and a target");
     let out = Command::new("systemd-analyze")
         .args(["verify", "--man=no"])
         .args(&files)
@@ -55,6 +55,11 @@ fn every_stage_notifies_ready_watchdog_and_stopping() {
     let dir = temp_dir("notify");
     let prefix = unique_prefix("notify");
     let port = free_port().to_string();
+    let zenoh_port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
     for (binary, args) in [
         (
             "evgest-acquire",
@@ -63,6 +68,13 @@ fn every_stage_notifies_ready_watchdog_and_stopping() {
         ("evgest-framer", vec![]),
         ("evgest-classifier", vec![]),
         ("evgest-monitor", vec!["--plain".to_string()]),
+        (
+            "evgest-bridge",
+            vec![
+                "--listen".to_string(),
+                format!("tcp/127.0.0.1:{zenoh_port}"),
+            ],
+        ),
     ] {
         let path = dir.join(format!("{binary}.sock"));
         let socket = UnixDatagram::bind(&path).unwrap();
