@@ -4,6 +4,7 @@
 //! iceoryx2; the rest (codecs, TBR, colour map, resize, windows, stats) is pure and tested
 //! on its own.
 
+pub mod accumulate;
 pub mod aedat;
 pub mod aedat4;
 pub mod augment;

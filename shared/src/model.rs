@@ -1,9 +1,10 @@
 //! The model contract: the sidecar JSON next to an ONNX file.
 //!
 //! It names the classes and says how the model was trained: channel order, window, stride,
-//! TBR parameters, and whether the output is probabilities or logits. The classifier refuses
+//! TBR parameters and accumulation (time by default), and whether the output is probabilities or logits. The classifier refuses
 //! a model whose sidecar is missing, malformed or does not match the frames it receives.
 
+use crate::accumulate::Accumulation;
 use crate::colormap::ChannelOrder;
 use crate::tbr::TbrParams;
 use crate::window::WindowSpec;
@@ -37,6 +38,10 @@ pub struct Sidecar {
     pub window: usize,
     pub stride: usize,
     pub tbr: TbrParams,
+    /// How the frames it was trained on were accumulated; absent = `time`, which is what
+    /// every sidecar written before count and area existed means.
+    #[serde(default, skip_serializing_if = "Accumulation::is_time")]
+    pub accumulation: Accumulation,
 }
 
 /// The sidecar path of a model: the same name with `.json`.
@@ -80,7 +85,10 @@ impl Sidecar {
         self.window_spec()
             .validate()
             .map_err(|e| format!("window/stride: {e}"))?;
-        self.tbr.validate().map_err(|e| format!("tbr: {e}"))
+        self.tbr.validate().map_err(|e| format!("tbr: {e}"))?;
+        self.accumulation
+            .validate(self.tbr.bins)
+            .map_err(|e| format!("accumulation: {e}"))
     }
 
     pub fn window_spec(&self) -> WindowSpec {
@@ -128,6 +136,41 @@ mod tests {
         s.stride = 2;
         s.schema = "x".into();
         assert!(s.validate().unwrap_err().contains("schema"));
+    }
+
+    #[test]
+    fn accumulation_defaults_to_time_and_is_checked() {
+        let s: Sidecar = serde_json::from_str(GOOD).unwrap();
+        assert_eq!(s.accumulation, Accumulation::Time);
+        // A time sidecar is written exactly as before.
+        assert!(!serde_json::to_string(&s).unwrap().contains("accumulation"));
+        let count = GOOD.replace(
+            "\"stride\":2,",
+            "\"stride\":2,\"accumulation\":{\"mode\":\"count\",\"events_per_frame\":7500},",
+        );
+        let c: Sidecar = serde_json::from_str(&count).unwrap();
+        c.validate().unwrap();
+        assert_eq!(
+            c.accumulation,
+            Accumulation::Count {
+                events_per_frame: 7500
+            }
+        );
+        let bad = count.replace("7500", "3");
+        let e = serde_json::from_str::<Sidecar>(&bad)
+            .unwrap()
+            .validate()
+            .unwrap_err();
+        assert!(e.starts_with("accumulation: events per frame = 3"), "{e}");
+        let typo = count.replace("events_per_frame", "events_per_frmae");
+        assert!(serde_json::from_str::<Sidecar>(&typo).is_err());
+    }
+
+    #[test]
+    fn the_shipped_model_declares_time() {
+        let repo = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+        let s = Sidecar::load_for(&repo.join("models/evgest-default/evgest-default.onnx")).unwrap();
+        assert_eq!(s.accumulation, Accumulation::Time);
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! Events → TBR frames → model frames: the one path the live framer, `evgest-framer offline`
 //! and the dataset builder share, so a training frame equals a live frame bit for bit.
 
+use crate::accumulate::Accumulation;
 use crate::colormap::ChannelOrder;
 use crate::frame::FrameProcessor;
 use crate::recording::RawEvent;
@@ -25,9 +26,21 @@ pub struct FramePipeline {
 }
 
 impl FramePipeline {
+    /// Time accumulation (the default).
     pub fn new(params: TbrParams, width: u16, height: u16, order: ChannelOrder) -> Self {
+        Self::with_accumulation(params, Accumulation::Time, width, height, order)
+    }
+
+    /// TBR bins cut as `accumulation` says; the processing after TBR is the same.
+    pub fn with_accumulation(
+        params: TbrParams,
+        accumulation: Accumulation,
+        width: u16,
+        height: u16,
+        order: ChannelOrder,
+    ) -> Self {
         FramePipeline {
-            tbr: TbrFramer::new(params, width, height),
+            tbr: TbrFramer::with_accumulation(params, accumulation, width, height),
             processor: FrameProcessor::new(width, height, order),
             values: vec![0.0; FRAME_VALUES],
         }
@@ -96,15 +109,27 @@ impl OfflineFrames {
     }
 }
 
-/// Frames a stream of raw events exactly as acquire → framer would.
+/// Frames a stream of raw events exactly as acquire → framer would (time accumulation).
 pub fn frame_events(
     events: &[RawEvent],
     sensor: Sensor,
     params: TbrParams,
     order: ChannelOrder,
 ) -> OfflineFrames {
+    frame_events_with(events, sensor, params, Accumulation::Time, order)
+}
+
+/// Frames a stream of raw events exactly as acquire → a framer started with `accumulation`
+/// would. Count and area drop the unfinished last frame, as a live framer never emits it.
+pub fn frame_events_with(
+    events: &[RawEvent],
+    sensor: Sensor,
+    params: TbrParams,
+    accumulation: Accumulation,
+    order: ChannelOrder,
+) -> OfflineFrames {
     let (w, h) = (sensor.width(), sensor.height());
-    let mut pipe = FramePipeline::new(params, w, h, order);
+    let mut pipe = FramePipeline::with_accumulation(params, accumulation, w, h, order);
     let mut out = OfflineFrames {
         tbr: vec![],
         values: vec![],

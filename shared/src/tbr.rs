@@ -6,7 +6,12 @@
 //! Frames are anchored at the first event of a stream (epoch): frame k covers
 //! `[t0 + k·T, t0 + (k+1)·T)`. Time is sensor time only, so any replay speed, and the offline
 //! path, give bit-identical frames.
+//!
+//! That is the default, time accumulation. [`TbrFramer::with_accumulation`] cuts bins by
+//! event count or by area event count instead ([`crate::accumulate`]); the packing into a
+//! byte is the same.
 
+use crate::accumulate::{Accumulation, Slicer};
 use crate::wire::Event;
 use serde::{Deserialize, Serialize};
 
@@ -74,34 +79,72 @@ pub struct GreyFrame<'a> {
 #[derive(Debug)]
 pub struct TbrFramer {
     params: TbrParams,
+    accumulation: Accumulation,
+    /// Count or area: where each event's bin is (`None` for time accumulation).
+    slicer: Option<Slicer>,
     width: u16,
     height: u16,
-    /// Start of the current frame, once the first event anchored the stream.
+    /// Start of the current frame, once the first event anchored the stream (time), or the
+    /// first event time of the frame being built (count, area).
     t_start: Option<i64>,
+    /// Count, area: the latest event time of the frame being built.
+    t_last: i64,
+    /// Count, area: the latest event time of the last frame; older events are late.
+    t_floor: Option<i64>,
     index: u64,
     bits: Vec<u8>,
     event_count: u32,
     late_events: u64,
     outside_events: u64,
+    unfinished_frames: u64,
 }
 
 impl TbrFramer {
+    /// Time accumulation: frames of `params.period_us`.
     pub fn new(params: TbrParams, width: u16, height: u16) -> Self {
+        Self::with_accumulation(params, Accumulation::Time, width, height)
+    }
+
+    /// Bins cut as `accumulation` says (validate it with [`Accumulation::validate`] first:
+    /// invalid parameters panic here).
+    pub fn with_accumulation(
+        params: TbrParams,
+        accumulation: Accumulation,
+        width: u16,
+        height: u16,
+    ) -> Self {
+        if let Err(e) = accumulation.validate(params.bins) {
+            panic!("TbrFramer: {e}");
+        }
         TbrFramer {
             params,
+            accumulation,
+            slicer: Slicer::new(accumulation, params.bins, width, height),
             width,
             height,
             t_start: None,
+            t_last: 0,
+            t_floor: None,
             index: 0,
             bits: vec![0; width as usize * height as usize],
             event_count: 0,
             late_events: 0,
             outside_events: 0,
+            unfinished_frames: 0,
         }
     }
 
     pub fn params(&self) -> TbrParams {
         self.params
+    }
+
+    pub fn accumulation(&self) -> Accumulation {
+        self.accumulation
+    }
+
+    /// Count, area: unfinished frames dropped at the end of a stream (see [`Self::finish`]).
+    pub fn unfinished_frames(&self) -> u64 {
+        self.unfinished_frames
     }
 
     /// Events older than the frame being built (they arrived after their frame was closed).
@@ -114,13 +157,22 @@ impl TbrFramer {
         self.outside_events
     }
 
-    /// End of the frame being built, if the stream is anchored.
+    /// End of the frame being built, if the stream is anchored. Always `None` for count and
+    /// area accumulation: their frames end with events, never with time.
     pub fn current_end(&self) -> Option<i64> {
+        if self.slicer.is_some() {
+            return None;
+        }
         self.t_start.map(|s| s + self.params.period_us)
     }
 
     /// Adds events; every frame that they complete is passed to `emit`, in order.
     pub fn push(&mut self, events: &[Event], emit: &mut dyn FnMut(&GreyFrame)) {
+        if let Some(mut slicer) = self.slicer.take() {
+            self.push_sliced(&mut slicer, events, emit);
+            self.slicer = Some(slicer);
+            return;
+        }
         for e in events {
             let start = *self.t_start.get_or_insert(e.t);
             if e.t < start {
@@ -141,6 +193,44 @@ impl TbrFramer {
         }
     }
 
+    /// Count and area accumulation: each event's bin comes from the slicer, in arrival
+    /// order; the event that completes the last bin ends the frame.
+    fn push_sliced(
+        &mut self,
+        slicer: &mut Slicer,
+        events: &[Event],
+        emit: &mut dyn FnMut(&GreyFrame),
+    ) {
+        for e in events {
+            if self.t_floor.is_some_and(|f| e.t < f) {
+                self.late_events += 1;
+                continue;
+            }
+            if e.x >= self.width || e.y >= self.height {
+                self.outside_events += 1;
+                continue;
+            }
+            let (bin, done) = slicer.next(e.x, e.y);
+            match self.t_start {
+                None => {
+                    self.t_start = Some(e.t);
+                    self.t_last = e.t;
+                }
+                Some(s) => {
+                    self.t_start = Some(s.min(e.t));
+                    self.t_last = self.t_last.max(e.t);
+                }
+            }
+            self.bits[e.y as usize * self.width as usize + e.x as usize] |= 1 << bin;
+            self.event_count += 1;
+            if done {
+                let t_start = self.t_start.take().expect("an event started the frame");
+                self.emit_span(t_start, self.t_last + 1, emit);
+                self.t_floor = Some(self.t_last);
+            }
+        }
+    }
+
     /// Emits every frame that ends at or before `t` (empty ones too): the sensor time has
     /// passed them, so no event of theirs can still come.
     pub fn close_until(&mut self, t: i64, emit: &mut dyn FnMut(&GreyFrame)) {
@@ -155,7 +245,22 @@ impl TbrFramer {
 
     /// Emits the frame being built if it holds events, and forgets the anchor: the next
     /// event starts a new stream (a new epoch, or the end of a recording).
+    ///
+    /// Count and area: an unfinished frame is dropped (and counted in
+    /// [`Self::unfinished_frames`]), since it holds fewer bins than a full one; so a live
+    /// stream, which never ends, and the same stream framed offline give the same frames.
     pub fn finish(&mut self, emit: &mut dyn FnMut(&GreyFrame)) {
+        if let Some(slicer) = self.slicer.as_mut() {
+            if self.event_count > 0 {
+                self.unfinished_frames += 1;
+                self.event_count = 0;
+                self.bits.fill(0);
+            }
+            slicer.reset();
+            self.t_start = None;
+            self.t_floor = None;
+            return;
+        }
         if self.t_start.is_some() && self.event_count > 0 {
             self.emit_current(emit);
         }
@@ -164,6 +269,10 @@ impl TbrFramer {
 
     fn emit_current(&mut self, emit: &mut dyn FnMut(&GreyFrame)) {
         let t_start = self.t_start.expect("anchored");
+        self.emit_span(t_start, t_start + self.params.period_us, emit);
+    }
+
+    fn emit_span(&mut self, t_start: i64, t_end: i64, emit: &mut dyn FnMut(&GreyFrame)) {
         let full = (1u32 << self.params.bins) - 1;
         if full != 255 {
             for p in &mut self.bits {
@@ -173,7 +282,7 @@ impl TbrFramer {
         emit(&GreyFrame {
             index: self.index,
             t_start,
-            t_end: t_start + self.params.period_us,
+            t_end,
             event_count: self.event_count,
             width: self.width,
             height: self.height,
@@ -305,6 +414,143 @@ mod tests {
                     .collect()
             })
             .collect()
+    }
+
+    #[test]
+    fn count_frames_by_hand() {
+        // E = 4, N = 2: bins of two events; the 4th event ends the frame.
+        let p = TbrParams {
+            period_us: 100_000,
+            bins: 2,
+        };
+        let acc = Accumulation::Count {
+            events_per_frame: 4,
+        };
+        let mut f = TbrFramer::with_accumulation(p, acc, 3, 1);
+        let events = [
+            ev(10, 0, 0),        // bin 0 → 1 of 3 → 85
+            ev(20, 9, 0),        // outside: not counted
+            ev(30, 1, 0),        // bin 0
+            ev(5_000_000, 1, 0), // bin 1: pixel 1 = 3 → 255 (time does not matter)
+            ev(5_000_001, 2, 0), // bin 1 → 170; ends frame 0
+            ev(5_000_001, 2, 0), // frame 1, bin 0
+            ev(40, 0, 0),        // older than frame 0's last event: late
+        ];
+        let frames = collect(&mut f, &events, false);
+        assert_eq!(frames, vec![(0, 10, 4, vec![85, 255, 170])]);
+        assert_eq!((f.late_events(), f.outside_events()), (1, 1));
+        // No clock: the idle beat cannot close (or invent) a count frame.
+        assert_eq!(f.current_end(), None);
+        let mut n = 0;
+        f.close_until(i64::MAX, &mut |_| n += 1);
+        assert_eq!(n, 0);
+        // The end of the stream drops the unfinished frame 1.
+        f.finish(&mut |_| n += 1);
+        assert_eq!((n, f.unfinished_frames()), (0, 1));
+        let again = collect(&mut f, &[ev(1, 0, 0); 4], false);
+        assert_eq!(again.len(), 1, "a new stream starts from zero: {again:?}");
+        assert_eq!((again[0].0, again[0].1, again[0].2), (1, 1, 4));
+    }
+
+    #[test]
+    fn count_frame_span_is_first_to_just_past_last_event() {
+        let acc = Accumulation::Count {
+            events_per_frame: 8,
+        };
+        let mut f = TbrFramer::with_accumulation(TbrParams::default(), acc, 2, 1);
+        let events: Vec<Event> = (0..16).map(|i| ev(100 + i * 7, 0, 0)).collect();
+        let mut spans = Vec::new();
+        f.push(&events, &mut |g| {
+            spans.push((g.t_start, g.t_end, g.pixels[0]))
+        });
+        assert_eq!(spans, vec![(100, 150, 255), (156, 206, 255)]);
+    }
+
+    #[test]
+    fn area_frames_end_when_a_block_fills_n_times() {
+        // 4×2 sensor, 2 px blocks (two blocks), K = 2, N = 2.
+        let p = TbrParams {
+            period_us: 100_000,
+            bins: 2,
+        };
+        let acc = Accumulation::Area {
+            area_px: 2,
+            area_events: 2,
+        };
+        let mut f = TbrFramer::with_accumulation(p, acc, 4, 2);
+        let events = [
+            ev(1, 0, 0), // left block 1, bin 0
+            ev(2, 2, 0), // right block 1
+            ev(3, 3, 1), // right block 2 → bin 0 ends
+            ev(4, 0, 1), // bin 1, left 1
+            ev(5, 1, 1), // left 2 → bin 1 ends, frame ends
+        ];
+        let frames = collect(&mut f, &events, true);
+        // bin 0 → 85, bin 1 → 170 (two bins scale to the byte)
+        assert_eq!(frames, vec![(0, 1, 5, vec![85, 0, 85, 0, 170, 170, 0, 85])]);
+    }
+
+    /// Count slicing written from its definition: chunks of E in-sensor events, the bin by
+    /// the event's index in its chunk.
+    fn count_oracle(events: &[Event], w: usize, h: usize, e: usize, bins: usize) -> Vec<Vec<u8>> {
+        let inside: Vec<&Event> = events
+            .iter()
+            .filter(|x| (x.x as usize) < w && (x.y as usize) < h)
+            .collect();
+        inside
+            .chunks_exact(e)
+            .map(|chunk| {
+                let mut img = vec![0u8; w * h];
+                for (j, x) in chunk.iter().enumerate() {
+                    img[x.y as usize * w + x.x as usize] |= 1 << (j * bins / e);
+                }
+                img
+            })
+            .collect()
+    }
+
+    #[test]
+    fn count_matches_its_oracle_on_pseudo_random_events() {
+        let (w, h) = (7u16, 3u16);
+        let mut state = 99u64;
+        let mut rnd = |m: u64| {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) % m
+        };
+        let mut t = 0i64;
+        let events: Vec<Event> = (0..5000)
+            .map(|_| {
+                t += rnd(50) as i64;
+                ev(t, rnd(w as u64 + 1) as u16, rnd(h as u64) as u16)
+            })
+            .collect();
+        for e in [8, 13, 100, 777] {
+            let acc = Accumulation::Count {
+                events_per_frame: e,
+            };
+            let mut f = TbrFramer::with_accumulation(TbrParams::default(), acc, w, h);
+            let got: Vec<Vec<u8>> = collect(&mut f, &events, true)
+                .into_iter()
+                .map(|f| f.3)
+                .collect();
+            assert_eq!(got, count_oracle(&events, 7, 3, e as usize, 8), "E = {e}");
+        }
+    }
+
+    #[test]
+    fn time_accumulation_is_the_plain_framer() {
+        // The same oracle as below, through the explicit time variant.
+        let events: Vec<Event> = (0..3000)
+            .map(|i| ev(1_000 + i * 97, (i % 7) as u16, (i % 3) as u16))
+            .collect();
+        let mut f = TbrFramer::with_accumulation(TbrParams::default(), Accumulation::Time, 7, 3);
+        let got: Vec<Vec<u8>> = collect(&mut f, &events, true)
+            .into_iter()
+            .map(|f| f.3)
+            .collect();
+        assert_eq!(got, oracle(&events, 7, 100_000, 8));
     }
 
     #[test]

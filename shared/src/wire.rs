@@ -117,10 +117,25 @@ pub struct FrameHeader {
     pub tbr_bins: u32,
     /// 0 = RGB, 1 = BGR.
     pub channel_order: u8,
-    pub _pad: [u8; 3],
+    /// How the TBR bins were cut: 0 = time, 1 = count, 2 = area; with its parameters in
+    /// `accumulation_area_px` (area) and `accumulation_events` (count: events per frame;
+    /// area: events per block that end a bin). See [`FrameHeader::accumulation`].
+    pub accumulation: u8,
+    pub accumulation_area_px: u16,
     pub tbr_width: u16,
     pub tbr_height: u16,
-    pub _pad2: [u8; 4],
+    pub accumulation_events: u32,
+}
+
+impl FrameHeader {
+    /// The accumulation the frame was made with (`None`: a tag this build does not know).
+    pub fn accumulation(&self) -> Option<crate::accumulate::Accumulation> {
+        crate::accumulate::Accumulation::from_wire(
+            self.accumulation,
+            self.accumulation_area_px,
+            self.accumulation_events,
+        )
+    }
 }
 
 /// One frame sample: header, 64×64×3 f32 HWC in [0, 1], and the grey TBR image.
@@ -320,5 +335,14 @@ mod tests {
     #[test]
     fn event_is_sixteen_bytes() {
         assert_eq!(std::mem::size_of::<Event>(), 16);
+    }
+
+    #[test]
+    fn frame_header_keeps_its_size_and_has_no_hidden_padding() {
+        // The accumulation fields took the old padding: 72 bytes, every byte a named field.
+        assert_eq!(std::mem::size_of::<FrameHeader>(), 72);
+        assert_eq!(std::mem::offset_of!(FrameHeader, accumulation), 61);
+        assert_eq!(std::mem::offset_of!(FrameHeader, accumulation_area_px), 62);
+        assert_eq!(std::mem::offset_of!(FrameHeader, accumulation_events), 68);
     }
 }
