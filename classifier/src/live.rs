@@ -50,7 +50,8 @@ const GAPS: usize = 3;
 const UNDELIVERED: usize = 4;
 const RELOADS: usize = 5;
 const RELOAD_FAILURES: usize = 6;
-const COUNTERS: [&str; 7] = [
+const ACCUMULATION_MISMATCH: usize = 7;
+const COUNTERS: [&str; 8] = [
     "frames",
     "classifications",
     "drop_skipped_windows",
@@ -58,6 +59,7 @@ const COUNTERS: [&str; 7] = [
     "drop_ipc_undelivered",
     "reloads",
     "reload_failures",
+    "drop_accumulation_mismatch",
 ];
 const T_READ: usize = 0;
 const T_CLASSIFY: usize = 1;
@@ -70,10 +72,12 @@ struct Held {
     values: Box<[f32]>,
 }
 
-/// Refuses frames made with other TBR parameters than the model was trained on.
+/// Refuses frames made with other TBR parameters than the model was trained on (the period
+/// only matters to time accumulation).
 fn check_contract(net: &Network, h: &FrameHeader) -> Result<()> {
     let tbr = net.card.tbr;
-    if h.tbr_period_us != tbr.period_us || h.tbr_bins != tbr.bins {
+    let period_differs = net.card.accumulation.is_time() && h.tbr_period_us != tbr.period_us;
+    if period_differs || h.tbr_bins != tbr.bins {
         bail!(
             "the frames are TBR T = {} µs, N = {}, but model '{}' was trained on T = {} µs, N = {}; \
              start the framer with --period-us {} --bins {}",
@@ -87,6 +91,32 @@ fn check_contract(net: &Network, h: &FrameHeader) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Whether a frame was accumulated as the model's frames were; says so once per model
+/// when not (the frames are then counted as `drop_accumulation_mismatch`, never classified).
+fn same_accumulation(net: &Network, h: &FrameHeader, warned: &mut bool) -> bool {
+    let want = net.card.accumulation;
+    let got = h.accumulation();
+    if got == Some(want) {
+        return true;
+    }
+    if !*warned {
+        *warned = true;
+        let got = got.map_or_else(
+            || format!("an unknown accumulation (tag {})", h.accumulation),
+            |a| a.describe(),
+        );
+        eprintln!(
+            "evgest-classifier: dropping frames accumulated by {got}: model '{}' was trained on \
+             frames accumulated by {}; start the framer with {} (or load a model trained on these \
+             frames); counted as drop_accumulation_mismatch",
+            net.card.name,
+            want.describe(),
+            want.cli_args()
+        );
+    }
+    false
 }
 
 /// A model with everything derived from its sidecar; replaced as a whole on reload.
@@ -127,13 +157,14 @@ impl Loaded {
 
     fn describe(&self) -> String {
         format!(
-            "model '{}' ({:?}, {} classes), window {}, stride {} ({:.0} % overlap)",
+            "model '{}' ({:?}, {} classes), window {}, stride {} ({:.0} % overlap), {} frames",
             self.net.card.name,
             self.net.layout,
             self.net.card.classes.len(),
             self.spec.length,
             self.spec.stride,
-            self.spec.overlap() * 100.0
+            self.spec.overlap() * 100.0,
+            self.net.card.accumulation.describe()
         )
     }
 }
@@ -169,6 +200,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
     let mut pending: Vec<Held> = Vec::new();
     let mut seq = 0u64;
     let mut last_recv_ns = 0u64;
+    let mut warned_accumulation = false;
     announce_ready(
         "evgest-classifier",
         &format!(
@@ -190,6 +222,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
                     }
                     stats.set_instance(&new.net.card.name);
                     model = new;
+                    warned_accumulation = false;
                     stats.add(RELOADS, 1);
                 }
                 Err(e) => {
@@ -226,6 +259,10 @@ pub fn run(args: LiveArgs) -> Result<()> {
                 break;
             };
             let f: &Frame = sample.payload();
+            if !same_accumulation(&model.net, &f.header, &mut warned_accumulation) {
+                stats.add(ACCUMULATION_MISMATCH, 1);
+                continue;
+            }
             check_contract(&model.net, &f.header)?;
             let mut values = spare
                 .pop()

@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use evgest::augment::Augment;
 use evgest::config::Config;
 use evgest::evaluate::{Decision, Truth, score, truth_at, truth_of};
-use evgest::pipeline::frame_events;
+use evgest::pipeline::frame_events_with;
 use evgest::plan::PlanTracker;
 use evgest::plot::{Span, timeline_png};
 use evgest::recording::{Recording, Segment, concatenate, open_all};
@@ -175,7 +175,14 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         )?,
         None => truth_from_segments(&segments, &classes)?,
     };
-    let frames = frame_events(&events, args.sensor, net.card.tbr, net.card.channel_order);
+    // Framed the way the model's sidecar says (time, count or area), as its training frames were.
+    let frames = frame_events_with(
+        &events,
+        args.sensor,
+        net.card.tbr,
+        net.card.accumulation,
+        net.card.channel_order,
+    );
     let mut window: SlidingWindow<usize> = SlidingWindow::new(spec);
     let n = classes.len();
     let mut confusion = vec![vec![0u64; n]; n];

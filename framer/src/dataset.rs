@@ -8,7 +8,7 @@ use evgest::dataset::{
     Short, Split, WindowAt, subset, test_count, time_cut, window_frames, windows,
 };
 use evgest::frame::FrameProcessor;
-use evgest::pipeline::frame_events;
+use evgest::pipeline::frame_events_with;
 use evgest::recording::{RawEvent, Recording};
 use evgest::sensor::Sensor;
 use evgest::wire::{FRAME_SIDE, FRAME_VALUES};
@@ -94,6 +94,7 @@ fn find_recordings(dir: &Path) -> Result<Vec<PathBuf>> {
 
 pub fn run(args: DatasetArgs) -> Result<()> {
     let tbr = args.frame.tbr()?;
+    let accumulation = args.frame.accumulation()?;
     let order = args.frame.channel_order;
     let mut classes = args.classes.clone();
     if classes.is_empty() {
@@ -161,7 +162,7 @@ pub fn run(args: DatasetArgs) -> Result<()> {
             };
         let mut add =
             |events: &[RawEvent], test: bool, variant: Option<Augment>, parts: &mut Vec<Part>| {
-                let f = frame_events(events, args.sensor, tbr, order);
+                let f = frame_events_with(events, args.sensor, tbr, accumulation, order);
                 let ws = windows(f.len(), args.window, args.step, args.short);
                 if ws.is_empty() && !f.is_empty() {
                     skipped_short += 1;
@@ -259,6 +260,7 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         "stride": args.step,
         "channel_order": order,
         "tbr": tbr,
+        "accumulation": accumulation,
         "sensor": args.sensor.name(),
         "seed": args.seed,
         "split": args.split,

@@ -1,8 +1,10 @@
 //! The live framer: wakes on event batches, frames them in sensor time, and keeps the
-//! 100 ms beat on the wall clock when no events come.
+//! 100 ms beat on the wall clock when no events come (time accumulation; count and area
+//! frames follow the events only, so a still scene gets no new frames).
 
 use crate::FrameArgs;
 use anyhow::Result;
+use evgest::accumulate::Accumulation;
 use evgest::ipc;
 use evgest::pipeline::FramePipeline;
 use evgest::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
@@ -36,7 +38,8 @@ const NO_SUBSCRIBER: usize = 8;
 const LOAN_FAILED: usize = 9;
 const EPOCHS: usize = 10;
 const RESIZES: usize = 11;
-const COUNTERS: [&str; 12] = [
+const UNFINISHED: usize = 12;
+const COUNTERS: [&str; 13] = [
     "batches",
     "events",
     "frames",
@@ -49,6 +52,7 @@ const COUNTERS: [&str; 12] = [
     "drop_loan_failed",
     "epochs",
     "sensor_changes",
+    "unfinished_frames",
 ];
 const T_READ: usize = 0;
 const T_CREATE: usize = 1;
@@ -65,6 +69,7 @@ const TIMINGS: [&str; 5] = [
 
 struct Framer {
     tbr: TbrParams,
+    accumulation: Accumulation,
     order: evgest::colormap::ChannelOrder,
     pipeline: Option<(u16, u16, FramePipeline)>,
     epoch: u32,
@@ -74,6 +79,7 @@ struct Framer {
     last_event_t: i64,
     reported_late: u64,
     reported_outside: u64,
+    reported_unfinished: u64,
     stats: StatsRecorder,
     frames: ipc::Sender<Frame, ()>,
 }
@@ -84,9 +90,10 @@ impl Framer {
         stats: &mut StatsRecorder,
         g: &GreyFrame,
         values: &[f32],
-        meta: (u32, u64, TbrParams, u8),
+        meta: (u32, u64, TbrParams, Accumulation, u8),
     ) {
-        let (epoch, recv_ns, tbr, order) = meta;
+        let (epoch, recv_ns, tbr, accumulation, order) = meta;
+        let (acc_tag, acc_area_px, acc_events) = accumulation.to_wire();
         let t0 = Instant::now();
         stats.add(FRAMES, 1);
         if g.event_count == 0 {
@@ -115,10 +122,11 @@ impl Framer {
                 tbr_period_us: tbr.period_us,
                 tbr_bins: tbr.bins,
                 channel_order: order,
-                _pad: [0; 3],
+                accumulation: acc_tag,
+                accumulation_area_px: acc_area_px,
                 tbr_width: g.width,
                 tbr_height: g.height,
-                _pad2: [0; 4],
+                accumulation_events: acc_events,
             });
             let v = std::ptr::addr_of_mut!((*p).values).cast::<f32>();
             std::ptr::copy_nonoverlapping(values.as_ptr(), v, values.len());
@@ -144,15 +152,25 @@ impl Framer {
             return;
         };
         let (frames, stats) = (&self.frames, &mut self.stats);
-        let meta = (self.epoch, self.last_recv_ns, self.tbr, self.order.tag());
+        let meta = (
+            self.epoch,
+            self.last_recv_ns,
+            self.tbr,
+            self.accumulation,
+            self.order.tag(),
+        );
         f(pipe, &mut |g, values, processing| {
             stats.time(T_PROCESS, processing);
             Framer::publish(frames, stats, g, values, meta);
         });
         let (late, outside) = (pipe.tbr().late_events(), pipe.tbr().outside_events());
+        let unfinished = pipe.tbr().unfinished_frames();
         self.stats.add(LATE, late - self.reported_late);
         self.stats.add(OUTSIDE, outside - self.reported_outside);
+        self.stats
+            .add(UNFINISHED, unfinished - self.reported_unfinished);
         (self.reported_late, self.reported_outside) = (late, outside);
+        self.reported_unfinished = unfinished;
     }
 
     fn batch(&mut self, h: &evgest::wire::BatchHeader, events: &[evgest::wire::Event]) {
@@ -182,9 +200,16 @@ impl Framer {
             self.last_event_t = i64::MIN;
         }
         if self.pipeline.is_none() {
-            let pipe = FramePipeline::new(self.tbr, h.sensor_width, h.sensor_height, self.order);
+            let pipe = FramePipeline::with_accumulation(
+                self.tbr,
+                self.accumulation,
+                h.sensor_width,
+                h.sensor_height,
+                self.order,
+            );
             self.pipeline = Some((h.sensor_width, h.sensor_height, pipe));
             (self.reported_late, self.reported_outside) = (0, 0);
+            self.reported_unfinished = 0;
         }
         self.last_recv_ns = h.recv_ns;
         self.last_batch_at = Instant::now();
@@ -203,7 +228,8 @@ impl Framer {
             .time(T_CREATE, t0.elapsed().saturating_sub(processing));
     }
 
-    /// No events for a while: close the frames the wall clock says are over.
+    /// No events for a while: close the frames the wall clock says are over. Count and area
+    /// frames have no end in time (`current_end` is `None`): none is closed or invented.
     fn idle(&mut self, grace: Duration) {
         let Some((_, _, pipe)) = self.pipeline.as_ref() else {
             return;
@@ -224,6 +250,7 @@ impl Framer {
 
 pub fn run(args: LiveArgs) -> Result<()> {
     let tbr = args.frame.tbr()?;
+    let accumulation = args.frame.accumulation()?;
     let shutdown = Shutdown::install()?;
     let names = args.ipc.names();
     let node = ipc::node("evgest-framer").map_err(anyhow::Error::msg)?;
@@ -232,6 +259,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
     let outputs = ipc::StageOutputs::open(&node, &names).map_err(anyhow::Error::msg)?;
     let mut framer = Framer {
         tbr,
+        accumulation,
         order: args.frame.channel_order,
         pipeline: None,
         epoch: 0,
@@ -241,6 +269,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
         last_event_t: i64::MIN,
         reported_late: 0,
         reported_outside: 0,
+        reported_unfinished: 0,
         stats: StatsRecorder::new(
             StageId::FRAMER,
             "framer",
@@ -262,11 +291,17 @@ pub fn run(args: LiveArgs) -> Result<()> {
     announce_ready(
         "evgest-framer",
         &format!(
-            "{} → {}, T = {} µs, N = {}",
+            "{} → {}, {}",
             names.events(),
             names.frames(),
-            tbr.period_us,
-            tbr.bins
+            match accumulation {
+                Accumulation::Time => format!("T = {} µs, N = {}", tbr.period_us, tbr.bins),
+                a => format!(
+                    "accumulation {}, N = {} (no idle beat)",
+                    a.describe(),
+                    tbr.bins
+                ),
+            }
         ),
     );
     let mut watchdog = Watchdog::from_env();

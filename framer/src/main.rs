@@ -6,6 +6,7 @@ mod live;
 mod offline;
 
 use clap::{Parser, Subcommand};
+use evgest::accumulate::{Accumulation, Mode};
 use evgest::colormap::ChannelOrder;
 use evgest::tbr::TbrParams;
 
@@ -31,15 +32,29 @@ enum Command {
     Dataset(dataset::DatasetArgs),
 }
 
-/// How frames are made; shared by the live and offline paths.
+/// How frames are made; shared by the live framer, `offline` and `dataset`.
 #[derive(clap::Args, Clone, Debug)]
 pub struct FrameArgs {
-    /// TBR frame period T, µs.
+    /// TBR frame period T, µs (time accumulation only).
     #[arg(long, default_value_t = 100_000, value_name = "US")]
     pub period_us: i64,
     /// TBR bins per frame N (1..=8).
     #[arg(long, default_value_t = 8)]
     pub bins: u32,
+    /// Where TBR bins end: time (bins of T/N, the default and what the shipped model
+    /// expects), count (frames of --events-per-frame events) or area (a bin ends when a
+    /// block of --area-px × --area-px pixels has received --area-events events).
+    #[arg(long, value_enum, default_value_t = Mode::Time, value_name = "MODE")]
+    pub accumulate: Mode,
+    /// Count: events per frame [default: 5000].
+    #[arg(long, value_name = "EVENTS")]
+    pub events_per_frame: Option<u32>,
+    /// Area: side of a square block, pixels [default: 20].
+    #[arg(long, value_name = "PX")]
+    pub area_px: Option<u16>,
+    /// Area: events one block must receive to end a bin [default: 100].
+    #[arg(long, value_name = "EVENTS")]
+    pub area_events: Option<u32>,
     /// Channel order of the Jet frames (OpenCV's, and the paper's, is BGR).
     #[arg(long, default_value = "BGR", value_name = "RGB|BGR")]
     pub channel_order: ChannelOrder,
@@ -53,6 +68,20 @@ impl FrameArgs {
         };
         p.validate().map_err(anyhow::Error::msg)?;
         Ok(p)
+    }
+
+    /// The accumulation, checked against the number of bins.
+    pub fn accumulation(&self) -> anyhow::Result<Accumulation> {
+        let a = Accumulation::from_parts(
+            self.accumulate,
+            self.events_per_frame,
+            self.area_px,
+            self.area_events,
+        )
+        .map_err(anyhow::Error::msg)?;
+        a.validate(self.bins)
+            .map_err(|e| anyhow::anyhow!("--accumulate {}: {e}", self.accumulate))?;
+        Ok(a)
     }
 }
 

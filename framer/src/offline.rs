@@ -3,7 +3,7 @@
 
 use crate::FrameArgs;
 use anyhow::{Context, Result};
-use evgest::pipeline::frame_events;
+use evgest::pipeline::frame_events_with;
 use evgest::recording::{concatenate, open_all};
 use evgest::sensor::Sensor;
 use evgest::wire::FRAME_SIDE;
@@ -30,9 +30,16 @@ pub struct OfflineArgs {
 
 pub fn run(args: OfflineArgs) -> Result<()> {
     let tbr = args.frame.tbr()?;
+    let accumulation = args.frame.accumulation()?;
     let recordings = open_all(&args.recordings, args.sensor)?;
     let (events, segments) = concatenate(&recordings, args.gap_us);
-    let frames = frame_events(&events, args.sensor, tbr, args.frame.channel_order);
+    let frames = frame_events_with(
+        &events,
+        args.sensor,
+        tbr,
+        accumulation,
+        args.frame.channel_order,
+    );
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let n = frames.len();
@@ -44,6 +51,7 @@ pub fn run(args: OfflineArgs) -> Result<()> {
     let meta = serde_json::json!({
         "sensor": args.sensor.name(),
         "tbr": tbr,
+        "accumulation": accumulation,
         "channel_order": args.frame.channel_order,
         "frames": frames.spans.iter().map(|(s, e, c)| serde_json::json!({"t_start": s, "t_end": e, "events": c})).collect::<Vec<_>>(),
         "segments": segments.iter().map(|s| serde_json::json!({"source": s.source, "t_start": s.t_start, "t_end": s.t_end})).collect::<Vec<_>>(),
@@ -53,10 +61,11 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         serde_json::to_string_pretty(&meta)?,
     )?;
     eprintln!(
-        "evgest-framer offline: {} events → {n} frames ({}×{} TBR, 64×64×3 model frames) in {}",
+        "evgest-framer offline: {} events → {n} frames ({}×{} TBR, 64×64×3 model frames, accumulation: {}) in {}",
         events.len(),
         w,
         h,
+        accumulation.describe(),
         args.out.display()
     );
     Ok(())
