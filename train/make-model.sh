@@ -22,5 +22,15 @@ train/.venv/bin/python train/train.py "$dataset" --out "models/$name" --name "$n
     --epochs "${EPOCHS:-25}" --seed "${SEED:-7}" --parity 4 \
     --description "${DESCRIPTION:-trained by train/make-model.sh on $root}" ${TRAIN_ARGS:-}
 cp "$dataset/manifest.json" "models/$name/dataset-manifest.json"
+# Frames made with --accumulate count|area: the sidecar says so, so the classifier frames
+# recordings that way offline and drops other frames live. Time frames leave it untouched.
+train/.venv/bin/python - "$dataset/manifest.json" "models/$name/$name.json" <<'EOF'
+import json, sys
+acc = json.load(open(sys.argv[1])).get("accumulation", {"mode": "time"})
+if acc.get("mode", "time") != "time":
+    sidecar = json.load(open(sys.argv[2]))
+    sidecar["accumulation"] = acc
+    open(sys.argv[2], "w").write(json.dumps(sidecar, indent=2) + "\n")
+EOF
 rm -f "models/$name/$name.keras"
 echo "installed models/$name/$name.onnx; run it with: evgest-classifier --model models/$name/$name.onnx"
