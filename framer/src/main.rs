@@ -94,3 +94,54 @@ fn main() -> std::process::ExitCode {
     };
     evgest::process::exit_code("evgest-framer", result)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+    use evgest::accumulate::{DEFAULT_AREA_EVENTS, DEFAULT_AREA_PX, DEFAULT_EVENTS_PER_FRAME};
+
+    #[test]
+    fn every_subcommand_takes_the_same_accumulation_options() {
+        for prefix in [
+            &[][..],
+            &["offline", "r.npy", "--out", "o"][..],
+            &["dataset", "d", "--out", "o"][..],
+        ] {
+            let args = [
+                &["evgest-framer"][..],
+                prefix,
+                &["--accumulate", "area", "--area-events", "7"],
+            ]
+            .concat();
+            let cli = Cli::try_parse_from(&args).unwrap();
+            let frame = match cli.command {
+                Some(Command::Offline(a)) => a.frame,
+                Some(Command::Dataset(a)) => a.frame,
+                None => cli.live.frame,
+            };
+            assert_eq!(
+                frame.accumulation().unwrap(),
+                Accumulation::Area {
+                    area_px: DEFAULT_AREA_PX,
+                    area_events: 7
+                }
+            );
+        }
+    }
+
+    #[test]
+    fn the_help_shows_the_library_defaults() {
+        let help = Cli::command().render_long_help().to_string();
+        for d in [
+            DEFAULT_EVENTS_PER_FRAME,
+            DEFAULT_AREA_PX as u32,
+            DEFAULT_AREA_EVENTS,
+        ] {
+            assert!(
+                help.contains(&format!("[default: {d}]")),
+                "{d} missing in:\n{help}"
+            );
+        }
+    }
+}
