@@ -1,7 +1,8 @@
 //! The UDP receiver: decode, check, unwrap time, publish without ever blocking.
+//! Two wire formats: jAER's (the default) and AEStream's SPIF (`--format spif`).
 
 use anyhow::{Context, Result, bail};
-use evgest::decode::decode_events;
+use evgest::decode::{decode_events, decode_spif};
 use evgest::ipc;
 use evgest::jaer::DatagramFormat;
 use evgest::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
@@ -12,6 +13,15 @@ use evgest::time::TimeUnwrapper;
 use evgest::wire::{BatchHeader, Event, StageId, now_ns};
 use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
+
+/// Which sender's datagrams arrive.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WireFormat {
+    /// jAER's AEUnicastOutput (sequence number, address + timestamp pairs); port 8991.
+    Jaer,
+    /// AEStream's `output udp` (SPIF words, optional timestamps, no header); port 3333.
+    Spif,
+}
 
 /// jAER datagram layout options, as in jAER's AEUnicastOutput dialog.
 #[derive(clap::Args, Clone, Debug)]
@@ -39,10 +49,14 @@ impl FormatArgs {
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct ListenArgs {
-    /// Address to receive jAER datagrams on. Loopback by default; binding another
-    /// interface (e.g. 0.0.0.0:8991) exposes the port to the network: add --allow-sender.
-    #[arg(long, default_value = "127.0.0.1:8991", value_name = "ADDR:PORT")]
-    pub bind: SocketAddr,
+    /// The datagram format: jaer, or spif for AEStream.
+    #[arg(long, value_enum, default_value = "jaer")]
+    pub format: WireFormat,
+    /// Address to receive datagrams on [default: 127.0.0.1:8991 for jaer, 127.0.0.1:3333
+    /// for spif]. Loopback by default; binding another interface (e.g. 0.0.0.0:8991)
+    /// exposes the port to the network: add --allow-sender.
+    #[arg(long, value_name = "ADDR:PORT")]
+    pub bind: Option<SocketAddr>,
     /// Accept datagrams only from these IP addresses (repeatable); others are dropped and counted.
     #[arg(long = "allow-sender", value_name = "IP")]
     pub allow_sender: Vec<IpAddr>,
@@ -53,9 +67,35 @@ pub struct ListenArgs {
     #[arg(long, default_value_t = 8 << 20, value_name = "BYTES")]
     pub recv_buffer: usize,
     #[command(flatten)]
-    pub format: FormatArgs,
+    pub jaer: FormatArgs,
     #[command(flatten)]
     pub ipc: IpcArgs,
+}
+
+impl ListenArgs {
+    /// The address to bind: the one given, or the format's usual loopback port.
+    pub fn bind(&self) -> SocketAddr {
+        self.bind.unwrap_or_else(|| {
+            let port = match self.format {
+                WireFormat::Jaer => evgest::jaer::DEFAULT_PORT,
+                WireFormat::Spif => evgest::spif::DEFAULT_PORT,
+            };
+            SocketAddr::from(([127, 0, 0, 1], port))
+        })
+    }
+
+    /// jAER's layout options mean nothing to a SPIF stream: refuse them by name.
+    fn check(&self) -> Result<()> {
+        let j = &self.jaer;
+        if self.format == WireFormat::Spif
+            && (j.no_sequence_number || j.timestamp_first || j.swap_bytes)
+        {
+            bail!(
+                "--no-sequence-number, --timestamp-first and --swap-bytes describe jAER                  datagrams; SPIF (--format spif) has no such options: remove them"
+            );
+        }
+        Ok(())
+    }
 }
 
 // Counter indices (names: drop_* are data lost, skipped_* are words that carry no DVS event).
@@ -76,7 +116,9 @@ const EPOCHS: usize = 13;
 const STREAM_RESTARTS: usize = 14;
 const REORDERED: usize = 15;
 const STALE: usize = 16;
-const COUNTERS: [&str; 17] = [
+const RECEIVE_TIMED: usize = 17;
+const SOCKET_OVERFLOW: usize = 18;
+const COUNTERS: [&str; 19] = [
     "datagrams",
     "events",
     "batches",
@@ -94,7 +136,12 @@ const COUNTERS: [&str; 17] = [
     "stream_restarts",
     "reordered",
     "drop_stale",
+    "events_receive_timed",
+    "drop_socket_overflow",
 ];
+/// A SPIF batch closes at this many events (a full jAER datagram's worth).
+const SPIF_BATCH_EVENTS: usize = evgest::jaer::MAX_EVENTS_PER_DATAGRAM;
+
 const T_DECODE: usize = 0;
 const T_PUBLISH: usize = 1;
 const T_CYCLE: usize = 2;
@@ -102,12 +149,16 @@ const TIMINGS: [&str; 3] = ["decode", "publish", "cycle"];
 
 struct Acquire {
     sensor: Sensor,
+    wire: WireFormat,
     format: DatagramFormat,
     allow: Vec<IpAddr>,
     sequence: SequenceTracker,
     time: TimeUnwrapper,
     batch_seq: u64,
     lost_pending: u64,
+    /// Epoch and arrival of the first datagram of the SPIF batch being gathered.
+    batch_epoch: u32,
+    batch_recv_ns: u64,
     events: Vec<Event>,
     epoch_starts: Vec<usize>,
     stats: StatsRecorder,
@@ -122,6 +173,9 @@ impl Acquire {
             return;
         }
         let t0 = Instant::now();
+        if self.wire == WireFormat::Spif {
+            return self.spif_datagram(buf, recv_ns, t0);
+        }
         let datagram = match self.format.decode(buf) {
             Ok(d) => d,
             Err(_) => {
@@ -167,7 +221,49 @@ impl Acquire {
         self.stats.add(EXTERNAL, skipped.external);
         self.stats.add(EPOCHS, self.epoch_starts.len() as u64);
         self.stats.time(T_DECODE, t0.elapsed());
-        // A camera reset inside the datagram: one batch per epoch.
+        self.publish_epochs(seq, recv_ns, epoch_before);
+    }
+
+    /// AEStream's SPIF: no sequence number to check; events without a timestamp word take
+    /// the arrival time (wall-clock µs, so a restarted acquire keeps time going forward).
+    /// The events are gathered until [`Acquire::flush_spif`]: AEStream's datagrams are small
+    /// (32–128 events) and a file streams in one burst, one batch each would overrun the
+    /// framer's queue.
+    fn spif_datagram(&mut self, buf: &[u8], recv_ns: u64, t0: Instant) {
+        if self.events.is_empty() {
+            self.epoch_starts.clear();
+            self.batch_epoch = self.time.epoch();
+            self.batch_recv_ns = recv_ns;
+        }
+        let decoded = match decode_spif(
+            buf,
+            self.sensor,
+            (recv_ns / 1000) as i64,
+            &mut self.time,
+            &mut self.events,
+            &mut self.epoch_starts,
+        ) {
+            Ok(d) => d,
+            Err(_) => {
+                self.stats.add(MALFORMED, 1);
+                return;
+            }
+        };
+        self.stats.add(OUTSIDE, decoded.outside);
+        self.stats.add(RECEIVE_TIMED, decoded.receive_timed);
+        self.stats.time(T_DECODE, t0.elapsed());
+    }
+
+    /// Publishes the SPIF events gathered so far.
+    fn flush_spif(&mut self) {
+        self.stats.add(EPOCHS, self.epoch_starts.len() as u64);
+        self.publish_epochs(0, self.batch_recv_ns, self.batch_epoch);
+        self.events.clear();
+        self.epoch_starts.clear();
+    }
+
+    /// Publishes the decoded events, one batch per epoch (a camera reset inside a datagram).
+    fn publish_epochs(&mut self, seq: u32, recv_ns: u64, epoch_before: u32) {
         let mut start = 0;
         for k in 0..=self.epoch_starts.len() {
             let end = self
@@ -226,18 +322,16 @@ impl Acquire {
 
 fn open_socket(args: &ListenArgs) -> Result<UdpSocket> {
     use socket2::{Domain, Protocol, Socket, Type};
-    let domain = if args.bind.is_ipv4() {
+    let domain = if args.bind().is_ipv4() {
         Domain::IPV4
     } else {
         Domain::IPV6
     };
+    let bind = args.bind();
     let socket = Socket::new(domain, Type::DGRAM, Some(Protocol::UDP))?;
     let _ = socket.set_recv_buffer_size(args.recv_buffer);
-    socket.bind(&args.bind.into()).with_context(|| {
-        format!(
-            "cannot bind UDP {}: is another acquire (or jAER) using the port? pass --bind",
-            args.bind
-        )
+    socket.bind(&bind.into()).with_context(|| {
+        format!("cannot bind UDP {bind}: is another acquire (or jAER) using the port? pass --bind")
     })?;
     let socket: UdpSocket = socket.into();
     socket.set_read_timeout(Some(Duration::from_millis(20)))?;
@@ -245,11 +339,12 @@ fn open_socket(args: &ListenArgs) -> Result<UdpSocket> {
 }
 
 pub fn run(args: ListenArgs) -> Result<()> {
-    if !args.bind.ip().is_loopback() && args.allow_sender.is_empty() {
+    args.check()?;
+    let bind = args.bind();
+    if !bind.ip().is_loopback() && args.allow_sender.is_empty() {
         eprintln!(
-            "evgest-acquire: warning: listening on {} accepts datagrams from the network; \
-             restrict senders with --allow-sender",
-            args.bind
+            "evgest-acquire: warning: listening on {bind} accepts datagrams from the network; \
+             restrict senders with --allow-sender"
         );
     }
     let shutdown = Shutdown::install()?;
@@ -260,12 +355,15 @@ pub fn run(args: ListenArgs) -> Result<()> {
     let outputs = ipc::StageOutputs::open(&node, &names).map_err(anyhow::Error::msg)?;
     let mut acq = Acquire {
         sensor: args.sensor,
-        format: args.format.format(),
+        wire: args.format,
+        format: args.jaer.format(),
         allow: args.allow_sender.clone(),
         sequence: SequenceTracker::default(),
         time: TimeUnwrapper::default(),
         batch_seq: 0,
         lost_pending: 0,
+        batch_epoch: 0,
+        batch_recv_ns: 0,
         events: Vec::with_capacity(evgest::jaer::MAX_EVENTS_PER_DATAGRAM),
         epoch_starts: Vec::new(),
         stats: StatsRecorder::new(
@@ -281,20 +379,42 @@ pub fn run(args: ListenArgs) -> Result<()> {
     announce_ready(
         "evgest-acquire",
         &format!(
-            "udp {} → {}, sensor {}",
+            "udp {} ({:?}) → {}, sensor {}",
             socket.local_addr()?,
+            args.format,
             names.events(),
             args.sensor
         ),
     );
     let mut buf = vec![0u8; 65_536];
     let mut watchdog = Watchdog::from_env();
+    let kernel_drops = crate::kernel_drops::KernelDrops::new(&socket);
+    let mut kernel_drops_due = Instant::now();
     while !shutdown.requested() {
         watchdog.tick();
+        if kernel_drops_due.elapsed() >= args.ipc.stats_interval() {
+            kernel_drops_due = Instant::now();
+            if let Some(n) = kernel_drops.read() {
+                let counted = acq.stats.get(SOCKET_OVERFLOW);
+                acq.stats.add(SOCKET_OVERFLOW, n.saturating_sub(counted));
+            }
+        }
         match socket.recv_from(&mut buf) {
             Ok((n, from)) => {
                 let t0 = Instant::now();
                 acq.datagram(&buf[..n], from, now_ns());
+                if acq.wire == WireFormat::Spif {
+                    // Take the datagrams already waiting into the same batch.
+                    socket.set_nonblocking(true)?;
+                    while acq.events.len() < SPIF_BATCH_EVENTS {
+                        let Ok((n, from)) = socket.recv_from(&mut buf) else {
+                            break;
+                        };
+                        acq.datagram(&buf[..n], from, now_ns());
+                    }
+                    socket.set_nonblocking(false)?;
+                    acq.flush_spif();
+                }
                 acq.stats.time(T_CYCLE, t0.elapsed());
                 // acquire's lag is its own processing time: data is "now" when it arrives.
                 outputs.cycle(&mut acq.stats, 0, t0.elapsed().as_micros() as i64);
@@ -306,7 +426,7 @@ pub fn run(args: ListenArgs) -> Result<()> {
                     std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
                 ) => {}
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => bail!("receiving from UDP {}: {e}", args.bind),
+            Err(e) => bail!("receiving from UDP {bind}: {e}"),
         }
         outputs.stats_if_due(&mut acq.stats, 0, 0);
     }

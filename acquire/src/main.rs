@@ -1,6 +1,7 @@
 //! `evgest-acquire`: jAER UDP datagrams → event batches on `evgest/events`;
 //! `evgest-acquire replay`: plays recordings over UDP exactly as jAER would send them.
 
+mod kernel_drops;
 mod listen;
 mod loadgen;
 mod replay;

@@ -177,7 +177,8 @@ pub fn run(args: Args) -> Result<()> {
         eprintln!(
             "evgest-bridge: warning: listening on {ep}, not only loopback: anyone who reaches \
              this host can subscribe to (and publish on) this Zenoh session; on an untrusted \
-             network give a --zenoh-config with TLS and access control"
+             network restrict it with access control in a --zenoh-config, or listen on a \
+             private interface only"
         );
     }
     let session = zenoh::open(built.config)

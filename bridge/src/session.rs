@@ -53,8 +53,8 @@ pub struct ZenohArgs {
     /// Turn multicast scouting off even when the --zenoh-config file turns it on.
     #[arg(long)]
     pub no_multicast_scouting: bool,
-    /// A Zenoh JSON5 configuration file for anything else (TLS, access control, ...);
-    /// the flags above override it.
+    /// A Zenoh JSON5 configuration file for anything else (access control, timeouts,
+    /// ...); the flags above override it.
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
 }

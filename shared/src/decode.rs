@@ -1,4 +1,5 @@
-//! From one jAER datagram to image events with 64-bit time: what acquire does per datagram.
+//! From one datagram (jAER or SPIF) to image events with 64-bit time: what acquire does per
+//! datagram.
 //!
 //! The sensor is matched once per datagram and each sensor gets its own inlined loop, so the
 //! per-event work is a few masks and shifts; the coordinate convention stays in
@@ -6,6 +7,7 @@
 
 use crate::jaer::Datagram;
 use crate::sensor::{AddressKind, Sensor};
+use crate::spif::SpifError;
 use crate::time::TimeUnwrapper;
 use crate::wire::Event;
 
@@ -64,10 +66,106 @@ fn decode_as(
     skipped
 }
 
+/// Events of a SPIF datagram from AEStream, and how many carried no timestamp.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SpifDecoded {
+    pub outside: u64,
+    /// Events stamped with `recv_us`, the datagram's arrival, for want of their own time.
+    pub receive_timed: u64,
+}
+
+/// Appends a SPIF datagram's events to `out`. Events with a timestamp word go through
+/// `time` like jAER's; events without one take `recv_us` (µs on acquire's monotonic clock).
+/// A new epoch's first index is pushed to `epoch_starts`, as for jAER.
+pub fn decode_spif(
+    buf: &[u8],
+    sensor: Sensor,
+    recv_us: i64,
+    time: &mut TimeUnwrapper,
+    out: &mut Vec<Event>,
+    epoch_starts: &mut Vec<usize>,
+) -> Result<SpifDecoded, SpifError> {
+    let events = crate::spif::decode(buf)?;
+    out.reserve(buf.len() / 4);
+    let mut d = SpifDecoded::default();
+    for ev in events {
+        let Some((x, y)) = sensor.camera_image(ev.x, ev.y) else {
+            d.outside += 1;
+            continue;
+        };
+        let t = match ev.t {
+            Some(raw) => {
+                let (t, new_epoch) = time.unwrap_u32(raw);
+                if new_epoch {
+                    epoch_starts.push(out.len());
+                }
+                t
+            }
+            None => {
+                d.receive_timed += 1;
+                recv_us
+            }
+        };
+        out.push(Event::new(t, x, y, ev.on));
+    }
+    Ok(d)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::jaer::DatagramFormat;
+    use crate::spif::{SpifEvent, encode};
+
+    #[test]
+    fn spif_keeps_image_coordinates_and_times() {
+        let mut buf = Vec::new();
+        for (x, y, t) in [
+            (0, 0, Some(10)),
+            (345, 259, None),
+            (346, 0, Some(20)),
+            (5, 6, Some(30)),
+        ] {
+            encode(&SpifEvent { x, y, on: true, t }, &mut buf);
+        }
+        let (mut time, mut out, mut epochs) = (TimeUnwrapper::default(), Vec::new(), Vec::new());
+        let d = decode_spif(
+            &buf,
+            Sensor::Davis346,
+            777,
+            &mut time,
+            &mut out,
+            &mut epochs,
+        )
+        .unwrap();
+        assert_eq!(
+            d,
+            SpifDecoded {
+                outside: 1,
+                receive_timed: 1
+            }
+        );
+        assert_eq!(
+            out,
+            vec![
+                Event::new(10, 0, 0, true),
+                Event::new(777, 345, 259, true),
+                Event::new(30, 5, 6, true)
+            ]
+        );
+        assert!(epochs.is_empty());
+        assert!(
+            decode_spif(
+                &buf[..3],
+                Sensor::Davis346,
+                0,
+                &mut time,
+                &mut out,
+                &mut epochs
+            )
+            .is_err()
+        );
+    }
     use crate::sensor::RawDvs;
 
     #[test]

@@ -156,6 +156,17 @@ impl Sensor {
         Some((w - 1 - raw_x, h - 1 - raw_y))
     }
 
+    /// Coordinates from libcaer-based tools (AEStream/SPIF, iniVation DV, AEDAT 4.0) →
+    /// image coordinates, or `None` when outside the sensor.
+    ///
+    /// libcaer already gives the picture's orientation (column from the left, row from the
+    /// top, as DV displays it), so nothing is flipped; a DV recording and the same scene seen
+    /// through jAER (after [`Sensor::to_image`]) are the same image.
+    #[inline]
+    pub fn camera_image(self, x: u16, y: u16) -> Option<(u16, u16)> {
+        (x < self.width() && y < self.height()).then_some((x, y))
+    }
+
     /// Image coordinates → raw fields (the inverse of [`Sensor::to_image`]).
     pub fn to_raw(self, col: u16, row: u16) -> (u16, u16) {
         (self.width() - 1 - col, self.height() - 1 - row)
@@ -260,6 +271,9 @@ mod tests {
         assert_eq!(s.to_image(240, 0), None);
         assert_eq!(s.to_image(0, 180), None);
         assert_eq!(s.to_raw(239, 179), (0, 0));
+        assert_eq!(s.camera_image(239, 179), Some((239, 179)));
+        assert_eq!(s.camera_image(240, 0), None);
+        assert_eq!(s.camera_image(0, 180), None);
     }
 
     #[test]

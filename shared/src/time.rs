@@ -1,4 +1,5 @@
-//! Unwrapping jAER's 32-bit µs timestamps into a 64-bit sensor time with epochs.
+//! Unwrapping 32-bit µs timestamps (jAER's `int32`, SPIF's `uint32`) into a 64-bit sensor
+//! time with epochs.
 //!
 //! jAER timestamps are `int32` µs: they wrap every 2³² µs (about 71.6 minutes), and a camera
 //! reset makes them jump back. The unwrapper follows the wrap and starts a new *epoch* on
@@ -13,7 +14,7 @@ pub const DEFAULT_MAX_FORWARD_US: i64 = 60_000_000;
 /// Follows one stream of raw timestamps.
 #[derive(Clone, Debug)]
 pub struct TimeUnwrapper {
-    last_raw: Option<i32>,
+    last_raw: Option<u32>,
     t: i64,
     epoch: u32,
     max_backward_us: i64,
@@ -42,19 +43,31 @@ impl TimeUnwrapper {
         self.epoch
     }
 
-    /// The 64-bit time of `raw`, and whether it opened a new epoch.
+    /// The 64-bit time of a jAER `int32` timestamp, and whether it opened a new epoch.
     #[inline]
     pub fn unwrap(&mut self, raw: i32) -> (i64, bool) {
+        self.step(raw as u32, raw as i64)
+    }
+
+    /// The same for an unsigned 32-bit timestamp (SPIF): a new epoch starts at `raw` ≥ 0.
+    #[inline]
+    pub fn unwrap_u32(&mut self, raw: u32) -> (i64, bool) {
+        self.step(raw, raw as i64)
+    }
+
+    #[inline]
+    fn step(&mut self, raw: u32, start: i64) -> (i64, bool) {
         let Some(last) = self.last_raw else {
             self.last_raw = Some(raw);
-            self.t = raw as i64;
+            self.t = start;
             return (self.t, false);
         };
         self.last_raw = Some(raw);
-        let delta = raw.wrapping_sub(last) as i64;
+        // The difference modulo 2³², read as signed: wraps are followed in either type.
+        let delta = raw.wrapping_sub(last) as i32 as i64;
         if delta < -self.max_backward_us || delta > self.max_forward_us {
             self.epoch += 1;
-            self.t = raw as i64;
+            self.t = start;
             (self.t, true)
         } else {
             self.t += delta;
@@ -74,6 +87,15 @@ mod tests {
         assert_eq!(u.unwrap(i32::MIN + 5), (i32::MAX as i64 + 6, false));
         assert_eq!(u.unwrap(i32::MIN + 10), (i32::MAX as i64 + 11, false));
         assert_eq!(u.epoch(), 0);
+    }
+
+    #[test]
+    fn unsigned_timestamps_follow_their_wrap() {
+        let mut u = TimeUnwrapper::default();
+        assert_eq!(u.unwrap_u32(u32::MAX - 10), (u32::MAX as i64 - 10, false));
+        assert_eq!(u.unwrap_u32(5), (u32::MAX as i64 + 6, false));
+        // A reset starts the new epoch at the raw value, never negative.
+        assert_eq!(u.unwrap_u32(0xF000_0000), (0xF000_0000, true));
     }
 
     #[test]

@@ -317,11 +317,22 @@ pub struct Received {
 }
 
 /// Subscribes to frames and stats under `prefix` until `until` returns true or 60 s pass.
-pub fn collect(prefix: &str, mut until: impl FnMut(&Received) -> bool) -> Received {
+pub fn collect(prefix: &str, until: impl FnMut(&Received) -> bool) -> Received {
+    collect_after(prefix, || {}, until)
+}
+
+/// [`collect`], calling `start` once subscribed: for senders that burst faster than the
+/// frames' history would keep.
+pub fn collect_after(
+    prefix: &str,
+    start: impl FnOnce(),
+    mut until: impl FnMut(&Received) -> bool,
+) -> Received {
     let names = ipc::Names::new(prefix);
     let node = ipc::node("evgest-test").unwrap();
     let frames = ipc::frames_receiver(&node, &names).unwrap();
     let stats = ipc::stats_receiver(&node, &names).unwrap();
+    start();
     let mut r = Received {
         headers: vec![],
         values: vec![],
