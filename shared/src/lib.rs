@@ -28,6 +28,7 @@ pub mod report;
 pub mod resize;
 pub mod sensor;
 pub mod sequence;
+pub mod spif;
 pub mod stats;
 pub mod tbr;
 pub mod time;
