@@ -32,6 +32,12 @@ pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<(Vec<RawEvent>, u64), Strin
             "no AEDAT header: the file must start with '{MAGIC}' (is it an AEDAT 2.0 recording?)"
         ));
     }
+    if bytes.starts_with(b"#!AER-DAT4.0") {
+        return Err(
+            "this is an AEDAT 4.0 (iniVation DV) recording: name it .aedat4 and evgest reads it"
+                .into(),
+        );
+    }
     if !bytes.starts_with(MAGIC.as_bytes()) {
         let line = bytes.split(|&b| b == b'\n').next().unwrap_or_default();
         return Err(format!(
@@ -142,6 +148,8 @@ mod tests {
         assert!(e.contains("no AEDAT header"), "{e}");
         let e = parse(b"#!AER-DAT3.1\r\n", Sensor::Davis240c).unwrap_err();
         assert!(e.contains("unsupported AEDAT version"), "{e}");
+        let e = parse(b"#!AER-DAT4.0\r\n", Sensor::Davis240c).unwrap_err();
+        assert!(e.contains("name it .aedat4"), "{e}");
         let e = parse(b"#!AER-DAT2.0\r\n\x00\x00\x00", Sensor::Davis240c).unwrap_err();
         assert!(e.contains("truncated"), "{e}");
         let e = parse(b"#!AER-DAT2.0", Sensor::Davis240c).unwrap_err();

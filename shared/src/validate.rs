@@ -80,7 +80,7 @@ impl State {
     }
 
     /// The name to publish: the class name, or `uncertain`.
-    pub fn name<'a>(self, classes: &'a [impl AsRef<str>]) -> &'a str {
+    pub fn name(self, classes: &[impl AsRef<str>]) -> &str {
         match self {
             State::Action(c) => classes.get(c).map(|s| s.as_ref()).unwrap_or("unknown"),
             State::Uncertain => UNCERTAIN,
