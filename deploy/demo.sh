@@ -5,9 +5,13 @@
 # over UDP exactly as jAER would. Stops everything on Ctrl-C (or q in the terminal view)
 # or when the replay ends, and prints a summary.
 #
+# evgest-bridge publishes the raw, validated and next-step streams on Zenoh
+# (deploy/robot/evgest.toml) for a robot controller to subscribe to.
+#
 # Options (environment): EVGEST_MODEL (ONNX model, sidecar beside it), EVGEST_PORT (8991),
 # EVGEST_SPEED (1 = real time), EVGEST_STRIDE (sidecar's), EVGEST_LOOP=1 (replay forever),
-# EVGEST_MONITOR_ARGS (e.g. --plain or --json).
+# EVGEST_MONITOR_ARGS (e.g. --plain or --json), EVGEST_ZENOH (tcp/127.0.0.1:7447; "off"
+# runs no bridge).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -18,7 +22,7 @@ prefix="evgest-demo-$$"
 logs=$(mktemp -d "${TMPDIR:-/tmp}/evgest-demo.XXXXXX")
 
 echo "building (cargo build --release) ..." >&2
-cargo build --release --workspace --quiet
+cargo build --release --workspace --bins --examples --quiet
 bin="${CARGO_TARGET_DIR:-target}/release"
 
 pids=()
@@ -50,6 +54,11 @@ start evgest-acquire --bind "127.0.0.1:$port"
 start evgest-framer
 start evgest-classifier --model "$model" "${stride_args[@]}"
 grep -h 'warning' "$logs/evgest-classifier.log" >&2 || true
+zenoh=${EVGEST_ZENOH:-tcp/127.0.0.1:7447}
+if [ "$zenoh" != off ]; then
+    start evgest-bridge --config deploy/robot/evgest.toml --listen "$zenoh"
+    echo "robot side: $bin/examples/robot_subscriber --connect $zenoh --key 'evgest/cell1/**'" >&2
+fi
 
 # shellcheck disable=SC2086
 "$bin/evgest-monitor" --ipc-prefix "$prefix" ${EVGEST_MONITOR_ARGS:-} &

@@ -139,8 +139,13 @@ const COUNTERS: [&str; 19] = [
     "events_receive_timed",
     "drop_socket_overflow",
 ];
-/// A SPIF batch closes at this many events (a full jAER datagram's worth).
+/// A SPIF batch closes at this many events (a full jAER datagram's worth)...
 const SPIF_BATCH_EVENTS: usize = evgest::jaer::MAX_EVENTS_PER_DATAGRAM;
+/// ...or this long after its first datagram arrived: AEStream sends 32–128 events per
+/// datagram, and a batch each would flood the framer's queue when a file streams in a burst.
+const SPIF_LINGER: Duration = Duration::from_millis(1);
+/// How long a receive waits before the loop checks for a signal and its stats.
+const RECV_TIMEOUT: Duration = Duration::from_millis(20);
 
 const T_DECODE: usize = 0;
 const T_PUBLISH: usize = 1;
@@ -226,9 +231,7 @@ impl Acquire {
 
     /// AEStream's SPIF: no sequence number to check; events without a timestamp word take
     /// the arrival time (wall-clock µs, so a restarted acquire keeps time going forward).
-    /// The events are gathered until [`Acquire::flush_spif`]: AEStream's datagrams are small
-    /// (32–128 events) and a file streams in one burst, one batch each would overrun the
-    /// framer's queue.
+    /// The events are gathered until [`Acquire::flush_spif`] (see [`SPIF_LINGER`]).
     fn spif_datagram(&mut self, buf: &[u8], recv_ns: u64, t0: Instant) {
         if self.events.is_empty() {
             self.epoch_starts.clear();
@@ -334,7 +337,7 @@ fn open_socket(args: &ListenArgs) -> Result<UdpSocket> {
         format!("cannot bind UDP {bind}: is another acquire (or jAER) using the port? pass --bind")
     })?;
     let socket: UdpSocket = socket.into();
-    socket.set_read_timeout(Some(Duration::from_millis(20)))?;
+    socket.set_read_timeout(Some(RECV_TIMEOUT))?;
     Ok(socket)
 }
 
@@ -404,15 +407,21 @@ pub fn run(args: ListenArgs) -> Result<()> {
                 let t0 = Instant::now();
                 acq.datagram(&buf[..n], from, now_ns());
                 if acq.wire == WireFormat::Spif {
-                    // Take the datagrams already waiting into the same batch.
-                    socket.set_nonblocking(true)?;
+                    // Datagrams arriving within SPIF_LINGER of the first join its batch.
                     while acq.events.len() < SPIF_BATCH_EVENTS {
+                        let Some(left) = SPIF_LINGER
+                            .checked_sub(t0.elapsed())
+                            .filter(|d| !d.is_zero())
+                        else {
+                            break;
+                        };
+                        socket.set_read_timeout(Some(left))?;
                         let Ok((n, from)) = socket.recv_from(&mut buf) else {
                             break;
                         };
                         acq.datagram(&buf[..n], from, now_ns());
                     }
-                    socket.set_nonblocking(false)?;
+                    socket.set_read_timeout(Some(RECV_TIMEOUT))?;
                     acq.flush_spif();
                 }
                 acq.stats.time(T_CYCLE, t0.elapsed());

@@ -1,4 +1,4 @@
-//! `evgest-acquire`: jAER UDP datagrams → event batches on `evgest/events`;
+//! `evgest-acquire`: jAER or AEStream (SPIF) UDP datagrams → event batches on `evgest/events`;
 //! `evgest-acquire replay`: plays recordings over UDP exactly as jAER would send them.
 
 mod kernel_drops;
@@ -24,7 +24,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Play .npy / .aedat recordings over UDP in jAER's format, paced by their timestamps.
+    /// Play .npy / .aedat / .aedat4 recordings over UDP in jAER's format, paced by their timestamps.
     Replay(replay::ReplayArgs),
     /// Send a synthetic jAER stream at a chosen event rate (uniform or bursty).
     Loadgen(loadgen::LoadArgs),

@@ -49,13 +49,24 @@ pub fn unique_prefix(test: &str) -> String {
     )
 }
 
-/// A UDP port free right now on loopback.
+/// A port free right now on loopback for both UDP and TCP. It is taken from below the
+/// kernel's ephemeral range (32768–60999 on Linux), so no socket bound to port 0 elsewhere
+/// (a Zenoh peer, another test) can take it between this call and its use; each call in a
+/// process gives another port.
 pub fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+    const FIRST: u32 = 20_000;
+    const SPAN: u32 = 12_000;
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    let start = (std::process::id() % 100) * 120;
+    for _ in 0..SPAN {
+        let port = (FIRST + (start + NEXT.fetch_add(1, Ordering::Relaxed)) % SPAN) as u16;
+        if UdpSocket::bind(("127.0.0.1", port)).is_ok()
+            && std::net::TcpListener::bind(("127.0.0.1", port)).is_ok()
+        {
+            return port;
+        }
+    }
+    panic!("no free port between {FIRST} and {}", FIRST + SPAN);
 }
 
 /// A running stage process with its stderr collected.

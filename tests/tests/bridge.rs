@@ -12,15 +12,6 @@ use std::time::{Duration, Instant};
 #[path = "../../bridge/src/schema_check.rs"]
 mod schema_check;
 
-/// A TCP port free right now on loopback.
-fn free_tcp_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 /// The example's path relative to the binaries (`cargo test` builds examples).
 const SUBSCRIBER: &str = "examples/robot_subscriber";
 
@@ -69,7 +60,7 @@ fn latest(stats: &[evgest::wire::StageStats]) -> HashMap<String, evgest::wire::S
 fn classifications_reach_a_zenoh_subscriber_in_another_process() {
     let prefix = unique_prefix("bridge");
     let udp = format!("127.0.0.1:{}", free_port());
-    let (port_raw, port_plan) = (free_tcp_port(), free_tcp_port());
+    let (port_raw, port_plan) = (free_port(), free_port());
     let dir = temp_dir("bridge");
     let config = dir.join("evgest.toml");
     std::fs::write(
@@ -352,7 +343,7 @@ fn bad_cells_endpoints_and_configs_fail_at_start_with_the_reason() {
     let err = with(&["--listen", &listen]);
     assert!(err.contains("opening the Zenoh session"), "{err}");
     // A non-loopback listener is allowed, with a warning (the bridge then starts normally).
-    let port = free_tcp_port();
+    let port = free_port();
     let all = format!("tcp/0.0.0.0:{port}");
     let bridge = Stage::start(
         "evgest-bridge",

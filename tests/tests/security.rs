@@ -10,7 +10,10 @@ use std::path::Path;
 fn acquire_listens_on_loopback_unless_told_otherwise() {
     let (code, help) = run_status("evgest-acquire", &["--help"]);
     assert_eq!(code, 0);
-    assert!(help.contains("[default: 127.0.0.1:8991]"), "{help}");
+    assert!(
+        help.contains("[default: 127.0.0.1:8991 for jaer, 127.0.0.1:3333"),
+        "{help}"
+    );
     let port = free_port();
     let open = Stage::start(
         "evgest-acquire",

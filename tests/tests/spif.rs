@@ -89,7 +89,16 @@ fn receive(p: &Pipeline, events: u64, send: impl FnOnce() + Send + 'static) -> R
     let live = collect_after(
         &p.prefix,
         || sender = Some(std::thread::spawn(send)),
-        |r| framed(r) >= events && r.headers.len() > 3,
+        |r| {
+            let counted = r
+                .stats
+                .iter()
+                .rev()
+                .find(|s| s.stage.0 == 1)
+                .and_then(|s| s.counter("events"))
+                .unwrap_or(0);
+            framed(r) >= events && counted >= events && r.headers.len() > 3
+        },
     );
     sender.unwrap().join().unwrap();
     live
@@ -256,8 +265,15 @@ fn the_real_aestream_tool_streams_a_dv_recording_into_acquire() {
             .unwrap();
         assert!(out.status.success(), "{out:?}");
     });
-    assert_same_frames_but_last(&live);
     let acq = acquire_stats(&live);
+    let counters: Vec<_> = acq
+        .counters()
+        .iter()
+        .map(|c| (c.name.as_str().to_string(), c.value))
+        .collect();
+    assert_eq!(acq.counter("drop_socket_overflow"), Some(0), "{counters:?}");
+    assert_eq!(acq.counter("drop_ipc_undelivered"), Some(0), "{counters:?}");
+    assert_same_frames_but_last(&live);
     assert_eq!(acq.counter("events"), Some(EVENTS + AESTREAM_REPEATED_TAIL));
     assert_eq!(acq.counter("drop_malformed"), Some(0));
     p.stop();
