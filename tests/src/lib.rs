@@ -210,6 +210,49 @@ pub fn run(binary: &str, args: &[&str]) -> String {
     text
 }
 
+/// The front of the pipeline most tests feed: acquire on a free loopback port and a framer,
+/// under a fresh prefix, both with stats every 100 ms.
+pub struct Front {
+    pub prefix: String,
+    /// acquire's UDP address.
+    pub to: String,
+    pub acquire: Stage,
+    pub framer: Stage,
+}
+
+impl Front {
+    /// Starts both; `acquire_args` and `framer_args` come after the common options.
+    pub fn start(test: &str, acquire_args: &[&str], framer_args: &[&str]) -> Front {
+        let prefix = unique_prefix(test);
+        let to = format!("127.0.0.1:{}", free_port());
+        let common = [
+            "--ipc-prefix",
+            prefix.as_str(),
+            "--stats-interval-ms",
+            "100",
+        ];
+        let mut args = vec!["--bind", to.as_str()];
+        args.extend(common);
+        args.extend(acquire_args);
+        let acquire = Stage::start("evgest-acquire", &args);
+        let mut args = common.to_vec();
+        args.extend(framer_args);
+        let framer = Stage::start("evgest-framer", &args);
+        Front {
+            prefix,
+            to,
+            acquire,
+            framer,
+        }
+    }
+
+    /// Stops both, checking they exit cleanly.
+    pub fn stop(self) {
+        self.acquire.stop();
+        self.framer.stop();
+    }
+}
+
 /// Runs a binary to completion and returns (exit code, combined output).
 pub fn run_status(binary: &str, args: &[&str]) -> (i32, String) {
     let out = Command::new(bin(binary))

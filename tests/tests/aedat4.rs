@@ -44,25 +44,8 @@ fn offline_framing_of_a_dv_recording() {
 
 #[test]
 fn replayed_dv_recording_equals_offline_frames() {
-    let prefix = unique_prefix("aedat4");
-    let to = format!("127.0.0.1:{}", free_port());
-    let acquire = Stage::start(
-        "evgest-acquire",
-        &[
-            "--bind",
-            &to,
-            "--sensor",
-            "davis346",
-            "--ipc-prefix",
-            &prefix,
-            "--stats-interval-ms",
-            "200",
-        ],
-    );
-    let framer = Stage::start(
-        "evgest-framer",
-        &["--ipc-prefix", &prefix, "--stats-interval-ms", "200"],
-    );
+    let front = Front::start("aedat4", &["--sensor", "davis346"], &[]);
+    let (prefix, to) = (front.prefix.clone(), front.to.clone());
     let rec = dv_recording();
     let offline = offline_frames(&[&rec], &["--sensor", "davis346"]);
     let n = offline.values.shape()[0];
@@ -97,6 +80,5 @@ fn replayed_dv_recording_equals_offline_frames() {
         .expect("acquire stats");
     assert_eq!(acq.counter("drop_udp_lost"), Some(0));
     assert_eq!(acq.counter("drop_outside_sensor"), Some(0));
-    acquire.stop();
-    framer.stop();
+    front.stop();
 }

@@ -33,47 +33,8 @@ fn capture(name: &str) -> Vec<Vec<u8>> {
 }
 
 /// acquire (SPIF, DAVIS346) and framer under a fresh prefix.
-struct Pipeline {
-    prefix: String,
-    to: String,
-    stages: Vec<Stage>,
-}
-
-fn start() -> Pipeline {
-    let prefix = unique_prefix("spif");
-    let to = format!("127.0.0.1:{}", free_port());
-    let acquire = Stage::start(
-        "evgest-acquire",
-        &[
-            "--format",
-            "spif",
-            "--bind",
-            &to,
-            "--sensor",
-            "davis346",
-            "--ipc-prefix",
-            &prefix,
-            "--stats-interval-ms",
-            "100",
-        ],
-    );
-    let framer = Stage::start(
-        "evgest-framer",
-        &["--ipc-prefix", &prefix, "--stats-interval-ms", "100"],
-    );
-    Pipeline {
-        prefix,
-        to,
-        stages: vec![acquire, framer],
-    }
-}
-
-impl Pipeline {
-    fn stop(self) {
-        for s in self.stages {
-            s.stop();
-        }
-    }
+fn start() -> Front {
+    Front::start("spif", &["--format", "spif", "--sensor", "davis346"], &[])
 }
 
 /// AEStream sends a whole file in one burst of small datagrams; two bursts at once on two
@@ -83,7 +44,7 @@ static BURST: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Frames and stats until acquire has counted `events` events and the framer has framed
 /// them; `send` starts once the test is subscribed (AEStream sends a file in one burst).
-fn receive(p: &Pipeline, events: u64, send: impl FnOnce() + Send + 'static) -> Received {
+fn receive(p: &Front, events: u64, send: impl FnOnce() + Send + 'static) -> Received {
     let mut sender = None;
     let framed = |r: &Received| r.headers.iter().map(|h| h.event_count as u64).sum::<u64>();
     let live = collect_after(
