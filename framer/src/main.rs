@@ -35,9 +35,9 @@ enum Command {
 /// How frames are made; shared by the live framer, `offline` and `dataset`.
 #[derive(clap::Args, Clone, Debug)]
 pub struct FrameArgs {
-    /// TBR frame period T, µs (time accumulation only).
-    #[arg(long, default_value_t = 100_000, value_name = "US")]
-    pub period_us: i64,
+    /// TBR frame period T, µs (time accumulation only) [default: 100000].
+    #[arg(long, value_name = "US")]
+    pub period_us: Option<i64>,
     /// TBR bins per frame N (1..=8).
     #[arg(long, default_value_t = 8)]
     pub bins: u32,
@@ -63,7 +63,7 @@ pub struct FrameArgs {
 impl FrameArgs {
     pub fn tbr(&self) -> anyhow::Result<TbrParams> {
         let p = TbrParams {
-            period_us: self.period_us,
+            period_us: self.period_us.unwrap_or(TbrParams::default().period_us),
             bins: self.bins,
         };
         p.validate().map_err(anyhow::Error::msg)?;
@@ -72,6 +72,13 @@ impl FrameArgs {
 
     /// The accumulation, checked against the number of bins.
     pub fn accumulation(&self) -> anyhow::Result<Accumulation> {
+        if self.accumulate != Mode::Time && self.period_us.is_some() {
+            anyhow::bail!(
+                "--period-us sets time frames; --accumulate {} frames end by events: \
+                 remove --period-us",
+                self.accumulate
+            );
+        }
         let a = Accumulation::from_parts(
             self.accumulate,
             self.events_per_frame,
@@ -128,6 +135,23 @@ mod tests {
                 }
             );
         }
+    }
+
+    #[test]
+    fn a_period_with_count_or_area_is_refused() {
+        let cli = Cli::try_parse_from([
+            "evgest-framer",
+            "--accumulate",
+            "count",
+            "--period-us",
+            "50000",
+        ])
+        .unwrap();
+        let e = cli.live.frame.accumulation().unwrap_err().to_string();
+        assert!(e.contains("remove --period-us"), "{e}");
+        let cli = Cli::try_parse_from(["evgest-framer", "--period-us", "50000"]).unwrap();
+        assert_eq!(cli.live.frame.tbr().unwrap().period_us, 50_000);
+        assert!(cli.live.frame.accumulation().is_ok());
     }
 
     #[test]
