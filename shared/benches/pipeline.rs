@@ -6,7 +6,7 @@
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use evgest::colormap::{self, ChannelOrder};
-use evgest::decode::{Skipped, decode_events};
+use evgest::decode::{Skipped, decode_events, decode_spif};
 use evgest::frame::{FrameProcessor, normalize_by_max};
 use evgest::jaer::{DatagramFormat, MAX_EVENTS_PER_DATAGRAM};
 use evgest::pipeline::{OfflineFrames, frame_events, image_event};
@@ -147,6 +147,63 @@ fn datagram_decode(c: &mut Criterion) {
                 let d = format.decode(black_box(buf)).unwrap();
                 d.events()
                     .fold(0u64, |acc, (a, t)| acc.wrapping_add(a as u64 ^ t as u64))
+            })
+        });
+    }
+    g.finish();
+}
+
+/// AEStream's datagrams of the DV test recording, captured (tests/data/aestream), joined
+/// into SPIF batches of about `n` events as acquire gathers them.
+fn spif_batch(n: usize) -> Vec<u8> {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../tests/data/aestream/dv-test-data.with-timestamps.udp"
+    );
+    let bytes = std::fs::read(path).expect("the captured AEStream datagrams");
+    let (mut out, mut rest) = (Vec::new(), &bytes[..]);
+    while !rest.is_empty() && out.len() < n * 8 {
+        let len = u32::from_le_bytes(rest[..4].try_into().unwrap()) as usize;
+        out.extend_from_slice(&rest[4..4 + len]);
+        rest = &rest[4 + len..];
+    }
+    out
+}
+
+fn spif_decode(c: &mut Criterion) {
+    let sensor = black_box(Sensor::Davis346);
+    let mut g = c.benchmark_group("spif_decode");
+    for n in [1024, MAX_EVENTS_PER_DATAGRAM] {
+        // Whole datagrams, so the batch holds n events or a few more.
+        let buf = spif_batch(n);
+        let count = buf.len() / 8;
+        g.throughput(Throughput::Elements(count as u64));
+        let mut events = Vec::with_capacity(2 * MAX_EVENTS_PER_DATAGRAM);
+        let mut epochs = Vec::new();
+        let d = decode_spif(
+            &buf,
+            sensor,
+            0,
+            &mut TimeUnwrapper::default(),
+            &mut events,
+            &mut epochs,
+        )
+        .unwrap();
+        assert_eq!((events.len(), d.outside), (count, 0), "every event decoded");
+        g.bench_with_input(BenchmarkId::new("timestamped", count), &buf, |b, buf| {
+            b.iter(|| {
+                events.clear();
+                let mut time = TimeUnwrapper::default();
+                black_box(decode_spif(
+                    black_box(buf),
+                    sensor,
+                    0,
+                    &mut time,
+                    &mut events,
+                    &mut epochs,
+                ))
+                .unwrap();
+                black_box(&events);
             })
         });
     }
@@ -343,6 +400,6 @@ fn window_assembly(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = config();
-    targets = datagram_decode, tbr_accumulation, frame_processing, window_assembly
+    targets = datagram_decode, spif_decode, tbr_accumulation, frame_processing, window_assembly
 }
 criterion_main!(benches);

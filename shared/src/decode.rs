@@ -85,26 +85,40 @@ pub fn decode_spif(
     out: &mut Vec<Event>,
     epoch_starts: &mut Vec<usize>,
 ) -> Result<SpifDecoded, SpifError> {
-    let events = crate::spif::decode(buf)?;
+    // One pass: the words are checked as they are decoded (a datagram cut inside an event
+    // is refused after the fact, and its events taken back).
+    if buf.is_empty() {
+        return Err(SpifError::Empty);
+    }
+    if !buf.len().is_multiple_of(4) {
+        return Err(SpifError::PartialWord { len: buf.len() });
+    }
+    let (out_len, epochs_len) = (out.len(), epoch_starts.len());
     out.reserve(buf.len() / 4);
     let mut d = SpifDecoded::default();
-    for ev in events {
+    let mut words = buf
+        .chunks_exact(4)
+        .map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]]));
+    while let Some(w) = words.next() {
+        let ev = crate::spif::event_of(w);
+        let t = if w & crate::spif::NO_TIMESTAMP_BIT != 0 {
+            d.receive_timed += 1;
+            recv_us
+        } else {
+            let Some(raw) = words.next() else {
+                out.truncate(out_len);
+                epoch_starts.truncate(epochs_len);
+                return Err(SpifError::MissingTimestamp);
+            };
+            let (t, new_epoch) = time.unwrap_u32(raw);
+            if new_epoch {
+                epoch_starts.push(out.len());
+            }
+            t
+        };
         let Some((x, y)) = sensor.camera_image(ev.x, ev.y) else {
             d.outside += 1;
             continue;
-        };
-        let t = match ev.t {
-            Some(raw) => {
-                let (t, new_epoch) = time.unwrap_u32(raw);
-                if new_epoch {
-                    epoch_starts.push(out.len());
-                }
-                t
-            }
-            None => {
-                d.receive_timed += 1;
-                recv_us
-            }
         };
         out.push(Event::new(t, x, y, ev.on));
     }
@@ -154,6 +168,15 @@ mod tests {
             ]
         );
         assert!(epochs.is_empty());
+        // Cut inside the last event (its timestamp word missing): refused, nothing appended.
+        let n = out.len();
+        let mut cut = buf.clone();
+        cut.truncate(cut.len() - 4);
+        assert_eq!(
+            decode_spif(&cut, Sensor::Davis346, 0, &mut time, &mut out, &mut epochs),
+            Err(SpifError::MissingTimestamp)
+        );
+        assert_eq!(out.len(), n);
         assert!(
             decode_spif(
                 &buf[..3],

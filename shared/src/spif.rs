@@ -102,12 +102,18 @@ impl Iterator for Events<'_> {
             self.word += 2;
             Some(word(self.buf, self.word - 1))
         };
-        Some(SpifEvent {
-            x: ((w >> X_SHIFT) & COORD_MASK) as u16,
-            y: (w & COORD_MASK) as u16,
-            on: w & POLARITY_BIT != 0,
-            t,
-        })
+        Some(SpifEvent { t, ..event_of(w) })
+    }
+}
+
+/// The fields of an event word (`t` left `None`: the caller reads the next word).
+#[inline(always)]
+pub fn event_of(w: u32) -> SpifEvent {
+    SpifEvent {
+        x: ((w >> X_SHIFT) & COORD_MASK) as u16,
+        y: (w & COORD_MASK) as u16,
+        on: w & POLARITY_BIT != 0,
+        t: None,
     }
 }
 
