@@ -56,7 +56,10 @@ start evgest-classifier --model "$model" "${stride_args[@]}"
 grep -h 'warning' "$logs/evgest-classifier.log" >&2 || true
 zenoh=${EVGEST_ZENOH:-tcp/127.0.0.1:7447}
 if [ "$zenoh" != off ]; then
-    start evgest-bridge --config deploy/robot/evgest.toml --listen "$zenoh"
+    # The validation parameters count classifications: pick the file for the stride.
+    config=deploy/robot/evgest-stride2.toml
+    [ "${EVGEST_STRIDE:-2}" = 1 ] && config=deploy/robot/evgest.toml
+    start evgest-bridge --config "$config" --listen "$zenoh"
     echo "robot side: $bin/examples/robot_subscriber --connect $zenoh --key 'evgest/cell1/**'" >&2
 fi
 

@@ -4,21 +4,28 @@
 use evgest_tests::*;
 use std::path::PathBuf;
 
-fn config() -> String {
-    repo()
-        .join("deploy/robot/evgest.toml")
-        .display()
-        .to_string()
+fn config(name: &str) -> String {
+    repo().join("deploy/robot").join(name).display().to_string()
 }
 
-/// Runs the offline evaluation with the robot config and returns (summary, validated.csv).
+/// Runs the offline evaluation with the stride-1 robot config (offline's default stride)
+/// and returns (summary, validated.csv).
 fn evaluate(test: &str, classes: &[&str], extra: &[&str]) -> (serde_json::Value, String) {
+    evaluate_with("evgest.toml", test, classes, extra)
+}
+
+fn evaluate_with(
+    config_file: &str,
+    test: &str,
+    classes: &[&str],
+    extra: &[&str],
+) -> (serde_json::Value, String) {
     let out = temp_dir(test);
     let recs: Vec<String> = classes
         .iter()
         .map(|c| recording(c).display().to_string())
         .collect();
-    let config = config();
+    let config = config(config_file);
     let mut args: Vec<&str> = vec!["offline"];
     args.extend(recs.iter().map(|s| s.as_str()));
     args.extend(["--config", &config, "--out", out.to_str().unwrap()]);
@@ -82,6 +89,30 @@ fn validation_removes_flicker_and_never_adds_a_wrong_action() {
         states.contains("uncertain") && states.contains("screw"),
         "{states:?}"
     );
+}
+
+#[test]
+fn the_stride_2_config_removes_flicker_at_stride_2() {
+    let (summary, _) = evaluate_with(
+        "evgest-stride2.toml",
+        "validation-stride2",
+        &SEQUENCE,
+        &[
+            "--stride",
+            "2",
+            "--degrade-dropout",
+            "0.7",
+            "--degrade-seed",
+            "1",
+        ],
+    );
+    let v = &summary["validation"];
+    assert_eq!(summary["stride"], 2);
+    assert_eq!(v["config"]["smoothing"], 2);
+    assert!(v["raw"]["wrong_episodes"].as_u64().unwrap() >= 2, "{v}");
+    assert_eq!(v["validated"]["wrong_episodes"], 0, "{v}");
+    let added = v["added_delay_ms_mean"].as_f64().unwrap();
+    assert!((0.0..=300.0).contains(&added), "{added} ms");
 }
 
 #[test]
