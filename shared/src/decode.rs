@@ -188,6 +188,14 @@ mod tests {
             )
             .is_err()
         );
+        // Empty, not whole words, a timestamp announced and missing: refused with a reason.
+        let mut spif =
+            |b: &[u8]| decode_spif(b, Sensor::Davis346, 0, &mut time, &mut out, &mut epochs);
+        assert_eq!(spif(&[]), Err(SpifError::Empty));
+        assert_eq!(spif(&[1, 2, 3]), Err(SpifError::PartialWord { len: 3 }));
+        let e = spif(&0x00d7_80a4u32.to_le_bytes()).unwrap_err();
+        assert_eq!(e, SpifError::MissingTimestamp);
+        assert!(e.to_string().contains("timestamp word is missing"));
     }
     use crate::sensor::RawDvs;
 

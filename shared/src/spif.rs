@@ -51,62 +51,8 @@ pub enum SpifError {
     MissingTimestamp,
 }
 
-/// Checks a datagram's length and end, then iterates over its events.
-pub fn decode(buf: &[u8]) -> Result<Events<'_>, SpifError> {
-    if buf.is_empty() {
-        return Err(SpifError::Empty);
-    }
-    if !buf.len().is_multiple_of(4) {
-        return Err(SpifError::PartialWord { len: buf.len() });
-    }
-    // Only the last event can lack its timestamp word; find it by walking the flags.
-    let words = buf.len() / 4;
-    let mut i = 0;
-    while i < words {
-        i += if word(buf, i) & NO_TIMESTAMP_BIT != 0 {
-            1
-        } else {
-            2
-        };
-    }
-    if i > words {
-        return Err(SpifError::MissingTimestamp);
-    }
-    Ok(Events { buf, word: 0 })
-}
-
-#[inline(always)]
-fn word(buf: &[u8], i: usize) -> u32 {
-    u32::from_le_bytes(buf[4 * i..4 * i + 4].try_into().unwrap())
-}
-
-/// The events of a checked datagram.
-pub struct Events<'a> {
-    buf: &'a [u8],
-    word: usize,
-}
-
-impl Iterator for Events<'_> {
-    type Item = SpifEvent;
-
-    #[inline]
-    fn next(&mut self) -> Option<SpifEvent> {
-        if 4 * self.word >= self.buf.len() {
-            return None;
-        }
-        let w = word(self.buf, self.word);
-        let t = if w & NO_TIMESTAMP_BIT != 0 {
-            self.word += 1;
-            None
-        } else {
-            self.word += 2;
-            Some(word(self.buf, self.word - 1))
-        };
-        Some(SpifEvent { t, ..event_of(w) })
-    }
-}
-
-/// The fields of an event word (`t` left `None`: the caller reads the next word).
+/// The fields of an event word (`t` left `None`: when bit 31 is clear the caller reads
+/// the next word). The datagram loop is [`crate::decode::decode_spif`], in one pass.
 #[inline(always)]
 pub fn event_of(w: u32) -> SpifEvent {
     SpifEvent {
@@ -133,34 +79,25 @@ pub fn encode(ev: &SpifEvent, out: &mut Vec<u8>) {
 mod tests {
     use super::*;
 
-    #[test]
-    fn words_by_hand() {
-        // A word AEStream sent for the DV test recording: x 215, ON, y 164, no timestamp.
-        let d = decode(&0x80d7_80a4u32.to_le_bytes())
-            .unwrap()
-            .collect::<Vec<_>>();
-        assert_eq!(
-            d,
-            vec![SpifEvent {
-                x: 215,
-                y: 164,
-                on: true,
-                t: None
-            }]
-        );
-        // The same event with its timestamp word (bit 31 clear), then an OFF event.
-        let mut buf = Vec::new();
-        buf.extend_from_slice(&0x00d7_80a4u32.to_le_bytes());
-        buf.extend_from_slice(&0xe0e3_99a4u32.to_le_bytes());
-        buf.extend_from_slice(&0x8032_00ebu32.to_le_bytes());
-        let d = decode(&buf).unwrap().collect::<Vec<_>>();
-        assert_eq!(d[0].t, Some(0xe0e3_99a4));
-        assert_eq!((d[1].x, d[1].y, d[1].on, d[1].t), (50, 235, false, None));
+    fn word(bytes: &[u8]) -> u32 {
+        u32::from_le_bytes(bytes.try_into().unwrap())
     }
 
     #[test]
-    fn encode_decode_round_trip() {
-        let evs = [
+    fn words_by_hand() {
+        // A word AEStream sent for the DV test recording: x 215, ON, y 164, no timestamp.
+        let w = 0x80d7_80a4;
+        assert_ne!(w & NO_TIMESTAMP_BIT, 0);
+        let e = event_of(w);
+        assert_eq!((e.x, e.y, e.on, e.t), (215, 164, true, None));
+        // An OFF event.
+        let e = event_of(0x8032_00eb);
+        assert_eq!((e.x, e.y, e.on), (50, 235, false));
+    }
+
+    #[test]
+    fn encode_writes_what_event_of_reads() {
+        for ev in [
             SpifEvent {
                 x: 0,
                 y: 0,
@@ -179,22 +116,14 @@ mod tests {
                 on: true,
                 t: Some(7),
             },
-        ];
-        let mut buf = Vec::new();
-        evs.iter().for_each(|e| encode(e, &mut buf));
-        assert_eq!(decode(&buf).unwrap().collect::<Vec<_>>(), evs);
-    }
-
-    #[test]
-    fn bad_datagrams_are_refused_with_a_reason() {
-        assert_eq!(decode(&[]).err(), Some(SpifError::Empty));
-        assert_eq!(
-            decode(&[1, 2, 3]).err(),
-            Some(SpifError::PartialWord { len: 3 })
-        );
-        // An event that announces a timestamp, then nothing.
-        let e = decode(&0x00d7_80a4u32.to_le_bytes()).err().unwrap();
-        assert_eq!(e, SpifError::MissingTimestamp);
-        assert!(e.to_string().contains("timestamp word is missing"));
+        ] {
+            let mut buf = Vec::new();
+            encode(&ev, &mut buf);
+            let w = word(&buf[..4]);
+            assert_eq!(buf.len(), if ev.t.is_some() { 8 } else { 4 });
+            assert_eq!(w & NO_TIMESTAMP_BIT == 0, ev.t.is_some());
+            let t = ev.t.map(|_| word(&buf[4..8]));
+            assert_eq!(SpifEvent { t, ..event_of(w) }, ev);
+        }
     }
 }
