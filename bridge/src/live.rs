@@ -5,7 +5,7 @@ use crate::derive::{Derive, RawOnly, Validating};
 use crate::keys::Keys;
 use crate::payload::{ClassificationMsg, Drops, LastSeen, Published, STATUS_SCHEMA, StatusMsg};
 use crate::session::{self, ZenohArgs};
-use anyhow::{Result, anyhow, bail};
+use anyhow::{Result, anyhow};
 use evgest::ipc;
 use evgest::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
 use evgest::stats::StatsRecorder;
@@ -141,26 +141,21 @@ impl Gaps {
 
 /// Validation and plan from `--config`, `--validate` and `--plan` (the flags add to the file).
 fn derive(args: &Args, keys: &Keys) -> Result<Box<dyn Derive>> {
-    let mut config = match &args.config {
+    let file = match &args.config {
         Some(path) => evgest::config::Config::from_path(path).map_err(anyhow::Error::msg)?,
         None => evgest::config::Config::default(),
     };
-    if args.validate && config.validation.is_none() {
-        config.validation = Some(Default::default());
-    }
-    if let Some(path) = &args.plan {
-        config.plan = Some(evgest::plan::Plan::from_path(path).map_err(anyhow::Error::msg)?);
-    }
-    match config.validation {
-        None if config.plan.is_some() => bail!(
-            "--plan needs validated actions: add --validate or a [validation] section to --config"
-        ),
-        None => Ok(Box::new(RawOnly)),
-        Some(v) => {
-            v.validate().map_err(anyhow::Error::msg)?;
-            Ok(Box::new(Validating::new(&keys.cell, v, config.plan)))
-        }
-    }
+    let plan = match &args.plan {
+        Some(path) => Some(evgest::plan::Plan::from_path(path).map_err(anyhow::Error::msg)?),
+        None => None,
+    };
+    let config = file
+        .with_flags(args.validate, plan)
+        .map_err(anyhow::Error::msg)?;
+    Ok(match config.validation {
+        None => Box::new(RawOnly),
+        Some(v) => Box::new(Validating::new(&keys.cell, v, config.plan)),
+    })
 }
 
 pub fn run(args: Args) -> Result<()> {

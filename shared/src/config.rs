@@ -64,17 +64,35 @@ impl Config {
                 ));
             }
         };
-        if plan.is_some() && file.validation.is_none() {
+        Config {
+            validation: file.validation,
+            plan,
+        }
+        .checked()
+    }
+
+    /// Adds what command-line flags ask for (`validate`: validation with its defaults when
+    /// the file has none; `plan`: this plan instead of the file's), checked like a file.
+    pub fn with_flags(mut self, validate: bool, plan: Option<Plan>) -> Result<Config, String> {
+        if validate && self.validation.is_none() {
+            self.validation = Some(ValidationConfig::default());
+        }
+        if plan.is_some() {
+            self.plan = plan;
+        }
+        self.checked()
+    }
+
+    /// The plan follows validated actions, so it needs validation.
+    fn checked(self) -> Result<Config, String> {
+        if self.plan.is_some() && self.validation.is_none() {
             return Err(
                 "a plan needs validated actions: add a [validation] section (the defaults \
-                 are fine: an empty [validation] line)"
+                 are fine: an empty [validation] line) or, for the bridge, --validate"
                     .into(),
             );
         }
-        Ok(Config {
-            validation: file.validation,
-            plan,
-        })
+        Ok(self)
     }
 }
 
@@ -115,6 +133,13 @@ mod tests {
         assert!(e("[validation]\nsmoothin = 3\n").contains("unknown field"));
         assert!(e("[validation]\nmin_confidence = 2.0\n").contains("min_confidence"));
         assert!(e("[plan]\nsteps = [\"pick\"]\n").contains("[validation]"));
+        let plan = Config::parse("[validation]\n[plan]\nsteps = [\"pick\"]\n", Path::new("."))
+            .unwrap()
+            .plan;
+        let flags = Config::default().with_flags(false, plan.clone());
+        assert!(flags.unwrap_err().contains("--validate"));
+        let flags = Config::default().with_flags(true, plan).unwrap();
+        assert_eq!(flags.validation, Some(ValidationConfig::default()));
         assert!(e("[validation]\n[plan]\nstep = [\"pick\"]\n").contains("[plan]: unknown field"));
         assert!(e("plan = 3\n[validation]\n").contains("path"));
         assert!(e("plan = \"missing.toml\"\n[validation]\n").contains("missing.toml"));
