@@ -219,3 +219,39 @@ fn timestamp_wrap_and_camera_reset_keep_the_frames() {
     acquire.stop();
     framer.stop();
 }
+
+#[test]
+fn datagrams_the_kernel_drops_are_counted() {
+    // A small receive buffer and a stopped acquire: the kernel must drop most of a burst,
+    // and UDP tells nobody; acquire reads the socket's drop count and reports it.
+    let front = Front::start("kernel-drops", &["--recv-buffer", "4096"], &[]);
+    let datagrams = jaer_datagrams(&recording("place"), 0, 1);
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (last, burst) = datagrams.split_last().unwrap();
+    front.acquire.signal("STOP");
+    for d in burst {
+        socket.send_to(&d.bytes, &front.to).unwrap();
+    }
+    front.acquire.signal("CONT");
+    // One more after the burst: only a later datagram shows a sequence gap.
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    socket.send_to(&last.bytes, &front.to).unwrap();
+    let sent = datagrams.len() as u64;
+    let live = collect(&front.prefix, |r| {
+        counter(r, 1, "datagrams") + counter(r, 1, "drop_socket_overflow") >= sent
+    });
+    let (received, dropped) = (
+        counter(&live, 1, "datagrams"),
+        counter(&live, 1, "drop_socket_overflow"),
+    );
+    assert!(dropped > 0, "{received} received, {dropped} dropped");
+    assert_eq!(
+        received + dropped,
+        sent,
+        "every datagram received or counted"
+    );
+    // The jAER sequence numbers see the same loss, once a later datagram has come; SPIF
+    // has no sequence numbers, so for it the kernel's count is the only one.
+    assert_eq!(counter(&live, 1, "drop_udp_lost"), dropped);
+    front.stop();
+}
