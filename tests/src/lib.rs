@@ -95,10 +95,12 @@ impl Stage {
         let log2 = Arc::clone(&log);
         std::thread::spawn(move || {
             for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                if line.contains(": ready") {
+                let ready = line.contains(": ready");
+                // Logged before the wake-up: a test reads the ready line right after.
+                log2.lock().unwrap().push(line);
+                if ready {
                     let _ = ready_tx.send(());
                 }
-                log2.lock().unwrap().push(line);
             }
         });
         let stdout = child.stdout.take().unwrap();
