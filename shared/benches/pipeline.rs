@@ -161,11 +161,12 @@ fn spif_batch(n: usize) -> Vec<u8> {
         "/../tests/data/aestream/dv-test-data.with-timestamps.udp"
     );
     let bytes = std::fs::read(path).expect("the captured AEStream datagrams");
-    let (mut out, mut rest) = (Vec::new(), &bytes[..]);
-    while !rest.is_empty() && out.len() < n * 8 {
-        let len = u32::from_le_bytes(rest[..4].try_into().unwrap()) as usize;
-        out.extend_from_slice(&rest[4..4 + len]);
-        rest = &rest[4 + len..];
+    let mut out = Vec::new();
+    for d in evgest::capture::datagrams(&bytes).expect("a whole capture file") {
+        if out.len() >= n * 8 {
+            break;
+        }
+        out.extend_from_slice(d);
     }
     out
 }

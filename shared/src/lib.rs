@@ -8,6 +8,7 @@ pub mod accumulate;
 pub mod aedat;
 pub mod aedat4;
 pub mod augment;
+pub mod capture;
 pub mod colormap;
 pub mod config;
 pub mod dataset;

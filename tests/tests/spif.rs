@@ -19,17 +19,11 @@ fn dv_recording() -> PathBuf {
     repo().join("shared/tests/fixtures/aedat4/test_data.aedat4")
 }
 
-/// The datagrams of a capture file (u32 LE length, bytes; see tests/data/aestream).
+/// The datagrams of a capture file in tests/data/aestream.
 fn capture(name: &str) -> Vec<Vec<u8>> {
     let bytes = std::fs::read(repo().join("tests/data/aestream").join(name)).unwrap();
-    let mut out = Vec::new();
-    let mut rest = &bytes[..];
-    while !rest.is_empty() {
-        let n = u32::from_le_bytes(rest[..4].try_into().unwrap()) as usize;
-        out.push(rest[4..4 + n].to_vec());
-        rest = &rest[4 + n..];
-    }
-    out
+    let datagrams = evgest::capture::datagrams(&bytes).unwrap_or_else(|e| panic!("{name}: {e}"));
+    datagrams.into_iter().map(<[u8]>::to_vec).collect()
 }
 
 /// acquire (SPIF, DAVIS346) and framer under a fresh prefix.
