@@ -13,6 +13,10 @@ use evgest::wire::Classification;
 pub struct Derived {
     pub action: Option<ActionMsg>,
     pub next: Option<NextMsg>,
+    /// Not validated: it came from another model than the one followed (counted).
+    pub other_model: bool,
+    /// Validated with parameters tuned for another stride (counted; said once).
+    pub other_stride: bool,
 }
 
 /// Turns each raw classification into optional `action` and `next` payloads. The bridge
@@ -52,8 +56,8 @@ pub struct Validating {
     classes: Vec<String>,
     action_seq: u64,
     next_seq: u64,
-    /// Classifications of another model than the followed one (not validated).
-    pub other_model: u64,
+    /// The stride last reported as not the one the parameters were tuned for.
+    reported_stride: Option<u32>,
 }
 
 impl Validating {
@@ -66,7 +70,7 @@ impl Validating {
             classes: Vec::new(),
             action_seq: 0,
             next_seq: 0,
-            other_model: 0,
+            reported_stride: None,
         }
     }
 
@@ -117,13 +121,36 @@ impl Validating {
     }
 }
 
+impl Validating {
+    /// Is `c` at another stride than the parameters were tuned for? Said once per stride.
+    fn check_stride(&mut self, c: &Classification) -> bool {
+        if c.stride == 0 {
+            return false;
+        }
+        let Some(why) = self.validator.config().stride_mismatch(c.stride) else {
+            return false;
+        };
+        if self.reported_stride != Some(c.stride) {
+            self.reported_stride = Some(c.stride);
+            eprintln!(
+                "evgest-bridge: warning: {why} (each such classification is counted as \
+                 validated_at_other_stride)"
+            );
+        }
+        true
+    }
+}
+
 impl Derive for Validating {
     fn push(&mut self, c: &Classification, published_ns: u64) -> Derived {
         if !self.follows(c) {
-            self.other_model += 1;
-            return Derived::default();
+            return Derived {
+                other_model: true,
+                ..Derived::default()
+            };
         }
         self.check_classes(c);
+        let other_stride = self.check_stride(c);
         let v = self.validator.push(c.t_end, c.probabilities());
         let action = v.state.name(&self.classes).to_string();
         let source = Source::new(c);
@@ -177,6 +204,8 @@ impl Derive for Validating {
         Derived {
             action: Some(msg),
             next,
+            other_model: false,
+            other_stride,
         }
     }
 
@@ -207,6 +236,7 @@ mod tests {
             smoothing: 1,
             min_confidence: 0.6,
             min_dwell_ms: 200,
+            stride: None,
         }
     }
 
@@ -263,11 +293,31 @@ mod tests {
         let mut b = classification(0, 2, 0.9);
         b.model = Name::new("model-b");
         b.produced_ns = 1_100_000_000;
-        assert!(d.push(&b, 0).action.is_none());
-        assert_eq!(d.other_model, 1);
+        let skipped = d.push(&b, 0);
+        assert!(skipped.action.is_none() && skipped.other_model);
         b.produced_ns = 2_500_000_000;
         let out = d.push(&b, 0).action.unwrap();
         assert_eq!(out.source.model, "model-b");
         assert!(d.next_seq == 0 && d.publishes() == (true, false));
+    }
+
+    #[test]
+    fn a_stream_at_another_stride_than_tuned_for_is_flagged_but_still_validated() {
+        let tuned = ValidationConfig {
+            stride: Some(1),
+            ..validation()
+        };
+        let mut d = Validating::new("cell1", tuned, None);
+        // The test classifications come at stride 2.
+        let out = d.push(&classification(0, 1, 0.9), 0);
+        assert!(out.action.is_some() && out.other_stride);
+        let mut at_1 = classification(1, 1, 0.9);
+        at_1.stride = 1;
+        assert!(!d.push(&at_1, 0).other_stride);
+        // A classifier that does not say its stride is not flagged.
+        at_1.stride = 0;
+        assert!(!d.push(&at_1, 0).other_stride);
+        let mut untuned = Validating::new("cell1", validation(), None);
+        assert!(!untuned.push(&classification(0, 1, 0.9), 0).other_stride);
     }
 }

@@ -58,7 +58,9 @@ const PUB_NEXT: usize = 4;
 const PUB_STATUS: usize = 5;
 const DROP_PUT: usize = 6;
 const DROP_GAPS: usize = 7;
-const COUNTERS: [&str; 8] = [
+const OTHER_MODEL: usize = 8;
+const OTHER_STRIDE: usize = 9;
+const COUNTERS: [&str; 10] = [
     "classifications",
     "published",
     "published_classification",
@@ -67,6 +69,10 @@ const COUNTERS: [&str; 8] = [
     "published_status",
     "drop_zenoh_put",
     "drop_ipc_gaps",
+    // Published raw but not validated: another model than the one followed (A/B).
+    "not_validated_other_model",
+    // Validated with parameters tuned for another stride (validation.stride).
+    "validated_at_other_stride",
 ];
 const T_READ: usize = 0;
 const T_ENCODE: usize = 1;
@@ -314,6 +320,8 @@ pub fn run(args: Args) -> Result<()> {
             let msg = ClassificationMsg::new(&keys.cell, &c, now_ns());
             put(&out.classification, &msg, &mut stats, PUB_CLASSIFICATION);
             let derived = derive.push(&c, now_ns());
+            stats.add(OTHER_MODEL, derived.other_model as u64);
+            stats.add(OTHER_STRIDE, derived.other_stride as u64);
             if let Some(a) = derived.action {
                 put(&out.action, &a, &mut stats, PUB_ACTION);
             }

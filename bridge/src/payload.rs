@@ -35,6 +35,10 @@ pub struct Window {
     /// Sensor time, µs, `[t_start_us, t_end_us)`.
     pub t_start_us: i64,
     pub t_end_us: i64,
+    /// New frames per classification (the classifier's stride): a window overlaps the
+    /// previous one by `window - stride` frames; omitted when the classifier did not say.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stride: Option<u32>,
 }
 
 /// `<prefix>/<cell>/classification`: every raw classification, as the classifier made it.
@@ -94,6 +98,7 @@ pub fn window(c: &Classification) -> Window {
         last_frame: c.last_frame,
         t_start_us: c.t_start,
         t_end_us: c.t_end,
+        stride: (c.stride > 0).then_some(c.stride),
     }
 }
 
@@ -255,7 +260,7 @@ pub mod tests {
             class_names,
             model: Name::new("evgest-default"),
             inference_us: 12_000,
-            _pad: 0,
+            stride: 2,
             latency_us: 15_000,
             produced_ns: 1_700_000_000_000_000_000 + seq,
             seq,

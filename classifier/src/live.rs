@@ -331,7 +331,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
                 class_names: model.class_names,
                 model: model.model_name,
                 inference_us: inference.as_micros() as u32,
-                _pad: 0,
+                stride: spec.stride as u32,
                 latency_us: now.saturating_sub(since) / 1000,
                 produced_ns: now,
                 seq,

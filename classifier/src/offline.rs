@@ -162,6 +162,15 @@ pub fn run(args: OfflineArgs) -> Result<()> {
     if let Some(plan) = &config.plan {
         plan.check_classes(&classes).map_err(anyhow::Error::msg)?;
     }
+    // Evaluating a config at another stride than it was tuned for is allowed (that is how
+    // one compares), but said, and recorded in the summary.
+    let stride_mismatch = config
+        .validation
+        .as_ref()
+        .and_then(|v| v.stride_mismatch(spec.stride as u32));
+    if let Some(why) = &stride_mismatch {
+        eprintln!("evgest-classifier: warning: {why}");
+    }
     let mut validator = config.validation.clone().map(Validator::new);
     let mut tracker = config.plan.clone().map(PlanTracker::new);
     let mut recordings = open_all(&args.recordings, args.sensor)?;
@@ -336,6 +345,7 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         serde_json::json!({
             "config": v.config(), "raw": raw, "validated": val,
             "added_delay_ms_mean": val.delay_ms_mean - raw.delay_ms_mean,
+            "stride_mismatch": stride_mismatch,
             "plan": tracker.as_ref().map(|t| serde_json::json!({
                 "name": t.plan().name, "final": t.position(),
             })),

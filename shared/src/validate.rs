@@ -24,6 +24,11 @@ pub struct ValidationConfig {
     pub min_confidence: f32,
     /// How long, in sensor ms, a new observation must hold before it is reported.
     pub min_dwell_ms: u32,
+    /// The classifier stride (new frames per classification) these parameters were tuned
+    /// for. `smoothing` counts classifications, so at another stride it spans another
+    /// time; when set, a stream at another stride is reported ([`Self::stride_mismatch`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stride: Option<u32>,
 }
 
 impl Default for ValidationConfig {
@@ -32,6 +37,7 @@ impl Default for ValidationConfig {
             smoothing: 3,
             min_confidence: 0.6,
             min_dwell_ms: 100,
+            stride: None,
         }
     }
 }
@@ -57,7 +63,39 @@ impl ValidationConfig {
                 self.min_dwell_ms
             ));
         }
+        if let Some(s) = self.stride
+            && !(1..=100).contains(&s)
+        {
+            return Err(format!(
+                "validation.stride = {s}: the classifier stride these parameters were tuned \
+                 for, 1 to 100 frames (or leave it out)"
+            ));
+        }
         Ok(())
+    }
+
+    /// Why these parameters do not fit classifications made at `stride`, when they were
+    /// tuned for another one; `None` when they fit or say nothing of a stride.
+    pub fn stride_mismatch(&self, stride: u32) -> Option<String> {
+        let tuned = self.stride?;
+        (stride != tuned).then(|| {
+            format!(
+                "the validation parameters were tuned for classifier stride {tuned} \
+                 (validation.stride) but the classifications come at stride {stride}: \
+                 smoothing = {} averages {} new frames instead of {}, so the validated action \
+                 comes {} than measured; use a config tuned for stride {stride} \
+                 (deploy/robot/evgest.toml is for stride 1, evgest-stride2.toml for 2) or \
+                 measure one with `evgest-classifier offline --config FILE --stride {stride}`",
+                self.smoothing,
+                self.smoothing as u64 * stride as u64,
+                self.smoothing as u64 * tuned as u64,
+                if stride > tuned {
+                    "later"
+                } else {
+                    "sooner, with less evidence,"
+                },
+            )
+        })
     }
 }
 
@@ -257,6 +295,7 @@ mod tests {
             smoothing,
             min_confidence,
             min_dwell_ms,
+            stride: None,
         }
     }
 
@@ -357,6 +396,25 @@ mod tests {
     }
 
     #[test]
+    fn a_stream_at_another_stride_than_tuned_for_is_reported() {
+        let mut c = ValidationConfig::default();
+        // Says nothing of a stride: nothing to report.
+        assert_eq!(c.stride_mismatch(2), None);
+        c.stride = Some(1);
+        assert_eq!(c.stride_mismatch(1), None);
+        let why = c.stride_mismatch(2).unwrap();
+        assert!(why.contains("tuned for classifier stride 1"), "{why}");
+        assert!(why.contains("at stride 2"), "{why}");
+        assert!(why.contains("averages 6 new frames instead of 3"), "{why}");
+        assert!(why.contains("evgest-stride2.toml"), "{why}");
+        // Read from the config file; left out of a summary when not set.
+        let back: ValidationConfig = toml::from_str("smoothing = 3\nstride = 1\n").unwrap();
+        assert_eq!(back.stride, Some(1));
+        let json = serde_json::to_string(&ValidationConfig::default()).unwrap();
+        assert!(!json.contains("stride"), "{json}");
+    }
+
+    #[test]
     fn config_is_checked() {
         assert!(ValidationConfig::default().validate().is_ok());
         assert!(cfg(0, 0.5, 0).validate().unwrap_err().contains("smoothing"));
@@ -372,6 +430,12 @@ mod tests {
                 .unwrap_err()
                 .contains("min_dwell_ms")
         );
+        let tuned = |stride| ValidationConfig {
+            stride,
+            ..ValidationConfig::default()
+        };
+        assert!(tuned(Some(0)).validate().unwrap_err().contains("stride"));
+        assert!(tuned(Some(2)).validate().is_ok());
         assert_eq!(State::Uncertain.name(&["idle"]), "uncertain");
         assert_eq!(State::Action(0).name(&["idle"]), "idle");
     }

@@ -174,7 +174,8 @@ pub struct Classification {
     pub model: Name,
     /// Time spent in the network, µs.
     pub inference_us: u32,
-    pub _pad: u32,
+    /// New frames per classification at the classifier (its window stride); 0 = not said.
+    pub stride: u32,
     /// From the arrival of the window's newest data at acquire to publication, µs.
     pub latency_us: u64,
     pub produced_ns: u64,

@@ -65,7 +65,9 @@ fn classifications_reach_a_zenoh_subscriber_in_another_process() {
     let config = dir.join("evgest.toml");
     std::fs::write(
         &config,
-        "[validation]\nsmoothing = 3\nmin_confidence = 0.6\nmin_dwell_ms = 200\n\n\
+        // Tuned for stride 1, while the classifier runs at its model's stride 2: validated
+        // all the same, said once and counted.
+        "[validation]\nsmoothing = 3\nmin_confidence = 0.6\nmin_dwell_ms = 200\nstride = 1\n\n\
          [plan]\nname = \"bracket\"\nsteps = [\"pick\", \"place\", \"screw\"]\ncyclic = true\n",
     )
     .unwrap();
@@ -191,6 +193,7 @@ fn classifications_reach_a_zenoh_subscriber_in_another_process() {
                 let sum: f64 = probs.values().map(|p| p.as_f64().unwrap()).sum();
                 assert!((sum - 1.0).abs() < 1e-3, "probabilities sum to {sum}");
                 assert_eq!(payload["model"], "evgest-default");
+                assert_eq!(payload["window"]["stride"], 2, "the model's stride");
                 let seq = payload["seq"].as_u64().unwrap();
                 let k = (
                     cell.to_string(),
@@ -270,6 +273,21 @@ fn classifications_reach_a_zenoh_subscriber_in_another_process() {
     }
     assert!(stats["cell-plan"].counter("published_next").unwrap() > 0);
     assert_eq!(stats["cell-raw"].counter("published_action"), Some(0));
+    // Every classification the plan cell validated was at the stride it was not tuned for.
+    assert_eq!(
+        stats["cell-plan"].counter("validated_at_other_stride"),
+        stats["cell-plan"].counter("published_action")
+    );
+    assert_eq!(
+        stats["cell-raw"].counter("validated_at_other_stride"),
+        Some(0)
+    );
+    assert_eq!(
+        stats["cell-plan"].counter("not_validated_other_model"),
+        Some(0)
+    );
+    let warned = plan.log().matches("tuned for classifier stride 1").count();
+    assert_eq!(warned, 1, "said once:\n{}", plan.log());
 
     // Nobody listens any more: the bridges go on publishing (into the void) without error.
     let before = stats["cell-raw"].counter("classifications").unwrap();

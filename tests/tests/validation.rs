@@ -113,6 +113,26 @@ fn the_stride_2_config_removes_flicker_at_stride_2() {
     assert_eq!(v["validated"]["wrong_episodes"], 0, "{v}");
     let added = v["added_delay_ms_mean"].as_f64().unwrap();
     assert!((0.0..=300.0).contains(&added), "{added} ms");
+    assert!(v["stride_mismatch"].is_null(), "tuned for stride 2: {v}");
+}
+
+#[test]
+fn a_config_evaluated_at_another_stride_than_tuned_for_says_so() {
+    let (summary, _) = evaluate(
+        "validation-other-stride",
+        &["pick", "place"],
+        &["--stride", "2"],
+    );
+    let why = summary["validation"]["stride_mismatch"].as_str().unwrap();
+    assert!(why.contains("tuned for classifier stride 1"), "{why}");
+    assert!(why.contains("evgest-stride2.toml"), "{why}");
+    // Evaluated all the same: that is how one compares.
+    assert!(
+        summary["validation"]["validated"]["decided"]
+            .as_u64()
+            .unwrap()
+            > 0
+    );
 }
 
 #[test]
@@ -125,6 +145,8 @@ fn clean_recordings_validate_to_the_same_changes() {
         v["raw"]["transitions_followed"]
     );
     assert_eq!(v["config"]["smoothing"], 3);
+    assert_eq!(v["config"]["stride"], 1);
+    assert!(v["stride_mismatch"].is_null(), "tuned for stride 1: {v}");
 }
 
 #[test]
