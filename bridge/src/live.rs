@@ -3,7 +3,9 @@
 
 use crate::derive::{Derive, RawOnly, Validating};
 use crate::keys::Keys;
-use crate::payload::{ClassificationMsg, Drops, LastSeen, Published, STATUS_SCHEMA, StatusMsg};
+use crate::payload::{
+    ClassificationMsg, Drops, LastSeen, Published, STATUS_SCHEMA, StatusMsg, ValidationCounts,
+};
 use crate::session::{self, ZenohArgs};
 use anyhow::{Result, anyhow};
 use evgest::ipc;
@@ -276,6 +278,10 @@ pub fn run(args: Args) -> Result<()> {
                 },
                 action_enabled: action_on,
                 next_enabled: next_on,
+                validation: action_on.then(|| ValidationCounts {
+                    not_validated_other_model: stats.get(OTHER_MODEL),
+                    validated_at_other_stride: stats.get(OTHER_STRIDE),
+                }),
                 last_classification: last.as_ref().map(|c| LastSeen {
                     seq: c.seq,
                     model: c.model.as_str().to_string(),

@@ -197,6 +197,16 @@ pub struct Drops {
     pub ipc_gaps: u64,
 }
 
+/// Classifications the validated stream treated differently (the same numbers as the
+/// bridge's stats counters of those names).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct ValidationCounts {
+    /// Published raw but not validated: another model than the one followed (A/B).
+    pub not_validated_other_model: u64,
+    /// Validated with parameters tuned for another classifier stride.
+    pub validated_at_other_stride: u64,
+}
+
 /// The newest classification the bridge saw.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct LastSeen {
@@ -231,6 +241,9 @@ pub struct StatusMsg {
     /// Whether `action` and `next` are published.
     pub action_enabled: bool,
     pub next_enabled: bool,
+    /// Present when `action` is published.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub validation: Option<ValidationCounts>,
     pub last_classification: Option<LastSeen>,
     pub published_ns: u64,
 }
@@ -319,6 +332,10 @@ pub mod tests {
             drops: Drops::default(),
             action_enabled: true,
             next_enabled: true,
+            validation: Some(ValidationCounts {
+                not_validated_other_model: 0,
+                validated_at_other_stride: 4,
+            }),
             last_classification: last,
             published_ns: 1_700_000_000_000_000_000,
         }

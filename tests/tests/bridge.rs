@@ -167,6 +167,7 @@ fn classifications_reach_a_zenoh_subscriber_in_another_process() {
     let mut hop_ms = Vec::new();
     let mut actions: Vec<String> = Vec::new();
     let mut expected: Vec<String> = Vec::new();
+    let mut other_stride_in_status = 0;
     for (key, payload, received_ns) in &s {
         let parts: Vec<&str> = key.split('/').collect();
         assert_eq!(parts.len(), 3, "{key}");
@@ -228,6 +229,17 @@ fn classifications_reach_a_zenoh_subscriber_in_another_process() {
                 assert_eq!(payload["drops"]["zenoh_put"], 0, "{payload}");
                 assert_eq!(payload["drops"]["ipc_gaps"], 0, "{payload}");
                 assert_eq!(payload["action_enabled"], cell == "cell-plan");
+                // Only a validating cell tells how it validated; the plan cell's config is
+                // tuned for another stride than the classifier's.
+                let v = &payload["validation"];
+                if cell == "cell-plan" {
+                    assert_eq!(v["not_validated_other_model"], 0, "{payload}");
+                    let n = v["validated_at_other_stride"].as_u64().unwrap();
+                    assert!(n <= payload["received"].as_u64().unwrap(), "{payload}");
+                    other_stride_in_status = other_stride_in_status.max(n);
+                } else {
+                    assert!(v.is_null(), "{payload}");
+                }
             }
             other => panic!("unexpected key kind {other}"),
         }
@@ -242,6 +254,10 @@ fn classifications_reach_a_zenoh_subscriber_in_another_process() {
         expected
             .iter()
             .all(|e| ["pick", "place", "screw"].contains(&e.as_str()))
+    );
+    assert!(
+        other_stride_in_status > 0,
+        "the plan cell's status tells of classifications at another stride"
     );
     let n = latency_ms.len();
     let (lat50, lat_max) = (
