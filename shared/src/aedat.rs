@@ -25,6 +25,36 @@ pub fn read(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
         })
 }
 
+/// The length of the `#` header. The format has no end-of-header mark, and an event whose
+/// address starts with the byte `#` (a DAVIS event in rows 140–143 of the raw y) looks like
+/// one more header line; the same trap is documented in jAER's MATLAB loader. So a header
+/// line must be text (no control bytes but tab and CR), and where the last lines leave data
+/// that is not a whole number of 8-byte events, the header ends before them.
+fn header_len(bytes: &[u8]) -> Result<usize, String> {
+    let is_text = |line: &[u8]| line.iter().all(|&b| b >= 0x20 || b == b'\t' || b == b'\r');
+    let mut ends = Vec::new();
+    let mut pos = 0;
+    while pos < bytes.len() && bytes[pos] == b'#' {
+        let Some(n) = bytes[pos..].iter().position(|&b| b == b'\n') else {
+            if ends.is_empty() {
+                return Err("the header never ends: a '#' line has no newline".into());
+            }
+            break;
+        };
+        if !is_text(&bytes[pos..pos + n]) {
+            break;
+        }
+        pos += n + 1;
+        ends.push(pos);
+    }
+    let whole = |end: &usize| (bytes.len() - end).is_multiple_of(8);
+    Ok(match ends.iter().rev().find(|e| whole(e)) {
+        Some(&end) => end,
+        // No reading gives whole events: the data is cut; say so against the full header.
+        None => ends.last().copied().unwrap_or(0),
+    })
+}
+
 /// Parses AEDAT 2.0 bytes into DVS events and the count of skipped non-DVS words.
 pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<(Vec<RawEvent>, u64), String> {
     if !bytes.starts_with(b"#!AER-DAT") {
@@ -45,14 +75,7 @@ pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<(Vec<RawEvent>, u64), Strin
             String::from_utf8_lossy(line).trim()
         ));
     }
-    let mut pos = 0;
-    while pos < bytes.len() && bytes[pos] == b'#' {
-        match bytes[pos..].iter().position(|&b| b == b'\n') {
-            Some(n) => pos += n + 1,
-            None => return Err("the header never ends: a '#' line has no newline".into()),
-        }
-    }
-    let data = &bytes[pos..];
+    let data = &bytes[header_len(bytes)?..];
     if !data.len().is_multiple_of(8) {
         return Err(format!(
             "truncated data: {} bytes after the header is not a whole number of 8-byte events \
@@ -89,22 +112,75 @@ pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<(Vec<RawEvent>, u64), Strin
 
 /// Writes DVS events as an AEDAT 2.0 file (used to convert `.npy` recordings and in tests).
 pub fn write(path: &Path, sensor: Sensor, events: &[RawEvent]) -> std::io::Result<()> {
-    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
-    write!(
-        out,
-        "{MAGIC}\r\n# This is a raw AE data file created by evgest\r\n"
-    )?;
-    write!(out, "# Sensor: {sensor}\r\n")?;
-    for e in events {
-        let addr = sensor.encode_address(crate::sensor::RawDvs {
-            raw_x: e.raw_x,
-            raw_y: e.raw_y,
-            on: e.on,
-        });
-        out.write_all(&addr.to_be_bytes())?;
-        out.write_all(&(e.t as i32).to_be_bytes())?;
+    let file = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let mut w = Writer::new(file, sensor, &[])?;
+    for chunk in events.chunks(1 << 16) {
+        w.events(chunk)?;
     }
-    out.flush()
+    w.finish().map(drop)
+}
+
+/// Writes an AEDAT 2.0 stream as events come (a live recording): the header at once, then
+/// each event as jAER stores it (big-endian DAVIS address, 32-bit µs timestamp, which
+/// wraps as jAER's does and is unwrapped again by [`parse`]).
+///
+/// Each [`Writer::events`] call is one `write_all` of whole events, so a file written
+/// straight to disk (no `BufWriter`) never ends inside an event, even when the writing
+/// process is killed.
+pub struct Writer<W: Write> {
+    out: W,
+    sensor: Sensor,
+    buf: Vec<u8>,
+    events: u64,
+}
+
+impl<W: Write> Writer<W> {
+    /// Writes the header: the magic line, evgest's line, the sensor, then `comments` (one
+    /// `# ` line each).
+    pub fn new(mut out: W, sensor: Sensor, comments: &[String]) -> std::io::Result<Writer<W>> {
+        let mut header = format!(
+            "{MAGIC}\r\n# This is a raw AE data file created by evgest\r\n# Sensor: {sensor}\r\n"
+        );
+        for c in comments {
+            // A newline inside a comment would end the header early.
+            header.push_str(&format!("# {}\r\n", c.replace(['\r', '\n'], " ")));
+        }
+        out.write_all(header.as_bytes())?;
+        Ok(Writer {
+            out,
+            sensor,
+            buf: Vec::new(),
+            events: 0,
+        })
+    }
+
+    /// Appends events, in one write.
+    pub fn events(&mut self, events: &[RawEvent]) -> std::io::Result<()> {
+        self.buf.clear();
+        for e in events {
+            let addr = self.sensor.encode_address(crate::sensor::RawDvs {
+                raw_x: e.raw_x,
+                raw_y: e.raw_y,
+                on: e.on,
+            });
+            self.buf.extend_from_slice(&addr.to_be_bytes());
+            self.buf.extend_from_slice(&(e.t as i32).to_be_bytes());
+        }
+        self.out.write_all(&self.buf)?;
+        self.events += events.len() as u64;
+        Ok(())
+    }
+
+    /// Events written so far.
+    pub fn written(&self) -> u64 {
+        self.events
+    }
+
+    /// Flushes and returns the underlying writer.
+    pub fn finish(mut self) -> std::io::Result<W> {
+        self.out.flush()?;
+        Ok(self.out)
+    }
 }
 
 #[cfg(test)]
@@ -140,6 +216,62 @@ mod tests {
         assert_eq!(skipped, 2);
         let r = read(&p, Sensor::Davis240c).unwrap();
         assert_eq!(r.events, ev);
+    }
+
+    #[test]
+    fn a_streamed_file_reads_back_across_a_timestamp_wrap() {
+        // jAER's 32-bit µs wrap after 71.6 min: the writer stores them wrapped, the reader
+        // unwraps them again.
+        let t0 = i32::MAX as i64 - 10;
+        let ev: Vec<RawEvent> = (0..50)
+            .map(|i| RawEvent {
+                t: t0 + i,
+                raw_x: (i % 240) as u16,
+                raw_y: (i % 180) as u16,
+                on: i % 2 == 0,
+            })
+            .collect();
+        let comments = ["recorded live\nby a test".to_string()];
+        let mut w = Writer::new(Vec::new(), Sensor::Davis240c, &comments).unwrap();
+        w.events(&ev[..20]).unwrap();
+        w.events(&ev[20..]).unwrap();
+        assert_eq!(w.written(), 50);
+        let bytes = w.finish().unwrap();
+        let text = String::from_utf8_lossy(&bytes[..120]);
+        assert!(text.contains("# recorded live by a test\r\n"), "{text}");
+        let (got, skipped) = parse(&bytes, Sensor::Davis240c).unwrap();
+        assert_eq!(skipped, 0);
+        assert_eq!(got.len(), 50);
+        for (g, e) in got.iter().zip(&ev) {
+            assert_eq!((g.raw_x, g.raw_y, g.on), (e.raw_x, e.raw_y, e.on));
+            // The same time line: starts where the file starts, keeps every step.
+            assert_eq!(g.t - got[0].t, e.t - ev[0].t);
+        }
+    }
+
+    #[test]
+    fn an_event_that_starts_with_a_hash_byte_is_data_not_header() {
+        // Raw y 140 puts 0x23 ('#') in the address's first byte. With raw x 35 a '\n' comes
+        // later, after a 0 byte (the text rule ends the header); with raw x 160 the second
+        // byte is '\n', so "#\n" looks like a whole header line (the length rule ends it).
+        for raw_x in [35, 160] {
+            let ev: Vec<RawEvent> = (0..6)
+                .map(|i| RawEvent {
+                    t: 0x0a0a + i,
+                    raw_x: if i == 0 { raw_x } else { 65 },
+                    raw_y: 140,
+                    on: i % 2 == 0,
+                })
+                .collect();
+            let mut w = Writer::new(Vec::new(), Sensor::Davis240c, &[]).unwrap();
+            w.events(&ev).unwrap();
+            let bytes = w.finish().unwrap();
+            let (got, _) = parse(&bytes, Sensor::Davis240c).unwrap();
+            assert_eq!(got.len(), ev.len(), "raw x {raw_x}");
+            for (g, e) in got.iter().zip(&ev) {
+                assert_eq!((g.raw_x, g.raw_y, g.on), (e.raw_x, e.raw_y, e.on));
+            }
+        }
     }
 
     #[test]
