@@ -1,9 +1,11 @@
 //! `evgest-acquire`: jAER or AEStream (SPIF) UDP datagrams → event batches on `evgest/events`;
-//! `evgest-acquire replay`: plays recordings over UDP exactly as jAER would send them.
+//! `evgest-acquire replay`: plays recordings over UDP exactly as jAER would send them;
+//! `evgest-acquire record`: writes the live event stream to AEDAT 2.0 files.
 
 mod kernel_drops;
 mod listen;
 mod loadgen;
+mod record;
 mod replay;
 
 use clap::{Parser, Subcommand};
@@ -28,6 +30,8 @@ enum Command {
     Replay(replay::ReplayArgs),
     /// Send a synthetic jAER stream at a chosen event rate (uniform or bursty).
     Loadgen(loadgen::LoadArgs),
+    /// Write the live event stream (any input) to AEDAT 2.0 files, while the pipeline runs.
+    Record(record::RecordArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -35,6 +39,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Some(Command::Replay(args)) => replay::run(args),
         Some(Command::Loadgen(args)) => loadgen::run(args),
+        Some(Command::Record(args)) => record::run(args),
         None => listen::run(cli.listen),
     };
     evgest::process::exit_code("evgest-acquire", result)

@@ -204,6 +204,7 @@ impl StageId {
     pub const REPLAY: StageId = StageId(4);
     pub const MONITOR: StageId = StageId(5);
     pub const BRIDGE: StageId = StageId(6);
+    pub const RECORD: StageId = StageId(7);
 
     pub fn name(self) -> &'static str {
         match self {
@@ -213,6 +214,7 @@ impl StageId {
             StageId::REPLAY => "replay",
             StageId::MONITOR => "monitor",
             StageId::BRIDGE => "bridge",
+            StageId::RECORD => "record",
             _ => "unknown",
         }
     }
