@@ -30,6 +30,10 @@ pub struct RecordArgs {
     /// Replace files that exist (otherwise an existing file is refused).
     #[arg(long)]
     pub overwrite: bool,
+    /// Stop by itself after this many seconds (wall clock from start): one take of a
+    /// gesture for a dataset. Without it, recording goes on until SIGINT/SIGTERM.
+    #[arg(long, value_name = "SECS")]
+    pub duration_s: Option<f64>,
     #[command(flatten)]
     pub ipc: IpcArgs,
 }
@@ -198,6 +202,11 @@ fn create(path: &Path, overwrite: bool) -> Result<File> {
 pub fn run(args: RecordArgs) -> Result<()> {
     // Refused before anything is opened, not at the first batch.
     refuse_existing(&args.out, args.overwrite)?;
+    let duration = match args.duration_s {
+        Some(s) if s.is_finite() && s > 0.0 && s <= 1e7 => Some(Duration::from_secs_f64(s)),
+        Some(s) => bail!("--duration-s {s}: give a number of seconds above 0"),
+        None => None,
+    };
     let shutdown = Shutdown::install()?;
     let names = args.ipc.names();
     let prefix = args.ipc.ipc_prefix.clone();
@@ -230,9 +239,15 @@ pub fn run(args: RecordArgs) -> Result<()> {
         stats,
     };
     let mut watchdog = Watchdog::from_env();
+    let started = Instant::now();
     let result = (|| -> Result<()> {
-        while !shutdown.requested() {
+        while !shutdown.requested() && duration.is_none_or(|d| started.elapsed() < d) {
             watchdog.tick();
+            // Wake in time for the end of --duration-s.
+            let wait = duration.map_or(Duration::from_millis(100), |d| {
+                d.saturating_sub(started.elapsed())
+                    .min(Duration::from_millis(100))
+            });
             let mut woke = false;
             waitset
                 .wait_and_process_once_with_timeout(
@@ -240,7 +255,7 @@ pub fn run(args: RecordArgs) -> Result<()> {
                         woke |= id.has_event_from(&on_input);
                         CallbackProgression::Continue
                     },
-                    Duration::from_millis(100),
+                    wait,
                 )
                 .map_err(|e| anyhow::anyhow!("waiting for event batches: {e:?}"))?;
             if woke {

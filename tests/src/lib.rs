@@ -183,6 +183,35 @@ impl Stage {
         std::mem::take(&mut *self.out.lock().unwrap())
     }
 
+    /// Waits for a process that ends by itself; expects exit status 0 within `within`
+    /// (otherwise kills it and panics). Returns its stderr log.
+    pub fn wait_exit(mut self, within: Duration) -> String {
+        let mut child = self.child.take().unwrap();
+        let deadline = Instant::now() + within;
+        let status = loop {
+            if let Some(status) = child.try_wait().unwrap() {
+                break status;
+            }
+            if Instant::now() > deadline {
+                let _ = child.kill();
+                panic!(
+                    "{} still running after {within:?}:\n{}",
+                    self.name,
+                    self.log()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        self.stdout.take().unwrap().join().unwrap();
+        assert!(
+            status.success(),
+            "{} exited with {status}:\n{}",
+            self.name,
+            self.log()
+        );
+        self.log()
+    }
+
     /// What the process printed on stdout so far.
     pub fn stdout_lines(&self) -> Vec<String> {
         self.out.lock().unwrap().clone()

@@ -8,6 +8,7 @@ use evgest::wire::{StageId, StageStats};
 use evgest_tests::*;
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 fn start_recorder(front: &Front, out: &Path) -> Stage {
     Stage::start(
@@ -99,6 +100,16 @@ fn a_live_recording_reads_back_as_the_same_events_and_frames() {
     assert_eq!(code, 2, "{text}");
     assert!(
         text.contains("exists") && text.contains("--overwrite"),
+        "{text}"
+    );
+    let other = dir.join("other.aedat");
+    let (code, text) = run_status(
+        "evgest-acquire",
+        &["record", other.to_str().unwrap(), "--duration-s", "0"],
+    );
+    assert_eq!(code, 2, "{text}");
+    assert!(
+        text.contains("--duration-s 0: give a number of seconds"),
         "{text}"
     );
     front.stop();
@@ -198,6 +209,36 @@ fn batches_a_stalled_recorder_misses_are_counted_on_both_sides() {
         events.len() as u64 + (tail[0].bytes.len() as u64 - 4) / 8,
         "recorded {written} + undelivered {undelivered}"
     );
+    front.stop();
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_take_of_fixed_length_ends_by_itself() {
+    let front = Front::start("record-take", &[], &[]);
+    let dir = temp_dir("record-take");
+    let out = dir.join("take.aedat");
+    // The bundled recordings, looping in real time, as a camera would stream.
+    let mut replay = loop_replay(&front.to, "1");
+    let recorder = Stage::start(
+        "evgest-acquire",
+        &[
+            "record",
+            out.to_str().unwrap(),
+            "--duration-s",
+            "1",
+            "--ipc-prefix",
+            &front.prefix,
+        ],
+    );
+    let log = recorder.wait_exit(Duration::from_secs(20));
+    let _ = replay.kill();
+    let _ = replay.wait();
+    assert!(log.contains("closed"), "{log}");
+    // About one second of the stream: sensor time runs at wall-clock speed here.
+    let ev = events_of(&out);
+    let span = ev.last().unwrap().t - ev[0].t;
+    assert!((200_000..=1_500_000).contains(&span), "{span} µs recorded");
     front.stop();
     let _ = std::fs::remove_dir_all(dir);
 }
