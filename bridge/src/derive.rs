@@ -119,9 +119,7 @@ impl Validating {
             eprintln!("evgest-bridge: warning: {e}");
         }
     }
-}
 
-impl Validating {
     /// Is `c` at another stride than the parameters were tuned for? Said once per stride.
     fn check_stride(&mut self, c: &Classification) -> bool {
         if c.stride == 0 {

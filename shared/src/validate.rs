@@ -82,7 +82,7 @@ impl ValidationConfig {
             format!(
                 "the validation parameters were tuned for classifier stride {tuned} \
                  (validation.stride) but the classifications come at stride {stride}: \
-                 smoothing = {} averages {} new frames instead of {}, so the validated action \
+                 smoothing = {} spans {} new frames instead of {}, so the validated action \
                  comes {} than measured; use a config tuned for stride {stride} \
                  (deploy/robot/evgest.toml is for stride 1, evgest-stride2.toml for 2) or \
                  measure one with `evgest-classifier offline --config FILE --stride {stride}`",
@@ -405,7 +405,7 @@ mod tests {
         let why = c.stride_mismatch(2).unwrap();
         assert!(why.contains("tuned for classifier stride 1"), "{why}");
         assert!(why.contains("at stride 2"), "{why}");
-        assert!(why.contains("averages 6 new frames instead of 3"), "{why}");
+        assert!(why.contains("spans 6 new frames instead of 3"), "{why}");
         assert!(why.contains("evgest-stride2.toml"), "{why}");
         // Read from the config file; left out of a summary when not set.
         let back: ValidationConfig = toml::from_str("smoothing = 3\nstride = 1\n").unwrap();
