@@ -76,10 +76,17 @@ struct Stream {
     epoch: u32,
 }
 
+/// The file being written.
+struct OpenFile {
+    writer: Writer<File>,
+    stream: Stream,
+    path: PathBuf,
+}
+
 /// The file being written and where the stream stands.
 struct Recorder {
     args: RecordArgs,
-    file: Option<(Writer<File>, Stream, PathBuf)>,
+    file: Option<OpenFile>,
     next_file: u32,
     last_batch: Option<u64>,
     /// When the newest batch's data arrived at acquire (wall clock, ns).
@@ -114,14 +121,19 @@ impl Recorder {
             stream.epoch
         );
         self.stats.add(FILES, 1);
-        self.file = Some((writer, stream, path));
+        self.file = Some(OpenFile {
+            writer,
+            stream,
+            path,
+        });
         Ok(())
     }
 
     fn close(&mut self) -> Result<()> {
-        if let Some((w, _, path)) = self.file.take() {
-            let n = w.written();
-            w.finish()
+        if let Some(OpenFile { writer, path, .. }) = self.file.take() {
+            let n = writer.written();
+            writer
+                .finish()
                 .with_context(|| format!("closing {}", path.display()))?;
             eprintln!(
                 "evgest-acquire record: closed {} ({n} events)",
@@ -150,7 +162,7 @@ impl Recorder {
         }
         self.last_batch = Some(h.batch_seq);
         self.last_recv_ns = h.recv_ns;
-        if restarted || self.file.as_ref().is_none_or(|f| f.1 != stream) {
+        if restarted || self.file.as_ref().is_none_or(|f| f.stream != stream) {
             self.open(stream, prefix)?;
         }
         self.raw.clear();
@@ -167,13 +179,13 @@ impl Recorder {
                 on: e.on != 0,
             });
         }
-        let (w, _, path) = self.file.as_mut().expect("opened above");
+        let file = self.file.as_mut().expect("opened above");
         let t0 = Instant::now();
-        w.events(&self.raw).with_context(|| {
+        file.writer.events(&self.raw).with_context(|| {
             format!(
                 "writing {}: the recording stops here (disk full? check the free space, or \
                  record somewhere else)",
-                path.display()
+                file.path.display()
             )
         })?;
         self.stats.time(T_WRITE, t0.elapsed());
