@@ -21,8 +21,9 @@ use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct DatasetArgs {
-    /// Folder with one sub-folder per class holding `<name>_events.npy` or `<name>.aedat`
-    /// recordings (EDAT24's layout).
+    /// Folder with one sub-folder per class holding `<name>_events.npy`, `<name>.aedat`
+    /// (jAER, or `evgest-acquire record`) or `<name>.aedat4` (iniVation DV) recordings
+    /// (EDAT24's layout).
     #[arg(value_name = "ROOT")]
     pub root: PathBuf,
     /// Output folder: train_x.npy, train_y.npy, test_x.npy, test_y.npy, manifest.json.
@@ -78,7 +79,7 @@ fn find_recordings(dir: &Path) -> Result<Vec<PathBuf>> {
     for entry in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
         let p = entry?.path();
         let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-        if name.ends_with("_events.npy") {
+        if name.ends_with("_events.npy") || name.ends_with(".aedat4") {
             found.push(p);
         } else if name.ends_with(".aedat") {
             // EDAT24 ships both forms of a recording; use the .npy when it is there.

@@ -53,3 +53,46 @@ fn training_windows_are_live_frames_and_the_split_is_in_time() {
         );
     }
 }
+
+#[test]
+fn dv_recordings_in_class_folders_make_windows_too() {
+    // A DAVIS346 recording from iniVation DV (AEDAT 4.0), as a user's own class folders.
+    let root = temp_dir("dataset-dv");
+    let dv = repo().join("shared/tests/fixtures/aedat4/test_data.aedat4");
+    for class in ["pick", "place"] {
+        std::fs::create_dir_all(root.join(class)).unwrap();
+        std::fs::copy(&dv, root.join(class).join("take-01.aedat4")).unwrap();
+    }
+    let out = temp_dir("dataset-dv-out");
+    run(
+        "evgest-framer",
+        &[
+            "dataset",
+            root.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--sensor",
+            "davis346",
+            "--balance",
+            "false",
+        ],
+    );
+    let x: Array5<f32> = read_npy(out.join("train_x.npy")).unwrap();
+    let y: Array1<i64> = read_npy(out.join("train_y.npy")).unwrap();
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["classes"], serde_json::json!(["pick", "place"]));
+    assert!(
+        y.iter().any(|&c| c == 0) && y.iter().any(|&c| c == 1),
+        "{y}"
+    );
+    // The first training window is the offline frames of the same file.
+    let offline = offline_frames(&[&dv], &["--sensor", "davis346"]);
+    let want = offline.values.slice(s![0..15, .., .., ..]);
+    assert!(
+        x.index_axis(Axis(0), 0) == want,
+        "window 0 differs from offline frames 0..15"
+    );
+    let _ = std::fs::remove_dir_all(root);
+    let _ = std::fs::remove_dir_all(out);
+}
