@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One command from raw recordings to an installed model:
 #   train/make-model.sh RECORDINGS_DIR NAME [dataset options...]
-# RECORDINGS_DIR has one sub-folder per class with <name>_events.npy or <name>.aedat files
+# RECORDINGS_DIR has one sub-folder per class with <name>_events.npy, <name>.aedat or
+# <name>.aedat4 files
 # (EDAT24's layout). Writes models/NAME/NAME.onnx + NAME.json (the sidecar the classifier
 # reads) + metrics.json + parity fixtures. Extra options go to `evgest-framer dataset`
 # (e.g. --split windows --test-fraction 0.1 --augment 0 for the paper's split of the full

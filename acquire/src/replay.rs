@@ -12,7 +12,8 @@ use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct ReplayArgs {
-    /// Recordings (.npy EDAT24 events or .aedat AEDAT 2.0), played back to back as one stream.
+    /// Recordings (.npy EDAT24 events, .aedat AEDAT 2.0 or .aedat4 DV), played back to back as
+    /// one stream.
     #[arg(required = true, value_name = "RECORDING")]
     pub recordings: Vec<PathBuf>,
     /// Where to send the datagrams.

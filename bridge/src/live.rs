@@ -36,7 +36,7 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Publish validated actions on `action`; without a [validation] section in --config,
-    /// with the defaults (smoothing 3, min_confidence 0.7, min_dwell_ms 200).
+    /// with the defaults (smoothing 3, min_confidence 0.6, min_dwell_ms 100).
     #[arg(long)]
     pub validate: bool,
     /// An assembly plan file (.toml or .json) whose next step is published on `next`;

@@ -9,8 +9,8 @@
 //!
 //! [validation]          # omit the section to publish raw classifications only
 //! smoothing = 3         # classifications averaged
-//! min_confidence = 0.7  # smoothed probability needed, else `uncertain`
-//! min_dwell_ms = 200    # how long a new state must hold before it is reported
+//! min_confidence = 0.6  # smoothed probability needed, else `uncertain`
+//! min_dwell_ms = 100    # how long a new state must hold before it is reported
 //! ```
 
 use crate::plan::Plan;

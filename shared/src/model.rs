@@ -57,7 +57,7 @@ impl Sidecar {
             format!(
                 "{}: cannot read the model's sidecar ({e}); every model needs a JSON file next \
                  to it naming its classes, channel order, window, stride and TBR parameters \
-                 (see README, 'Plug in your own model')",
+                 (see README, 'Plugging in a model')",
                 path.display()
             )
         })?;
