@@ -283,16 +283,14 @@ pub fn run(args: RecordArgs) -> Result<()> {
                 backlog += 1;
                 rec.batch(sample.user_header(), sample.payload(), &prefix)?;
             }
-            // How far behind acquire the file is.
-            let lag = match rec.last_recv_ns {
-                0 => 0,
-                t => now_ns().saturating_sub(t) as i64 / 1000,
-            };
             if backlog > 0 {
+                // How far behind acquire the file is; with nothing queued it is not behind,
+                // however long the stream has been quiet.
+                let lag = now_ns().saturating_sub(rec.last_recv_ns) as i64 / 1000;
                 rec.stats.time(T_CYCLE, cycle.elapsed());
                 outputs.cycle(&mut rec.stats, backlog, lag);
             } else {
-                outputs.stats_if_due(&mut rec.stats, backlog, lag);
+                outputs.stats_if_due(&mut rec.stats, backlog, 0);
             }
         }
         Ok(())

@@ -78,6 +78,13 @@ fn a_live_recording_reads_back_as_the_same_events_and_frames() {
         counter(&live.stats, StageId::RECORD, "drop_batches_missed"),
         0
     );
+    // Once the stream is quiet the recorder is not behind (the monitor would mark a stage
+    // whose lag grows as the bottleneck).
+    std::thread::sleep(Duration::from_millis(700));
+    let quiet = collect(&front.prefix, |r| {
+        latest(&r.stats, StageId::RECORD).is_some()
+    });
+    assert_eq!(latest(&quiet.stats, StageId::RECORD).unwrap().lag_us, 0);
     let log = recorder.log();
     assert!(log.contains(&format!("writing {}", out.display())), "{log}");
     recorder.stop();
