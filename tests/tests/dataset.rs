@@ -4,18 +4,34 @@
 use evgest_tests::*;
 use ndarray::{Array1, Array5, Axis, s};
 use ndarray_npy::read_npy;
+use std::path::Path;
+
+/// What `evgest-framer dataset ROOT --out OUT ARGS` wrote: training windows and labels,
+/// and the manifest.
+fn build(root: &Path, out: &Path, args: &[&str]) -> (Array5<f32>, Array1<i64>, serde_json::Value) {
+    let mut all = vec![
+        "dataset",
+        root.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    all.extend(args);
+    run("evgest-framer", &all);
+    let x = read_npy(out.join("train_x.npy")).unwrap();
+    let y = read_npy(out.join("train_y.npy")).unwrap();
+    let manifest =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    (x, y, manifest)
+}
 
 #[test]
 fn training_windows_are_live_frames_and_the_split_is_in_time() {
     let out = temp_dir("dataset");
     let root = repo().join("data/edat24");
-    run(
-        "evgest-framer",
+    let (x, y, manifest) = build(
+        &root,
+        &out,
         &[
-            "dataset",
-            root.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
             "--classes",
             "screw,idle",
             "--balance",
@@ -24,11 +40,7 @@ fn training_windows_are_live_frames_and_the_split_is_in_time() {
             "0.3",
         ],
     );
-    let x: Array5<f32> = read_npy(out.join("train_x.npy")).unwrap();
-    let y: Array1<i64> = read_npy(out.join("train_y.npy")).unwrap();
     let tx: Array5<f32> = read_npy(out.join("test_x.npy")).unwrap();
-    let manifest: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(manifest["classes"], serde_json::json!(["screw", "idle"]));
     assert_eq!(&x.shape()[1..], &[15, 64, 64, 3]);
     assert_eq!(x.shape()[0], y.len());
@@ -64,23 +76,7 @@ fn dv_recordings_in_class_folders_make_windows_too() {
         std::fs::copy(&dv, root.join(class).join("take-01.aedat4")).unwrap();
     }
     let out = temp_dir("dataset-dv-out");
-    run(
-        "evgest-framer",
-        &[
-            "dataset",
-            root.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--sensor",
-            "davis346",
-            "--balance",
-            "false",
-        ],
-    );
-    let x: Array5<f32> = read_npy(out.join("train_x.npy")).unwrap();
-    let y: Array1<i64> = read_npy(out.join("train_y.npy")).unwrap();
-    let manifest: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    let (x, y, manifest) = build(&root, &out, &["--sensor", "davis346", "--balance", "false"]);
     assert_eq!(manifest["classes"], serde_json::json!(["pick", "place"]));
     assert!(
         y.iter().any(|&c| c == 0) && y.iter().any(|&c| c == 1),
