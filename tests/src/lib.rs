@@ -156,36 +156,21 @@ impl Stage {
 
     /// Sends SIGTERM, expects exit status 0 within 10 s, returns its stdout lines.
     pub fn stop(mut self) -> Vec<String> {
-        let mut child = self.child.take().unwrap();
-        signal(child.id(), "TERM");
-        let deadline = Instant::now() + Duration::from_secs(10);
-        loop {
-            if let Some(status) = child.try_wait().unwrap() {
-                assert!(
-                    status.success(),
-                    "{} exited with {status} on SIGTERM:\n{}",
-                    self.name,
-                    self.log()
-                );
-                break;
-            }
-            if Instant::now() > deadline {
-                let _ = child.kill();
-                panic!(
-                    "{} did not stop within 10 s of SIGTERM:\n{}",
-                    self.name,
-                    self.log()
-                );
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        self.stdout.take().unwrap().join().unwrap();
+        signal(self.pid(), "TERM");
+        self.expect_clean_exit(Duration::from_secs(10), "SIGTERM");
         std::mem::take(&mut *self.out.lock().unwrap())
     }
 
     /// Waits for a process that ends by itself; expects exit status 0 within `within`
     /// (otherwise kills it and panics). Returns its stderr log.
     pub fn wait_exit(mut self, within: Duration) -> String {
+        self.expect_clean_exit(within, "start");
+        self.log()
+    }
+
+    /// Waits up to `within` (counted from `since`, for the message) for exit status 0,
+    /// killing the process and panicking otherwise; then joins its stdout reader.
+    fn expect_clean_exit(&mut self, within: Duration, since: &str) {
         let mut child = self.child.take().unwrap();
         let deadline = Instant::now() + within;
         let status = loop {
@@ -195,21 +180,20 @@ impl Stage {
             if Instant::now() > deadline {
                 let _ = child.kill();
                 panic!(
-                    "{} still running after {within:?}:\n{}",
+                    "{} still running {within:?} after {since}:\n{}",
                     self.name,
                     self.log()
                 );
             }
             std::thread::sleep(Duration::from_millis(20));
         };
-        self.stdout.take().unwrap().join().unwrap();
         assert!(
             status.success(),
-            "{} exited with {status}:\n{}",
+            "{} exited with {status} (after {since}):\n{}",
             self.name,
             self.log()
         );
-        self.log()
+        self.stdout.take().unwrap().join().unwrap();
     }
 
     /// What the process printed on stdout so far.
