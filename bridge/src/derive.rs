@@ -120,16 +120,16 @@ impl Validating {
         }
     }
 
-    /// Is `c` at another stride than the parameters were tuned for? Said once per stride.
+    /// Is `c` at another stride than the parameters were tuned for? Said once per stride
+    /// (the message is only made then, not for every classification).
     fn check_stride(&mut self, c: &Classification) -> bool {
-        if c.stride == 0 {
+        let config = self.validator.config();
+        if c.stride == 0 || config.fits_stride(c.stride) {
             return false;
         }
-        let Some(why) = self.validator.config().stride_mismatch(c.stride) else {
-            return false;
-        };
         if self.reported_stride != Some(c.stride) {
             self.reported_stride = Some(c.stride);
+            let why = config.stride_mismatch(c.stride).unwrap_or_default();
             eprintln!(
                 "evgest-bridge: warning: {why} (each such classification is counted as \
                  validated_at_other_stride)"

@@ -74,11 +74,16 @@ impl ValidationConfig {
         Ok(())
     }
 
+    /// Do these parameters fit classifications made at `stride` (or say nothing of one)?
+    pub fn fits_stride(&self, stride: u32) -> bool {
+        self.stride.is_none_or(|tuned| tuned == stride)
+    }
+
     /// Why these parameters do not fit classifications made at `stride`, when they were
     /// tuned for another one; `None` when they fit or say nothing of a stride.
     pub fn stride_mismatch(&self, stride: u32) -> Option<String> {
         let tuned = self.stride?;
-        (stride != tuned).then(|| {
+        (!self.fits_stride(stride)).then(|| {
             format!(
                 "the validation parameters were tuned for classifier stride {tuned} \
                  (validation.stride) but the classifications come at stride {stride}: \
@@ -400,8 +405,10 @@ mod tests {
         let mut c = ValidationConfig::default();
         // Says nothing of a stride: nothing to report.
         assert_eq!(c.stride_mismatch(2), None);
+        assert!(c.fits_stride(2));
         c.stride = Some(1);
         assert_eq!(c.stride_mismatch(1), None);
+        assert!(c.fits_stride(1) && !c.fits_stride(2));
         let why = c.stride_mismatch(2).unwrap();
         assert!(why.contains("tuned for classifier stride 1"), "{why}");
         assert!(why.contains("at stride 2"), "{why}");
