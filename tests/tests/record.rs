@@ -2,6 +2,7 @@
 //! very events that came in over UDP, so it frames like the original recording; a camera
 //! reset starts the next file; batches it misses are counted on both sides.
 
+use evgest::jaer::DatagramFormat;
 use evgest::recording::{RawEvent, Recording};
 use evgest::sensor::Sensor;
 use evgest::wire::{StageId, StageStats};
@@ -190,6 +191,11 @@ fn batches_a_stalled_recorder_misses_are_counted_on_both_sides() {
     let tail = jaer_datagrams(&original, after_end, datagrams.len() as u32 + 1);
     send_paced(&socket, &front.to, &tail[..1], 1.0);
     let sent = (datagrams.len() + 1) as u64;
+    let tail_events = DatagramFormat::default()
+        .decode(&tail[0].bytes)
+        .unwrap()
+        .events()
+        .count() as u64;
     let live = collect(&front.prefix, |r| {
         let got = counter(&r.stats, StageId::RECORD, "batches");
         let missed = counter(&r.stats, StageId::RECORD, "drop_batches_missed");
@@ -213,7 +219,7 @@ fn batches_a_stalled_recorder_misses_are_counted_on_both_sides() {
     let undelivered = counter(&live.stats, StageId::ACQUIRE, "drop_ipc_undelivered");
     assert_eq!(
         written + undelivered,
-        events.len() as u64 + (tail[0].bytes.len() as u64 - 4) / 8,
+        events.len() as u64 + tail_events,
         "recorded {written} + undelivered {undelivered}"
     );
     front.stop();
