@@ -9,7 +9,7 @@ use evgest::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stop
 use evgest::sensor::Sensor;
 use evgest::sequence::{SequenceTracker, Verdict};
 use evgest::stats::StatsRecorder;
-use evgest::time::TimeUnwrapper;
+use evgest::time::StreamClock;
 use evgest::wire::{BatchHeader, Event, StageId, now_ns};
 use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
@@ -118,7 +118,14 @@ const REORDERED: usize = 15;
 const STALE: usize = 16;
 const RECEIVE_TIMED: usize = 17;
 const SOCKET_OVERFLOW: usize = 18;
-const COUNTERS: [&str; 19] = [
+const BAD_SEQUENCE: usize = 19;
+const UNCONFIRMED_JUMP: usize = 20;
+const SEQUENCE_JUMPS: usize = 21;
+const RESYNCS: usize = 22;
+const TIME_OUTLIERS: usize = 23;
+const MIXED_BASE: usize = 24;
+const TIME_JUMPS: usize = 25;
+const COUNTERS: [&str; 26] = [
     "datagrams",
     "events",
     "batches",
@@ -138,6 +145,13 @@ const COUNTERS: [&str; 19] = [
     "drop_stale",
     "events_receive_timed",
     "drop_socket_overflow",
+    "drop_bad_sequence",
+    "drop_unconfirmed_jump",
+    "sequence_jumps_confirmed",
+    "sequence_resyncs",
+    "drop_time_outliers",
+    "drop_mixed_time_base",
+    "time_jumps_confirmed",
 ];
 /// A SPIF batch closes at this many events (a full jAER datagram's worth)...
 const SPIF_BATCH_EVENTS: usize = evgest::jaer::MAX_EVENTS_PER_DATAGRAM;
@@ -158,7 +172,12 @@ struct Acquire {
     format: DatagramFormat,
     allow: Vec<IpAddr>,
     sequence: SequenceTracker,
-    time: TimeUnwrapper,
+    /// The datagram of a sequence jump held until the next datagram confirms it.
+    held: Vec<u8>,
+    held_recv_ns: u64,
+    time: StreamClock,
+    /// This run's stream identity (see [`BatchHeader::stream_id`]).
+    stream_id: u64,
     batch_seq: u64,
     lost_pending: u64,
     /// Epoch and arrival of the first datagram of the SPIF batch being gathered.
@@ -188,34 +207,67 @@ impl Acquire {
                 return;
             }
         };
-        let seq = datagram.sequence.unwrap_or(0);
-        if datagram.sequence.is_some() {
-            match self.sequence.check(seq) {
-                Verdict::InOrder { lost } => {
-                    self.stats.add(LOST, lost);
-                    self.lost_pending += lost;
+        let Some(seq) = datagram.sequence else {
+            return self.jaer_events(&datagram, 0, recv_ns, t0);
+        };
+        let held_before = self.sequence.held_jump();
+        let verdict = self.sequence.check(seq);
+        if held_before.is_some()
+            && self.sequence.held_jump() != held_before
+            && !matches!(verdict, Verdict::JumpConfirmed { .. })
+        {
+            // The held jump was not confirmed (or another replaced it): it was poison.
+            self.stats.add(UNCONFIRMED_JUMP, 1);
+        }
+        match verdict {
+            Verdict::InOrder { lost } => {
+                self.stats.add(LOST, lost);
+                self.lost_pending += lost;
+            }
+            Verdict::Reordered => {
+                // It was counted lost when the gap appeared; it arrived after all.
+                self.stats.sub(LOST, 1);
+                self.stats.add(REORDERED, 1);
+            }
+            Verdict::Restart => self.stats.add(STREAM_RESTARTS, 1),
+            Verdict::Resync => self.stats.add(RESYNCS, 1),
+            Verdict::Duplicate => return self.stats.add(DUPLICATE, 1),
+            Verdict::Stale => return self.stats.add(STALE, 1),
+            Verdict::Invalid => return self.stats.add(BAD_SEQUENCE, 1),
+            Verdict::Jump => {
+                self.held.clear();
+                self.held.extend_from_slice(buf);
+                self.held_recv_ns = recv_ns;
+                return;
+            }
+            Verdict::JumpConfirmed { lost } => {
+                self.stats.add(SEQUENCE_JUMPS, 1);
+                self.stats.add(LOST, lost);
+                self.lost_pending += lost;
+                let held = std::mem::take(&mut self.held);
+                if let Ok(d) = self.format.decode(&held) {
+                    let held_seq = d.sequence.unwrap_or(0);
+                    self.jaer_events(&d, held_seq, self.held_recv_ns, Instant::now());
                 }
-                Verdict::Reordered => {
-                    // It was counted lost when the gap appeared; it arrived after all.
-                    self.stats.sub(LOST, 1);
-                    self.stats.add(REORDERED, 1);
-                }
-                Verdict::Restart => self.stats.add(STREAM_RESTARTS, 1),
-                Verdict::Duplicate => {
-                    self.stats.add(DUPLICATE, 1);
-                    return;
-                }
-                Verdict::Stale => {
-                    self.stats.add(STALE, 1);
-                    return;
-                }
+                self.held = held;
             }
         }
+        self.jaer_events(&datagram, seq, recv_ns, t0)
+    }
+
+    /// Decodes a jAER datagram that passed the sequence check and publishes its events.
+    fn jaer_events(
+        &mut self,
+        datagram: &evgest::jaer::Datagram,
+        seq: u32,
+        recv_ns: u64,
+        t0: Instant,
+    ) {
         self.events.clear();
         self.epoch_starts.clear();
         let epoch_before = self.time.epoch();
         let skipped = decode_events(
-            &datagram,
+            datagram,
             self.sensor,
             &mut self.time,
             &mut self.events,
@@ -225,8 +277,22 @@ impl Acquire {
         self.stats.add(APS_IMU, skipped.aps_imu);
         self.stats.add(EXTERNAL, skipped.external);
         self.stats.add(EPOCHS, self.epoch_starts.len() as u64);
+        self.count_clock();
         self.stats.time(T_DECODE, t0.elapsed());
         self.publish_epochs(seq, recv_ns, epoch_before);
+    }
+
+    /// Brings the clock's own counts (outliers, mixed time bases, confirmed jumps) into
+    /// the stats.
+    fn count_clock(&mut self) {
+        for (counter, value) in [
+            (TIME_OUTLIERS, self.time.outliers()),
+            (MIXED_BASE, self.time.mixed_base()),
+            (TIME_JUMPS, self.time.confirmed_jumps()),
+        ] {
+            let counted = self.stats.get(counter);
+            self.stats.add(counter, value.saturating_sub(counted));
+        }
     }
 
     /// AEStream's SPIF: no sequence number to check; events without a timestamp word take
@@ -254,6 +320,7 @@ impl Acquire {
         };
         self.stats.add(OUTSIDE, decoded.outside);
         self.stats.add(RECEIVE_TIMED, decoded.receive_timed);
+        self.count_clock();
         self.stats.time(T_DECODE, t0.elapsed());
     }
 
@@ -306,6 +373,7 @@ impl Acquire {
             sensor_width: self.sensor.width(),
             sensor_height: self.sensor.height(),
             epoch,
+            stream_id: self.stream_id,
         };
         let sample = sample.write_from_slice(&self.events[range]);
         match sample.send() {
@@ -362,7 +430,10 @@ pub fn run(args: ListenArgs) -> Result<()> {
         format: args.jaer.format(),
         allow: args.allow_sender.clone(),
         sequence: SequenceTracker::default(),
-        time: TimeUnwrapper::default(),
+        held: Vec::new(),
+        held_recv_ns: 0,
+        time: StreamClock::default(),
+        stream_id: evgest::wire::new_stream_id(),
         batch_seq: 0,
         lost_pending: 0,
         batch_epoch: 0,

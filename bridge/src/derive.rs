@@ -17,6 +17,9 @@ pub struct Derived {
     pub other_model: bool,
     /// Validated with parameters tuned for another stride (counted; said once).
     pub other_stride: bool,
+    /// The stream started over (time went back, or a new segment): the evidence and the
+    /// plan's position were forgotten before this classification (counted).
+    pub restarted: bool,
 }
 
 /// Turns each raw classification into optional `action` and `next` payloads. The bridge
@@ -58,6 +61,8 @@ pub struct Validating {
     next_seq: u64,
     /// The stride last reported as not the one the parameters were tuned for.
     reported_stride: Option<u32>,
+    /// The followed stream's segment and the end of its newest window.
+    position: Option<(u32, i64)>,
 }
 
 impl Validating {
@@ -71,7 +76,24 @@ impl Validating {
             action_seq: 0,
             next_seq: 0,
             reported_stride: None,
+            position: None,
         }
+    }
+
+    /// Starts the evidence and the plan over when the stream does (a new segment, or time
+    /// that goes back: a restarted framer or acquire, a camera reset). Returns whether it did.
+    fn follow_time(&mut self, c: &Classification) -> bool {
+        let restarted = self
+            .position
+            .is_some_and(|(segment, t_end)| segment != c.segment || c.t_end < t_end);
+        self.position = Some((c.segment, c.t_end));
+        if restarted {
+            self.validator.reset();
+            if let Some(t) = &mut self.tracker {
+                *t = PlanTracker::new(t.plan().clone());
+            }
+        }
+        restarted
     }
 
     /// Is `c` from the model followed (taking a new one when the old one fell silent)?
@@ -147,6 +169,7 @@ impl Derive for Validating {
                 ..Derived::default()
             };
         }
+        let restarted = self.follow_time(c);
         self.check_classes(c);
         let other_stride = self.check_stride(c);
         let v = self.validator.push(c.t_end, c.probabilities());
@@ -204,6 +227,7 @@ impl Derive for Validating {
             next,
             other_model: false,
             other_stride,
+            restarted,
         }
     }
 

@@ -62,7 +62,8 @@ const DROP_PUT: usize = 6;
 const DROP_GAPS: usize = 7;
 const OTHER_MODEL: usize = 8;
 const OTHER_STRIDE: usize = 9;
-const COUNTERS: [&str; 10] = [
+const RESTARTS: usize = 10;
+const COUNTERS: [&str; 11] = [
     "classifications",
     "published",
     "published_classification",
@@ -75,6 +76,8 @@ const COUNTERS: [&str; 10] = [
     "not_validated_other_model",
     // Validated with parameters tuned for another stride (validation.stride).
     "validated_at_other_stride",
+    // The stream started over (time went back, a new segment): validation and plan too.
+    "validation_restarts",
 ];
 const T_READ: usize = 0;
 const T_ENCODE: usize = 1;
@@ -328,6 +331,7 @@ pub fn run(args: Args) -> Result<()> {
             let derived = derive.push(&c, now_ns());
             stats.add(OTHER_MODEL, derived.other_model as u64);
             stats.add(OTHER_STRIDE, derived.other_stride as u64);
+            stats.add(RESTARTS, derived.restarted as u64);
             if let Some(a) = derived.action {
                 put(&out.action, &a, &mut stats, PUB_ACTION);
             }

@@ -274,6 +274,8 @@ pub mod tests {
             model: Name::new("evgest-default"),
             inference_us: 12_000,
             stride: 2,
+            segment: 0,
+            _reserved: 0,
             latency_us: 15_000,
             produced_ns: 1_700_000_000_000_000_000 + seq,
             seq,

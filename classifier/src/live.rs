@@ -1,8 +1,14 @@
 //! The live classifier: fills a window from the frames service (its history gives a new
 //! classifier a full window at once), classifies every `stride` frames, publishes.
+//!
+//! Frames that do not fit the model (another TBR period or bin count, another
+//! accumulation) are dropped and counted, and the classifier says once which framer options
+//! its model needs: a framer restarted with other settings never stops it. SIGHUP loads the
+//! model file again on a worker thread (the loop, and its watchdog, go on meanwhile); the new
+//! model replaces the old one only if it fits the frames being received.
 
 use crate::network::{Network, argmax};
-use anyhow::{Result, bail};
+use anyhow::Result;
 use evgest::colormap::ChannelOrder;
 use evgest::ipc;
 use evgest::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
@@ -51,7 +57,9 @@ const UNDELIVERED: usize = 4;
 const RELOADS: usize = 5;
 const RELOAD_FAILURES: usize = 6;
 const ACCUMULATION_MISMATCH: usize = 7;
-const COUNTERS: [&str; 8] = [
+const TBR_MISMATCH: usize = 8;
+const SEGMENT_RESTARTS: usize = 9;
+const COUNTERS: [&str; 10] = [
     "frames",
     "classifications",
     "drop_skipped_windows",
@@ -60,6 +68,8 @@ const COUNTERS: [&str; 8] = [
     "reloads",
     "reload_failures",
     "drop_accumulation_mismatch",
+    "drop_tbr_mismatch",
+    "segment_restarts",
 ];
 const T_READ: usize = 0;
 const T_CLASSIFY: usize = 1;
@@ -72,51 +82,55 @@ struct Held {
     values: Box<[f32]>,
 }
 
-/// Refuses frames made with other TBR parameters than the model was trained on (the period
-/// only matters to time accumulation).
-fn check_contract(net: &Network, h: &FrameHeader) -> Result<()> {
-    let tbr = net.card.tbr;
-    let period_differs = net.card.accumulation.is_time() && h.tbr_period_us != tbr.period_us;
-    if period_differs || h.tbr_bins != tbr.bins {
-        bail!(
-            "the frames are TBR T = {} µs, N = {}, but model '{}' was trained on T = {} µs, N = {}; \
-             start the framer with --period-us {} --bins {}",
-            h.tbr_period_us,
-            h.tbr_bins,
-            net.card.name,
-            tbr.period_us,
-            tbr.bins,
-            tbr.period_us,
-            tbr.bins
-        );
-    }
-    Ok(())
+/// Why a frame does not fit a model: the counter it is dropped under and what to do.
+struct Misfit {
+    counter: usize,
+    why: String,
 }
 
-/// Whether a frame was accumulated as the model's frames were; says so once per model
-/// when not (the frames are then counted as `drop_accumulation_mismatch`, never classified).
-fn same_accumulation(net: &Network, h: &FrameHeader, warned: &mut bool) -> bool {
-    let want = net.card.accumulation;
+/// Whether a frame was made as the model's training frames were: the accumulation, and
+/// the TBR bins and period (the period only matters to time accumulation).
+fn misfit(net: &Network, h: &FrameHeader) -> Option<Misfit> {
+    let card = &net.card;
+    let want = card.accumulation;
     let got = h.accumulation();
-    if got == Some(want) {
-        return true;
-    }
-    if !*warned {
-        *warned = true;
+    if got != Some(want) {
         let got = got.map_or_else(
             || format!("an unknown accumulation (tag {})", h.accumulation),
             |a| a.describe(),
         );
-        eprintln!(
-            "evgest-classifier: dropping frames accumulated by {got}: model '{}' was trained on \
-             frames accumulated by {}; start the framer with {} (or load a model trained on these \
-             frames); counted as drop_accumulation_mismatch",
-            net.card.name,
-            want.describe(),
-            want.cli_args()
-        );
+        return Some(Misfit {
+            counter: ACCUMULATION_MISMATCH,
+            why: format!(
+                "the frames are accumulated by {got}, but model '{}' was trained on frames \
+                 accumulated by {}; start the framer with {} (or load a model trained on these \
+                 frames)",
+                card.name,
+                want.describe(),
+                want.cli_args()
+            ),
+        });
     }
-    false
+    let tbr = card.tbr;
+    let period_differs = want.is_time() && h.tbr_period_us != tbr.period_us;
+    if period_differs || h.tbr_bins != tbr.bins {
+        return Some(Misfit {
+            counter: TBR_MISMATCH,
+            why: format!(
+                "the frames are TBR T = {} µs, N = {}, but model '{}' was trained on T = {} µs, \
+                 N = {}; start the framer with --period-us {} --bins {} (or load a model trained \
+                 on these frames)",
+                h.tbr_period_us,
+                h.tbr_bins,
+                card.name,
+                tbr.period_us,
+                tbr.bins,
+                tbr.period_us,
+                tbr.bins
+            ),
+        });
+    }
+    None
 }
 
 /// A model with everything derived from its sidecar; replaced as a whole on reload.
@@ -200,7 +214,11 @@ pub fn run(args: LiveArgs) -> Result<()> {
     let mut pending: Vec<Held> = Vec::new();
     let mut seq = 0u64;
     let mut last_recv_ns = 0u64;
-    let mut warned_accumulation = false;
+    // Each kind of misfit is said once per model.
+    let mut warned = [false; COUNTERS.len()];
+    // The newest frame seen: a reloaded model must fit it before it replaces the old one.
+    let mut last_header: Option<FrameHeader> = None;
+    let mut loading: Option<std::thread::JoinHandle<Result<Loaded>>> = None;
     announce_ready(
         "evgest-classifier",
         &format!(
@@ -213,8 +231,23 @@ pub fn run(args: LiveArgs) -> Result<()> {
     let mut watchdog = Watchdog::from_env();
     while !shutdown.requested() {
         watchdog.tick();
-        if reload.swap(false, Ordering::Relaxed) {
-            match Loaded::load(&args) {
+        if reload.swap(false, Ordering::Relaxed) && loading.is_none() {
+            let args = args.clone();
+            loading = Some(std::thread::spawn(move || Loaded::load(&args)));
+        }
+        if loading.as_ref().is_some_and(|l| l.is_finished()) {
+            let loaded = loading
+                .take()
+                .and_then(|l| l.join().ok())
+                .unwrap_or_else(|| Err(anyhow::anyhow!("the model loader panicked")));
+            let fits = |new: &Loaded| match last_header.as_ref().and_then(|h| misfit(&new.net, h)) {
+                Some(m) => Err(anyhow::anyhow!(
+                    "it does not fit the frames being received: {}",
+                    m.why
+                )),
+                None => Ok(()),
+            };
+            match loaded.and_then(|new| fits(&new).map(|()| new)) {
                 Ok(new) => {
                     eprintln!("evgest-classifier: reloaded {}", new.describe());
                     if new.spec != model.spec {
@@ -222,7 +255,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
                     }
                     stats.set_instance(&new.net.card.name);
                     model = new;
-                    warned_accumulation = false;
+                    warned = [false; COUNTERS.len()];
                     stats.add(RELOADS, 1);
                 }
                 Err(e) => {
@@ -259,11 +292,17 @@ pub fn run(args: LiveArgs) -> Result<()> {
                 break;
             };
             let f: &Frame = sample.payload();
-            if !same_accumulation(&model.net, &f.header, &mut warned_accumulation) {
-                stats.add(ACCUMULATION_MISMATCH, 1);
+            last_header = Some(f.header);
+            if let Some(m) = misfit(&model.net, &f.header) {
+                stats.add(m.counter, 1);
+                if !std::mem::replace(&mut warned[m.counter], true) {
+                    eprintln!(
+                        "evgest-classifier: dropping frames: {}; counted as {}",
+                        m.why, COUNTERS[m.counter]
+                    );
+                }
                 continue;
             }
-            check_contract(&model.net, &f.header)?;
             let mut values = spare
                 .pop()
                 .unwrap_or_else(|| vec![0.0; FRAME_VALUES].into_boxed_slice());
@@ -277,22 +316,21 @@ pub fn run(args: LiveArgs) -> Result<()> {
         let backlog = pending.len() as u32;
         stats.add(FRAMES, pending.len() as u64);
         let spec = model.spec;
-        // With `skip`, only the newest due window of this batch is classified.
+        // With `skip`, only the newest window of this batch that is due and full is classified.
         let last_due = if args.when_behind == WhenBehind::Skip {
-            pending.iter().rposition(|h| spec.ends_at(h.header.index))
+            window.last_due_of(pending.iter().map(|h| (h.header.segment, h.header.index)))
         } else {
             None
         };
         for (i, held) in pending.drain(..).enumerate() {
-            let index = held.header.index;
-            let gaps_before = window.gaps();
-            let (due, recycled) = window.push(index, held);
+            let (segment, index) = (held.header.segment, held.header.index);
+            let (gaps_before, segments_before) = (window.gaps(), window.segments());
+            let (due, recycled) = window.push_in(segment, index, held);
             if let Some(v) = recycled {
                 spare.push(v.values);
             }
-            if window.gaps() > gaps_before {
-                stats.add(GAPS, 1);
-            }
+            stats.add(GAPS, window.gaps() - gaps_before);
+            stats.add(SEGMENT_RESTARTS, window.segments() - segments_before);
             if !due {
                 continue;
             }
@@ -311,6 +349,8 @@ pub fn run(args: LiveArgs) -> Result<()> {
             stats.time(T_CLASSIFY, inference);
             let first = window.frames().next().unwrap().header;
             let last = window.frames().last().unwrap().header;
+            // One segment: its frames follow each other in one time base.
+            debug_assert!(first.t_start <= last.t_end);
             let mut probabilities = [0.0f32; MAX_CLASSES];
             probabilities[..probs.len()].copy_from_slice(&probs);
             let now = now_ns();
@@ -332,6 +372,8 @@ pub fn run(args: LiveArgs) -> Result<()> {
                 model: model.model_name,
                 inference_us: inference.as_micros() as u32,
                 stride: spec.stride as u32,
+                segment: last.segment,
+                _reserved: 0,
                 latency_us: now.saturating_sub(since) / 1000,
                 produced_ns: now,
                 seq,

@@ -211,10 +211,16 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         "window_end_us,truth_now,raw,raw_p,validated,confidence,plan_step,expected_next,progress\n",
     );
     for i in 0..frames.len() {
-        if !window.push(i as u64, i).0 {
+        let (segment, index) = frames.positions[i];
+        if !window.push_in(segment, index, i).0 {
             continue;
         }
-        let (first, last) = window.span().unwrap();
+        // Positions in `frames` (the window holds them), which are frame indices until a
+        // skipped gap.
+        let (first, last) = (
+            *window.frames().next().unwrap() as u64,
+            *window.frames().last().unwrap() as u64,
+        );
         let t0 = Instant::now();
         let probs = net
             .classify(window.frames().map(|&f| frames.frame(f)), false)

@@ -39,7 +39,9 @@ const LOAN_FAILED: usize = 9;
 const EPOCHS: usize = 10;
 const RESIZES: usize = 11;
 const UNFINISHED: usize = 12;
-const COUNTERS: [&str; 13] = [
+const STREAMS: usize = 13;
+const SKIPPED_GAP: usize = 14;
+const COUNTERS: [&str; 15] = [
     "batches",
     "events",
     "frames",
@@ -53,6 +55,8 @@ const COUNTERS: [&str; 13] = [
     "epochs",
     "sensor_changes",
     "unfinished_frames",
+    "stream_changes",
+    "skipped_gap_frames",
 ];
 const T_READ: usize = 0;
 const T_CREATE: usize = 1;
@@ -73,11 +77,18 @@ struct Framer {
     order: evgest::colormap::ChannelOrder,
     pipeline: Option<(u16, u16, FramePipeline)>,
     epoch: u32,
+    /// The acquire run whose batches are being framed.
+    stream_id: Option<u64>,
     next_batch: Option<u64>,
     last_recv_ns: u64,
     last_batch_at: Instant,
     last_event_t: i64,
+    /// Sensor time per wall-clock time of the stream (1 at real time, 0.1 for a replay at
+    /// `--speed 0.1`), measured over about a second, and where that measurement started.
+    sensor_rate: f64,
+    rate_from: Option<(Instant, i64)>,
     reported_late: u64,
+    reported_skipped: u64,
     reported_outside: u64,
     reported_unfinished: u64,
     stats: StatsRecorder,
@@ -127,6 +138,8 @@ impl Framer {
                 tbr_width: g.width,
                 tbr_height: g.height,
                 accumulation_events: acc_events,
+                segment: g.segment,
+                _reserved: 0,
             });
             let v = std::ptr::addr_of_mut!((*p).values).cast::<f32>();
             std::ptr::copy_nonoverlapping(values.as_ptr(), v, values.len());
@@ -165,6 +178,9 @@ impl Framer {
         });
         let (late, outside) = (pipe.tbr().late_events(), pipe.tbr().outside_events());
         let unfinished = pipe.tbr().unfinished_frames();
+        let skipped = pipe.tbr().skipped_frames();
+        self.stats.add(SKIPPED_GAP, skipped - self.reported_skipped);
+        self.reported_skipped = skipped;
         self.stats.add(LATE, late - self.reported_late);
         self.stats.add(OUTSIDE, outside - self.reported_outside);
         self.stats
@@ -176,6 +192,11 @@ impl Framer {
     fn batch(&mut self, h: &evgest::wire::BatchHeader, events: &[evgest::wire::Event]) {
         self.stats.add(BATCHES, 1);
         self.stats.add(EVENTS, events.len() as u64);
+        let new_stream = self.stream_id != Some(h.stream_id);
+        if new_stream {
+            // Another acquire run: its batch numbers, time and epochs start anew.
+            self.next_batch = None;
+        }
         if let Some(next) = self.next_batch
             && h.batch_seq > next
         {
@@ -186,18 +207,25 @@ impl Framer {
             .pipeline
             .as_ref()
             .is_some_and(|(w, hh, _)| (*w, *hh) != (h.sensor_width, h.sensor_height));
-        if size_changed || h.epoch != self.epoch {
-            // A new camera or a camera reset: finish the old stream, start anew.
+        if size_changed || new_stream || h.epoch != self.epoch {
+            // A new camera, a restarted acquire or a camera reset: finish the old stream,
+            // start anew (the first batch of all finds nothing to finish).
             self.step(|p, e| p.finish(&mut |g, v, d| e(g, v, d)));
             if size_changed {
                 self.stats.add(RESIZES, 1);
                 self.pipeline = None;
+            } else if new_stream {
+                if self.stream_id.is_some() {
+                    self.stats.add(STREAMS, 1);
+                }
             } else {
                 self.stats.add(EPOCHS, 1);
             }
             self.epoch = h.epoch;
+            self.stream_id = Some(h.stream_id);
             // Sensor time starts over: the idle clock must follow the new stream.
             self.last_event_t = i64::MIN;
+            self.rate_from = None;
         }
         if self.pipeline.is_none() {
             let pipe = FramePipeline::with_accumulation(
@@ -209,12 +237,13 @@ impl Framer {
             );
             self.pipeline = Some((h.sensor_width, h.sensor_height, pipe));
             (self.reported_late, self.reported_outside) = (0, 0);
-            self.reported_unfinished = 0;
+            (self.reported_unfinished, self.reported_skipped) = (0, 0);
         }
         self.last_recv_ns = h.recv_ns;
         self.last_batch_at = Instant::now();
         if let Some(last) = events.last() {
             self.last_event_t = self.last_event_t.max(last.t);
+            self.measure_rate();
         }
         let t0 = Instant::now();
         let mut processing = Duration::ZERO;
@@ -228,8 +257,25 @@ impl Framer {
             .time(T_CREATE, t0.elapsed().saturating_sub(processing));
     }
 
-    /// No events for a while: close the frames the wall clock says are over. Count and area
-    /// frames have no end in time (`current_end` is `None`): none is closed or invented.
+    /// Follows how fast sensor time passes on the wall clock, over about a second.
+    fn measure_rate(&mut self) {
+        let Some((since, t)) = self.rate_from else {
+            self.rate_from = Some((self.last_batch_at, self.last_event_t));
+            return;
+        };
+        let wall_us = since.elapsed().as_micros() as f64;
+        if wall_us >= 1e6 {
+            let rate = (self.last_event_t - t) as f64 / wall_us;
+            self.sensor_rate = rate.clamp(MIN_SENSOR_RATE, 1.0);
+            self.rate_from = Some((self.last_batch_at, self.last_event_t));
+        }
+    }
+
+    /// No events for a while: close the frames the wall clock says are over. The sensor
+    /// time now is estimated from the last event at the stream's own pace (a replay at a
+    /// tenth of real time closes frames ten times later), less the grace for late events.
+    /// Count and area frames have no end in time (`current_end` is `None`): none is closed
+    /// or invented.
     fn idle(&mut self, grace: Duration) {
         let Some((_, _, pipe)) = self.pipeline.as_ref() else {
             return;
@@ -237,16 +283,17 @@ impl Framer {
         let Some(end) = pipe.tbr().current_end() else {
             return;
         };
-        let waited = self.last_batch_at.elapsed();
-        if waited < grace {
-            return;
-        }
-        let sensor_now = self.last_event_t + (waited - grace).as_micros() as i64;
-        if sensor_now >= end {
+        let waited_us = self.last_batch_at.elapsed().as_micros() as f64;
+        let passed = (waited_us * self.sensor_rate) as i64 - grace.as_micros() as i64;
+        let sensor_now = self.last_event_t.saturating_add(passed);
+        if passed > 0 && sensor_now >= end {
             self.step(|p, e| p.close_until(sensor_now, e));
         }
     }
 }
+
+/// The slowest stream pace the idle beat follows (a thousandth of real time).
+const MIN_SENSOR_RATE: f64 = 1e-3;
 
 pub fn run(args: LiveArgs) -> Result<()> {
     let tbr = args.frame.tbr()?;
@@ -263,11 +310,15 @@ pub fn run(args: LiveArgs) -> Result<()> {
         order: args.frame.channel_order,
         pipeline: None,
         epoch: 0,
+        stream_id: None,
         next_batch: None,
         last_recv_ns: 0,
         last_batch_at: Instant::now(),
         last_event_t: i64::MIN,
+        sensor_rate: 1.0,
+        rate_from: None,
         reported_late: 0,
+        reported_skipped: 0,
         reported_outside: 0,
         reported_unfinished: 0,
         stats: StatsRecorder::new(

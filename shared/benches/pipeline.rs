@@ -14,7 +14,7 @@ use evgest::recording::{RawEvent, Recording};
 use evgest::resize::Resizer;
 use evgest::sensor::{AddressKind, RawDvs, Sensor};
 use evgest::tbr::{GreyFrame, TbrFramer, TbrParams};
-use evgest::time::TimeUnwrapper;
+use evgest::time::StreamClock;
 use evgest::window::{SlidingWindow, WindowSpec};
 use evgest::wire::{Event, FRAME_CHANNELS, FRAME_SIDE, FRAME_VALUES};
 use std::hint::black_box;
@@ -59,7 +59,7 @@ fn decode_datagram(
     sensor: Sensor,
     format: DatagramFormat,
     buf: &[u8],
-    time: &mut TimeUnwrapper,
+    time: &mut StreamClock,
     events: &mut Vec<Event>,
     epochs: &mut Vec<usize>,
 ) -> Skipped {
@@ -103,7 +103,7 @@ fn datagram_decode(c: &mut Criterion) {
             sensor,
             format,
             &buf,
-            &mut TimeUnwrapper::default(),
+            &mut StreamClock::default(),
             &mut events,
             &mut epochs,
         );
@@ -112,7 +112,7 @@ fn datagram_decode(c: &mut Criterion) {
         g.bench_with_input(BenchmarkId::new("full", n), &buf, |b, buf| {
             b.iter(|| {
                 // A fresh unwrapper: the same datagram again would be a camera reset.
-                let mut time = TimeUnwrapper::default();
+                let mut time = StreamClock::default();
                 black_box(decode_datagram(
                     sensor,
                     format,
@@ -185,7 +185,7 @@ fn spif_decode(c: &mut Criterion) {
             &buf,
             sensor,
             0,
-            &mut TimeUnwrapper::default(),
+            &mut StreamClock::default(),
             &mut events,
             &mut epochs,
         )
@@ -194,7 +194,7 @@ fn spif_decode(c: &mut Criterion) {
         g.bench_with_input(BenchmarkId::new("timestamped", count), &buf, |b, buf| {
             b.iter(|| {
                 events.clear();
-                let mut time = TimeUnwrapper::default();
+                let mut time = StreamClock::default();
                 black_box(decode_spif(
                     black_box(buf),
                     sensor,

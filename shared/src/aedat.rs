@@ -8,6 +8,9 @@ use std::path::Path;
 
 /// The first header line of an AEDAT 2.0 file.
 pub const MAGIC: &str = "#!AER-DAT2.0";
+/// The last header line jAER writes (`AEFileOutputStream`); its reader needs it when the
+/// first data byte is `#`.
+pub const END_OF_HEADER: &str = "#End Of ASCII Header";
 
 /// Reads an AEDAT 2.0 file, keeping DVS events and counting the other words it skips.
 pub fn read(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
@@ -31,6 +34,9 @@ pub fn read(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
 /// line must be text (no control bytes but tab and CR), and where the last lines leave data
 /// that is not a whole number of 8-byte events, the header ends before them.
 fn header_len(bytes: &[u8]) -> Result<usize, String> {
+    if let Some(end) = marked_header_len(bytes) {
+        return Ok(end);
+    }
     let is_text = |line: &[u8]| line.iter().all(|&b| b >= 0x20 || b == b'\t' || b == b'\r');
     let mut ends = Vec::new();
     let mut pos = 0;
@@ -53,6 +59,20 @@ fn header_len(bytes: &[u8]) -> Result<usize, String> {
         // No reading gives whole events: the data is cut; say so against the full header.
         None => ends.last().copied().unwrap_or(0),
     })
+}
+
+/// Where the header ends when it carries jAER's end marker: after that line.
+fn marked_header_len(bytes: &[u8]) -> Option<usize> {
+    let mut pos = 0;
+    while pos < bytes.len() && bytes[pos] == b'#' {
+        let n = bytes[pos..].iter().position(|&b| b == b'\n')?;
+        let line = &bytes[pos..pos + n];
+        pos += n + 1;
+        if line.strip_suffix(b"\r").unwrap_or(line) == END_OF_HEADER.as_bytes() {
+            return Some(pos);
+        }
+    }
+    None
 }
 
 /// Parses AEDAT 2.0 bytes into DVS events and the count of skipped non-DVS words.
@@ -135,8 +155,9 @@ pub struct Writer<W: Write> {
 }
 
 impl<W: Write> Writer<W> {
-    /// Writes the header: the magic line, evgest's line, the sensor, then `comments` (one
-    /// `# ` line each).
+    /// Writes the header as jAER does: the version line first, CRLF line ends, evgest's
+    /// line, the sensor, `comments` (one `# ` line each), and jAER's end marker last, so
+    /// jAER's reader finds the data even when its first byte is `#`.
     pub fn new(mut out: W, sensor: Sensor, comments: &[String]) -> std::io::Result<Writer<W>> {
         let mut header = format!(
             "{MAGIC}\r\n# This is a raw AE data file created by evgest\r\n# Sensor: {sensor}\r\n"
@@ -145,6 +166,8 @@ impl<W: Write> Writer<W> {
             // A newline inside a comment would end the header early.
             header.push_str(&format!("# {}\r\n", c.replace(['\r', '\n'], " ")));
         }
+        header.push_str(END_OF_HEADER);
+        header.push_str("\r\n");
         out.write_all(header.as_bytes())?;
         Ok(Writer {
             out,
@@ -265,13 +288,78 @@ mod tests {
                 .collect();
             let mut w = Writer::new(Vec::new(), Sensor::Davis240c, &[]).unwrap();
             w.events(&ev).unwrap();
-            let bytes = w.finish().unwrap();
-            let (got, _) = parse(&bytes, Sensor::Davis240c).unwrap();
-            assert_eq!(got.len(), ev.len(), "raw x {raw_x}");
-            for (g, e) in got.iter().zip(&ev) {
-                assert_eq!((g.raw_x, g.raw_y, g.on), (e.raw_x, e.raw_y, e.on));
+            let marked = w.finish().unwrap();
+            // Files from other writers may lack jAER's end marker: still read right.
+            let marker = format!("{END_OF_HEADER}\r\n");
+            let at = marked
+                .windows(marker.len())
+                .position(|w| w == marker.as_bytes())
+                .unwrap();
+            let mut unmarked = marked.clone();
+            unmarked.drain(at..at + marker.len());
+            for bytes in [&marked, &unmarked] {
+                let (got, _) = parse(bytes, Sensor::Davis240c).unwrap();
+                assert_eq!(got.len(), ev.len(), "raw x {raw_x}");
+                for (g, e) in got.iter().zip(&ev) {
+                    assert_eq!((g.raw_x, g.raw_y, g.on), (e.raw_x, e.raw_y, e.on));
+                }
             }
         }
+    }
+
+    /// The header as jAER's `AEFileInputStream` reads it: CRLF lines starting with `#`, the
+    /// version line first, up to and including the end marker; the data right after it.
+    fn jaer_header_rules(bytes: &[u8]) -> Result<usize, String> {
+        let mut pos = 0;
+        let mut first = true;
+        loop {
+            if bytes.get(pos) != Some(&b'#') {
+                return Err(format!("byte {pos}: header line does not start with '#'"));
+            }
+            let n = bytes[pos..]
+                .windows(2)
+                .position(|w| w == b"\r\n")
+                .ok_or("a header line has no CRLF")?;
+            let line = &bytes[pos..pos + n];
+            if line.contains(&b'\n') {
+                return Err("a bare LF inside the header".into());
+            }
+            if first && line != MAGIC.as_bytes() {
+                return Err("the first line is not the version line".into());
+            }
+            first = false;
+            pos += n + 2;
+            if line == END_OF_HEADER.as_bytes() {
+                return Ok(pos);
+            }
+        }
+    }
+
+    #[test]
+    fn the_writer_follows_the_header_rules_of_jaers_reader() {
+        // The first event's address starts with '#' (raw y 140), as the bundled pick
+        // recording's does: without the end marker jAER would read it as header text.
+        let ev: Vec<RawEvent> = (0..40)
+            .map(|i| RawEvent {
+                t: 1000 + i,
+                raw_x: 35 + i as u16,
+                raw_y: 140,
+                on: true,
+            })
+            .collect();
+        let mut w = Writer::new(
+            Vec::new(),
+            Sensor::Davis240c,
+            &["a comment\nwith a newline".into()],
+        )
+        .unwrap();
+        w.events(&ev).unwrap();
+        let bytes = w.finish().unwrap();
+        let data = jaer_header_rules(&bytes).unwrap();
+        assert_eq!(bytes[data], b'#', "the test needs a '#' first data byte");
+        assert_eq!(bytes.len() - data, ev.len() * 8);
+        assert_eq!(header_len(&bytes).unwrap(), data);
+        assert_eq!(parse(&bytes, Sensor::Davis240c).unwrap().0.len(), ev.len());
     }
 
     #[test]

@@ -3,12 +3,13 @@
 //!
 //! The sensor is matched once per datagram and each sensor gets its own inlined loop, so the
 //! per-event work is a few masks and shifts; the coordinate convention stays in
-//! [`Sensor::to_image`].
+//! [`Sensor::to_image`]. Time goes through the stream's [`StreamClock`], which bounds what
+//! one datagram can do to it (outliers are dropped and counted there).
 
 use crate::jaer::Datagram;
 use crate::sensor::{AddressKind, Sensor};
 use crate::spif::SpifError;
-use crate::time::TimeUnwrapper;
+use crate::time::{StreamClock, TimeBase};
 use crate::wire::Event;
 
 /// Words of a datagram that did not become events, by kind.
@@ -24,7 +25,7 @@ pub struct Skipped {
 pub fn decode_events(
     datagram: &Datagram,
     sensor: Sensor,
-    time: &mut TimeUnwrapper,
+    time: &mut StreamClock,
     out: &mut Vec<Event>,
     epoch_starts: &mut Vec<usize>,
 ) -> Skipped {
@@ -41,11 +42,12 @@ pub fn decode_events(
 fn decode_as(
     datagram: &Datagram,
     sensor: Sensor,
-    time: &mut TimeUnwrapper,
+    time: &mut StreamClock,
     out: &mut Vec<Event>,
     epoch_starts: &mut Vec<usize>,
 ) -> Skipped {
     let mut skipped = Skipped::default();
+    time.begin_datagram();
     for (addr, ts) in datagram.events() {
         match sensor.decode_address(addr) {
             AddressKind::Dvs(d) => {
@@ -53,11 +55,7 @@ fn decode_as(
                     skipped.outside += 1;
                     continue;
                 };
-                let (t, new_epoch) = time.unwrap(ts);
-                if new_epoch {
-                    epoch_starts.push(out.len());
-                }
-                out.push(Event::new(t, x, y, d.on));
+                time.place(ts, Event::new(0, x, y, d.on), out, epoch_starts);
             }
             AddressKind::ApsImu => skipped.aps_imu += 1,
             AddressKind::External => skipped.external += 1,
@@ -75,53 +73,68 @@ pub struct SpifDecoded {
 }
 
 /// Appends a SPIF datagram's events to `out`. Events with a timestamp word go through
-/// `time` like jAER's; events without one take `recv_us` (µs on acquire's monotonic clock).
-/// A new epoch's first index is pushed to `epoch_starts`, as for jAER.
+/// `time` like jAER's; events without one take `recv_us` (µs on acquire's clock). A stream
+/// keeps one of the two time bases: events of the other are dropped and counted by `time`
+/// (see [`StreamClock::accepts_base`]). A new epoch's first index is pushed to
+/// `epoch_starts`, as for jAER.
 pub fn decode_spif(
     buf: &[u8],
     sensor: Sensor,
     recv_us: i64,
-    time: &mut TimeUnwrapper,
+    time: &mut StreamClock,
     out: &mut Vec<Event>,
     epoch_starts: &mut Vec<usize>,
 ) -> Result<SpifDecoded, SpifError> {
     // One pass: the words are checked as they are decoded (a datagram cut inside an event
-    // is refused after the fact, and its events taken back).
+    // is refused after the fact: its events and the clock's steps are taken back).
     if buf.is_empty() {
         return Err(SpifError::Empty);
     }
     if !buf.len().is_multiple_of(4) {
         return Err(SpifError::PartialWord { len: buf.len() });
     }
-    let (out_len, epochs_len) = (out.len(), epoch_starts.len());
+    let (out_len, epochs_len, clock) = (out.len(), epoch_starts.len(), time.clone());
     out.reserve(buf.len() / 4);
+    time.begin_datagram();
     let mut d = SpifDecoded::default();
     let mut words = buf
         .chunks_exact(4)
         .map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]]));
     while let Some(w) = words.next() {
         let ev = crate::spif::event_of(w);
-        let t = if w & crate::spif::NO_TIMESTAMP_BIT != 0 {
-            d.receive_timed += 1;
-            recv_us
+        let raw = if w & crate::spif::NO_TIMESTAMP_BIT != 0 {
+            None
         } else {
             let Some(raw) = words.next() else {
                 out.truncate(out_len);
                 epoch_starts.truncate(epochs_len);
+                *time = clock;
                 return Err(SpifError::MissingTimestamp);
             };
-            let (t, new_epoch) = time.unwrap_u32(raw);
-            if new_epoch {
-                epoch_starts.push(out.len());
-            }
-            t
+            Some(raw)
         };
         let Some((x, y)) = sensor.camera_image(ev.x, ev.y) else {
             d.outside += 1;
             continue;
         };
-        out.push(Event::new(t, x, y, ev.on));
+        let base = if raw.is_some() {
+            TimeBase::Sensor
+        } else {
+            TimeBase::Arrival
+        };
+        if !time.accepts_base(base) {
+            continue;
+        }
+        let event = Event::new(0, x, y, ev.on);
+        match raw {
+            Some(raw) => time.place_u32(raw, event, out, epoch_starts),
+            None => {
+                d.receive_timed += 1;
+                time.place_arrival(recv_us, event, out, epoch_starts);
+            }
+        }
     }
+    time.end_datagram();
     Ok(d)
 }
 
@@ -142,7 +155,7 @@ mod tests {
         ] {
             encode(&SpifEvent { x, y, on: true, t }, &mut buf);
         }
-        let (mut time, mut out, mut epochs) = (TimeUnwrapper::default(), Vec::new(), Vec::new());
+        let (mut time, mut out, mut epochs) = (StreamClock::default(), Vec::new(), Vec::new());
         let d = decode_spif(
             &buf,
             Sensor::Davis346,
@@ -152,20 +165,18 @@ mod tests {
             &mut epochs,
         )
         .unwrap();
+        // The event without a timestamp does not join a timed stream: dropped, counted.
         assert_eq!(
             d,
             SpifDecoded {
                 outside: 1,
-                receive_timed: 1
+                receive_timed: 0
             }
         );
+        assert_eq!(time.mixed_base(), 1);
         assert_eq!(
             out,
-            vec![
-                Event::new(10, 0, 0, true),
-                Event::new(777, 345, 259, true),
-                Event::new(30, 5, 6, true)
-            ]
+            vec![Event::new(10, 0, 0, true), Event::new(30, 5, 6, true)]
         );
         assert!(epochs.is_empty());
         // Cut inside the last event (its timestamp word missing): refused, nothing appended.
@@ -214,12 +225,13 @@ mod tests {
             (1 << 31, 1_000_001),           // APS
             (1 << 10, 1_000_002),           // external
             (ev(1000, 0, true), 1_000_003), // outside
-            (ev(239, 179, false), 5),       // camera reset: time jumps back
+            (ev(239, 179, false), 5),       // camera reset: time jumps back...
+            (ev(238, 179, true), 6),        // ...which the next event confirms
         ];
         let mut buf = Vec::new();
         DatagramFormat::default().encode(1, &words, &mut buf);
         let d = DatagramFormat::default().decode(&buf).unwrap();
-        let (mut time, mut out, mut epochs) = (TimeUnwrapper::default(), Vec::new(), Vec::new());
+        let (mut time, mut out, mut epochs) = (StreamClock::default(), Vec::new(), Vec::new());
         let skipped = decode_events(&d, s, &mut time, &mut out, &mut epochs);
         assert_eq!(
             skipped,
@@ -233,7 +245,8 @@ mod tests {
             out,
             vec![
                 Event::new(1_000_000, 239, 179, true),
-                Event::new(5, 0, 0, false)
+                Event::new(5, 0, 0, false),
+                Event::new(6, 1, 0, true)
             ]
         );
         assert_eq!(epochs, vec![1]);

@@ -133,6 +133,22 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
     Ok(node)
 }
 
+/// Removes the resources of nodes whose process died (a `kill -9`ed monitor or recorder):
+/// their subscriber ports leave the services, so senders stop counting them as missing
+/// every sample. Every stage calls it at each stats interval; returns the nodes removed.
+pub fn sweep_dead_nodes() -> usize {
+    let mut removed = 0;
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state
+            && view.try_remove_stale_resources().is_ok()
+        {
+            removed += 1;
+        }
+        CallbackProgression::Continue
+    });
+    removed
+}
+
 /// Nodes whose process died without cleaning up (their shared memory is still there).
 /// Every stage removes them when it starts; this tells whether any are left.
 pub fn dead_nodes() -> usize {
@@ -337,10 +353,18 @@ impl StageOutputs {
         self.stats_if_due(stats, backlog, lag_us);
     }
 
-    /// Sends the interval's stats when they are due (also when no cycle ran).
+    /// Sends the interval's stats when they are due (also when no cycle ran), and then
+    /// sweeps away dead nodes ([`sweep_dead_nodes`]).
     pub fn stats_if_due(&self, stats: &mut crate::stats::StatsRecorder, backlog: u32, lag_us: i64) {
         if stats.due() {
             self.stats.send_value(stats.snapshot(backlog, lag_us));
+            let removed = sweep_dead_nodes();
+            if removed > 0 {
+                eprintln!(
+                    "evgest: removed {removed} dead iceoryx2 node(s) (a stage or tool that was \
+                     killed); their queues no longer count as undelivered"
+                );
+            }
         }
     }
 }

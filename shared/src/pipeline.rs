@@ -92,6 +92,9 @@ pub struct OfflineFrames {
     pub values: Vec<f32>,
     /// `(t_start, t_end, event_count)` per frame.
     pub spans: Vec<(i64, i64, u32)>,
+    /// `(segment, index)` per frame, as a live framer numbers them: a skipped gap
+    /// ([`crate::tbr::MAX_GAP_FRAMES`]) starts a new segment and passes over indices.
+    pub positions: Vec<(u32, u64)>,
     pub width: u16,
     pub height: u16,
 }
@@ -134,6 +137,7 @@ pub fn frame_events_with(
         tbr: vec![],
         values: vec![],
         spans: vec![],
+        positions: vec![],
         width: w,
         height: h,
     };
@@ -141,6 +145,7 @@ pub fn frame_events_with(
         out.tbr.extend_from_slice(g.pixels);
         out.values.extend_from_slice(v);
         out.spans.push((g.t_start, g.t_end, g.event_count));
+        out.positions.push((g.segment, g.index));
     };
     let mut batch = Vec::with_capacity(4096);
     for chunk in events.chunks(4096) {

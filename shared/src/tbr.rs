@@ -7,6 +7,13 @@
 //! `[t0 + k·T, t0 + (k+1)·T)`. Time is sensor time only, so any replay speed, and the offline
 //! path, give bit-identical frames.
 //!
+//! A gap in sensor time longer than [`MAX_GAP_FRAMES`] periods (a quiet scene, a jump that
+//! acquire confirmed, a file with a wild timestamp) is not filled with empty frames: the
+//! frame being built is emitted, the gap's frames are passed over (their indices skipped,
+//! counted in [`TbrFramer::skipped_frames`]) and a new *segment* starts on the same grid. So
+//! no input makes the framer emit or allocate more than `MAX_GAP_FRAMES` frames per event.
+//! Every frame carries its segment: windows never mix frames of two segments.
+//!
 //! That is the default, time accumulation. [`TbrFramer::with_accumulation`] cuts bins by
 //! event count or by area event count instead ([`crate::accumulate`]); the packing into a
 //! byte is the same.
@@ -14,6 +21,9 @@
 use crate::accumulate::{Accumulation, Slicer};
 use crate::wire::Event;
 use serde::{Deserialize, Serialize};
+
+/// The most frames one step of sensor time closes; a longer gap is skipped (see the module).
+pub const MAX_GAP_FRAMES: i64 = 20;
 
 /// Frame period and number of bins.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -69,6 +79,9 @@ pub struct GreyFrame<'a> {
     pub t_end: i64,
     /// Events that fell into the frame.
     pub event_count: u32,
+    /// Grows by one at every new stream or epoch ([`TbrFramer::finish`]) and every skipped
+    /// gap: frames of one segment follow each other without a break.
+    pub segment: u32,
     pub width: u16,
     pub height: u16,
     /// Row-major grey image, 0..=255.
@@ -92,6 +105,8 @@ pub struct TbrFramer {
     /// Count, area: the latest event time of the last frame; older events are late.
     t_floor: Option<i64>,
     index: u64,
+    segment: u32,
+    skipped_frames: u64,
     bits: Vec<u8>,
     event_count: u32,
     late_events: u64,
@@ -126,6 +141,8 @@ impl TbrFramer {
             t_last: 0,
             t_floor: None,
             index: 0,
+            segment: 0,
+            skipped_frames: 0,
             bits: vec![0; width as usize * height as usize],
             event_count: 0,
             late_events: 0,
@@ -145,6 +162,16 @@ impl TbrFramer {
     /// Count, area: unfinished frames dropped at the end of a stream (see [`Self::finish`]).
     pub fn unfinished_frames(&self) -> u64 {
         self.unfinished_frames
+    }
+
+    /// Frames of gaps longer than [`MAX_GAP_FRAMES`] that were passed over, not emitted.
+    pub fn skipped_frames(&self) -> u64 {
+        self.skipped_frames
+    }
+
+    /// The segment the next frame belongs to.
+    pub fn segment(&self) -> u32 {
+        self.segment
     }
 
     /// Events older than the frame being built (they arrived after their frame was closed).
@@ -232,14 +259,29 @@ impl TbrFramer {
     }
 
     /// Emits every frame that ends at or before `t` (empty ones too): the sensor time has
-    /// passed them, so no event of theirs can still come.
+    /// passed them, so no event of theirs can still come. Past [`MAX_GAP_FRAMES`] of them,
+    /// only the frame being built is emitted and the rest are skipped (a new segment).
     pub fn close_until(&mut self, t: i64, emit: &mut dyn FnMut(&GreyFrame)) {
-        while let Some(end) = self.current_end() {
-            if end > t {
-                break;
-            }
+        let (Some(end), Some(start)) = (self.current_end(), self.t_start) else {
+            return;
+        };
+        if end > t {
+            return;
+        }
+        let period = self.params.period_us;
+        let frames = (t - start) / period;
+        if frames > MAX_GAP_FRAMES {
             self.emit_current(emit);
-            self.t_start = Some(end);
+            let skipped = frames - 1;
+            self.index += skipped as u64;
+            self.skipped_frames += skipped as u64;
+            self.segment += 1;
+            self.t_start = Some(start + frames * period);
+            return;
+        }
+        for k in 1..=frames {
+            self.emit_current(emit);
+            self.t_start = Some(start + k * period);
         }
     }
 
@@ -259,12 +301,14 @@ impl TbrFramer {
             slicer.reset();
             self.t_start = None;
             self.t_floor = None;
+            self.segment += 1;
             return;
         }
         if self.t_start.is_some() && self.event_count > 0 {
             self.emit_current(emit);
         }
         self.t_start = None;
+        self.segment += 1;
     }
 
     fn emit_current(&mut self, emit: &mut dyn FnMut(&GreyFrame)) {
@@ -284,6 +328,7 @@ impl TbrFramer {
             t_start,
             t_end,
             event_count: self.event_count,
+            segment: self.segment,
             width: self.width,
             height: self.height,
             pixels: &self.bits,
@@ -575,5 +620,37 @@ mod tests {
             .map(|f| f.3)
             .collect();
         assert_eq!(got, oracle(&events, w as usize, 100_000, 8));
+    }
+
+    #[test]
+    fn a_long_gap_is_skipped_not_filled() {
+        let mut f = TbrFramer::new(TbrParams::default(), 2, 1);
+        let mut frames = Vec::new();
+        // 10^12 µs (11.6 days) after the first event: two frames, not ten million.
+        f.push(&[ev(0, 0, 0), ev(1_000_000_000_000, 1, 0)], &mut |g| {
+            frames.push((g.index, g.t_start, g.event_count, g.segment))
+        });
+        f.finish(&mut |g| frames.push((g.index, g.t_start, g.event_count, g.segment)));
+        let skipped = 1_000_000_000_000 / 100_000 - 1;
+        assert_eq!(
+            frames,
+            vec![(0, 0, 1, 0), (skipped + 1, 1_000_000_000_000, 1, 1)]
+        );
+        assert_eq!(f.skipped_frames(), skipped as u64);
+        // A gap of MAX_GAP_FRAMES periods is still filled, on the same grid.
+        let mut f = TbrFramer::new(TbrParams::default(), 2, 1);
+        let mut n = 0;
+        f.push(
+            &[ev(0, 0, 0), ev(MAX_GAP_FRAMES * 100_000 + 5, 1, 0)],
+            &mut |g| {
+                assert_eq!(g.segment, 0);
+                n += 1
+            },
+        );
+        assert_eq!((n, f.skipped_frames()), (MAX_GAP_FRAMES, 0));
+        // The idle beat is bounded the same way.
+        let mut n = 0;
+        f.close_until(i64::MAX / 2, &mut |_| n += 1);
+        assert_eq!((n, f.segment()), (1, 1));
     }
 }

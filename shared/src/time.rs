@@ -1,10 +1,23 @@
-//! Unwrapping 32-bit µs timestamps (jAER's `int32`, SPIF's `uint32`) into a 64-bit sensor
-//! time with epochs.
+//! Sensor time: unwrapping 32-bit µs timestamps (jAER's `int32`, SPIF's `uint32`) into a
+//! 64-bit time with epochs, and the live stream's clock that no single datagram can move.
 //!
 //! jAER timestamps are `int32` µs: they wrap every 2³² µs (about 71.6 minutes), and a camera
-//! reset makes them jump back. The unwrapper follows the wrap and starts a new *epoch* on
+//! reset makes them jump back. [`TimeUnwrapper`] follows the wrap and starts a new *epoch* on
 //! a jump that cannot be ordinary: backwards by more than `max_backward_us` (reordering on a
-//! network is far smaller) or forwards by more than `max_forward_us`.
+//! network is far smaller) or forwards by more than `max_forward_us`. It suits a file, whose
+//! events are trusted to be in order.
+//!
+//! A live stream is not trusted: [`StreamClock`] believes a step between events only when it
+//! is small (at most [`MAX_STEP_US`] forward, `max_backward_us` back). Any other step — a
+//! camera reset, a quiet scene, or a poisoned timestamp — is held until the next event
+//! confirms it (that event follows the held one closely); an event nothing confirms is an
+//! *outlier*, dropped and counted. Within one datagram time may advance at most
+//! [`MAX_DATAGRAM_SPAN_US`], and at most one discontinuity is taken, so one datagram can move
+//! the stream by a bounded amount whatever it holds. SPIF streams also keep one *time base*:
+//! events with their own timestamps and events stamped on arrival are never mixed in one
+//! epoch ([`TimeBase`]).
+
+use crate::wire::Event;
 
 /// Default: a backward jump beyond one 100 ms frame period is a reset, not reordering.
 pub const DEFAULT_MAX_BACKWARD_US: i64 = 100_000;
@@ -76,6 +89,281 @@ impl TimeUnwrapper {
     }
 }
 
+/// The largest forward step between consecutive events believed without confirmation, µs.
+pub const MAX_STEP_US: i64 = 1_000_000;
+/// The most sensor time the events of one datagram may span, µs (jAER sends a datagram per
+/// USB packet of a few ms; AEStream per 32–128 events).
+pub const MAX_DATAGRAM_SPAN_US: i64 = 1_000_000;
+/// Datagrams in a row of the other time base that make a SPIF stream switch to it.
+pub const BASE_SWITCH_AFTER: u32 = 3;
+
+/// Where a SPIF event's time comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TimeBase {
+    /// The sensor's own timestamp word.
+    Sensor,
+    /// The datagram's arrival on acquire's wall clock (no timestamp word).
+    Arrival,
+}
+
+/// An event held until the next one says whether its jump is genuine.
+#[derive(Clone, Copy, Debug)]
+struct Held {
+    raw: u32,
+    start: i64,
+    event: Event,
+}
+
+/// The time of one live stream (see the module docs): places events, holds jumps until they
+/// are confirmed, drops outliers.
+#[derive(Clone, Debug)]
+pub struct StreamClock {
+    last_raw: Option<u32>,
+    t: i64,
+    epoch: u32,
+    max_backward_us: i64,
+    max_forward_us: i64,
+    held: Option<Held>,
+    /// This datagram: the time of its first placed event, and whether it took a jump.
+    origin: Option<i64>,
+    jumped: bool,
+    /// The next placed event opens an epoch (the time base changed).
+    new_epoch_pending: bool,
+    base: Option<TimeBase>,
+    other_base_run: u32,
+    datagram_bases: (bool, bool),
+    outliers: u64,
+    mixed_base: u64,
+    confirmed_jumps: u64,
+}
+
+impl Default for StreamClock {
+    fn default() -> Self {
+        StreamClock {
+            last_raw: None,
+            t: 0,
+            epoch: 0,
+            max_backward_us: DEFAULT_MAX_BACKWARD_US,
+            max_forward_us: DEFAULT_MAX_FORWARD_US,
+            held: None,
+            origin: None,
+            jumped: false,
+            new_epoch_pending: false,
+            base: None,
+            other_base_run: 0,
+            datagram_bases: (false, false),
+            outliers: 0,
+            mixed_base: 0,
+            confirmed_jumps: 0,
+        }
+    }
+}
+
+impl StreamClock {
+    /// The current epoch; it starts at 0 and grows by one on every reset.
+    pub fn epoch(&self) -> u32 {
+        self.epoch
+    }
+
+    /// Events dropped because nothing confirmed their jump, or beyond a datagram's span.
+    pub fn outliers(&self) -> u64 {
+        self.outliers
+    }
+
+    /// SPIF events dropped because their time base is not the stream's.
+    pub fn mixed_base(&self) -> u64 {
+        self.mixed_base
+    }
+
+    /// Jumps (resets, quiet gaps) that the next event confirmed.
+    pub fn confirmed_jumps(&self) -> u64 {
+        self.confirmed_jumps
+    }
+
+    /// Is an event held, waiting for its confirmation?
+    pub fn holds_event(&self) -> bool {
+        self.held.is_some()
+    }
+
+    /// Call before the events of each datagram: the span and jump limits are per datagram.
+    pub fn begin_datagram(&mut self) {
+        self.origin = None;
+        self.jumped = false;
+        self.datagram_bases = (false, false);
+    }
+
+    /// SPIF: call after the events of each datagram; a run of datagrams of the other base
+    /// switches the stream to it (from the next datagram, in a new epoch).
+    pub fn end_datagram(&mut self) {
+        match self.datagram_bases {
+            (false, true) => self.other_base_run += 1,
+            (true, _) => self.other_base_run = 0,
+            (false, false) => {}
+        }
+        if self.other_base_run >= BASE_SWITCH_AFTER {
+            self.base = self.base.map(|b| match b {
+                TimeBase::Sensor => TimeBase::Arrival,
+                TimeBase::Arrival => TimeBase::Sensor,
+            });
+            self.other_base_run = 0;
+            self.held = None;
+            self.last_raw = None;
+            self.new_epoch_pending = true;
+        }
+    }
+
+    /// Whether an event of time base `base` belongs to the stream (the first event sets
+    /// the base); one that does not is counted and must be dropped.
+    #[inline]
+    pub fn accepts_base(&mut self, base: TimeBase) -> bool {
+        let own = *self.base.get_or_insert(base) == base;
+        if own {
+            self.datagram_bases.0 = true;
+        } else {
+            self.datagram_bases.1 = true;
+            self.mixed_base += 1;
+        }
+        own
+    }
+
+    /// Places a jAER event (`int32` timestamp) into `out`, with its time set.
+    #[inline]
+    pub fn place(&mut self, raw: i32, event: Event, out: &mut Vec<Event>, epochs: &mut Vec<usize>) {
+        self.place_raw(raw as u32, raw as i64, event, out, epochs)
+    }
+
+    /// Places a SPIF event with an unsigned 32-bit timestamp.
+    #[inline]
+    pub fn place_u32(
+        &mut self,
+        raw: u32,
+        event: Event,
+        out: &mut Vec<Event>,
+        epochs: &mut Vec<usize>,
+    ) {
+        self.place_raw(raw, raw as i64, event, out, epochs)
+    }
+
+    /// Places an event stamped on arrival (`t` on acquire's clock): no unwrapping.
+    #[inline]
+    pub fn place_arrival(
+        &mut self,
+        t: i64,
+        mut event: Event,
+        out: &mut Vec<Event>,
+        epochs: &mut Vec<usize>,
+    ) {
+        if std::mem::take(&mut self.new_epoch_pending) {
+            self.open_epoch(out, epochs);
+        }
+        event.t = t;
+        out.push(event);
+    }
+
+    #[inline]
+    fn small(&self, delta: i64) -> bool {
+        (-self.max_backward_us..=MAX_STEP_US).contains(&delta)
+    }
+
+    #[inline]
+    fn within_span(&mut self, t: i64) -> bool {
+        t <= *self.origin.get_or_insert(t) + MAX_DATAGRAM_SPAN_US
+    }
+
+    #[inline]
+    fn place_raw(
+        &mut self,
+        raw: u32,
+        start: i64,
+        mut event: Event,
+        out: &mut Vec<Event>,
+        epochs: &mut Vec<usize>,
+    ) {
+        if self.held.is_none()
+            && let Some(last) = self.last_raw
+        {
+            let delta = raw.wrapping_sub(last) as i32 as i64;
+            let t = self.t + delta;
+            if self.small(delta) && self.within_span(t) {
+                self.last_raw = Some(raw);
+                self.t = t;
+                event.t = t;
+                out.push(event);
+                return;
+            }
+        }
+        self.place_slow(raw, start, event, out, epochs)
+    }
+
+    fn open_epoch(&mut self, out: &[Event], epochs: &mut Vec<usize>) {
+        self.epoch += 1;
+        epochs.push(out.len());
+        self.origin = None;
+    }
+
+    /// Takes `raw` as the stream's time `t` and pushes the event.
+    fn take(&mut self, raw: u32, t: i64, mut event: Event, out: &mut Vec<Event>) {
+        self.last_raw = Some(raw);
+        self.t = t;
+        event.t = t;
+        out.push(event);
+    }
+
+    #[cold]
+    fn place_slow(
+        &mut self,
+        raw: u32,
+        start: i64,
+        event: Event,
+        out: &mut Vec<Event>,
+        epochs: &mut Vec<usize>,
+    ) {
+        let Some(last) = self.last_raw else {
+            // The first event of the stream (or of a new time base) anchors it.
+            if std::mem::take(&mut self.new_epoch_pending) {
+                self.open_epoch(out, epochs);
+            }
+            self.origin = Some(start);
+            return self.take(raw, start, event, out);
+        };
+        let from_last = raw.wrapping_sub(last) as i32 as i64;
+        if let Some(held) = self.held.take() {
+            let from_held = raw.wrapping_sub(held.raw) as i32 as i64;
+            if self.small(from_held) {
+                // Confirmed: the held jump is genuine. A forward step within a quiet scene's
+                // reach stays in the epoch; anything else is a reset.
+                let jump = held.raw.wrapping_sub(last) as i32 as i64;
+                let t_held = if jump > 0 && jump <= self.max_forward_us {
+                    self.t + jump
+                } else {
+                    self.open_epoch(out, epochs);
+                    held.start
+                };
+                self.confirmed_jumps += 1;
+                self.origin = Some(t_held);
+                self.take(held.raw, t_held, held.event, out);
+                return self.take(raw, t_held + from_held, event, out);
+            }
+            self.outliers += 1;
+        }
+        let t = self.t + from_last;
+        if self.small(from_last) {
+            if self.within_span(t) {
+                return self.take(raw, t, event, out);
+            }
+            self.outliers += 1;
+            return;
+        }
+        if self.jumped {
+            // One discontinuity per datagram: a second one is not believed.
+            self.outliers += 1;
+            return;
+        }
+        self.jumped = true;
+        self.held = Some(Held { raw, start, event });
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -116,5 +404,153 @@ mod tests {
         // A jump forward far beyond a quiet scene is a reset too.
         assert_eq!(u.unwrap(30 + 61_000_000), (61_000_030, true));
         assert_eq!(u.epoch(), 2);
+    }
+
+    fn ev(x: u16) -> Event {
+        Event::new(0, x, 0, true)
+    }
+
+    /// Places `(raw, x)` events, one datagram per inner slice; returns (t, x) and epoch starts.
+    fn place(
+        clock: &mut StreamClock,
+        datagrams: &[&[(i32, u16)]],
+    ) -> (Vec<(i64, u16)>, Vec<usize>) {
+        let (mut out, mut epochs) = (Vec::new(), Vec::new());
+        for d in datagrams {
+            clock.begin_datagram();
+            for &(raw, x) in d.iter() {
+                clock.place(raw, ev(x), &mut out, &mut epochs);
+            }
+        }
+        (out.iter().map(|e| (e.t, e.x)).collect(), epochs)
+    }
+
+    #[test]
+    fn the_stream_clock_follows_ordinary_time_and_the_wrap() {
+        let mut c = StreamClock::default();
+        let (got, epochs) = place(
+            &mut c,
+            &[
+                &[(i32::MAX - 10, 0), (i32::MIN + 5, 1)],
+                &[(i32::MIN + 500, 2), (i32::MIN + 400, 3)],
+            ],
+        );
+        let base = i32::MAX as i64 - 10;
+        assert_eq!(
+            got,
+            vec![(base, 0), (base + 16, 1), (base + 511, 2), (base + 411, 3)]
+        );
+        assert!(epochs.is_empty());
+        assert_eq!(c.outliers(), 0);
+    }
+
+    #[test]
+    fn one_poisoned_timestamp_is_an_outlier() {
+        let mut c = StreamClock::default();
+        // 59 s forward, then the genuine stream: the poisoned event is dropped.
+        let (got, epochs) = place(
+            &mut c,
+            &[
+                &[(1000, 0), (1000 + 59_000_000, 1), (1100, 2)],
+                &[(1200, 3)],
+            ],
+        );
+        assert_eq!(got, vec![(1000, 0), (1100, 2), (1200, 3)]);
+        assert!(epochs.is_empty());
+        assert_eq!(c.outliers(), 1);
+        // The fault of issue 08: 30 events, each 59 s after the one before.
+        let flood: Vec<(i32, u16)> = (1..=30).map(|k| (1200 + k * 59_000_000, 9)).collect();
+        let (got, _) = place(&mut c, &[&flood, &[(1300, 4)]]);
+        assert_eq!(got, vec![(1300, 4)], "nothing of the flood is believed");
+        assert_eq!(c.epoch(), 0);
+    }
+
+    #[test]
+    fn a_confirmed_jump_is_a_reset_or_a_quiet_gap() {
+        let mut c = StreamClock::default();
+        // A camera reset: back to 20 µs, confirmed by the next event.
+        let (got, epochs) = place(&mut c, &[&[(5_000_000, 0), (20, 1)], &[(30, 2)]]);
+        assert_eq!(got, vec![(5_000_000, 0), (20, 1), (30, 2)]);
+        assert_eq!((epochs, c.epoch(), c.confirmed_jumps()), (vec![1], 1, 1));
+        // A quiet scene: 5 s without events, then events again: same epoch, time goes on.
+        let (got, epochs) = place(&mut c, &[&[(5_000_030, 3)], &[(5_000_040, 4)]]);
+        assert_eq!(got, vec![(5_000_030, 3), (5_000_040, 4)]);
+        assert!(epochs.is_empty());
+        // A jump beyond a minute is a reset too.
+        let (got, epochs) = place(&mut c, &[&[(70_000_000, 5), (70_000_001, 6)]]);
+        assert_eq!(got, vec![(70_000_000, 5), (70_000_001, 6)]);
+        assert_eq!(epochs, vec![0]);
+    }
+
+    #[test]
+    fn one_datagram_moves_time_a_bounded_amount() {
+        let mut c = StreamClock::default();
+        // Steps of 0.9 s are small, but one datagram may span only a second.
+        let steps: Vec<(i32, u16)> = (0..100).map(|k| (k * 900_000, k as u16)).collect();
+        // The first second, one (confirmed) jump, and one more second at most.
+        let (got, _) = place(&mut c, &[&steps]);
+        assert_eq!(
+            got.iter().map(|g| g.1).collect::<Vec<_>>(),
+            vec![0, 1, 3, 4]
+        );
+        assert_eq!(c.outliers(), 96);
+        // Back-and-forth jumps, each confirmed: only the first discontinuity is taken.
+        let mut c = StreamClock::default();
+        let mut zigzag = vec![(0, 0)];
+        for k in 1..50 {
+            let t = if k % 2 == 0 { 10 } else { 30_000_000 };
+            zigzag.push((t + k, 1));
+            zigzag.push((t + k + 1, 2));
+        }
+        let (got, epochs) = place(&mut c, &[&zigzag]);
+        assert!(epochs.len() <= 1, "{epochs:?}");
+        let span = got.iter().map(|g| g.0).max().unwrap() - got.iter().map(|g| g.0).min().unwrap();
+        assert!(span <= DEFAULT_MAX_FORWARD_US + 2 * MAX_DATAGRAM_SPAN_US);
+    }
+
+    #[test]
+    fn spif_time_bases_never_mix() {
+        let mut c = StreamClock::default();
+        let (mut out, mut epochs) = (Vec::new(), Vec::new());
+        let datagram = |c: &mut StreamClock,
+                        base: TimeBase,
+                        t: i64,
+                        out: &mut Vec<Event>,
+                        epochs: &mut Vec<usize>| {
+            c.begin_datagram();
+            if c.accepts_base(base) {
+                match base {
+                    TimeBase::Sensor => c.place_u32(t as u32, ev(0), out, epochs),
+                    TimeBase::Arrival => c.place_arrival(t, ev(1), out, epochs),
+                }
+            }
+            c.end_datagram();
+        };
+        datagram(&mut c, TimeBase::Sensor, 100, &mut out, &mut epochs);
+        // A datagram without timestamps in a timed stream: dropped, counted.
+        datagram(
+            &mut c,
+            TimeBase::Arrival,
+            1_700_000_000_000_000,
+            &mut out,
+            &mut epochs,
+        );
+        datagram(&mut c, TimeBase::Sensor, 200, &mut out, &mut epochs);
+        assert_eq!(out.iter().map(|e| e.t).collect::<Vec<_>>(), vec![100, 200]);
+        assert_eq!(c.mixed_base(), 1);
+        // Three in a row: the sender switched; the new base starts a new epoch.
+        for k in 0..4 {
+            datagram(
+                &mut c,
+                TimeBase::Arrival,
+                1_700_000_000_000_000 + k,
+                &mut out,
+                &mut epochs,
+            );
+        }
+        assert_eq!(out.len(), 3);
+        assert_eq!(out[2].t, 1_700_000_000_000_003);
+        assert_eq!(epochs, vec![2]);
+        assert_eq!(c.epoch(), 1);
     }
 }

@@ -1,6 +1,8 @@
 //! The sliding window of frames a classifier sees: `length` frames, a new window every
 //! `stride` frames. Windows are aligned to frame indices (a window starts at a multiple of
-//! the stride), so two classifiers, or a restarted one, classify the same windows.
+//! the stride), so two classifiers, or a restarted one, classify the same windows. A window
+//! holds frames of one segment only ([`crate::tbr`]): a new segment starts it over, so no
+//! window mixes two streams, epochs or the two sides of a skipped gap.
 
 use std::collections::VecDeque;
 
@@ -42,7 +44,9 @@ impl WindowSpec {
 pub struct SlidingWindow<T> {
     spec: WindowSpec,
     frames: VecDeque<(u64, T)>,
+    segment: u32,
     gaps: u64,
+    segments: u64,
 }
 
 impl<T> SlidingWindow<T> {
@@ -50,7 +54,9 @@ impl<T> SlidingWindow<T> {
         SlidingWindow {
             spec,
             frames: VecDeque::with_capacity(spec.length + 1),
+            segment: 0,
             gaps: 0,
+            segments: 0,
         }
     }
 
@@ -63,24 +69,61 @@ impl<T> SlidingWindow<T> {
         self.gaps
     }
 
+    /// Times a new segment started the window over (not counted as gaps).
+    pub fn segments(&self) -> u64 {
+        self.segments
+    }
+
+    /// Adds a frame of segment 0 (see [`SlidingWindow::push_in`]).
+    pub fn push(&mut self, index: u64, frame: T) -> (bool, Option<T>) {
+        self.push_in(0, index, frame)
+    }
+
     /// Adds a frame; returns true when a window is complete and due.
     ///
-    /// A frame that does not follow the previous one starts the window over. A frame
-    /// evicted from the window is handed back for reuse.
-    pub fn push(&mut self, index: u64, frame: T) -> (bool, Option<T>) {
+    /// A frame of another segment, or one that does not follow the previous one, starts
+    /// the window over. A frame evicted from the window is handed back for reuse.
+    pub fn push_in(&mut self, segment: u32, index: u64, frame: T) -> (bool, Option<T>) {
         let mut recycled = None;
-        if let Some(&(last, _)) = self.frames.back()
-            && index != last + 1
-        {
-            self.gaps += 1;
-            self.frames.clear();
+        if let Some(&(last, _)) = self.frames.back() {
+            if segment != self.segment {
+                self.segments += 1;
+                self.frames.clear();
+            } else if index != last + 1 {
+                self.gaps += 1;
+                self.frames.clear();
+            }
         }
+        self.segment = segment;
         self.frames.push_back((index, frame));
         if self.frames.len() > self.spec.length {
             recycled = self.frames.pop_front().map(|(_, f)| f);
         }
         let due = self.frames.len() == self.spec.length && self.spec.ends_at(index);
         (due, recycled)
+    }
+
+    /// Which of the coming frames `(segment, index)`, pushed in order, is the last to
+    /// complete a due window (full, not merely at a due index): what `--when-behind skip`
+    /// classifies.
+    pub fn last_due_of(&self, coming: impl Iterator<Item = (u32, u64)>) -> Option<usize> {
+        let (mut segment, mut last, mut len) = (
+            self.segment,
+            self.frames.back().map(|&(i, _)| i),
+            self.frames.len(),
+        );
+        let mut found = None;
+        for (k, (s, index)) in coming.enumerate() {
+            len = match last {
+                Some(l) if s == segment && index == l + 1 => (len + 1).min(self.spec.length),
+                _ => 1,
+            };
+            (segment, last) = (s, Some(index));
+            if len == self.spec.length && self.spec.ends_at(index) {
+                found = Some(k);
+            }
+        }
+        found
     }
 
     /// Is the window full (whether or not it is due)?
@@ -178,5 +221,46 @@ mod tests {
             .validate()
             .is_err()
         );
+    }
+
+    #[test]
+    fn a_new_segment_starts_the_window_over() {
+        let mut w = SlidingWindow::new(WindowSpec {
+            length: 3,
+            stride: 1,
+        });
+        for i in 0..3 {
+            w.push_in(0, i, i);
+        }
+        // Index 3 follows, but in a new segment: not due, not a gap.
+        assert_eq!(w.push_in(1, 3, 3).0, false);
+        assert_eq!((w.gaps(), w.segments()), (0, 1));
+        assert_eq!(w.frames().copied().collect::<Vec<_>>(), vec![3]);
+    }
+
+    #[test]
+    fn skip_finds_the_last_full_window_not_the_last_due_index() {
+        let spec = WindowSpec {
+            length: 3,
+            stride: 1,
+        };
+        let mut w = SlidingWindow::new(spec);
+        w.push_in(0, 0, ());
+        // 1, 2, 3 complete windows at 2 and 3; 9 is a due index after a gap, but alone.
+        let coming = [(0, 1), (0, 2), (0, 3), (0, 9)];
+        assert_eq!(w.last_due_of(coming.into_iter()), Some(2));
+        // And the simulation agrees with pushing them.
+        let due: Vec<usize> = coming
+            .iter()
+            .enumerate()
+            .filter(|(_, (s, i))| w.push_in(*s, *i, ()).0)
+            .map(|(k, _)| k)
+            .collect();
+        assert_eq!(due, vec![1, 2]);
+        // A segment change breaks the run like a gap does.
+        let mut w = SlidingWindow::new(spec);
+        let coming = [(0, 0), (0, 1), (1, 2), (1, 3)];
+        assert_eq!(w.last_due_of(coming.into_iter()), None);
+        assert_eq!(w.push_in(0, 0, ()).0, false);
     }
 }

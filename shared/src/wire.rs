@@ -96,6 +96,9 @@ pub struct BatchHeader {
     pub sensor_height: u16,
     /// Time epoch: grows by one when the camera is reset (time jumps back).
     pub epoch: u32,
+    /// Names one acquire run: a new value means a new stream (a restarted acquire, whose
+    /// time and epochs start anew), so the framer re-anchors.
+    pub stream_id: u64,
 }
 
 /// A TBR frame as the model sees it, plus the grey TBR image it came from (`evgest/frames`).
@@ -125,6 +128,10 @@ pub struct FrameHeader {
     pub tbr_width: u16,
     pub tbr_height: u16,
     pub accumulation_events: u32,
+    /// The framer's segment: frames of one segment follow each other in one time base;
+    /// a new stream, epoch or skipped gap starts the next ([`crate::tbr`]).
+    pub segment: u32,
+    pub _reserved: u32,
 }
 
 impl FrameHeader {
@@ -176,6 +183,9 @@ pub struct Classification {
     pub inference_us: u32,
     /// New frames per classification at the classifier (its window stride); 0 = not said.
     pub stride: u32,
+    /// The framer's segment of the window's frames (a window never spans two).
+    pub segment: u32,
+    pub _reserved: u32,
     /// From the arrival of the window's newest data at acquire to publication, µs.
     pub latency_us: u64,
     pub produced_ns: u64,
@@ -221,7 +231,7 @@ impl StageId {
 }
 
 /// Most named counters one stats sample carries.
-pub const MAX_COUNTERS: usize = 24;
+pub const MAX_COUNTERS: usize = 32;
 /// Most named timings one stats sample carries.
 pub const MAX_TIMINGS: usize = 8;
 
@@ -314,6 +324,11 @@ impl TraceRecord {
     }
 }
 
+/// A stream identity for one acquire run: the start time and the process id, never 0.
+pub fn new_stream_id() -> u64 {
+    (now_ns() ^ ((std::process::id() as u64) << 44)) | 1
+}
+
 /// Wall clock now, UNIX-epoch ns.
 pub fn now_ns() -> u64 {
     std::time::SystemTime::now()
@@ -335,17 +350,57 @@ mod tests {
         assert!(n.as_str().chars().all(|c| c == 'é'));
     }
 
-    #[test]
-    fn event_is_sixteen_bytes() {
-        assert_eq!(std::mem::size_of::<Event>(), 16);
+    /// The sum of the fields' sizes equals the type's size: no hidden padding, so every
+    /// byte that crosses shared memory is a named field (and initialised).
+    macro_rules! no_padding {
+        ($t:ty, $size:expr, [$($field:tt : $ft:ty),* $(,)?]) => {{
+            let fields = 0 $(+ std::mem::size_of::<$ft>())*;
+            assert_eq!(std::mem::size_of::<$t>(), $size, stringify!($t));
+            assert_eq!(fields, $size, concat!(stringify!($t), ": padding or a field left out"));
+            $(let _ = std::mem::offset_of!($t, $field);)*
+        }};
     }
 
     #[test]
-    fn frame_header_keeps_its_size_and_has_no_hidden_padding() {
-        // The accumulation fields took the old padding: 72 bytes, every byte a named field.
-        assert_eq!(std::mem::size_of::<FrameHeader>(), 72);
-        assert_eq!(std::mem::offset_of!(FrameHeader, accumulation), 61);
-        assert_eq!(std::mem::offset_of!(FrameHeader, accumulation_area_px), 62);
-        assert_eq!(std::mem::offset_of!(FrameHeader, accumulation_events), 68);
+    fn every_shared_memory_type_has_its_size_and_no_hidden_padding() {
+        no_padding!(Name, 32, [0: [u8; NAME_LEN]]);
+        no_padding!(Event, 16, [t: i64, x: u16, y: u16, on: u8, _pad: [u8; 3]]);
+        no_padding!(BatchHeader, 48, [
+            batch_seq: u64, first_udp_seq: u32, last_udp_seq: u32, datagrams_lost_before: u64,
+            recv_ns: u64, sensor_width: u16, sensor_height: u16, epoch: u32, stream_id: u64,
+        ]);
+        no_padding!(FrameHeader, 80, [
+            index: u64, t_start: i64, t_end: i64, event_count: u32, epoch: u32,
+            input_recv_ns: u64, produced_ns: u64, tbr_period_us: i64, tbr_bins: u32,
+            channel_order: u8, accumulation: u8, accumulation_area_px: u16, tbr_width: u16,
+            tbr_height: u16, accumulation_events: u32, segment: u32, _reserved: u32,
+        ]);
+        no_padding!(Frame, 80 + FRAME_VALUES * 4 + MAX_SENSOR_PIXELS, [
+            header: FrameHeader, values: [f32; FRAME_VALUES], tbr: [u8; MAX_SENSOR_PIXELS],
+        ]);
+        no_padding!(Classification, 4 * 8 + 2 * 4 + MAX_CLASSES * 36 + 32 + 4 * 4 + 3 * 8, [
+            first_frame: u64, last_frame: u64, t_start: i64, t_end: i64, n_classes: u32,
+            label: u32, probabilities: [f32; MAX_CLASSES], class_names: [Name; MAX_CLASSES],
+            model: Name, inference_us: u32, stride: u32, segment: u32, _reserved: u32,
+            latency_us: u64, produced_ns: u64, seq: u64,
+        ]);
+        no_padding!(StageId, 4, [0: u32]);
+        no_padding!(Counter, 40, [name: Name, value: u64]);
+        no_padding!(Timing, 56, [
+            name: Name, count: u64, p50_us: f32, p99_us: f32, max_us: f32, mean_us: f32,
+        ]);
+        no_padding!(StageStats, 4 + 4 + 32 + 8 + 8 + 4 + 4 + 8 + 4 + 4 + 4 + 4
+            + MAX_COUNTERS * 40 + MAX_TIMINGS * 56, [
+            stage: StageId, pid: u32, instance: Name, seq: u64, produced_ns: u64,
+            interval_ms: u32, backlog: u32, lag_us: i64, rate_in: f32, rate_out: f32,
+            n_counters: u32, n_timings: u32, counters: [Counter; MAX_COUNTERS],
+            timings: [Timing; MAX_TIMINGS],
+        ]);
+        no_padding!(TraceRecord, 4 + 4 + 32 + 8 + 8 + 4 + 4 + 8 + MAX_TIMINGS * 4
+            + MAX_TIMINGS * 32, [
+            stage: StageId, pid: u32, instance: Name, cycle: u64, wall_ns: u64, backlog: u32,
+            n_steps: u32, lag_us: i64, steps_us: [f32; MAX_TIMINGS],
+            step_names: [Name; MAX_TIMINGS],
+        ]);
     }
 }
