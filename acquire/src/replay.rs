@@ -34,6 +34,18 @@ pub struct ReplayArgs {
     /// Play the sequence again and again until stopped.
     #[arg(long = "loop")]
     pub repeat: bool,
+    /// Added to every timestamp, µs: starts the stream anywhere on jAER's 32-bit clock
+    /// (e.g. 2147000000 to cross the int32 sign, as a camera running for 35.8 minutes does).
+    #[arg(
+        long,
+        default_value_t = 0,
+        value_name = "US",
+        allow_hyphen_values = true
+    )]
+    pub time_offset_us: i64,
+    /// The first datagram's sequence number (jAER starts at 1 and wraps from 2³¹−1 to 0).
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub first_seq: u32,
     /// The camera the recordings come from (address layout).
     #[arg(long, default_value = "davis240c")]
     pub sensor: Sensor,
@@ -84,7 +96,12 @@ pub fn run(args: ReplayArgs) -> Result<()> {
     }
     let t0 = events[0].t;
     let start = Instant::now();
-    let mut seq: u32 = 1;
+    anyhow::ensure!(
+        args.first_seq <= i32::MAX as u32,
+        "--first-seq {} is beyond jAER's numbers (0..=2147483647)",
+        args.first_seq
+    );
+    let mut seq = args.first_seq;
     let mut words = Vec::with_capacity(packing.events_per_datagram);
     let mut buf = Vec::with_capacity(64 * 1024);
     let (mut sent, mut sent_events, mut send_errors) = (0u64, 0u64, 0u64);
@@ -112,7 +129,7 @@ pub fn run(args: ReplayArgs) -> Result<()> {
                     on: e.on,
                 });
                 // jAER timestamps are int32 µs and wrap; the receiver unwraps them.
-                (addr, (e.t + shift) as i32)
+                (addr, (e.t + shift + args.time_offset_us) as i32)
             }));
             format.encode(seq, &words, &mut buf);
             match socket.send_to(&buf, args.to) {
@@ -122,7 +139,8 @@ pub fn run(args: ReplayArgs) -> Result<()> {
                 }
                 Err(_) => send_errors += 1,
             }
-            seq = seq.wrapping_add(1);
+            // jAER's int32 sequence number wraps from 2³¹−1 to 0.
+            seq = if seq >= i32::MAX as u32 { 0 } else { seq + 1 };
         }
         round += 1;
         if !args.repeat {

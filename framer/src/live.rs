@@ -85,7 +85,7 @@ struct Framer {
     last_event_t: i64,
     /// Sensor time per wall-clock time of the stream (1 at real time, 0.1 for a replay at
     /// `--speed 0.1`), measured over about a second, and where that measurement started.
-    sensor_rate: f64,
+    sensor_rate: Option<f64>,
     rate_from: Option<(Instant, i64)>,
     reported_late: u64,
     reported_skipped: u64,
@@ -225,7 +225,7 @@ impl Framer {
             self.stream_id = Some(h.stream_id);
             // Sensor time starts over: the idle clock must follow the new stream.
             self.last_event_t = i64::MIN;
-            self.rate_from = None;
+            (self.rate_from, self.sensor_rate) = (None, None);
         }
         if self.pipeline.is_none() {
             let pipe = FramePipeline::with_accumulation(
@@ -257,16 +257,19 @@ impl Framer {
             .time(T_CREATE, t0.elapsed().saturating_sub(processing));
     }
 
-    /// Follows how fast sensor time passes on the wall clock, over about a second.
+    /// Follows how fast sensor time passes on the wall clock: from the stream's first batch
+    /// at first, then over the last one to two seconds.
     fn measure_rate(&mut self) {
         let Some((since, t)) = self.rate_from else {
             self.rate_from = Some((self.last_batch_at, self.last_event_t));
             return;
         };
         let wall_us = since.elapsed().as_micros() as f64;
-        if wall_us >= 1e6 {
+        if wall_us >= 20_000.0 {
             let rate = (self.last_event_t - t) as f64 / wall_us;
-            self.sensor_rate = rate.clamp(MIN_SENSOR_RATE, 1.0);
+            self.sensor_rate = Some(rate.clamp(MIN_SENSOR_RATE, 1.0));
+        }
+        if wall_us >= 2e6 {
             self.rate_from = Some((self.last_batch_at, self.last_event_t));
         }
     }
@@ -284,7 +287,13 @@ impl Framer {
             return;
         };
         let waited_us = self.last_batch_at.elapsed().as_micros() as f64;
-        let passed = (waited_us * self.sensor_rate) as i64 - grace.as_micros() as i64;
+        // Before the pace is known (one batch so far), real time is assumed after a second.
+        let rate = match self.sensor_rate {
+            Some(rate) => rate,
+            None if waited_us >= 1e6 => 1.0,
+            None => return,
+        };
+        let passed = (waited_us * rate) as i64 - grace.as_micros() as i64;
         let sensor_now = self.last_event_t.saturating_add(passed);
         if passed > 0 && sensor_now >= end {
             self.step(|p, e| p.close_until(sensor_now, e));
@@ -315,7 +324,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
         last_recv_ns: 0,
         last_batch_at: Instant::now(),
         last_event_t: i64::MIN,
-        sensor_rate: 1.0,
+        sensor_rate: None,
         rate_from: None,
         reported_late: 0,
         reported_skipped: 0,

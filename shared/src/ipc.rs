@@ -150,11 +150,16 @@ pub fn sweep_dead_nodes() -> usize {
 }
 
 /// Nodes whose process died without cleaning up (their shared memory is still there).
-/// Every stage removes them when it starts; this tells whether any are left.
+/// Every stage removes them when it starts and at each sweep; this tells whether any are
+/// left. A node without details (a process killed while its node was being created or
+/// removed) holds no ports and cannot be cleaned by iceoryx2: it is not counted.
 pub fn dead_nodes() -> usize {
+    use iceoryx2::node::NodeView;
     let mut dead = 0;
     let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
-        if let NodeState::Dead(_) = state {
+        if let NodeState::Dead(view) = state
+            && view.details().is_some()
+        {
             dead += 1;
         }
         CallbackProgression::Continue
@@ -328,10 +333,14 @@ stream!(
     |b| b.create()
 );
 
+/// How often a stage looks for dead nodes to remove.
+pub const SWEEP_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
+
 /// The statistics and trace outputs every stage has.
 pub struct StageOutputs {
     pub stats: Sender<StageStats, ()>,
     pub trace: Sender<TraceRecord, ()>,
+    swept: std::cell::Cell<std::time::Instant>,
 }
 
 impl StageOutputs {
@@ -339,6 +348,7 @@ impl StageOutputs {
         Ok(StageOutputs {
             stats: stats_sender(node, names)?,
             trace: trace_sender(node, names)?,
+            swept: std::cell::Cell::new(std::time::Instant::now()),
         })
     }
 
@@ -353,11 +363,15 @@ impl StageOutputs {
         self.stats_if_due(stats, backlog, lag_us);
     }
 
-    /// Sends the interval's stats when they are due (also when no cycle ran), and then
-    /// sweeps away dead nodes ([`sweep_dead_nodes`]).
+    /// Sends the interval's stats when they are due (also when no cycle ran), and then,
+    /// at most once every [`SWEEP_EVERY`], sweeps away dead nodes ([`sweep_dead_nodes`]).
     pub fn stats_if_due(&self, stats: &mut crate::stats::StatsRecorder, backlog: u32, lag_us: i64) {
         if stats.due() {
             self.stats.send_value(stats.snapshot(backlog, lag_us));
+            if self.swept.get().elapsed() < SWEEP_EVERY {
+                return;
+            }
+            self.swept.set(std::time::Instant::now());
             let removed = sweep_dead_nodes();
             if removed > 0 {
                 eprintln!(

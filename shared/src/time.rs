@@ -89,8 +89,10 @@ impl TimeUnwrapper {
     }
 }
 
-/// The largest forward step between consecutive events believed without confirmation, µs.
-pub const MAX_STEP_US: i64 = 1_000_000;
+/// The largest forward step between consecutive events believed without confirmation, µs:
+/// a DAVIS sees thousands of noise events a second even in a still scene, so a longer
+/// silence is rare, and the event after it only waits for the next one to be confirmed.
+pub const MAX_STEP_US: i64 = 100_000;
 /// The most sensor time the events of one datagram may span, µs (jAER sends a datagram per
 /// USB packet of a few ms; AEStream per 32–128 events).
 pub const MAX_DATAGRAM_SPAN_US: i64 = 1_000_000;
@@ -485,15 +487,18 @@ mod tests {
     #[test]
     fn one_datagram_moves_time_a_bounded_amount() {
         let mut c = StreamClock::default();
-        // Steps of 0.9 s are small, but one datagram may span only a second.
-        let steps: Vec<(i32, u16)> = (0..100).map(|k| (k * 900_000, k as u16)).collect();
-        // The first second, one (confirmed) jump, and one more second at most.
+        place(&mut c, &[&[(0, 0)]]);
+        // Steps of 0.9 s: each needs a confirmation that never comes.
+        let steps: Vec<(i32, u16)> = (1..=7874).map(|k| (k * 900_000, 1)).collect();
+        let (got, epochs) = place(&mut c, &[&steps]);
+        assert!(got.is_empty() && epochs.is_empty(), "{got:?}");
+        assert_eq!(c.outliers(), 7874);
+        // Small steps of 50 ms for 50 s: one datagram spans a second, then one jump and
+        // another second at most.
+        let steps: Vec<(i32, u16)> = (1..=1000).map(|k| (k * 50_000, 2)).collect();
         let (got, _) = place(&mut c, &[&steps]);
-        assert_eq!(
-            got.iter().map(|g| g.1).collect::<Vec<_>>(),
-            vec![0, 1, 3, 4]
-        );
-        assert_eq!(c.outliers(), 96);
+        let span = got.last().unwrap().0 - got[0].0;
+        assert!(span <= 2 * MAX_DATAGRAM_SPAN_US + MAX_STEP_US, "{span} µs");
         // Back-and-forth jumps, each confirmed: only the first discontinuity is taken.
         let mut c = StreamClock::default();
         let mut zigzag = vec![(0, 0)];
@@ -502,10 +507,9 @@ mod tests {
             zigzag.push((t + k, 1));
             zigzag.push((t + k + 1, 2));
         }
-        let (got, epochs) = place(&mut c, &[&zigzag]);
+        let (_, epochs) = place(&mut c, &[&zigzag]);
         assert!(epochs.len() <= 1, "{epochs:?}");
-        let span = got.iter().map(|g| g.0).max().unwrap() - got.iter().map(|g| g.0).min().unwrap();
-        assert!(span <= DEFAULT_MAX_FORWARD_US + 2 * MAX_DATAGRAM_SPAN_US);
+        assert_eq!(c.confirmed_jumps(), 1);
     }
 
     #[test]

@@ -286,8 +286,14 @@ pub fn run_status(binary: &str, args: &[&str]) -> (i32, String) {
 /// `evgest-acquire replay --loop` of the four bundled recordings to `to` at `speed`× real
 /// time, until the test kills it.
 pub fn loop_replay(to: &str, speed: &str) -> Child {
+    loop_replay_with(to, speed, &[])
+}
+
+/// [`loop_replay`] with more replay options (`--time-offset-us`, `--first-seq`, ...).
+pub fn loop_replay_with(to: &str, speed: &str, extra: &[&str]) -> Child {
     Command::new(bin("evgest-acquire"))
         .args(["replay", "--loop", "--speed", speed, "--to", to])
+        .args(extra)
         .args(["idle", "pick", "place", "screw"].map(|c| recording(c).display().to_string()))
         .current_dir(repo())
         .stderr(Stdio::null())
@@ -355,7 +361,8 @@ pub fn jaer_datagrams(recording: &Path, time_offset: i64, first_seq: u32) -> Vec
                 .collect();
             let mut bytes = Vec::new();
             DatagramFormat::default().encode(seq, &words, &mut bytes);
-            seq += 1;
+            // jAER's int32 sequence number wraps from 2³¹−1 to 0.
+            seq = if seq >= i32::MAX as u32 { 0 } else { seq + 1 };
             Datagram {
                 last_t: rec.events[r.end - 1].t,
                 bytes,
@@ -375,6 +382,17 @@ pub fn send_paced(socket: &UdpSocket, to: &str, datagrams: &[Datagram], speed: f
         }
         socket.send_to(&d.bytes, to).unwrap();
     }
+}
+
+/// The latest value of a counter in the stats of `stage` (acquire 1, framer 2, classifier
+/// 3, ...; see `StageId`), 0 before any.
+pub fn counter(r: &Received, stage: u32, name: &str) -> u64 {
+    r.stats
+        .iter()
+        .rev()
+        .find(|s| s.stage.0 == stage)
+        .and_then(|s| s.counter(name))
+        .unwrap_or(0)
 }
 
 /// What a test subscriber saw of frames and stats.

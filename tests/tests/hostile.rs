@@ -7,15 +7,6 @@ use evgest::sensor::{RawDvs, Sensor};
 use evgest_tests::*;
 use std::net::UdpSocket;
 
-fn counter(r: &Received, stage: u32, name: &str) -> u64 {
-    r.stats
-        .iter()
-        .rev()
-        .find(|s| s.stage.0 == stage)
-        .and_then(|s| s.counter(name))
-        .unwrap_or(0)
-}
-
 /// Appends raw words to a datagram (after its events; same timestamp as its last event).
 fn append_words(d: &mut Datagram, words: &[u32]) {
     let ts = d.bytes[d.bytes.len() - 4..].to_vec();

@@ -233,3 +233,29 @@ fn the_real_aestream_tool_streams_a_dv_recording_into_acquire() {
     assert_eq!(acq.counter("drop_malformed"), Some(0));
     p.stop();
 }
+
+#[test]
+fn spif_events_without_timestamps_never_join_a_timed_stream() {
+    // One datagram of AEStream's untimed output in the middle of its timed output: its
+    // arrival times (wall clock, ~1.7·10^15 µs) would otherwise flood the framer.
+    let _turn = BURST.lock().unwrap_or_else(|e| e.into_inner());
+    let p = start();
+    let mut datagrams = capture("dv-test-data.with-timestamps.udp");
+    let untimed = capture("dv-test-data.no-timestamps.udp").swap_remove(0);
+    let mixed = untimed.len() as u64 / 4;
+    datagrams.insert(1000, untimed);
+    let to = p.to.clone();
+    let live = receive(&p, EVENTS + AESTREAM_REPEATED_TAIL, move || {
+        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+        for d in &datagrams {
+            socket.send_to(d, &to).unwrap();
+        }
+    });
+    let acq = acquire_stats(&live);
+    assert_eq!(acq.counter("drop_socket_overflow"), Some(0));
+    assert_eq!(acq.counter("drop_mixed_time_base"), Some(mixed));
+    assert_eq!(acq.counter("events_receive_timed"), Some(0));
+    assert_eq!(acq.counter("events"), Some(EVENTS + AESTREAM_REPEATED_TAIL));
+    assert_same_frames_but_last(&live);
+    p.stop();
+}
