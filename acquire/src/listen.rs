@@ -240,10 +240,8 @@ impl Acquire {
                 self.held_recv_ns = recv_ns;
                 return;
             }
-            Verdict::JumpConfirmed { lost } => {
+            Verdict::JumpConfirmed { .. } => {
                 self.stats.add(SEQUENCE_JUMPS, 1);
-                self.stats.add(LOST, lost);
-                self.lost_pending += lost;
                 let held = std::mem::take(&mut self.held);
                 if let Ok(d) = self.format.decode(&held) {
                     let held_seq = d.sequence.unwrap_or(0);

@@ -97,6 +97,12 @@ pub fn run(args: ReplayArgs) -> Result<()> {
     let t0 = events[0].t;
     let start = Instant::now();
     anyhow::ensure!(
+        (1..=evgest::jaer::MAX_EVENTS_PER_DATAGRAM).contains(&args.events_per_datagram),
+        "--events-per-datagram {} must be 1..={} (jAER's largest datagram, 63 000 bytes)",
+        args.events_per_datagram,
+        evgest::jaer::MAX_EVENTS_PER_DATAGRAM
+    );
+    anyhow::ensure!(
         args.first_seq <= i32::MAX as u32,
         "--first-seq {} is beyond jAER's numbers (0..=2147483647)",
         args.first_seq

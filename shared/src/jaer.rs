@@ -45,6 +45,11 @@ pub enum DatagramError {
     #[error("datagram of {len} bytes is too short for its 4-byte sequence number")]
     NoSequenceNumber { len: usize },
     #[error(
+        "datagram of {len} bytes is larger than jAER ever sends ({MAX_DATAGRAM_BYTES} bytes); \
+         it is not from jAER's AEUnicastOutput"
+    )]
+    Oversize { len: usize },
+    #[error(
         "datagram of {len} bytes is not a whole number of 8-byte events after the header \
          ({trailing} bytes left over); check the sender's jAER format options"
     )]
@@ -85,6 +90,9 @@ impl DatagramFormat {
     pub fn decode(self, buf: &[u8]) -> Result<Datagram<'_>, DatagramError> {
         if buf.is_empty() {
             return Err(DatagramError::Empty);
+        }
+        if buf.len() > MAX_DATAGRAM_BYTES {
+            return Err(DatagramError::Oversize { len: buf.len() });
         }
         let header = self.header_len();
         if buf.len() < header {
@@ -220,6 +228,15 @@ mod tests {
         assert!(err.to_string().contains("jAER format options"));
         // A header alone is a legal, empty datagram.
         assert!(f.decode(&[0, 0, 0, 2]).unwrap().is_empty());
+        // The largest is 63 000 bytes; 7875 events (63 004 bytes) are not jAER's.
+        let mut full = Vec::new();
+        f.encode(3, &vec![(0, 0); MAX_EVENTS_PER_DATAGRAM], &mut full);
+        assert_eq!(f.decode(&full).unwrap().len(), MAX_EVENTS_PER_DATAGRAM);
+        f.encode(3, &vec![(0, 0); MAX_EVENTS_PER_DATAGRAM + 1], &mut full);
+        assert_eq!(
+            f.decode(&full).unwrap_err(),
+            DatagramError::Oversize { len: 63_004 }
+        );
     }
 
     #[test]

@@ -12,7 +12,7 @@
 //! numbering ([`Verdict::Resync`]). A `1` below the highest is jAER restarting its output.
 //! So one hostile datagram costs at most itself, a burst of them at most
 //! `RESYNC_AFTER − 1` genuine datagrams, and no number counts more than [`WINDOW`] lost
-//! datagrams before the stream has confirmed it.
+//! datagrams (a confirmed jump counts none).
 
 /// How far (in datagrams) a number may move from the highest before it needs confirming;
 /// also how far back late arrivals are recognised.
@@ -44,8 +44,10 @@ pub enum Verdict {
     /// until the next datagram says whether it is genuine.
     Jump,
     /// This datagram follows the held jump: the jump was genuine. Deliver the held datagram
-    /// first, then this one; `lost` datagrams lie between the old highest and them.
-    JumpConfirmed { lost: u64 },
+    /// first, then this one. `skipped` numbers lie between the old highest and them; they
+    /// are not counted as lost, since a renumbering (a restarted sender) and a long outage
+    /// look the same.
+    JumpConfirmed { skipped: u64 },
     /// Bit 31 set: jAER never sends such a number. Drop it.
     Invalid,
 }
@@ -147,7 +149,7 @@ impl SequenceTracker {
                     }
                     // Every number between the old highest and seq but the held one.
                     return Verdict::JumpConfirmed {
-                        lost: (ahead - 2) as u64,
+                        skipped: (ahead - 2) as u64,
                     };
                 }
             }
@@ -258,7 +260,7 @@ mod tests {
         let mut s = SequenceTracker::default();
         s.check(10);
         assert_eq!(s.check(10 + 5000), Verdict::Jump);
-        assert_eq!(s.check(10 + 5001), Verdict::JumpConfirmed { lost: 4999 });
+        assert_eq!(s.check(10 + 5001), Verdict::JumpConfirmed { skipped: 4999 });
         assert_eq!(
             s.check(10 + 5000),
             Verdict::Duplicate,
@@ -270,7 +272,7 @@ mod tests {
         assert_eq!(s.check(2_000_000), Verdict::Jump);
         assert_eq!(
             s.check(2_000_003),
-            Verdict::JumpConfirmed { lost: 1_994_989 }
+            Verdict::JumpConfirmed { skipped: 1_994_989 }
         );
     }
 

@@ -493,12 +493,12 @@ mod tests {
         let (got, epochs) = place(&mut c, &[&steps]);
         assert!(got.is_empty() && epochs.is_empty(), "{got:?}");
         assert_eq!(c.outliers(), 7874);
-        // Small steps of 50 ms for 50 s: one datagram spans a second, then one jump and
-        // another second at most.
+        // Small steps of 50 ms for 50 s: one datagram spans a second, then one jump (here
+        // 150 ms, from the last event taken to the next one believed) and another second.
         let steps: Vec<(i32, u16)> = (1..=1000).map(|k| (k * 50_000, 2)).collect();
         let (got, _) = place(&mut c, &[&steps]);
         let span = got.last().unwrap().0 - got[0].0;
-        assert!(span <= 2 * MAX_DATAGRAM_SPAN_US + MAX_STEP_US, "{span} µs");
+        assert!(span <= 2 * MAX_DATAGRAM_SPAN_US + 150_000, "{span} µs");
         // Back-and-forth jumps, each confirmed: only the first discontinuity is taken.
         let mut c = StreamClock::default();
         let mut zigzag = vec![(0, 0)];

@@ -1,0 +1,756 @@
+//! A chaos soak: acquire, framer and classifier on the looped bundled recordings at real
+//! time while a seeded driver injects faults at random moments: `kill -9` and restart of
+//! each stage, a framer restarted with another TBR period, classifier reloads with a good
+//! and a bad model, the input stream restarted with new sequence numbers and a new time
+//! base, and hostile datagrams of every kind (poisoned sequence numbers, forward time
+//! jumps, a forged confirmed jump, truncated, oversize, a foreign sender, SPIF words).
+//!
+//! After every fault it checks that classifications resume within 2 s of the fault's end
+//! and that no stage stays dead; after every input restart, that the new stream's frames
+//! equal the offline frames of the same events; at the end, where every event went (the
+//! ledger) and that no stage's memory grew. It prints the table of faults, recovery times
+//! and events lost by cause.
+//!
+//! `EVGEST_CHAOS_SECS` sets the length (75 s by default, as CI runs it; the long run is
+//! `EVGEST_CHAOS_SECS=600 cargo test --release -p evgest-tests --test chaos -- --nocapture`),
+//! `EVGEST_CHAOS_SEED` the seed.
+
+use evgest::ipc;
+use evgest::recording::concatenate;
+use evgest::replay::{Packing, datagrams};
+use evgest::sensor::{RawDvs, Sensor};
+use evgest::wire::{FrameHeader, StageStats};
+use evgest_tests::*;
+use std::collections::{BTreeMap, HashMap};
+use std::net::UdpSocket;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// A small seeded generator (SplitMix64): the same seed, the same faults.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+enum Fault {
+    KillAcquire,
+    KillFramer,
+    KillClassifier,
+    FramerPeriod,
+    ReloadGood,
+    ReloadBad,
+    StreamRestart,
+    PoisonSeq,
+    ForwardSeq,
+    StaleSeq,
+    TimeFlood,
+    ForgedJump,
+    Truncated,
+    Oversize,
+    Foreign,
+    SpifWords,
+}
+
+const FAULTS: [Fault; 16] = [
+    Fault::KillAcquire,
+    Fault::KillFramer,
+    Fault::KillClassifier,
+    Fault::FramerPeriod,
+    Fault::ReloadGood,
+    Fault::ReloadBad,
+    Fault::StreamRestart,
+    Fault::PoisonSeq,
+    Fault::ForwardSeq,
+    Fault::StaleSeq,
+    Fault::TimeFlood,
+    Fault::ForgedJump,
+    Fault::Truncated,
+    Fault::Oversize,
+    Fault::Foreign,
+    Fault::SpifWords,
+];
+
+impl Fault {
+    /// Does it break the stream of windows (so a new window of fresh frames must fill)?
+    fn interrupts(self) -> bool {
+        matches!(
+            self,
+            Fault::KillAcquire
+                | Fault::KillFramer
+                | Fault::FramerPeriod
+                | Fault::StreamRestart
+                | Fault::ForgedJump
+        )
+    }
+}
+
+/// What the sender thread is told.
+enum Command {
+    Restart { seq_step: u32, raw_step: i64 },
+    Hostile(Fault),
+    Stop,
+}
+
+/// Counts kept by the sender thread.
+#[derive(Default)]
+struct Sent {
+    genuine: AtomicU64,
+    genuine_while_down: AtomicU64,
+    hostile_events: AtomicU64,
+    /// Hostile events in datagrams that acquire refuses whole (foreign, oversize).
+    hostile_refused: AtomicU64,
+}
+
+const ADDRESS: RawDvs = RawDvs {
+    raw_x: 100,
+    raw_y: 90,
+    on: true,
+};
+
+/// The genuine stream (the four recordings looped at real time) with hostile datagrams
+/// slipped in on command, numbered in sequence where a fault needs a valid number.
+fn sender(
+    to: String,
+    commands: mpsc::Receiver<Command>,
+    down: Arc<AtomicBool>,
+    sent: Arc<Sent>,
+) -> impl FnOnce() {
+    move || {
+        let recs: Vec<_> = ["idle", "pick", "place", "screw"]
+            .iter()
+            .map(|c| evgest::recording::Recording::open(&recording(c), Sensor::Davis240c).unwrap())
+            .collect();
+        let (events, _) = concatenate(&recs, 0);
+        let cuts = datagrams(&events, Packing::default());
+        let cycle = events.last().unwrap().t - events[0].t + 1;
+        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let foreign = UdpSocket::bind("127.0.0.2:0").unwrap();
+        let format = evgest::jaer::DatagramFormat::default();
+        let (mut seq, mut offset) = (1u32, 0i64);
+        let (mut start, mut pos, mut round) = (Instant::now(), 0usize, 0i64);
+        let mut last_raw = 0i64;
+        let mut buf = Vec::new();
+        let next = |s: u32| if s >= i32::MAX as u32 { 0 } else { s + 1 };
+        let addr = Sensor::Davis240c.encode_address(ADDRESS);
+        loop {
+            match commands.try_recv() {
+                Ok(Command::Stop) | Err(mpsc::TryRecvError::Disconnected) => return,
+                Ok(Command::Restart { seq_step, raw_step }) => {
+                    // New numbers ahead of the old ones (a restart numbered from 1 again is
+                    // tested in faults.rs; here the frames must stay whole).
+                    seq = seq.wrapping_add(seq_step) & 0x7FFF_FFFF;
+                    // The new stream's first raw time is `raw_step` from the last one sent.
+                    offset = last_raw + raw_step - events[0].t;
+                    (start, pos, round) = (Instant::now(), 0, 0);
+                    continue;
+                }
+                Ok(Command::Hostile(f)) => {
+                    let header_only = |n: u32| n.to_be_bytes().to_vec();
+                    let timed = |seq: u32, times: &[i64]| {
+                        let words: Vec<(u32, i32)> =
+                            times.iter().map(|&t| (addr, t as i32)).collect();
+                        let mut b = Vec::new();
+                        format.encode(seq, &words, &mut b);
+                        b
+                    };
+                    let (datagrams, from_foreign): (Vec<Vec<u8>>, bool) = match f {
+                        Fault::PoisonSeq => (vec![header_only(0xFFFF_FFF0)], false),
+                        Fault::ForwardSeq => (
+                            vec![header_only(seq.wrapping_add(500_000) & 0x7FFF_FFFF)],
+                            false,
+                        ),
+                        Fault::StaleSeq => (
+                            (5..7)
+                                .map(|k| header_only(seq.wrapping_add((1 << 30) + k) & 0x7FFF_FFFF))
+                                .collect(),
+                            false,
+                        ),
+                        Fault::TimeFlood => {
+                            let times: Vec<i64> =
+                                (1..=30).map(|k| last_raw + k * 59_000_000).collect();
+                            sent.hostile_events.fetch_add(30, Ordering::Relaxed);
+                            (vec![timed(seq, &times)], false)
+                        }
+                        Fault::ForgedJump => {
+                            let t = last_raw + 59_000_000;
+                            sent.hostile_events.fetch_add(2, Ordering::Relaxed);
+                            (vec![timed(seq, &[t, t + 1])], false)
+                        }
+                        Fault::Truncated => (vec![timed(seq, &[last_raw])[..7].to_vec()], false),
+                        Fault::Oversize => {
+                            let times = vec![last_raw; evgest::jaer::MAX_EVENTS_PER_DATAGRAM + 1];
+                            sent.hostile_events
+                                .fetch_add(times.len() as u64, Ordering::Relaxed);
+                            sent.hostile_refused
+                                .fetch_add(times.len() as u64, Ordering::Relaxed);
+                            (vec![timed(seq, &times)], false)
+                        }
+                        Fault::Foreign => {
+                            sent.hostile_events.fetch_add(10, Ordering::Relaxed);
+                            sent.hostile_refused.fetch_add(10, Ordering::Relaxed);
+                            (vec![timed(seq, &[last_raw; 10])], true)
+                        }
+                        Fault::SpifWords => (vec![vec![0xa4, 0x80, 0xd7, 0x80].repeat(17)], false),
+                        _ => (vec![], false),
+                    };
+                    // These carry the next number in the sequence, as the genuine stream would.
+                    if matches!(f, Fault::TimeFlood | Fault::ForgedJump | Fault::Truncated) {
+                        seq = next(seq);
+                    }
+                    for d in datagrams {
+                        let s = if from_foreign { &foreign } else { &socket };
+                        let _ = s.send_to(&d, &to);
+                    }
+                    continue;
+                }
+                Err(mpsc::TryRecvError::Empty) => {}
+            }
+            let range = cuts[pos].clone();
+            let chunk = &events[range];
+            let shift = round * cycle;
+            let due = start
+                + Duration::from_micros((chunk.last().unwrap().t + shift - events[0].t) as u64);
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep((due - now).min(Duration::from_millis(5)));
+                continue;
+            }
+            let words: Vec<(u32, i32)> = chunk
+                .iter()
+                .map(|e| {
+                    let a = Sensor::Davis240c.encode_address(RawDvs {
+                        raw_x: e.raw_x,
+                        raw_y: e.raw_y,
+                        on: e.on,
+                    });
+                    (a, (e.t + shift + offset) as i32)
+                })
+                .collect();
+            last_raw = chunk.last().unwrap().t + shift + offset;
+            format.encode(seq, &words, &mut buf);
+            seq = next(seq);
+            let _ = socket.send_to(&buf, &to);
+            sent.genuine
+                .fetch_add(chunk.len() as u64, Ordering::Relaxed);
+            if down.load(Ordering::Relaxed) {
+                sent.genuine_while_down
+                    .fetch_add(chunk.len() as u64, Ordering::Relaxed);
+            }
+            pos += 1;
+            if pos == cuts.len() {
+                (pos, round) = (0, round + 1);
+            }
+        }
+    }
+}
+
+/// What the watcher thread has seen.
+#[derive(Default)]
+struct Observed {
+    /// (received, classification's segment, last frame).
+    classifications: Vec<(Instant, u32, u64)>,
+    /// (received, header) of every frame.
+    frames: Vec<(Instant, FrameHeader)>,
+    /// Frames kept whole since `capture_from` (values and TBR images).
+    captured: Vec<(FrameHeader, Vec<f32>, Vec<u8>)>,
+    capture_from: Option<Instant>,
+    /// The latest stats of every process: (stage, pid) → stats.
+    stats: BTreeMap<(u32, u32), StageStats>,
+}
+
+fn watcher(prefix: String, seen: Arc<Mutex<Observed>>, stop: Arc<AtomicBool>) -> impl FnOnce() {
+    move || {
+        let names = ipc::Names::new(&prefix);
+        let node = ipc::node("evgest-chaos-watch").unwrap();
+        let frames = ipc::frames_receiver(&node, &names).unwrap();
+        let classes = ipc::classifications_receiver(&node, &names).unwrap();
+        let stats = ipc::stats_receiver(&node, &names).unwrap();
+        while !stop.load(Ordering::Relaxed) {
+            {
+                let mut o = seen.lock().unwrap();
+                let now = Instant::now();
+                while let Some(f) = frames.subscriber.receive().unwrap() {
+                    let f = f.payload();
+                    o.frames.push((now, f.header));
+                    if o.capture_from.is_some_and(|t| now >= t) {
+                        o.captured
+                            .push((f.header, f.values.to_vec(), f.tbr_pixels().to_vec()));
+                    }
+                }
+                while let Some(c) = classes.subscriber.receive().unwrap() {
+                    let c = c.payload();
+                    assert!(
+                        c.t_start <= c.t_end,
+                        "a window's time runs backwards: {c:?}"
+                    );
+                    o.classifications.push((now, c.segment, c.last_frame));
+                }
+                while let Some(s) = stats.subscriber.receive().unwrap() {
+                    let s = *s.payload();
+                    o.stats.insert((s.stage.0, s.pid), s);
+                }
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+}
+
+impl Observed {
+    /// When classifications came back after `end`: for a fault that breaks the windows,
+    /// the first one whose newest frame came after `end` and holds events; otherwise
+    /// the first one after `end`.
+    fn resumed(&self, end: Instant, interrupts: bool) -> Option<Duration> {
+        let fresh: HashMap<(u32, u64), u32> = self
+            .frames
+            .iter()
+            .rev()
+            .take_while(|(t, _)| *t > end)
+            .map(|(_, h)| ((h.segment, h.index), h.event_count))
+            .collect();
+        self.classifications
+            .iter()
+            .rev()
+            .take_while(|(t, _, _)| *t > end)
+            .filter(|(_, segment, last)| {
+                !interrupts || fresh.get(&(*segment, *last)).is_some_and(|&n| n > 0)
+            })
+            .last()
+            .map(|(t, _, _)| *t - end)
+    }
+
+    /// The sum over every process of a stage of its latest counter value.
+    fn total(&self, stage: u32, name: &str) -> u64 {
+        self.stats
+            .iter()
+            .filter(|((s, _), _)| *s == stage)
+            .filter_map(|(_, st)| st.counter(name))
+            .sum()
+    }
+}
+
+/// Resident memory of a process, KiB.
+fn rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+struct Cell {
+    prefix: String,
+    to: String,
+    model: String,
+    card: std::path::PathBuf,
+    acquire: Option<Stage>,
+    framer: Option<Stage>,
+    classifier: Option<Stage>,
+}
+
+impl Cell {
+    fn args<'a>(&'a self, extra: &[&'a str]) -> Vec<&'a str> {
+        let mut a = vec![
+            "--ipc-prefix",
+            self.prefix.as_str(),
+            "--stats-interval-ms",
+            "100",
+        ];
+        a.extend(extra);
+        a
+    }
+    fn start_acquire(&mut self) {
+        let args = self.args(&["--bind", &self.to, "--allow-sender", "127.0.0.1"]);
+        self.acquire = Some(Stage::start("evgest-acquire", &args));
+    }
+    fn start_framer(&mut self, extra: &[&str]) {
+        let args = self.args(extra);
+        self.framer = Some(Stage::start("evgest-framer", &args));
+    }
+    fn start_classifier(&mut self) {
+        let args = self.args(&["--model", &self.model]);
+        self.classifier = Some(Stage::start("evgest-classifier", &args));
+    }
+    fn stages(&mut self) -> Vec<&mut Stage> {
+        [&mut self.acquire, &mut self.framer, &mut self.classifier]
+            .into_iter()
+            .filter_map(|s| s.as_mut())
+            .collect()
+    }
+}
+
+/// Waits until the log of `stage` holds `text` more than `before` times.
+fn wait_log(stage: &Stage, text: &str, before: usize) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while stage.log().matches(text).count() <= before && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(
+        stage.log().matches(text).count() > before,
+        "no '{text}':\n{}",
+        stage.log()
+    );
+}
+
+#[test]
+fn the_pipeline_survives_seeded_chaos() {
+    let secs: u64 = std::env::var("EVGEST_CHAOS_SECS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(75);
+    let seed: u64 = std::env::var("EVGEST_CHAOS_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(2026);
+    let mut rng = Rng(seed);
+    let dir = temp_dir("chaos");
+    let src = repo().join("models/evgest-default");
+    std::fs::copy(src.join("evgest-default.onnx"), dir.join("model.onnx")).unwrap();
+    std::fs::copy(src.join("evgest-default.json"), dir.join("model.json")).unwrap();
+    let good_card = std::fs::read_to_string(dir.join("model.json")).unwrap();
+    let mut bad_card: serde_json::Value = serde_json::from_str(&good_card).unwrap();
+    bad_card["tbr"]["period_us"] = serde_json::json!(50_000);
+    let mut cell = Cell {
+        prefix: unique_prefix("chaos"),
+        to: format!("127.0.0.1:{}", free_port()),
+        model: dir.join("model.onnx").display().to_string(),
+        card: dir.join("model.json"),
+        acquire: None,
+        framer: None,
+        classifier: None,
+    };
+    cell.start_acquire();
+    cell.start_framer(&[]);
+    cell.start_classifier();
+
+    let seen = Arc::new(Mutex::new(Observed::default()));
+    let stop = Arc::new(AtomicBool::new(false));
+    let watch = std::thread::spawn(watcher(cell.prefix.clone(), seen.clone(), stop.clone()));
+    let (commands, rx) = mpsc::channel();
+    let down = Arc::new(AtomicBool::new(false));
+    let sent = Arc::new(Sent::default());
+    let send = std::thread::spawn(sender(cell.to.clone(), rx, down.clone(), sent.clone()));
+
+    let idle_offline = offline_frames(&[&recording("idle")], &[]);
+    let started = Instant::now();
+    let deadline = started + Duration::from_secs(secs);
+    let resumed_at_start = loop {
+        if let Some(d) = seen.lock().unwrap().resumed(started, false) {
+            break d;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "no classification at start"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    eprintln!("chaos: seed {seed}, {secs} s; first classification after {resumed_at_start:?}");
+
+    let mut recovery: BTreeMap<Fault, Vec<Duration>> = BTreeMap::new();
+    let mut compared_streams = 0;
+    let mut rss: HashMap<(String, u32), (Instant, Option<u64>, u64)> = HashMap::new();
+    let mut restarts = 0u64;
+    let (mut reloads, mut refusals) = (0, 0);
+    while Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(500 + rng.below(1500)));
+        let fault = FAULTS[rng.below(FAULTS.len() as u64) as usize];
+        match fault {
+            Fault::KillAcquire => {
+                cell.acquire.take().unwrap().kill9();
+                down.store(true, Ordering::Relaxed);
+                std::thread::sleep(Duration::from_millis(rng.below(500)));
+                cell.start_acquire();
+                down.store(false, Ordering::Relaxed);
+                restarts += 1;
+            }
+            Fault::KillFramer => {
+                cell.framer.take().unwrap().kill9();
+                std::thread::sleep(Duration::from_millis(rng.below(500)));
+                cell.start_framer(&[]);
+                restarts += 1;
+            }
+            Fault::KillClassifier => {
+                cell.classifier.take().unwrap().kill9();
+                std::thread::sleep(Duration::from_millis(rng.below(500)));
+                cell.start_classifier();
+                restarts += 1;
+            }
+            Fault::FramerPeriod => {
+                cell.framer.take().unwrap().kill9();
+                cell.start_framer(&["--period-us", "50000"]);
+                std::thread::sleep(Duration::from_millis(800 + rng.below(700)));
+                cell.framer.take().unwrap().kill9();
+                cell.start_framer(&[]);
+                restarts += 2;
+            }
+            Fault::ReloadGood => {
+                let c = cell.classifier.as_ref().unwrap();
+                let before = c.log().matches("evgest-classifier: reloaded").count();
+                c.signal("HUP");
+                wait_log(c, "evgest-classifier: reloaded", before);
+                reloads += 1;
+            }
+            Fault::ReloadBad => {
+                std::fs::write(&cell.card, bad_card.to_string()).unwrap();
+                let c = cell.classifier.as_ref().unwrap();
+                let before = c.log().matches("reload failed").count();
+                c.signal("HUP");
+                wait_log(c, "reload failed", before);
+                std::fs::write(&cell.card, &good_card).unwrap();
+                refusals += 1;
+            }
+            Fault::StreamRestart => {
+                // A time base at least 100 s away on the 32-bit clock: a new epoch.
+                let raw_step = 100_000_000 + rng.below(4_000_000_000) as i64;
+                let seq_step = 2000 + rng.below((1 << 30) - 4000) as u32;
+                seen.lock().unwrap().capture_from = Some(Instant::now());
+                commands
+                    .send(Command::Restart { seq_step, raw_step })
+                    .unwrap();
+            }
+            hostile => commands.send(Command::Hostile(hostile)).unwrap(),
+        }
+        let end = Instant::now();
+        // Recovery: within 2 s of the fault's end.
+        let took = loop {
+            if let Some(d) = seen.lock().unwrap().resumed(end, fault.interrupts()) {
+                break Some(d);
+            }
+            if end.elapsed() > Duration::from_secs(5) {
+                break None;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        for s in cell.stages() {
+            assert!(s.alive(), "{} died after {fault:?}:\n{}", s.name, s.log());
+        }
+        let took = took.unwrap_or_else(|| panic!("no classification within 5 s after {fault:?}"));
+        assert!(
+            took < Duration::from_secs(2),
+            "{fault:?}: classifications resumed after {took:?}"
+        );
+        recovery.entry(fault).or_default().push(took);
+
+        if fault == Fault::StreamRestart {
+            // The new stream's frames equal the offline frames of the same events (the
+            // idle recording comes first; its last frame runs into pick).
+            let n = idle_offline.values.shape()[0] - 1;
+            let wait = Instant::now() + Duration::from_secs(10);
+            let frames = loop {
+                let captured = {
+                    let mut o = seen.lock().unwrap();
+                    let newest = o.captured.iter().map(|c| c.0.segment).max();
+                    let mine: Vec<_> = o
+                        .captured
+                        .iter()
+                        .filter(|c| Some(c.0.segment) == newest)
+                        .cloned()
+                        .collect();
+                    if mine.len() > n || Instant::now() > wait {
+                        o.capture_from = None;
+                        o.captured.clear();
+                        Some(mine)
+                    } else {
+                        None
+                    }
+                };
+                if let Some(c) = captured {
+                    break c;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            };
+            // A fault injected meanwhile (none is: this loop waits) would show here.
+            assert!(
+                frames.len() > n,
+                "the new stream gave {} frames",
+                frames.len()
+            );
+            let live = Received {
+                headers: frames
+                    .iter()
+                    .enumerate()
+                    .map(|(i, f)| FrameHeader {
+                        index: i as u64,
+                        ..f.0
+                    })
+                    .collect(),
+                values: frames.iter().map(|f| f.1.clone()).collect(),
+                tbr: frames.iter().map(|f| f.2.clone()).collect(),
+                stats: vec![],
+            };
+            let mut offline = offline_frames(&[&recording("idle")], &[]);
+            offline.values = offline.values.slice_move(ndarray::s![..n, .., .., ..]);
+            offline.tbr = offline.tbr.slice_move(ndarray::s![..n, .., ..]);
+            let live = Received {
+                headers: live.headers[..n].to_vec(),
+                values: live.values[..n].to_vec(),
+                tbr: live.tbr[..n].to_vec(),
+                stats: vec![],
+            };
+            assert_same_frames(&live, &offline, false);
+            compared_streams += 1;
+        }
+        // Memory: every stage process, from 3 s after its start.
+        for s in cell.stages() {
+            let key = (s.name.clone(), s.pid());
+            let entry = rss.entry(key).or_insert((Instant::now(), None, 0));
+            if let Some(kib) = rss_kib(s.pid()) {
+                if entry.0.elapsed() > Duration::from_secs(3) && entry.1.is_none() {
+                    entry.1 = Some(kib);
+                }
+                entry.2 = kib;
+            }
+        }
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    commands.send(Command::Stop).unwrap();
+    send.join().unwrap();
+    std::thread::sleep(Duration::from_millis(800));
+    stop.store(true, Ordering::Relaxed);
+    watch.join().unwrap();
+
+    // The table of faults and recovery times.
+    eprintln!("\n| fault | injected | recovery p50 | recovery max |\n|---|---|---|---|");
+    let mut all = Vec::new();
+    for (fault, times) in &recovery {
+        let mut t = times.clone();
+        t.sort();
+        all.extend(t.iter().copied());
+        eprintln!(
+            "| {fault:?} | {} | {:.0} ms | {:.0} ms |",
+            t.len(),
+            t[t.len() / 2].as_secs_f64() * 1e3,
+            t.last().unwrap().as_secs_f64() * 1e3
+        );
+    }
+    all.sort();
+    let injected = all.len();
+    eprintln!(
+        "| all | {injected} | {:.0} ms | {:.0} ms |",
+        all[injected / 2].as_secs_f64() * 1e3,
+        all.last().unwrap().as_secs_f64() * 1e3
+    );
+
+    // The ledger: where every event went.
+    let o = seen.lock().unwrap();
+    let genuine = sent.genuine.load(Ordering::Relaxed);
+    let hostile = sent.hostile_events.load(Ordering::Relaxed);
+    let while_down = sent.genuine_while_down.load(Ordering::Relaxed);
+    let refused = sent.hostile_refused.load(Ordering::Relaxed);
+    let a = |name: &str| o.total(1, name);
+    let f = |name: &str| o.total(2, name);
+    let published = a("events");
+    let acquire_side = published
+        + a("drop_time_outliers")
+        + a("drop_outside_sensor")
+        + a("drop_mixed_time_base")
+        + while_down
+        + refused;
+    let framed: u64 = o.frames.iter().map(|(_, h)| h.event_count as u64).sum();
+    let framer_in = f("events");
+    let ipc_lost = a("drop_ipc_undelivered") + a("drop_no_subscriber") + a("drop_loan_failed");
+    let framer_side = framed + f("drop_late_events") + f("drop_outside_sensor");
+    let rows = [
+        ("sent: genuine events", genuine),
+        ("sent: hostile events", hostile),
+        ("acquire: published", published),
+        ("acquire: drop_time_outliers", a("drop_time_outliers")),
+        ("acquire: drop_mixed_time_base", a("drop_mixed_time_base")),
+        (
+            "acquire: refused whole datagrams (foreign, oversize)",
+            refused,
+        ),
+        ("sent while acquire was down", while_down),
+        (
+            "acquire: unaccounted (in flight at a kill, held)",
+            (genuine + hostile).saturating_sub(acquire_side),
+        ),
+        (
+            "acquire → framer: ipc undelivered / no subscriber",
+            ipc_lost,
+        ),
+        ("framer: received", framer_in),
+        (
+            "framer: unaccounted (queued at a framer kill, last stats)",
+            published.saturating_sub(framer_in + ipc_lost),
+        ),
+        ("framer: framed (events in frames seen)", framed),
+        ("framer: drop_late_events", f("drop_late_events")),
+        (
+            "framer: in unfinished frames at kills",
+            framer_in.saturating_sub(framer_side),
+        ),
+    ];
+    eprintln!("\n| events | count |\n|---|---|");
+    for (what, n) in rows {
+        eprintln!("| {what} | {n} |");
+    }
+    let datagram_drops = [
+        "drop_bad_sequence",
+        "drop_unconfirmed_jump",
+        "drop_stale",
+        "drop_duplicate",
+        "drop_malformed",
+        "drop_foreign_sender",
+        "drop_udp_lost",
+        "drop_socket_overflow",
+    ];
+    eprintln!("\n| datagrams | count |\n|---|---|");
+    for name in datagram_drops {
+        eprintln!("| acquire: {name} | {} |", a(name));
+    }
+    eprintln!(
+        "\n{restarts} stage restarts, {reloads} good reloads, {refusals} refused reloads, \
+         {compared_streams} restarted streams compared with offline frames"
+    );
+    // Unaccounted at acquire are only the events of a killed acquire after its last stats
+    // (100 ms of stream, about 5 000 events), in its socket buffer when it died, and at
+    // most one held event per run.
+    let acquire_runs = o.stats.keys().filter(|(s, _)| *s == 1).count() as u64;
+    let unaccounted = (genuine + hostile).saturating_sub(acquire_side);
+    assert!(
+        unaccounted <= acquire_runs * 12_000,
+        "{unaccounted} events unaccounted at acquire ({acquire_runs} runs)"
+    );
+    assert!(acquire_side <= genuine + hostile, "events counted twice");
+    let framer_runs = o.stats.keys().filter(|(s, _)| *s == 2).count() as u64;
+    let framer_unaccounted = published.saturating_sub(framer_in + ipc_lost);
+    assert!(
+        framer_unaccounted <= framer_runs * 15_000,
+        "{framer_unaccounted} events unaccounted at the framer ({framer_runs} runs)"
+    );
+    // A truncated datagram carries a genuine number: the sequence sees it as lost.
+    let truncated = recovery.get(&Fault::Truncated).map_or(0, Vec::len) as u64;
+    assert!(
+        a("drop_udp_lost") <= truncated,
+        "only the truncated datagrams count as lost: {} > {truncated}",
+        a("drop_udp_lost")
+    );
+    drop(o);
+
+    eprintln!("\n| process | RSS after 3 s | RSS last | growth |\n|---|---|---|---|");
+    for ((name, pid), (_, first, last)) in &rss {
+        if let Some(first) = first {
+            let growth = *last as i64 - *first as i64;
+            eprintln!("| {name} {pid} | {first} KiB | {last} KiB | {growth} KiB |");
+            assert!(growth < 32 * 1024, "{name} grew by {growth} KiB");
+        }
+    }
+    assert!(
+        injected >= secs as usize / 4,
+        "only {injected} faults in {secs} s"
+    );
+    for s in cell.stages() {
+        assert!(s.alive(), "{} is not running at the end", s.name);
+    }
+}
