@@ -303,7 +303,7 @@ pub fn run(args: Args) -> Result<()> {
                     woke |= id.has_event_from(&on_input);
                     CallbackProgression::Continue
                 },
-                Duration::from_millis(100),
+                watchdog.max_wait(Duration::from_millis(100)),
             )
             .map_err(|e| anyhow!("waiting for classifications: {e:?}"))?;
         if woke {

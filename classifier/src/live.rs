@@ -231,7 +231,8 @@ pub fn run(args: LiveArgs) -> Result<()> {
     let mut watchdog = Watchdog::from_env();
     while !shutdown.requested() {
         watchdog.tick();
-        if reload.swap(false, Ordering::Relaxed) && loading.is_none() {
+        // A SIGHUP during a load waits for it to finish.
+        if loading.is_none() && reload.swap(false, Ordering::Relaxed) {
             let args = args.clone();
             loading = Some(std::thread::spawn(move || Loaded::load(&args)));
         }
@@ -274,7 +275,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
                     woke |= id.has_event_from(&on_frames);
                     CallbackProgression::Continue
                 },
-                Duration::from_millis(100),
+                watchdog.max_wait(Duration::from_millis(100)),
             )
             .map_err(|e| anyhow::anyhow!("waiting for frames: {e:?}"))?;
         if woke {

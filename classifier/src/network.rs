@@ -108,8 +108,17 @@ impl Network {
         let n = self.card.window;
         let plane = FRAME_SIDE * FRAME_SIDE;
         let mut count = 0;
-        for (d, frame) in frames.enumerate().take(n) {
+        for (d, frame) in frames.enumerate() {
             count += 1;
+            if d >= n {
+                continue;
+            }
+            if frame.len() != FRAME_VALUES {
+                return Err(format!(
+                    "frame {d} holds {} values, a model frame {FRAME_VALUES} (64×64×3)",
+                    frame.len()
+                ));
+            }
             for p in 0..plane {
                 for c in 0..FRAME_CHANNELS {
                     let src = frame[p * FRAME_CHANNELS
@@ -240,8 +249,31 @@ mod tests {
     #[test]
     fn a_wrong_window_is_refused() {
         // bad-window-10 declares window 10 consistently: it loads, with window 10.
-        let net = Network::load(&test_model("bad-window-10.onnx")).unwrap();
+        let mut net = Network::load(&test_model("bad-window-10.onnx")).unwrap();
         assert_eq!(net.card.window, 10);
+        // Given 9 or 11 frames, it refuses to classify.
+        let frame = vec![0.0f32; FRAME_VALUES];
+        for n in [9, 11] {
+            let e = net
+                .classify(std::iter::repeat_n(&frame[..], n), false)
+                .unwrap_err();
+            assert!(
+                e.contains(&format!("window holds {n} frames, the model needs 10")),
+                "{e}"
+            );
+        }
+        // The same network behind a sidecar that claims 15 frames: refused at load.
+        let dir = std::env::temp_dir().join(format!("evgest-window-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::copy(test_model("bad-window-10.onnx"), dir.join("m.onnx")).unwrap();
+        let card = std::fs::read_to_string(test_model("bad-window-10.json")).unwrap();
+        std::fs::write(
+            dir.join("m.json"),
+            card.replace("\"window\": 10", "\"window\": 15"),
+        )
+        .unwrap();
+        let e = Network::load(&dir.join("m.onnx")).err().unwrap();
+        assert!(e.contains("for the sidecar's window of 15 frames"), "{e}");
         let e = Network::load(Path::new("/nonexistent.onnx")).err().unwrap();
         assert!(e.contains("sidecar"), "{e}");
     }

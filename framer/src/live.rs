@@ -373,7 +373,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
                 woke_for_events |= id.has_event_from(&on_events);
                 CallbackProgression::Continue
             },
-            Duration::from_millis(50),
+            watchdog.max_wait(Duration::from_millis(50)),
         );
         if let Err(e) = r {
             anyhow::bail!("waiting for events: {e:?}");

@@ -147,7 +147,7 @@ fn watch(args: WatchArgs) -> Result<()> {
         waitset
             .wait_and_process_once_with_timeout(
                 |_| CallbackProgression::Continue,
-                Duration::from_millis(100),
+                watchdog.max_wait(Duration::from_millis(100)),
             )
             .map_err(|e| anyhow::anyhow!("waiting: {e:?}"))?;
         stats.clear_wakeups();

@@ -60,6 +60,12 @@ impl Watchdog {
         }
     }
 
+    /// The longest a loop may wait for input between two ticks: half the heartbeat
+    /// interval under a watchdog, `wait` otherwise.
+    pub fn max_wait(&self, wait: std::time::Duration) -> std::time::Duration {
+        self.every.map_or(wait, |every| wait.min(every / 2))
+    }
+
     #[inline]
     pub fn tick(&mut self) {
         if let Some(every) = self.every

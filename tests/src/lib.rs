@@ -20,6 +20,16 @@ pub fn repo() -> PathBuf {
         .to_path_buf()
 }
 
+/// A test whose outside tool is missing: under CI (`CI` set, as `.ci/run` runs) that is a
+/// failure, since CI installs every tool its tests use; elsewhere the test says it skipped.
+pub fn skip_or_fail_without(tool: &str, install: &str) {
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "{tool} is not installed but CI is set: CI must install it ({install})"
+    );
+    eprintln!("SKIPPED: {tool} is not installed ({install})");
+}
+
 /// A bundled EDAT24 recording by class name.
 pub fn recording(class: &str) -> PathBuf {
     repo().join(format!("data/edat24/{class}/{class}_example_events.npy"))

@@ -1,5 +1,6 @@
-//! Crash tolerance: while a replay streams, `kill -9` one stage; the others keep running,
-//! a restarted stage resumes, and the shared memory the dead process left is cleaned.
+//! Crash tolerance: while a replay streams (its clock crossing the int32 sign), `kill -9`
+//! one stage; the others keep running, a restarted stage resumes, and the shared memory
+//! the dead process left is cleaned.
 
 use evgest::ipc;
 use evgest::wire::{Classification, Frame};
@@ -33,7 +34,21 @@ impl Pipeline {
         for s in ["acquire", "framer", "classifier", "monitor"] {
             p.restart(s);
         }
-        p.replay = Some(loop_replay(&p.addr, "1"));
+        // The camera has run for 35.8 minutes: its int32 clock crosses the sign one second
+        // into the replay, while stages are killed and restarted.
+        let t0 = evgest::recording::Recording::open(
+            &recording("idle"),
+            evgest::sensor::Sensor::Davis240c,
+        )
+        .unwrap()
+        .events[0]
+            .t;
+        let offset = (i32::MAX as i64 - 1_000_000 - t0).to_string();
+        p.replay = Some(loop_replay_with(
+            &p.addr,
+            "1",
+            &["--time-offset-us", &offset],
+        ));
         p
     }
 

@@ -1,6 +1,7 @@
-//! A hostile network: duplicated, reordered and renumbered datagrams, a foreign sender,
-//! events outside the sensor, APS/IMU and external words, the 32-bit timestamp wrap and a
-//! camera reset. Nothing crashes or stalls, every kind is counted, and the frames equal the
+//! A hostile network: duplicated, reordered and renumbered datagrams, poisoned sequence
+//! numbers, a datagram of forward time jumps, a foreign sender, events outside the sensor,
+//! APS/IMU and external words, the 32-bit timestamp wrap and a camera reset (mixed SPIF
+//! input is in spif.rs). Nothing crashes or stalls, every kind is counted, and the frames equal the
 //! clean stream's.
 
 use evgest::sensor::{RawDvs, Sensor};
@@ -83,6 +84,37 @@ fn network_faults_are_counted_and_frames_match_the_clean_stream() {
         let seq = u32::from_be_bytes(d.bytes[..4].try_into().unwrap()) + 5;
         d.bytes[..4].copy_from_slice(&seq.to_be_bytes());
     }
+    // A poisoned number (bit 31 set) and a forward poison: dropped, the stream goes on.
+    let t20 = stream[20].last_t;
+    for poison in [0xFFFF_FFF0u32, 0x3000_0000] {
+        stream.insert(
+            20,
+            Datagram {
+                last_t: t20,
+                bytes: poison.to_be_bytes().to_vec(),
+            },
+        );
+    }
+    // A datagram that takes one number of the gap (so it is delivered, late) and holds 30
+    // events, each 59 s after the one before: all outliers, no frame.
+    let (seq62, t62) = (seq_of(&stream[62]), stream[62].last_t);
+    let pixel = Sensor::Davis240c.encode_address(RawDvs {
+        raw_x: 7,
+        raw_y: 7,
+        on: true,
+    });
+    let words: Vec<(u32, i32)> = (1..=30)
+        .map(|k| (pixel, (t62 + k * 59_000_000) as i32))
+        .collect();
+    let mut flood = Vec::new();
+    evgest::jaer::DatagramFormat::default().encode(seq62 - 3, &words, &mut flood);
+    stream.insert(
+        63,
+        Datagram {
+            last_t: t62,
+            bytes: flood,
+        },
+    );
     // One event outside the 240×180 sensor, one APS sample, one external event.
     let outside = Sensor::Davis240c.encode_address(RawDvs {
         raw_x: 1000,
@@ -113,12 +145,15 @@ fn network_faults_are_counted_and_frames_match_the_clean_stream() {
         "the test stream holds faults ({swaps} swaps, {duplicates} duplicates)"
     );
     assert_eq!(counter(&live, 1, "drop_duplicate"), duplicates);
-    assert_eq!(counter(&live, 1, "reordered"), swaps);
+    assert_eq!(counter(&live, 1, "reordered"), swaps + 1);
     assert_eq!(
         counter(&live, 1, "drop_udp_lost"),
-        5,
-        "only the renumbering gap counts as lost"
+        4,
+        "only the renumbering gap counts as lost (less the number the flood took)"
     );
+    assert_eq!(counter(&live, 1, "drop_bad_sequence"), 1);
+    assert_eq!(counter(&live, 1, "drop_unconfirmed_jump"), 1);
+    assert_eq!(counter(&live, 1, "drop_time_outliers"), 30);
     assert_eq!(counter(&live, 1, "drop_foreign_sender"), 3);
     assert_eq!(counter(&live, 1, "drop_outside_sensor"), 1);
     assert_eq!(counter(&live, 1, "skipped_aps_imu"), 1);
@@ -126,6 +161,11 @@ fn network_faults_are_counted_and_frames_match_the_clean_stream() {
     assert_eq!(counter(&live, 2, "drop_late_events"), 0);
     acquire.stop();
     framer.stop();
+}
+
+/// The sequence number of a jAER datagram.
+fn seq_of(d: &Datagram) -> u32 {
+    u32::from_be_bytes(d.bytes[..4].try_into().unwrap())
 }
 
 /// The sensor time of a datagram's first event (big-endian timestamp after seq + address).

@@ -204,8 +204,10 @@ fn the_real_aestream_tool_streams_a_dv_recording_into_acquire() {
             "EVGEST_REQUIRE_AESTREAM is set but no aestream was found: \
              pip install aestream==0.6.4 and put it on PATH or in EVGEST_AESTREAM"
         );
-        eprintln!("SKIPPED: aestream not installed (pip install aestream==0.6.4)");
-        return;
+        return skip_or_fail_without(
+            "aestream",
+            "pip install aestream==0.6.4; put it on PATH or in EVGEST_AESTREAM",
+        );
     };
     let _turn = BURST.lock().unwrap_or_else(|e| e.into_inner());
     let p = start();

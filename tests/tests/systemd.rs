@@ -14,8 +14,7 @@ fn units_pass_systemd_analyze_verify() {
         .output()
         .is_err()
     {
-        eprintln!("SKIPPED: systemd-analyze is not installed (.ci/run installs it)");
-        return;
+        return skip_or_fail_without("systemd-analyze", "apt-get install systemd");
     }
     let dir = temp_dir("units");
     let release = bin("evgest-acquire")
@@ -112,6 +111,30 @@ fn every_stage_notifies_ready_watchdog_and_stopping() {
             beats >= 3,
             "{binary}: watchdog heartbeats every 100 ms expected, got {messages:?}"
         );
+        // A stuck stage sends none: stopped, it falls silent; let go, it beats again.
+        let pid = child.id().to_string();
+        Command::new("kill").args(["-STOP", &pid]).status().unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+        while socket.recv(&mut buf).is_ok() {}
+        let silent_until = Instant::now() + Duration::from_millis(500);
+        while Instant::now() < silent_until {
+            if let Ok(n) = socket.recv(&mut buf) {
+                let m = String::from_utf8_lossy(&buf[..n]);
+                assert!(
+                    !m.contains("WATCHDOG=1"),
+                    "{binary}: a heartbeat while stopped"
+                );
+            }
+        }
+        Command::new("kill").args(["-CONT", &pid]).status().unwrap();
+        let deadline = Instant::now() + Duration::from_secs(2);
+        let mut again = false;
+        while !again && Instant::now() < deadline {
+            if let Ok(n) = socket.recv(&mut buf) {
+                again = String::from_utf8_lossy(&buf[..n]).contains("WATCHDOG=1");
+            }
+        }
+        assert!(again, "{binary}: heartbeats resume after SIGCONT");
         Command::new("kill")
             .args(["-TERM", &child.id().to_string()])
             .status()
@@ -127,4 +150,74 @@ fn every_stage_notifies_ready_watchdog_and_stopping() {
             "{binary}: no STOPPING=1 in {rest:?}"
         );
     }
+}
+
+#[test]
+fn the_classifier_keeps_beating_while_it_reloads_its_model() {
+    // Loading and optimising a model takes longer than a watchdog period; the reload runs
+    // on a worker thread, so the main loop's heartbeats go on.
+    let dir = temp_dir("reload-watchdog");
+    let path = dir.join("notify.sock");
+    let socket = UnixDatagram::bind(&path).unwrap();
+    socket
+        .set_read_timeout(Some(Duration::from_millis(10)))
+        .unwrap();
+    let prefix = unique_prefix("reload-watchdog");
+    let child = Command::new(bin("evgest-classifier"))
+        .args(["--ipc-prefix", &prefix])
+        .current_dir(repo())
+        .env("NOTIFY_SOCKET", &path)
+        .env("WATCHDOG_USEC", "100000")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut buf = [0u8; 4096];
+    let mut beats = Vec::new();
+    let mut ready = false;
+    let (mut hups, mut next_hup) = (0, 3);
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(30) && hups < 3 {
+        if let Ok(n) = socket.recv(&mut buf) {
+            let m = String::from_utf8_lossy(&buf[..n]);
+            ready |= m.contains("READY=1");
+            if m.contains("WATCHDOG=1") {
+                beats.push(Instant::now());
+            }
+        }
+        // Three reloads, 14 heartbeats (700 ms) apart, once the heartbeats run.
+        if ready && beats.len() >= next_hup {
+            next_hup += 14;
+            Command::new("kill")
+                .args(["-HUP", &child.id().to_string()])
+                .status()
+                .unwrap();
+            hups += 1;
+        }
+    }
+    let until = Instant::now() + Duration::from_millis(1500);
+    while Instant::now() < until {
+        if let Ok(n) = socket.recv(&mut buf)
+            && String::from_utf8_lossy(&buf[..n]).contains("WATCHDOG=1")
+        {
+            beats.push(Instant::now());
+        }
+    }
+    Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(hups, 3, "{log}");
+    assert_eq!(
+        log.matches("evgest-classifier: reloaded").count(),
+        3,
+        "{log}"
+    );
+    let longest = beats.windows(2).map(|w| w[1] - w[0]).max().unwrap();
+    assert!(
+        longest < Duration::from_millis(100),
+        "a heartbeat gap of {longest:?} (the watchdog period is 100 ms)"
+    );
 }
