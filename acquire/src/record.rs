@@ -72,6 +72,8 @@ pub fn file_name(out: &Path, k: u32) -> PathBuf {
 /// What a file holds: one unbroken stream of one acquire, one sensor, one time epoch.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Stream {
+    /// The acquire run ([`evgest::wire::BatchHeader::stream_id`]).
+    id: u64,
     sensor: Sensor,
     epoch: u32,
 }
@@ -150,11 +152,15 @@ impl Recorder {
             return Ok(());
         };
         let stream = Stream {
+            id: h.stream_id,
             sensor,
             epoch: h.epoch,
         };
-        // A restarted acquire numbers its batches from 0 again: its stream is a new one.
-        let restarted = self.last_batch.is_some_and(|last| h.batch_seq <= last);
+        // A restarted acquire has another stream identity and numbers its batches anew.
+        let restarted = self.file.as_ref().is_some_and(|f| f.stream.id != stream.id);
+        if restarted {
+            self.last_batch = None;
+        }
         if let Some(last) = self.last_batch
             && h.batch_seq > last + 1
         {

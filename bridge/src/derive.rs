@@ -342,4 +342,30 @@ mod tests {
         let mut untuned = Validating::new("cell1", validation(), None);
         assert!(!untuned.push(&classification(0, 1, 0.9), 0).other_stride);
     }
+
+    #[test]
+    fn validation_and_the_plan_start_over_when_the_stream_does() {
+        let mut d = Validating::new("cell1", validation(), Some(plan()));
+        let out = feed(&mut d, &[1, 1, 1, 1]);
+        assert_eq!(out[3].action.as_ref().unwrap().action, "pick");
+        assert!(out.iter().all(|o| !o.restarted));
+        // A restarted acquire: time starts over (earlier than the last window's end).
+        let mut c = classification(0, 1, 0.9);
+        c.produced_ns = 3_000_000_000;
+        let again = d.push(&c, 0);
+        assert!(again.restarted);
+        let action = again.action.unwrap();
+        assert_eq!(action.action, "uncertain", "the evidence was forgotten");
+        let next = again.next.unwrap();
+        assert_eq!((next.expected.as_deref(), next.done), (Some("pick"), 0));
+        // A new segment with time going on restarts too.
+        let mut c = classification(1, 1, 0.9);
+        c.produced_ns = 3_200_000_000;
+        c.segment = 4;
+        assert!(d.push(&c, 0).restarted);
+        c.seq = 2;
+        c.t_end += 200_000;
+        c.produced_ns += 200_000_000;
+        assert!(!d.push(&c, 0).restarted);
+    }
 }

@@ -26,7 +26,7 @@ use std::time::{Duration, Instant};
 /// What to do when frames arrive faster than the network classifies them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum WhenBehind {
-    /// Classify only the newest due window; the skipped ones are counted.
+    /// Classify only the newest window that is due and full; the skipped ones are counted.
     Skip,
     /// Classify every window in order; the backlog grows (bounded by the frames queue).
     Queue,

@@ -18,8 +18,9 @@ use std::time::{Duration, Instant};
 pub struct LiveArgs {
     #[command(flatten)]
     pub frame: FrameArgs,
-    /// How long past a frame's end (on the wall clock, after the last event) the framer
-    /// waits for late events before it closes the frame anyway, ms.
+    /// How long past a frame's end, in sensor time estimated at the stream's own pace
+    /// after the last event, the framer waits for late events before it closes the frame
+    /// anyway, ms.
     #[arg(long, default_value_t = 50, value_name = "MS")]
     pub late_grace_ms: u64,
     #[command(flatten)]

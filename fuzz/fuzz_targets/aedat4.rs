@@ -1,11 +1,17 @@
-//! Any bytes as an AEDAT 4.0 file: an error or events, never a panic or a huge allocation.
+//! Any bytes as an AEDAT 4.0 file: an error or events, never a panic or a huge allocation;
+//! the events framed within the frame bound.
 #![no_main]
+
+#[path = "frame_bound.rs"]
+mod frame_bound;
 
 use evgest::sensor::Sensor;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
     for sensor in Sensor::ALL {
-        let _ = evgest::aedat4::parse(data, sensor);
+        if let Ok(parsed) = evgest::aedat4::parse(data, sensor) {
+            frame_bound::frame_raw_events(&parsed.events, sensor);
+        }
     }
 });

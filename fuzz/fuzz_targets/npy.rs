@@ -1,9 +1,17 @@
-//! Any bytes as an EDAT24 `.npy` file: an error or a recording, never a panic.
+//! Any bytes as an EDAT24 `.npy` file: an error or a recording, never a panic; its events
+//! framed within the frame bound.
 #![no_main]
+
+#[path = "frame_bound.rs"]
+mod frame_bound;
 
 use evgest::sensor::Sensor;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    let _ = evgest::npy::read_events_from(std::io::Cursor::new(data), std::path::Path::new("fuzz.npy"), Sensor::Davis240c);
+    let sensor = Sensor::Davis240c;
+    let path = std::path::Path::new("fuzz.npy");
+    if let Ok(rec) = evgest::npy::read_events_from(std::io::Cursor::new(data), path, sensor) {
+        frame_bound::frame_raw_events(&rec.events, sensor);
+    }
 });

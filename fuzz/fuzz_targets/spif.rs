@@ -1,5 +1,9 @@
-//! Any bytes as an AEStream SPIF datagram: an error or events, never a panic.
+//! Any bytes as AEStream SPIF datagrams (the input cut in two): an error or events, never
+//! a panic; the events framed within the frame bound.
 #![no_main]
+
+#[path = "frame_bound.rs"]
+mod frame_bound;
 
 use evgest::decode::decode_spif;
 use evgest::sensor::Sensor;
@@ -8,5 +12,9 @@ use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
     let (mut time, mut out, mut epochs) = (StreamClock::default(), Vec::new(), Vec::new());
-    let _ = decode_spif(data, Sensor::Davis346, 0, &mut time, &mut out, &mut epochs);
+    let cut = (data.len() / 2) & !3;
+    for part in [&data[..cut], &data[cut..]] {
+        let _ = decode_spif(part, Sensor::Davis346, 0, &mut time, &mut out, &mut epochs);
+    }
+    frame_bound::frame_image_events(&out, Sensor::Davis346.width(), Sensor::Davis346.height());
 });

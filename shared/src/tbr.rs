@@ -636,7 +636,7 @@ mod tests {
             frames,
             vec![(0, 0, 1, 0), (skipped + 1, 1_000_000_000_000, 1, 1)]
         );
-        assert_eq!(f.skipped_frames(), skipped as u64);
+        assert_eq!(f.skipped_frames(), skipped);
         // A gap of MAX_GAP_FRAMES periods is still filled, on the same grid.
         let mut f = TbrFramer::new(TbrParams::default(), 2, 1);
         let mut n = 0;

@@ -233,7 +233,7 @@ mod tests {
             w.push_in(0, i, i);
         }
         // Index 3 follows, but in a new segment: not due, not a gap.
-        assert_eq!(w.push_in(1, 3, 3).0, false);
+        assert!(!w.push_in(1, 3, 3).0);
         assert_eq!((w.gaps(), w.segments()), (0, 1));
         assert_eq!(w.frames().copied().collect::<Vec<_>>(), vec![3]);
     }
@@ -261,6 +261,6 @@ mod tests {
         let mut w = SlidingWindow::new(spec);
         let coming = [(0, 0), (0, 1), (1, 2), (1, 3)];
         assert_eq!(w.last_due_of(coming.into_iter()), None);
-        assert_eq!(w.push_in(0, 0, ()).0, false);
+        assert!(!w.push_in(0, 0, ()).0);
     }
 }

@@ -1,7 +1,8 @@
 //! The types that cross process boundaries, each defined once.
 //!
 //! All are `#[repr(C)]`, fixed-size and [`ZeroCopySend`], so iceoryx2 moves them through
-//! shared memory without copying or serialising. Times: `*_ns` are wall-clock UNIX-epoch
+//! shared memory without serialising: a receiver reads the sample where the sender wrote
+//! it. (The stages still copy into and out of samples; docs/ARCHITECTURE.md lists where.) Times: `*_ns` are wall-clock UNIX-epoch
 //! nanoseconds (comparable across processes); `t_*` are sensor µs.
 
 use iceoryx2::prelude::ZeroCopySend;

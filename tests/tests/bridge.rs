@@ -35,6 +35,7 @@ fn count(s: &[(String, Value, u64)], key: &str) -> usize {
 }
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
+    assert!(!v.is_empty(), "no samples for a percentile");
     v.sort_by(f64::total_cmp);
     v[((v.len() - 1) as f64 * p).round() as usize]
 }

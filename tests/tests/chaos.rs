@@ -469,8 +469,10 @@ fn the_pipeline_survives_seeded_chaos() {
                 cell.acquire.take().unwrap().kill9();
                 down.store(true, Ordering::Relaxed);
                 std::thread::sleep(Duration::from_millis(rng.below(500)));
-                cell.start_acquire();
+                // Up from here: what it receives once its socket is bound, before it says it
+                // is ready, it publishes (what comes before the bind is unaccounted).
                 down.store(false, Ordering::Relaxed);
+                cell.start_acquire();
                 restarts += 1;
             }
             Fault::KillFramer => {

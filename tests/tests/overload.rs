@@ -137,9 +137,11 @@ fn overload(mode: &str) {
         .max()
         .unwrap();
     assert!(worst < 200_000, "back to real time: latency {worst} µs");
-    let growth =
-        last(&after, 3, "drop_skipped_windows") - last(&_settle, 3, "drop_skipped_windows");
-    assert_eq!(growth, 0, "nothing skipped at real time");
+    let (skipped, before) = (
+        last(&after, 3, "drop_skipped_windows"),
+        last(&_settle, 3, "drop_skipped_windows"),
+    );
+    assert_eq!(skipped, before, "nothing skipped at real time");
     eprintln!(
         "{mode}: {frames_in} frames, {classified} classified in 5 s at 16×; RSS {rss_start} → {rss_overloaded} kB; worst latency after {worst} µs"
     );

@@ -97,8 +97,11 @@ fn classifications_follow_the_stride_cover_the_recording_and_every_stage_reports
         assert_eq!(last[0], 14, "{model}: the first window is frames 0..=14");
         for c in cs {
             assert_eq!(
-                c["last_frame"].as_u64().unwrap() - c["first_frame"].as_u64().unwrap(),
-                14,
+                c["last_frame"]
+                    .as_u64()
+                    .unwrap()
+                    .checked_sub(c["first_frame"].as_u64().unwrap()),
+                Some(14),
                 "{model}: 15-frame windows"
             );
             let p: f64 = c["probabilities"]
@@ -111,13 +114,13 @@ fn classifications_follow_the_stride_cover_the_recording_and_every_stage_reports
         }
         for w in last.windows(2) {
             assert_eq!(
-                w[1] - w[0],
-                stride,
+                w[1].checked_sub(w[0]),
+                Some(stride),
                 "{model}: a classification every {stride} frames, got {last:?}"
             );
         }
         assert!(
-            *last.last().unwrap() >= n_frames - 1,
+            *last.last().unwrap() + 1 >= n_frames,
             "{model}: windows {last:?} must cover all {n_frames} frames"
         );
     }
