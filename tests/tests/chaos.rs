@@ -203,7 +203,7 @@ fn sender(
                             sent.hostile_refused.fetch_add(10, Ordering::Relaxed);
                             (vec![timed(seq, &[last_raw; 10])], true)
                         }
-                        Fault::SpifWords => (vec![vec![0xa4, 0x80, 0xd7, 0x80].repeat(17)], false),
+                        Fault::SpifWords => (vec![[0xa4, 0x80, 0xd7, 0x80].repeat(17)], false),
                         _ => (vec![], false),
                     };
                     // These carry the next number in the sequence, as the genuine stream would.

@@ -312,7 +312,7 @@ fn a_restarted_acquire_starts_a_new_stream_anywhere_on_the_clock() {
     let live = collect_after(
         &prefix,
         || send_paced(&socket, &addr, &first, 4.0),
-        |r| r.headers.len() >= na + 1,
+        |r| r.headers.len() > na,
     );
     assert_same_frames(&live, &a, false);
     acquire.kill9();
@@ -416,7 +416,7 @@ fn a_replay_at_a_tenth_of_real_time_gives_the_offline_frames() {
                     .unwrap(),
             )
         },
-        |r| r.headers.len() >= n + 1 || counter(r, FRAMER, "drop_late_events") > 0,
+        |r| r.headers.len() > n || counter(r, FRAMER, "drop_late_events") > 0,
     );
     let mut replay = replay.unwrap();
     let _ = replay.kill();
