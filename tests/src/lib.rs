@@ -413,6 +413,35 @@ pub struct Received {
     pub stats: Vec<StageStats>,
 }
 
+impl Received {
+    /// The frames in `range`, numbered from 0: a later part of a stream (after a reset or a
+    /// restart), to compare with the offline frames of what was sent then.
+    pub fn part(&self, range: std::ops::Range<usize>) -> Received {
+        Received {
+            headers: self.headers[range.clone()]
+                .iter()
+                .enumerate()
+                .map(|(i, h)| FrameHeader {
+                    index: i as u64,
+                    ..*h
+                })
+                .collect(),
+            values: self.values[range.clone()].to_vec(),
+            tbr: self.tbr[range].to_vec(),
+            stats: vec![],
+        }
+    }
+}
+
+impl OfflineFrames {
+    /// The first `n` frames only (the last frame of a recording runs into what follows it).
+    pub fn first(mut self, n: usize) -> OfflineFrames {
+        self.values = self.values.slice_move(ndarray::s![..n, .., .., ..]);
+        self.tbr = self.tbr.slice_move(ndarray::s![..n, .., ..]);
+        self
+    }
+}
+
 /// Subscribes to frames and stats under `prefix` until `until` returns true or 60 s pass.
 pub fn collect(prefix: &str, until: impl FnMut(&Received) -> bool) -> Received {
     collect_after(prefix, || {}, until)

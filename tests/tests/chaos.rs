@@ -97,7 +97,7 @@ impl Fault {
     }
 }
 
-/// What the sender thread is told.
+/// What the sender thread is told; it answers on `done` once it has acted.
 enum Command {
     Restart { seq_step: u32, raw_step: i64 },
     Hostile(Fault),
@@ -125,6 +125,7 @@ const ADDRESS: RawDvs = RawDvs {
 fn sender(
     to: String,
     commands: mpsc::Receiver<Command>,
+    done: mpsc::Sender<()>,
     down: Arc<AtomicBool>,
     sent: Arc<Sent>,
 ) -> impl FnOnce() {
@@ -155,6 +156,7 @@ fn sender(
                     // The new stream's first raw time is `raw_step` from the last one sent.
                     offset = last_raw + raw_step - events[0].t;
                     (start, pos, round) = (Instant::now(), 0, 0);
+                    let _ = done.send(());
                     continue;
                 }
                 Ok(Command::Hostile(f)) => {
@@ -214,6 +216,7 @@ fn sender(
                         let s = if from_foreign { &foreign } else { &socket };
                         let _ = s.send_to(&d, &to);
                     }
+                    let _ = done.send(());
                     continue;
                 }
                 Err(mpsc::TryRecvError::Empty) => {}
@@ -437,9 +440,21 @@ fn the_pipeline_survives_seeded_chaos() {
     let stop = Arc::new(AtomicBool::new(false));
     let watch = std::thread::spawn(watcher(cell.prefix.clone(), seen.clone(), stop.clone()));
     let (commands, rx) = mpsc::channel();
+    let (done_tx, done) = mpsc::channel();
     let down = Arc::new(AtomicBool::new(false));
     let sent = Arc::new(Sent::default());
-    let send = std::thread::spawn(sender(cell.to.clone(), rx, down.clone(), sent.clone()));
+    let send = std::thread::spawn(sender(
+        cell.to.clone(),
+        rx,
+        done_tx,
+        down.clone(),
+        sent.clone(),
+    ));
+    // A command's fault has happened once the sender says so.
+    let act = |c: Command| {
+        commands.send(c).unwrap();
+        done.recv_timeout(Duration::from_secs(5)).unwrap();
+    };
 
     let idle_offline = offline_frames(&[&recording("idle")], &[]);
     let started = Instant::now();
@@ -469,10 +484,11 @@ fn the_pipeline_survives_seeded_chaos() {
                 cell.acquire.take().unwrap().kill9();
                 down.store(true, Ordering::Relaxed);
                 std::thread::sleep(Duration::from_millis(rng.below(500)));
-                // Up from here: what it receives once its socket is bound, before it says it
-                // is ready, it publishes (what comes before the bind is unaccounted).
-                down.store(false, Ordering::Relaxed);
+                // Down until the new acquire says it is ready; what it receives between
+                // binding its socket and that line it also publishes (counted twice, a few
+                // tens of ms of stream: the ledger allows for it).
                 cell.start_acquire();
+                down.store(false, Ordering::Relaxed);
                 restarts += 1;
             }
             Fault::KillFramer => {
@@ -516,11 +532,9 @@ fn the_pipeline_survives_seeded_chaos() {
                 let raw_step = 100_000_000 + rng.below(4_000_000_000) as i64;
                 let seq_step = 2000 + rng.below((1 << 30) - 4000) as u32;
                 seen.lock().unwrap().capture_from = Some(Instant::now());
-                commands
-                    .send(Command::Restart { seq_step, raw_step })
-                    .unwrap();
+                act(Command::Restart { seq_step, raw_step });
             }
-            hostile => commands.send(Command::Hostile(hostile)).unwrap(),
+            hostile => act(Command::Hostile(hostile)),
         }
         let end = Instant::now();
         // Recovery: within 2 s of the fault's end.
@@ -571,34 +585,19 @@ fn the_pipeline_survives_seeded_chaos() {
                 }
                 std::thread::sleep(Duration::from_millis(20));
             };
-            // A fault injected meanwhile (none is: this loop waits) would show here.
             assert!(
                 frames.len() > n,
                 "the new stream gave {} frames",
                 frames.len()
             );
             let live = Received {
-                headers: frames
-                    .iter()
-                    .enumerate()
-                    .map(|(i, f)| FrameHeader {
-                        index: i as u64,
-                        ..f.0
-                    })
-                    .collect(),
+                headers: frames.iter().map(|f| f.0).collect(),
                 values: frames.iter().map(|f| f.1.clone()).collect(),
                 tbr: frames.iter().map(|f| f.2.clone()).collect(),
                 stats: vec![],
-            };
-            let mut offline = offline_frames(&[&recording("idle")], &[]);
-            offline.values = offline.values.slice_move(ndarray::s![..n, .., .., ..]);
-            offline.tbr = offline.tbr.slice_move(ndarray::s![..n, .., ..]);
-            let live = Received {
-                headers: live.headers[..n].to_vec(),
-                values: live.values[..n].to_vec(),
-                tbr: live.tbr[..n].to_vec(),
-                stats: vec![],
-            };
+            }
+            .part(0..n);
+            let offline = offline_frames(&[&recording("idle")], &[]).first(n);
             assert_same_frames(&live, &offline, false);
             compared_streams += 1;
         }
@@ -674,8 +673,12 @@ fn the_pipeline_survives_seeded_chaos() {
         ),
         ("sent while acquire was down", while_down),
         (
-            "acquire: unaccounted (in flight at a kill, held)",
+            "acquire: unaccounted (in flight at a kill, after its last stats, held)",
             (genuine + hostile).saturating_sub(acquire_side),
+        ),
+        (
+            "acquire: counted twice (received before a restart's ready line)",
+            acquire_side.saturating_sub(genuine + hostile),
         ),
         (
             "acquire → framer: ipc undelivered / no subscriber",
@@ -717,14 +720,19 @@ fn the_pipeline_survives_seeded_chaos() {
     );
     // Unaccounted at acquire are only the events of a killed acquire after its last stats
     // (100 ms of stream, about 5 000 events), in its socket buffer when it died, and at
-    // most one held event per run.
+    // most one held event per run; counted twice only what a restarted acquire received
+    // between binding its socket and its ready line.
     let acquire_runs = o.stats.keys().filter(|(s, _)| *s == 1).count() as u64;
     let unaccounted = (genuine + hostile).saturating_sub(acquire_side);
+    let twice = acquire_side.saturating_sub(genuine + hostile);
     assert!(
         unaccounted <= acquire_runs * 12_000,
         "{unaccounted} events unaccounted at acquire ({acquire_runs} runs)"
     );
-    assert!(acquire_side <= genuine + hostile, "events counted twice");
+    assert!(
+        twice <= acquire_runs * 5_000,
+        "{twice} events counted twice at acquire ({acquire_runs} runs)"
+    );
     let framer_runs = o.stats.keys().filter(|(s, _)| *s == 2).count() as u64;
     let framer_unaccounted = published.saturating_sub(framer_in + ipc_lost);
     assert!(

@@ -54,6 +54,20 @@ fn a_poisoned_sequence_number_costs_only_itself() {
     stream.insert(71, header_only(0x3000_0000, t70));
     stream.insert(92, header_only(1_500_000_000, t90));
     stream.insert(93, header_only(1_500_000_001, t90));
+    let live = play(&front, stream, &offline);
+    assert_eq!(counter(&live, ACQUIRE, "events"), events_in(&pick));
+    assert_eq!(counter(&live, ACQUIRE, "drop_bad_sequence"), 1);
+    assert_eq!(counter(&live, ACQUIRE, "drop_unconfirmed_jump"), 1);
+    assert_eq!(counter(&live, ACQUIRE, "drop_stale"), 2);
+    assert_eq!(counter(&live, ACQUIRE, "drop_udp_lost"), 0);
+    assert_eq!(counter(&live, ACQUIRE, "sequence_resyncs"), 0);
+    assert_eq!(counter(&live, ACQUIRE, "stream_restarts"), 0);
+    front.stop();
+}
+
+/// Sends `stream` at 4× real time and collects until every datagram is counted and the
+/// recording's frames are out; they must equal `offline`.
+fn play(front: &Front, stream: Vec<Datagram>, offline: &OfflineFrames) -> Received {
     let sent = stream.len() as u64;
     let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
     let to = front.to.clone();
@@ -63,15 +77,8 @@ fn a_poisoned_sequence_number_costs_only_itself() {
         r.headers.len() >= n + 2 && counter(r, ACQUIRE, "datagrams") >= sent
     });
     sender.join().unwrap();
-    assert_same_frames(&live, &offline, true);
-    assert_eq!(counter(&live, ACQUIRE, "events"), events_in(&pick));
-    assert_eq!(counter(&live, ACQUIRE, "drop_bad_sequence"), 1);
-    assert_eq!(counter(&live, ACQUIRE, "drop_unconfirmed_jump"), 1);
-    assert_eq!(counter(&live, ACQUIRE, "drop_stale"), 2);
-    assert_eq!(counter(&live, ACQUIRE, "drop_udp_lost"), 0);
-    assert_eq!(counter(&live, ACQUIRE, "sequence_resyncs"), 0);
-    assert_eq!(counter(&live, ACQUIRE, "stream_restarts"), 0);
-    front.stop();
+    assert_same_frames(&live, offline, true);
+    live
 }
 
 /// A jAER datagram of DVS events at pixel (5, 5) with these timestamps.
@@ -104,16 +111,7 @@ fn datagrams_of_wild_timestamps_are_outliers_not_frames() {
     for (i, d) in stream.iter_mut().enumerate() {
         d.bytes[..4].copy_from_slice(&(i as u32 + 1).to_be_bytes());
     }
-    let sent = stream.len() as u64;
-    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let to = front.to.clone();
-    let sender = std::thread::spawn(move || send_paced(&socket, &to, &stream, 4.0));
-    let n = offline.values.shape()[0];
-    let live = collect(&front.prefix, |r| {
-        r.headers.len() >= n + 2 && counter(r, ACQUIRE, "datagrams") >= sent
-    });
-    sender.join().unwrap();
-    assert_same_frames(&live, &offline, true);
+    let live = play(&front, stream, &offline);
     assert_eq!(counter(&live, ACQUIRE, "drop_time_outliers"), 30 + 7874);
     assert_eq!(counter(&live, ACQUIRE, "events"), events_in(&place));
     assert_eq!(counter(&live, ACQUIRE, "epochs"), 0);
@@ -121,7 +119,7 @@ fn datagrams_of_wild_timestamps_are_outliers_not_frames() {
     assert_eq!(counter(&live, FRAMER, "skipped_gap_frames"), 0);
     // The framer emitted the recording's frames and its idle beat, nothing more: well
     // under a frame per 100 ms of the test's wall time.
-    let frames = counter(&live, FRAMER, "frames");
+    let (frames, n) = (counter(&live, FRAMER, "frames"), offline.values.shape()[0]);
     assert!(frames < n as u64 + 200, "{frames} frames for {n} offline");
     front.stop();
 }
@@ -335,19 +333,7 @@ fn a_restarted_acquire_starts_a_new_stream_anywhere_on_the_clock() {
         .iter()
         .position(|h| h.segment == segment)
         .unwrap();
-    let after = Received {
-        headers: live.headers[start..]
-            .iter()
-            .enumerate()
-            .map(|(i, h)| evgest::wire::FrameHeader {
-                index: i as u64,
-                ..*h
-            })
-            .collect(),
-        values: live.values[start..].to_vec(),
-        tbr: live.tbr[start..].to_vec(),
-        stats: vec![],
-    };
+    let after = live.part(start..live.headers.len());
     assert_same_frames(&after, &b, false);
     assert!(after.headers.iter().take(nb).all(|h| h.segment == segment));
     assert_eq!(counter(&live, FRAMER, "stream_changes"), 1);

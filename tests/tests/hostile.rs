@@ -222,30 +222,13 @@ fn timestamp_wrap_and_camera_reset_keep_the_frames() {
     assert_eq!(counter(&live, 1, "drop_udp_lost"), 0);
     assert_eq!(counter(&live, 2, "drop_late_events"), 0);
     // Before the reset: idle's frames across the wrap; after it: pick's frames, re-anchored.
-    let first = Received {
-        headers: live.headers[..na].to_vec(),
-        values: live.values[..na].to_vec(),
-        tbr: live.tbr[..na].to_vec(),
-        stats: vec![],
-    };
+    let first = live.part(0..na);
     assert_same_frames(&first, &a, false);
     assert!(
         live.headers[na - 1].epoch == 0 && live.headers[na].epoch == 1,
         "epoch changes at the reset"
     );
-    let second = Received {
-        headers: live.headers[na..]
-            .iter()
-            .enumerate()
-            .map(|(i, h)| evgest::wire::FrameHeader {
-                index: i as u64,
-                ..*h
-            })
-            .collect(),
-        values: live.values[na..].to_vec(),
-        tbr: live.tbr[na..].to_vec(),
-        stats: vec![],
-    };
+    let second = live.part(na..live.headers.len());
     assert_same_frames(&second, &b, true);
     acquire.stop();
     framer.stop();

@@ -59,6 +59,21 @@ fn receive(p: &Front, events: u64, send: impl FnOnce() + Send + 'static) -> Rece
     live
 }
 
+/// AEStream's timed output (as captured, or altered) sent in one burst, as AEStream sends a
+/// file: what the framer made of it and acquire's stats, with nothing lost to the kernel.
+fn burst_timed(p: &Front, datagrams: Vec<Vec<u8>>) -> (Received, evgest::wire::StageStats) {
+    let to = p.to.clone();
+    let live = receive(p, EVENTS + AESTREAM_REPEATED_TAIL, move || {
+        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+        for d in &datagrams {
+            socket.send_to(d, &to).unwrap();
+        }
+    });
+    let acq = acquire_stats(&live);
+    assert_eq!(acq.counter("drop_socket_overflow"), Some(0));
+    (live, acq)
+}
+
 fn acquire_stats(live: &Received) -> evgest::wire::StageStats {
     *live
         .stats
@@ -97,17 +112,9 @@ fn live_pixels(live: &Received) -> BTreeSet<(usize, usize)> {
 /// All but the last frame equal the offline frames of the DV recording (the last one holds
 /// AEStream's repeated tail).
 fn assert_same_frames_but_last(live: &Received) {
-    let mut offline = offline_frames(&[&dv_recording()], &["--sensor", "davis346"]);
+    let offline = offline_frames(&[&dv_recording()], &["--sensor", "davis346"]);
     let n = offline.values.shape()[0] - 1;
-    offline.values = offline.values.slice_move(ndarray::s![..n, .., .., ..]);
-    offline.tbr = offline.tbr.slice_move(ndarray::s![..n, .., ..]);
-    let live = Received {
-        headers: live.headers[..n].to_vec(),
-        values: live.values[..n].to_vec(),
-        tbr: live.tbr[..n].to_vec(),
-        stats: vec![],
-    };
-    assert_same_frames(&live, &offline, false);
+    assert_same_frames(&live.part(0..n), &offline.first(n), false);
 }
 
 #[test]
@@ -115,15 +122,7 @@ fn aestream_datagrams_with_timestamps_give_the_recordings_frames() {
     let _turn = BURST.lock().unwrap_or_else(|e| e.into_inner());
     let p = start();
     let datagrams = capture("dv-test-data.with-timestamps.udp");
-    let to = p.to.clone();
-    let live = receive(&p, EVENTS + AESTREAM_REPEATED_TAIL, move || {
-        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-        for d in &datagrams {
-            socket.send_to(d, &to).unwrap();
-        }
-    });
-    let acq = acquire_stats(&live);
-    assert_eq!(acq.counter("drop_socket_overflow"), Some(0));
+    let (live, acq) = burst_timed(&p, datagrams);
     assert_same_frames_but_last(&live);
     assert_eq!(acq.counter("datagrams"), Some(2464));
     assert_eq!(acq.counter("events"), Some(EVENTS + AESTREAM_REPEATED_TAIL));
@@ -246,15 +245,7 @@ fn spif_events_without_timestamps_never_join_a_timed_stream() {
     let untimed = capture("dv-test-data.no-timestamps.udp").swap_remove(0);
     let mixed = untimed.len() as u64 / 4;
     datagrams.insert(1000, untimed);
-    let to = p.to.clone();
-    let live = receive(&p, EVENTS + AESTREAM_REPEATED_TAIL, move || {
-        let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-        for d in &datagrams {
-            socket.send_to(d, &to).unwrap();
-        }
-    });
-    let acq = acquire_stats(&live);
-    assert_eq!(acq.counter("drop_socket_overflow"), Some(0));
+    let (live, acq) = burst_timed(&p, datagrams);
     assert_eq!(acq.counter("drop_mixed_time_base"), Some(mixed));
     assert_eq!(acq.counter("events_receive_timed"), Some(0));
     assert_eq!(acq.counter("events"), Some(EVENTS + AESTREAM_REPEATED_TAIL));
