@@ -1,6 +1,6 @@
 //! A chaos soak: acquire, framer and classifier on the looped bundled recordings at real
-//! time while a seeded driver injects faults at random moments: `kill -9` and restart of
-//! each stage, a framer restarted with another TBR period, classifier reloads with a good
+//! time, watched by the monitor, while a seeded driver injects faults at random moments:
+//! `kill -9` and restart of each stage, a framer restarted with another TBR period, classifier reloads with a good
 //! and a bad model, the input stream restarted with new sequence numbers and a new time
 //! base, and hostile datagrams of every kind (poisoned sequence numbers, forward time
 //! jumps, a forged confirmed jump, truncated, oversize, a foreign sender, SPIF words).
@@ -49,6 +49,7 @@ enum Fault {
     KillAcquire,
     KillFramer,
     KillClassifier,
+    KillMonitor,
     FramerPeriod,
     ReloadGood,
     ReloadBad,
@@ -64,10 +65,11 @@ enum Fault {
     SpifWords,
 }
 
-const FAULTS: [Fault; 16] = [
+const FAULTS: [Fault; 17] = [
     Fault::KillAcquire,
     Fault::KillFramer,
     Fault::KillClassifier,
+    Fault::KillMonitor,
     Fault::FramerPeriod,
     Fault::ReloadGood,
     Fault::ReloadBad,
@@ -359,6 +361,7 @@ struct Cell {
     acquire: Option<Stage>,
     framer: Option<Stage>,
     classifier: Option<Stage>,
+    monitor: Option<Stage>,
 }
 
 impl Cell {
@@ -384,11 +387,20 @@ impl Cell {
         let args = self.args(&["--model", &self.model]);
         self.classifier = Some(Stage::start("evgest-classifier", &args));
     }
+    fn start_monitor(&mut self) {
+        let args = self.args(&["--plain"]);
+        self.monitor = Some(Stage::start("evgest-monitor", &args));
+    }
     fn stages(&mut self) -> Vec<&mut Stage> {
-        [&mut self.acquire, &mut self.framer, &mut self.classifier]
-            .into_iter()
-            .filter_map(|s| s.as_mut())
-            .collect()
+        [
+            &mut self.acquire,
+            &mut self.framer,
+            &mut self.classifier,
+            &mut self.monitor,
+        ]
+        .into_iter()
+        .filter_map(|s| s.as_mut())
+        .collect()
     }
 }
 
@@ -431,10 +443,12 @@ fn the_pipeline_survives_seeded_chaos() {
         acquire: None,
         framer: None,
         classifier: None,
+        monitor: None,
     };
     cell.start_acquire();
     cell.start_framer(&[]);
     cell.start_classifier();
+    cell.start_monitor();
 
     let seen = Arc::new(Mutex::new(Observed::default()));
     let stop = Arc::new(AtomicBool::new(false));
@@ -501,6 +515,12 @@ fn the_pipeline_survives_seeded_chaos() {
                 cell.classifier.take().unwrap().kill9();
                 std::thread::sleep(Duration::from_millis(rng.below(500)));
                 cell.start_classifier();
+                restarts += 1;
+            }
+            Fault::KillMonitor => {
+                cell.monitor.take().unwrap().kill9();
+                std::thread::sleep(Duration::from_millis(rng.below(500)));
+                cell.start_monitor();
                 restarts += 1;
             }
             Fault::FramerPeriod => {
