@@ -218,7 +218,21 @@ pub fn run(args: LiveArgs) -> Result<()> {
     let mut warned = [false; COUNTERS.len()];
     // The newest frame seen: a reloaded model must fit it before it replaces the old one.
     let mut last_header: Option<FrameHeader> = None;
-    let mut loading: Option<std::thread::JoinHandle<Result<Loaded>>> = None;
+    // One loader thread for the classifier's life: with a new thread for each load, the
+    // allocator kept an arena per thread (a classifier grew by 32 MB over its reloads in the
+    // chaos soak; with one thread, 15 reloads plateau at +12 MB).
+    let (load_tx, load_rx) = std::sync::mpsc::channel::<LiveArgs>();
+    let (loaded_tx, loaded_rx) = std::sync::mpsc::channel::<Result<Loaded>>();
+    std::thread::Builder::new()
+        .name("model-loader".into())
+        .spawn(move || {
+            for args in load_rx {
+                if loaded_tx.send(Loaded::load(&args)).is_err() {
+                    break;
+                }
+            }
+        })?;
+    let mut loading = false;
     announce_ready(
         "evgest-classifier",
         &format!(
@@ -232,15 +246,22 @@ pub fn run(args: LiveArgs) -> Result<()> {
     while !shutdown.requested() {
         watchdog.tick();
         // A SIGHUP during a load waits for it to finish.
-        if loading.is_none() && reload.swap(false, Ordering::Relaxed) {
-            let args = args.clone();
-            loading = Some(std::thread::spawn(move || Loaded::load(&args)));
+        if !loading && reload.swap(false, Ordering::Relaxed) {
+            loading = load_tx.send(args.clone()).is_ok();
         }
-        if loading.as_ref().is_some_and(|l| l.is_finished()) {
-            let loaded = loading
-                .take()
-                .and_then(|l| l.join().ok())
-                .unwrap_or_else(|| Err(anyhow::anyhow!("the model loader panicked")));
+        let loaded = if loading {
+            match loaded_rx.try_recv() {
+                Ok(result) => Some(result),
+                Err(std::sync::mpsc::TryRecvError::Empty) => None,
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                    Some(Err(anyhow::anyhow!("the model loader thread ended")))
+                }
+            }
+        } else {
+            None
+        };
+        if let Some(loaded) = loaded {
+            loading = false;
             let fits = |new: &Loaded| match last_header.as_ref().and_then(|h| misfit(&new.net, h)) {
                 Some(m) => Err(anyhow::anyhow!(
                     "it does not fit the frames being received: {}",

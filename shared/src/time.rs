@@ -208,7 +208,8 @@ impl StreamClock {
                 TimeBase::Arrival => TimeBase::Sensor,
             });
             self.other_base_run = 0;
-            self.held = None;
+            // An event still waiting for its confirmation never gets it: an outlier.
+            self.outliers += self.held.take().is_some() as u64;
             self.last_raw = None;
             self.new_epoch_pending = true;
         }

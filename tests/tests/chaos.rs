@@ -315,14 +315,24 @@ fn watcher(prefix: String, seen: Arc<Mutex<Observed>>, stop: Arc<AtomicBool>) ->
 
 impl Observed {
     /// When classifications came back after `end`: for a fault that breaks the windows,
-    /// the first one whose newest frame came after `end` and holds events; otherwise
-    /// the first one after `end`.
+    /// the first one whose newest frame came after `end`, holds events and belongs to the
+    /// new stream (another segment than the last frame before `end`, or a restarted
+    /// framer's, which numbers from 0 again); otherwise the first one after `end`.
     fn resumed(&self, end: Instant, interrupts: bool) -> Option<Duration> {
+        let before = self
+            .frames
+            .iter()
+            .rev()
+            .find(|(t, _)| *t <= end)
+            .map(|(_, h)| (h.segment, h.index));
         let fresh: HashMap<(u32, u64), u32> = self
             .frames
             .iter()
             .rev()
             .take_while(|(t, _)| *t > end)
+            .filter(|(_, h)| {
+                before.is_none_or(|(segment, index)| h.segment != segment || h.index < index)
+            })
             .map(|(_, h)| ((h.segment, h.index), h.event_count))
             .collect();
         self.classifications
