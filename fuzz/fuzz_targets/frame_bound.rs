@@ -9,6 +9,7 @@ use evgest::tbr::{MAX_GAP_FRAMES, TbrFramer, TbrParams};
 use evgest::wire::Event;
 
 /// TBR frames of image events (time accumulation, the default parameters).
+#[allow(dead_code)] // each target uses one of the two
 pub fn frame_image_events(events: &[Event], width: u16, height: u16) {
     let mut tbr = TbrFramer::new(TbrParams::default(), width, height);
     let mut frames = 0u64;
@@ -19,6 +20,7 @@ pub fn frame_image_events(events: &[Event], width: u16, height: u16) {
 }
 
 /// The same for raw events of a recording.
+#[allow(dead_code)]
 pub fn frame_raw_events(events: &[RawEvent], sensor: Sensor) {
     let image: Vec<Event> = events.iter().filter_map(|e| image_event(sensor, e)).collect();
     frame_image_events(&image, sensor.width(), sensor.height());
