@@ -9,7 +9,7 @@
 use crate::jaer::Datagram;
 use crate::sensor::{AddressKind, Sensor};
 use crate::spif::SpifError;
-use crate::time::{StreamClock, TimeBase};
+use crate::time::{Pixel, StreamClock, TimeBase};
 use crate::wire::Event;
 
 /// Words of a datagram that did not become events, by kind.
@@ -55,7 +55,7 @@ fn decode_as(
                     skipped.outside += 1;
                     continue;
                 };
-                time.place(ts, Event::new(0, x, y, d.on), out, epoch_starts);
+                time.place(ts, Pixel { x, y, on: d.on }, out, epoch_starts);
             }
             AddressKind::ApsImu => skipped.aps_imu += 1,
             AddressKind::External => skipped.external += 1,
@@ -96,6 +96,7 @@ pub fn decode_spif(
     let (out_len, epochs_len, clock) = (out.len(), epoch_starts.len(), time.clone());
     out.reserve(buf.len() / 4);
     time.begin_datagram();
+    let (mut stream_base, mut own_base) = (time.base(), false);
     let mut d = SpifDecoded::default();
     let mut words = buf
         .chunks_exact(4)
@@ -122,17 +123,28 @@ pub fn decode_spif(
         } else {
             TimeBase::Arrival
         };
-        if !time.accepts_base(base) {
-            continue;
-        }
-        let event = Event::new(0, x, y, ev.on);
-        match raw {
-            Some(raw) => time.place_u32(raw, event, out, epoch_starts),
-            None => {
-                d.receive_timed += 1;
-                time.place_arrival(recv_us, event, out, epoch_starts);
+        // The stream's base is checked here, once a datagram in the common case; only an
+        // event of another (or no) base goes to the clock's bookkeeping.
+        if stream_base == Some(base) {
+            own_base = true;
+        } else {
+            let own = time.accepts_base(base);
+            stream_base = time.base();
+            if !own {
+                continue;
             }
         }
+        let px = Pixel { x, y, on: ev.on };
+        match raw {
+            Some(raw) => time.place_u32(raw, px, out, epoch_starts),
+            None => {
+                d.receive_timed += 1;
+                time.place_arrival(recv_us, px, out, epoch_starts);
+            }
+        }
+    }
+    if own_base {
+        time.note_own_base();
     }
     time.end_datagram();
     Ok(d)

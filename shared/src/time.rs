@@ -108,6 +108,23 @@ pub enum TimeBase {
     Arrival,
 }
 
+/// Where and how an event is, before its time is placed: the event is built only where
+/// it is pushed (built on the stack and passed in whole, its narrow stores and the push's
+/// 16-byte load stalled store forwarding: decoding ran 2–3× slower).
+#[derive(Clone, Copy, Debug)]
+pub struct Pixel {
+    pub x: u16,
+    pub y: u16,
+    pub on: bool,
+}
+
+impl Pixel {
+    #[inline(always)]
+    fn at(self, t: i64) -> Event {
+        Event::new(t, self.x, self.y, self.on)
+    }
+}
+
 /// An event held until the next one says whether its jump is genuine.
 #[derive(Clone, Copy, Debug)]
 struct Held {
@@ -120,14 +137,16 @@ struct Held {
 /// are confirmed, drops outliers.
 #[derive(Clone, Debug)]
 pub struct StreamClock {
-    last_raw: Option<u32>,
+    /// The raw time of the last event taken, valid once `anchored`.
+    last_raw: u32,
+    anchored: bool,
     t: i64,
     epoch: u32,
     max_backward_us: i64,
     max_forward_us: i64,
     held: Option<Held>,
-    /// This datagram: the time of its first placed event, and whether it took a jump.
-    origin: Option<i64>,
+    /// This datagram: the latest time it may reach, and whether it took a jump.
+    span_end: i64,
     jumped: bool,
     /// The next placed event opens an epoch (the time base changed).
     new_epoch_pending: bool,
@@ -142,13 +161,14 @@ pub struct StreamClock {
 impl Default for StreamClock {
     fn default() -> Self {
         StreamClock {
-            last_raw: None,
+            last_raw: 0,
+            anchored: false,
             t: 0,
             epoch: 0,
             max_backward_us: DEFAULT_MAX_BACKWARD_US,
             max_forward_us: DEFAULT_MAX_FORWARD_US,
             held: None,
-            origin: None,
+            span_end: i64::MAX,
             jumped: false,
             new_epoch_pending: false,
             base: None,
@@ -188,8 +208,14 @@ impl StreamClock {
     }
 
     /// Call before the events of each datagram: the span and jump limits are per datagram.
+    /// A datagram may take the stream at most [`MAX_DATAGRAM_SPAN_US`] (plus one small
+    /// step) beyond where it was; one that starts the stream, or takes a jump, from there.
     pub fn begin_datagram(&mut self) {
-        self.origin = None;
+        self.span_end = if self.anchored {
+            self.t + MAX_STEP_US + MAX_DATAGRAM_SPAN_US
+        } else {
+            i64::MAX
+        };
         self.jumped = false;
         self.datagram_bases = (false, false);
     }
@@ -210,14 +236,25 @@ impl StreamClock {
             self.other_base_run = 0;
             // An event still waiting for its confirmation never gets it: an outlier.
             self.outliers += self.held.take().is_some() as u64;
-            self.last_raw = None;
+            self.anchored = false;
             self.new_epoch_pending = true;
         }
     }
 
+    /// The stream's time base, once its first event set it.
+    pub fn base(&self) -> Option<TimeBase> {
+        self.base
+    }
+
+    /// The datagram held events of the stream's own base (for a caller that checked the
+    /// base itself against [`StreamClock::base`] instead of calling `accepts_base`).
+    pub fn note_own_base(&mut self) {
+        self.datagram_bases.0 = true;
+    }
+
     /// Whether an event of time base `base` belongs to the stream (the first event sets
     /// the base); one that does not is counted and must be dropped.
-    #[inline]
+    #[inline(always)]
     pub fn accepts_base(&mut self, base: TimeBase) -> bool {
         let own = *self.base.get_or_insert(base) == base;
         if own {
@@ -230,83 +267,81 @@ impl StreamClock {
     }
 
     /// Places a jAER event (`int32` timestamp) into `out`, with its time set.
-    #[inline]
-    pub fn place(&mut self, raw: i32, event: Event, out: &mut Vec<Event>, epochs: &mut Vec<usize>) {
-        self.place_raw(raw as u32, raw as i64, event, out, epochs)
+    #[inline(always)]
+    pub fn place(&mut self, raw: i32, px: Pixel, out: &mut Vec<Event>, epochs: &mut Vec<usize>) {
+        self.place_raw(raw as u32, raw as i64, px, out, epochs)
     }
 
     /// Places a SPIF event with an unsigned 32-bit timestamp.
-    #[inline]
+    #[inline(always)]
     pub fn place_u32(
         &mut self,
         raw: u32,
-        event: Event,
+        px: Pixel,
         out: &mut Vec<Event>,
         epochs: &mut Vec<usize>,
     ) {
-        self.place_raw(raw, raw as i64, event, out, epochs)
+        self.place_raw(raw, raw as i64, px, out, epochs)
     }
 
     /// Places an event stamped on arrival (`t` on acquire's clock): no unwrapping.
-    #[inline]
+    #[inline(always)]
     pub fn place_arrival(
         &mut self,
         t: i64,
-        mut event: Event,
+        px: Pixel,
         out: &mut Vec<Event>,
         epochs: &mut Vec<usize>,
     ) {
         if std::mem::take(&mut self.new_epoch_pending) {
             self.open_epoch(out, epochs);
         }
-        event.t = t;
-        out.push(event);
+        out.push(px.at(t));
     }
 
-    #[inline]
+    #[inline(always)]
     fn small(&self, delta: i64) -> bool {
-        (-self.max_backward_us..=MAX_STEP_US).contains(&delta)
+        // One comparison: -max_backward..=MAX_STEP shifted to 0..=max_backward+MAX_STEP.
+        (delta.wrapping_add(self.max_backward_us) as u64)
+            <= (self.max_backward_us + MAX_STEP_US) as u64
     }
 
-    #[inline]
-    fn within_span(&mut self, t: i64) -> bool {
-        t <= *self.origin.get_or_insert(t) + MAX_DATAGRAM_SPAN_US
+    #[inline(always)]
+    fn within_span(&self, t: i64) -> bool {
+        t <= self.span_end
     }
 
-    #[inline]
+    #[inline(always)]
     fn place_raw(
         &mut self,
         raw: u32,
         start: i64,
-        mut event: Event,
+        px: Pixel,
         out: &mut Vec<Event>,
         epochs: &mut Vec<usize>,
     ) {
-        if self.held.is_none()
-            && let Some(last) = self.last_raw
-        {
-            let delta = raw.wrapping_sub(last) as i32 as i64;
+        if self.anchored && self.held.is_none() {
+            let delta = raw.wrapping_sub(self.last_raw) as i32 as i64;
             let t = self.t + delta;
             if self.small(delta) && self.within_span(t) {
-                self.last_raw = Some(raw);
+                self.last_raw = raw;
                 self.t = t;
-                event.t = t;
-                out.push(event);
+                out.push(px.at(t));
                 return;
             }
         }
-        self.place_slow(raw, start, event, out, epochs)
+        self.place_slow(raw, start, px.at(0), out, epochs)
     }
 
     fn open_epoch(&mut self, out: &[Event], epochs: &mut Vec<usize>) {
         self.epoch += 1;
         epochs.push(out.len());
-        self.origin = None;
     }
 
     /// Takes `raw` as the stream's time `t` and pushes the event.
     fn take(&mut self, raw: u32, t: i64, mut event: Event, out: &mut Vec<Event>) {
-        self.last_raw = Some(raw);
+        self.last_raw = raw;
+        self.anchored = true;
         self.t = t;
         event.t = t;
         out.push(event);
@@ -321,14 +356,15 @@ impl StreamClock {
         out: &mut Vec<Event>,
         epochs: &mut Vec<usize>,
     ) {
-        let Some(last) = self.last_raw else {
+        if !self.anchored {
             // The first event of the stream (or of a new time base) anchors it.
             if std::mem::take(&mut self.new_epoch_pending) {
                 self.open_epoch(out, epochs);
             }
-            self.origin = Some(start);
+            self.span_end = start.saturating_add(MAX_DATAGRAM_SPAN_US);
             return self.take(raw, start, event, out);
-        };
+        }
+        let last = self.last_raw;
         let from_last = raw.wrapping_sub(last) as i32 as i64;
         if let Some(held) = self.held.take() {
             let from_held = raw.wrapping_sub(held.raw) as i32 as i64;
@@ -343,7 +379,7 @@ impl StreamClock {
                     held.start
                 };
                 self.confirmed_jumps += 1;
-                self.origin = Some(t_held);
+                self.span_end = t_held.saturating_add(MAX_DATAGRAM_SPAN_US);
                 self.take(held.raw, t_held, held.event, out);
                 return self.take(raw, t_held + from_held, event, out);
             }
@@ -409,10 +445,6 @@ mod tests {
         assert_eq!(u.epoch(), 2);
     }
 
-    fn ev(x: u16) -> Event {
-        Event::new(0, x, 0, true)
-    }
-
     /// Places `(raw, x)` events, one datagram per inner slice; returns (t, x) and epoch starts.
     fn place(
         clock: &mut StreamClock,
@@ -422,7 +454,7 @@ mod tests {
         for d in datagrams {
             clock.begin_datagram();
             for &(raw, x) in d.iter() {
-                clock.place(raw, ev(x), &mut out, &mut epochs);
+                clock.place(raw, Pixel { x, y: 0, on: true }, &mut out, &mut epochs);
             }
         }
         (out.iter().map(|e| (e.t, e.x)).collect(), epochs)
@@ -494,12 +526,16 @@ mod tests {
         let (got, epochs) = place(&mut c, &[&steps]);
         assert!(got.is_empty() && epochs.is_empty(), "{got:?}");
         assert_eq!(c.outliers(), 7874);
-        // Small steps of 50 ms for 50 s: one datagram spans a second, then one jump (here
-        // 150 ms, from the last event taken to the next one believed) and another second.
+        // Small steps of 50 ms for 50 s: one datagram goes a second (and a small step) past
+        // where the stream was, then one jump (here 150 ms, from the last event taken to
+        // the next one believed) and another second.
         let steps: Vec<(i32, u16)> = (1..=1000).map(|k| (k * 50_000, 2)).collect();
         let (got, _) = place(&mut c, &[&steps]);
         let span = got.last().unwrap().0 - got[0].0;
-        assert!(span <= 2 * MAX_DATAGRAM_SPAN_US + 150_000, "{span} µs");
+        assert!(
+            span <= 2 * MAX_DATAGRAM_SPAN_US + MAX_STEP_US + 150_000,
+            "{span} µs"
+        );
         // Back-and-forth jumps, each confirmed: only the first discontinuity is taken.
         let mut c = StreamClock::default();
         let mut zigzag = vec![(0, 0)];
@@ -525,8 +561,26 @@ mod tests {
             c.begin_datagram();
             if c.accepts_base(base) {
                 match base {
-                    TimeBase::Sensor => c.place_u32(t as u32, ev(0), out, epochs),
-                    TimeBase::Arrival => c.place_arrival(t, ev(1), out, epochs),
+                    TimeBase::Sensor => c.place_u32(
+                        t as u32,
+                        Pixel {
+                            x: 0,
+                            y: 0,
+                            on: true,
+                        },
+                        out,
+                        epochs,
+                    ),
+                    TimeBase::Arrival => c.place_arrival(
+                        t,
+                        Pixel {
+                            x: 1,
+                            y: 0,
+                            on: true,
+                        },
+                        out,
+                        epochs,
+                    ),
                 }
             }
             c.end_datagram();
