@@ -12,7 +12,8 @@
 //! camera reset, a quiet scene, or a poisoned timestamp — is held until the next event
 //! confirms it (that event follows the held one closely); an event nothing confirms is an
 //! *outlier*, dropped and counted. Within one datagram time may advance at most
-//! [`MAX_DATAGRAM_SPAN_US`], and at most one discontinuity is taken, so one datagram can move
+//! [`MAX_DATAGRAM_SPAN_US`] (and one small step) past where the stream was, and at most one
+//! discontinuity is taken, so one datagram can move
 //! the stream by a bounded amount whatever it holds. SPIF streams also keep one *time base*:
 //! events with their own timestamps and events stamped on arrival are never mixed in one
 //! epoch ([`TimeBase`]).
@@ -93,8 +94,8 @@ impl TimeUnwrapper {
 /// a DAVIS sees thousands of noise events a second even in a still scene, so a longer
 /// silence is rare, and the event after it only waits for the next one to be confirmed.
 pub const MAX_STEP_US: i64 = 100_000;
-/// The most sensor time the events of one datagram may span, µs (jAER sends a datagram per
-/// USB packet of a few ms; AEStream per 32–128 events).
+/// The most sensor time one datagram may take the stream forward (beyond one small step),
+/// µs: jAER sends a datagram per USB packet of a few ms, AEStream per 32–128 events.
 pub const MAX_DATAGRAM_SPAN_US: i64 = 1_000_000;
 /// Datagrams in a row of the other time base that make a SPIF stream switch to it.
 pub const BASE_SWITCH_AFTER: u32 = 3;
