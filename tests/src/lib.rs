@@ -397,7 +397,12 @@ pub fn send_paced(socket: &UdpSocket, to: &str, datagrams: &[Datagram], speed: f
 /// The latest value of a counter in the stats of `stage` (acquire 1, framer 2, classifier
 /// 3, ...; see `StageId`), 0 before any.
 pub fn counter(r: &Received, stage: u32, name: &str) -> u64 {
-    r.stats
+    latest_counter(&r.stats, stage, name)
+}
+
+/// [`counter`] over stats samples in the order they came.
+pub fn latest_counter(stats: &[StageStats], stage: u32, name: &str) -> u64 {
+    stats
         .iter()
         .rev()
         .find(|s| s.stage.0 == stage)

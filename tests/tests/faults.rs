@@ -167,12 +167,7 @@ impl Watch {
     /// The latest value of a counter of `stage`.
     fn counter(&mut self, stage: u32, name: &str) -> u64 {
         self.read_stats();
-        self.latest
-            .iter()
-            .rev()
-            .find(|s| s.stage.0 == stage)
-            .and_then(|s| s.counter(name))
-            .unwrap_or(0)
+        latest_counter(&self.latest, stage, name)
     }
 
     /// Forgets what was read so far (classifications queued and stats).

@@ -46,12 +46,7 @@ fn watch(prefix: &str, d: Duration) -> Seen {
 }
 
 fn last(seen: &Seen, stage: u32, counter: &str) -> u64 {
-    seen.stats
-        .iter()
-        .rev()
-        .find(|s| s.stage.0 == stage)
-        .and_then(|s| s.counter(counter))
-        .unwrap_or(0)
+    latest_counter(&seen.stats, stage, counter)
 }
 
 fn overload(mode: &str) {
