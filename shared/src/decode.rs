@@ -96,7 +96,6 @@ pub fn decode_spif(
     let (out_len, epochs_len, clock) = (out.len(), epoch_starts.len(), time.clone());
     out.reserve(buf.len() / 4);
     time.begin_datagram();
-    let (mut stream_base, mut own_base) = (time.base(), false);
     let mut d = SpifDecoded::default();
     let mut words = buf
         .chunks_exact(4)
@@ -123,16 +122,8 @@ pub fn decode_spif(
         } else {
             TimeBase::Arrival
         };
-        // The stream's base is checked here, once a datagram in the common case; only an
-        // event of another (or no) base goes to the clock's bookkeeping.
-        if stream_base == Some(base) {
-            own_base = true;
-        } else {
-            let own = time.accepts_base(base);
-            stream_base = time.base();
-            if !own {
-                continue;
-            }
+        if !time.accepts_base(base) {
+            continue;
         }
         let px = Pixel { x, y, on: ev.on };
         match raw {
@@ -142,9 +133,6 @@ pub fn decode_spif(
                 time.place_arrival(recv_us, px, out, epoch_starts);
             }
         }
-    }
-    if own_base {
-        time.note_own_base();
     }
     time.end_datagram();
     Ok(d)

@@ -203,11 +203,6 @@ impl StreamClock {
         self.confirmed_jumps
     }
 
-    /// Is an event held, waiting for its confirmation?
-    pub fn holds_event(&self) -> bool {
-        self.held.is_some()
-    }
-
     /// Call before the events of each datagram: the span and jump limits are per datagram.
     /// A datagram may take the stream at most [`MAX_DATAGRAM_SPAN_US`] (plus one small
     /// step) beyond where it was; one that starts the stream, or takes a jump, from there.
@@ -240,17 +235,6 @@ impl StreamClock {
             self.anchored = false;
             self.new_epoch_pending = true;
         }
-    }
-
-    /// The stream's time base, once its first event set it.
-    pub fn base(&self) -> Option<TimeBase> {
-        self.base
-    }
-
-    /// The datagram held events of the stream's own base (for a caller that checked the
-    /// base itself against [`StreamClock::base`] instead of calling `accepts_base`).
-    pub fn note_own_base(&mut self) {
-        self.datagram_bases.0 = true;
     }
 
     /// Whether an event of time base `base` belongs to the stream (the first event sets
