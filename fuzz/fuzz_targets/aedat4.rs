@@ -5,12 +5,12 @@
 #[path = "frame_bound.rs"]
 mod frame_bound;
 
-use evgest::sensor::Sensor;
+use evgest_formats::sensor::Sensor;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
     for sensor in Sensor::ALL {
-        if let Ok(parsed) = evgest::aedat4::parse(data, sensor) {
+        if let Ok(parsed) = evgest_formats::aedat4::parse(data, sensor) {
             frame_bound::frame_raw_events(&parsed.events, sensor);
         }
     }

@@ -6,11 +6,11 @@
 #[path = "frame_bound.rs"]
 mod frame_bound;
 
-use evgest::decode::decode_events;
-use evgest::jaer::DatagramFormat;
-use evgest::sensor::Sensor;
-use evgest::sequence::{SequenceTracker, Verdict, WINDOW};
-use evgest::time::StreamClock;
+use evgest_formats::decode::decode_events;
+use evgest_formats::jaer::DatagramFormat;
+use evgest_formats::sensor::Sensor;
+use evgest_formats::sequence::{SequenceTracker, Verdict, WINDOW};
+use evgest_formats::time::StreamClock;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

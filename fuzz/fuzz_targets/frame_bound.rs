@@ -2,11 +2,11 @@
 //! break: at most `MAX_GAP_FRAMES + 1` frames per event (plus the last), whatever the
 //! timestamps. Shared by the targets through `#[path]`.
 
-use evgest::pipeline::image_event;
-use evgest::recording::RawEvent;
-use evgest::sensor::Sensor;
-use evgest::tbr::{MAX_GAP_FRAMES, TbrFramer, TbrParams};
-use evgest::wire::Event;
+use evgest_frames::image_event;
+use evgest_formats::recording::RawEvent;
+use evgest_formats::sensor::Sensor;
+use evgest_frames::tbr::{MAX_GAP_FRAMES, TbrFramer, TbrParams};
+use evgest_formats::event::Event;
 
 /// TBR frames of image events (time accumulation, the default parameters).
 #[allow(dead_code)] // each target uses one of the two

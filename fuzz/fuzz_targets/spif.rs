@@ -5,9 +5,9 @@
 #[path = "frame_bound.rs"]
 mod frame_bound;
 
-use evgest::decode::decode_spif;
-use evgest::sensor::Sensor;
-use evgest::time::StreamClock;
+use evgest_formats::decode::decode_spif;
+use evgest_formats::sensor::Sensor;
+use evgest_formats::time::StreamClock;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

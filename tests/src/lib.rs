@@ -1,8 +1,8 @@
 //! Test harness: starts the real stage binaries as child processes, waits until each says
 //! it is ready, and stops them with SIGTERM (checking they exit cleanly).
 
-use evgest::ipc;
-use evgest::wire::{FrameHeader, StageStats};
+use evgest_pipeline::ipc;
+use evgest_pipeline::wire::{FrameHeader, StageStats};
 use std::io::{BufRead, BufReader};
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
@@ -350,10 +350,10 @@ pub struct Datagram {
 /// `time_offset` µs added to every timestamp (wrapping into jAER's int32) and sequence
 /// numbers from `first_seq`. Tests alter these to play a hostile network.
 pub fn jaer_datagrams(recording: &Path, time_offset: i64, first_seq: u32) -> Vec<Datagram> {
-    use evgest::jaer::DatagramFormat;
-    use evgest::replay::{Packing, datagrams};
-    use evgest::sensor::{RawDvs, Sensor};
-    let rec = evgest::recording::Recording::open(recording, Sensor::Davis240c).unwrap();
+    use evgest_formats::jaer::DatagramFormat;
+    use evgest_formats::pacing::{Packing, datagrams};
+    use evgest_formats::sensor::{RawDvs, Sensor};
+    let rec = evgest_formats::recording::Recording::open(recording, Sensor::Davis240c).unwrap();
     let mut seq = first_seq;
     datagrams(&rec.events, Packing::default())
         .into_iter()

@@ -3,10 +3,10 @@
 //! `evgest-framer offline` with the same option, frames follow the events (none while
 //! still), and a classifier whose model expects time frames drops them, counted.
 
-use evgest::accumulate::Accumulation;
-use evgest::pipeline::image_event;
-use evgest::recording::{Recording, concatenate};
-use evgest::sensor::Sensor;
+use evgest_formats::recording::{Recording, concatenate};
+use evgest_formats::sensor::Sensor;
+use evgest_frames::accumulate::Accumulation;
+use evgest_frames::image_event;
 use evgest_tests::*;
 use std::path::Path;
 use std::sync::Arc;

@@ -6,7 +6,7 @@ use evgest_tests::*;
 use std::path::PathBuf;
 
 fn dv_recording() -> PathBuf {
-    repo().join("shared/tests/fixtures/aedat4/test_data.aedat4")
+    repo().join("crates/formats/tests/fixtures/aedat4/test_data.aedat4")
 }
 
 #[test]

@@ -1,15 +1,15 @@
 //! The robot-facing bridge: acquire → framer → classifier (default model) → evgest-bridge →
 //! Zenoh over TCP on loopback → the `robot_subscriber` example in another process, on a
-//! real recording. Every payload must match its JSON Schema (`bridge/schema/`).
+//! real recording. Every payload must match its JSON Schema (`stages/bridge/schema/`).
 
-use evgest::wire::StageId;
+use evgest_pipeline::wire::StageId;
 use evgest_tests::*;
 use serde_json::Value;
 use std::collections::HashMap;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-#[path = "../../bridge/src/schema_check.rs"]
+#[path = "../../stages/bridge/src/schema_check.rs"]
 mod schema_check;
 
 /// The example's path relative to the binaries (`cargo test` builds examples).
@@ -43,13 +43,15 @@ fn percentile(v: &mut [f64], p: f64) -> f64 {
 /// The last stats sample of each bridge (by instance = cell) under `prefix`.
 fn bridge_stats(
     prefix: &str,
-    until: impl Fn(&HashMap<String, evgest::wire::StageStats>) -> bool,
-) -> HashMap<String, evgest::wire::StageStats> {
+    until: impl Fn(&HashMap<String, evgest_pipeline::wire::StageStats>) -> bool,
+) -> HashMap<String, evgest_pipeline::wire::StageStats> {
     let r = collect(prefix, |r| until(&latest(&r.stats)));
     latest(&r.stats)
 }
 
-fn latest(stats: &[evgest::wire::StageStats]) -> HashMap<String, evgest::wire::StageStats> {
+fn latest(
+    stats: &[evgest_pipeline::wire::StageStats],
+) -> HashMap<String, evgest_pipeline::wire::StageStats> {
     stats
         .iter()
         .filter(|s| s.stage == StageId::BRIDGE)
@@ -159,7 +161,7 @@ fn classifications_reach_a_zenoh_subscriber_in_another_process() {
     }
 
     // Every sample: a known key, a payload that matches its schema, the right cell.
-    let schemas = repo().join("bridge/schema");
+    let schemas = repo().join("stages/bridge/schema");
     let classes = ["idle", "pick", "place", "screw"];
     let s = samples(&sub);
     let mut last_seq: HashMap<(String, String), u64> = HashMap::new();

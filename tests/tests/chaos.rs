@@ -15,11 +15,11 @@
 //! `EVGEST_CHAOS_SECS=600 cargo test --release -p evgest-tests --test chaos -- --nocapture`),
 //! `EVGEST_CHAOS_SEED` the seed.
 
-use evgest::ipc;
-use evgest::recording::concatenate;
-use evgest::replay::{Packing, datagrams};
-use evgest::sensor::{RawDvs, Sensor};
-use evgest::wire::{FrameHeader, StageStats};
+use evgest_formats::pacing::{Packing, datagrams};
+use evgest_formats::recording::concatenate;
+use evgest_formats::sensor::{RawDvs, Sensor};
+use evgest_pipeline::ipc;
+use evgest_pipeline::wire::{FrameHeader, StageStats};
 use evgest_tests::*;
 use std::collections::{BTreeMap, HashMap};
 use std::net::UdpSocket;
@@ -134,14 +134,17 @@ fn sender(
     move || {
         let recs: Vec<_> = ["idle", "pick", "place", "screw"]
             .iter()
-            .map(|c| evgest::recording::Recording::open(&recording(c), Sensor::Davis240c).unwrap())
+            .map(|c| {
+                evgest_formats::recording::Recording::open(&recording(c), Sensor::Davis240c)
+                    .unwrap()
+            })
             .collect();
         let (events, _) = concatenate(&recs, 0);
         let cuts = datagrams(&events, Packing::default());
         let cycle = events.last().unwrap().t - events[0].t + 1;
         let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
         let foreign = UdpSocket::bind("127.0.0.2:0").unwrap();
-        let format = evgest::jaer::DatagramFormat::default();
+        let format = evgest_formats::jaer::DatagramFormat::default();
         let (mut seq, mut offset) = (1u32, 0i64);
         let (mut start, mut pos, mut round) = (Instant::now(), 0usize, 0i64);
         let mut last_raw = 0i64;
@@ -195,7 +198,8 @@ fn sender(
                         }
                         Fault::Truncated => (vec![timed(seq, &[last_raw])[..7].to_vec()], false),
                         Fault::Oversize => {
-                            let times = vec![last_raw; evgest::jaer::MAX_EVENTS_PER_DATAGRAM + 1];
+                            let times =
+                                vec![last_raw; evgest_formats::jaer::MAX_EVENTS_PER_DATAGRAM + 1];
                             sent.hostile_events
                                 .fetch_add(times.len() as u64, Ordering::Relaxed);
                             sent.hostile_refused

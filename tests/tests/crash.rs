@@ -2,8 +2,8 @@
 //! one stage; the others keep running, a restarted stage resumes, and the shared memory
 //! the dead process left is cleaned.
 
-use evgest::ipc;
-use evgest::wire::{Classification, Frame};
+use evgest_pipeline::ipc;
+use evgest_pipeline::wire::{Classification, Frame};
 use evgest_tests::*;
 use std::process::Child;
 use std::time::{Duration, Instant};
@@ -36,9 +36,9 @@ impl Pipeline {
         }
         // The camera has run for 35.8 minutes: its int32 clock crosses the sign one second
         // into the replay, while stages are killed and restarted.
-        let t0 = evgest::recording::Recording::open(
+        let t0 = evgest_formats::recording::Recording::open(
             &recording("idle"),
-            evgest::sensor::Sensor::Davis240c,
+            evgest_formats::sensor::Sensor::Davis240c,
         )
         .unwrap()
         .events[0]
@@ -100,7 +100,7 @@ impl Drop for Pipeline {
 struct Watch {
     frames: ipc::Receiver<Frame, ()>,
     classes: ipc::Receiver<Classification, ()>,
-    stats: ipc::Receiver<evgest::wire::StageStats, ()>,
+    stats: ipc::Receiver<evgest_pipeline::wire::StageStats, ()>,
     _node: iceoryx2::node::Node<ipc::Service>,
 }
 

@@ -70,7 +70,7 @@ fn training_windows_are_live_frames_and_the_split_is_in_time() {
 fn dv_recordings_in_class_folders_make_windows_too() {
     // A DAVIS346 recording from iniVation DV (AEDAT 4.0), as a user's own class folders.
     let root = temp_dir("dataset-dv");
-    let dv = repo().join("shared/tests/fixtures/aedat4/test_data.aedat4");
+    let dv = repo().join("crates/formats/tests/fixtures/aedat4/test_data.aedat4");
     for class in ["pick", "place"] {
         std::fs::create_dir_all(root.join(class)).unwrap();
         std::fs::copy(&dv, root.join(class).join("take-01.aedat4")).unwrap();

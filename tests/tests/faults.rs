@@ -2,9 +2,9 @@
 //! wrong setting must not blind, flood or kill the pipeline; the damage is bounded and
 //! counted, and the genuine stream's frames stay the offline frames.
 
-use evgest::ipc;
-use evgest::sensor::{RawDvs, Sensor};
-use evgest::wire::{Classification, StageStats};
+use evgest_formats::sensor::{RawDvs, Sensor};
+use evgest_pipeline::ipc;
+use evgest_pipeline::wire::{Classification, StageStats};
 use evgest_tests::*;
 use std::net::UdpSocket;
 use std::path::Path;
@@ -29,7 +29,7 @@ fn seq_of(d: &Datagram) -> u32 {
 
 /// Events in a recording.
 fn events_in(path: &Path) -> u64 {
-    evgest::recording::Recording::open(path, Sensor::Davis240c)
+    evgest_formats::recording::Recording::open(path, Sensor::Davis240c)
         .unwrap()
         .events
         .len() as u64
@@ -90,7 +90,7 @@ fn events_at(seq: u32, times: impl Iterator<Item = i64>, last_t: i64) -> Datagra
     });
     let words: Vec<(u32, i32)> = times.map(|t| (addr, t as i32)).collect();
     let mut bytes = Vec::new();
-    evgest::jaer::DatagramFormat::default().encode(seq, &words, &mut bytes);
+    evgest_formats::jaer::DatagramFormat::default().encode(seq, &words, &mut bytes);
     Datagram { last_t, bytes }
 }
 
@@ -423,7 +423,7 @@ fn offline_inputs_with_wild_timestamps_are_bounded() {
 
     // The DV recording with one timestamp bit flipped in its first packet: an error that
     // says where, or frames of bounded count, never a huge allocation.
-    let dv = repo().join("shared/tests/fixtures/aedat4/test_data.aedat4");
+    let dv = repo().join("crates/formats/tests/fixtures/aedat4/test_data.aedat4");
     let bytes = std::fs::read(&dv).unwrap();
     let reference = offline_frames(&[&dv], &["--sensor", "davis346"])
         .values
@@ -466,8 +466,8 @@ fn offline_inputs_with_wild_timestamps_are_bounded() {
 /// Where the first event's timestamp of an AEDAT 4.0 file lies: the first packet's
 /// payload is a flatbuffer; its first event's int64 timestamp is found by its value.
 fn find_first_event_timestamp(bytes: &[u8]) -> usize {
-    let rec = evgest::recording::Recording::open(
-        &repo().join("shared/tests/fixtures/aedat4/test_data.aedat4"),
+    let rec = evgest_formats::recording::Recording::open(
+        &repo().join("crates/formats/tests/fixtures/aedat4/test_data.aedat4"),
         Sensor::Davis346,
     )
     .unwrap();

@@ -4,7 +4,7 @@
 //! input is in spif.rs). Nothing crashes or stalls, every kind is counted, and the frames equal the
 //! clean stream's.
 
-use evgest::sensor::{RawDvs, Sensor};
+use evgest_formats::sensor::{RawDvs, Sensor};
 use evgest_tests::*;
 use std::net::UdpSocket;
 
@@ -38,7 +38,7 @@ fn network_faults_are_counted_and_frames_match_the_clean_stream() {
     let idle = recording("idle");
     let offline = offline_frames(&[&idle], &[]);
     let clean = jaer_datagrams(&idle, 0, 1);
-    let t0 = evgest::recording::Recording::open(&idle, Sensor::Davis240c)
+    let t0 = evgest_formats::recording::Recording::open(&idle, Sensor::Davis240c)
         .unwrap()
         .events[0]
         .t;
@@ -107,7 +107,7 @@ fn network_faults_are_counted_and_frames_match_the_clean_stream() {
         .map(|k| (pixel, (t62 + k * 59_000_000) as i32))
         .collect();
     let mut flood = Vec::new();
-    evgest::jaer::DatagramFormat::default().encode(seq62 - 3, &words, &mut flood);
+    evgest_formats::jaer::DatagramFormat::default().encode(seq62 - 3, &words, &mut flood);
     stream.insert(
         63,
         Datagram {

@@ -2,8 +2,8 @@
 //! bounded, what is not classified is counted (skipped windows, or frames the full queue
 //! refused), and once the load drops the pipeline is back to real time.
 
-use evgest::ipc;
-use evgest::wire::{Classification, StageStats};
+use evgest_pipeline::ipc;
+use evgest_pipeline::wire::{Classification, StageStats};
 use evgest_tests::*;
 use std::time::{Duration, Instant};
 

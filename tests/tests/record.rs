@@ -2,10 +2,10 @@
 //! very events that came in over UDP, so it frames like the original recording; a camera
 //! reset starts the next file; batches it misses are counted on both sides.
 
-use evgest::jaer::DatagramFormat;
-use evgest::recording::{RawEvent, Recording};
-use evgest::sensor::Sensor;
-use evgest::wire::{StageId, StageStats};
+use evgest_formats::jaer::DatagramFormat;
+use evgest_formats::recording::{RawEvent, Recording};
+use evgest_formats::sensor::Sensor;
+use evgest_pipeline::wire::{StageId, StageStats};
 use evgest_tests::*;
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};

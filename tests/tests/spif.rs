@@ -3,8 +3,8 @@
 //! file. From datagrams captured from AEStream 0.6.4 (committed test data), and from the
 //! `aestream` tool itself when it is installed (`.ci/run` installs it).
 
-use evgest::recording::Recording;
-use evgest::sensor::Sensor;
+use evgest_formats::recording::Recording;
+use evgest_formats::sensor::Sensor;
 use evgest_tests::*;
 use std::collections::BTreeSet;
 use std::net::UdpSocket;
@@ -16,13 +16,14 @@ const EVENTS: u64 = 78_830;
 const AESTREAM_REPEATED_TAIL: u64 = 14;
 
 fn dv_recording() -> PathBuf {
-    repo().join("shared/tests/fixtures/aedat4/test_data.aedat4")
+    repo().join("crates/formats/tests/fixtures/aedat4/test_data.aedat4")
 }
 
 /// The datagrams of a capture file in tests/data/aestream.
 fn capture(name: &str) -> Vec<Vec<u8>> {
     let bytes = std::fs::read(repo().join("tests/data/aestream").join(name)).unwrap();
-    let datagrams = evgest::capture::datagrams(&bytes).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let datagrams =
+        evgest_formats::capture::datagrams(&bytes).unwrap_or_else(|e| panic!("{name}: {e}"));
     datagrams.into_iter().map(<[u8]>::to_vec).collect()
 }
 
@@ -61,7 +62,10 @@ fn receive(p: &Front, events: u64, send: impl FnOnce() + Send + 'static) -> Rece
 
 /// AEStream's timed output (as captured, or altered) sent in one burst, as AEStream sends a
 /// file: what the framer made of it and acquire's stats, with nothing lost to the kernel.
-fn burst_timed(p: &Front, datagrams: Vec<Vec<u8>>) -> (Received, evgest::wire::StageStats) {
+fn burst_timed(
+    p: &Front,
+    datagrams: Vec<Vec<u8>>,
+) -> (Received, evgest_pipeline::wire::StageStats) {
     let to = p.to.clone();
     let live = receive(p, EVENTS + AESTREAM_REPEATED_TAIL, move || {
         let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -74,7 +78,7 @@ fn burst_timed(p: &Front, datagrams: Vec<Vec<u8>>) -> (Received, evgest::wire::S
     (live, acq)
 }
 
-fn acquire_stats(live: &Received) -> evgest::wire::StageStats {
+fn acquire_stats(live: &Received) -> evgest_pipeline::wire::StageStats {
     *live
         .stats
         .iter()

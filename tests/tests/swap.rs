@@ -2,14 +2,14 @@
 //! window from the frames history at once, the first one stops, and the classification
 //! stream has no gap; SIGHUP reloads a model in place and a bad model keeps the old one.
 
-use evgest::ipc;
-use evgest::wire::Classification;
+use evgest_pipeline::ipc;
+use evgest_pipeline::wire::Classification;
 use evgest_tests::*;
 use std::time::{Duration, Instant};
 
 struct Classifications {
     rx: ipc::Receiver<Classification, ()>,
-    frames: ipc::Receiver<evgest::wire::Frame, ()>,
+    frames: ipc::Receiver<evgest_pipeline::wire::Frame, ()>,
     _node: iceoryx2::node::Node<ipc::Service>,
     seen: Vec<Classification>,
     frame_indices: Vec<u64>,

@@ -1,0 +1,254 @@
+//! From one datagram (jAER or SPIF) to image events with 64-bit time: what acquire does per
+//! datagram.
+//!
+//! The sensor is matched once per datagram and each sensor gets its own inlined loop, so the
+//! per-event work is a few masks and shifts; the coordinate convention stays in
+//! [`Sensor::to_image`]. Time goes through the stream's [`StreamClock`], which bounds what
+//! one datagram can do to it (outliers are dropped and counted there).
+
+use crate::event::Event;
+use crate::jaer::Datagram;
+use crate::sensor::{AddressKind, Sensor};
+use crate::spif::SpifError;
+use crate::time::{Pixel, StreamClock, TimeBase};
+
+/// Words of a datagram that did not become events, by kind.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Skipped {
+    pub outside: u64,
+    pub aps_imu: u64,
+    pub external: u64,
+}
+
+/// Appends the datagram's DVS events to `out`. Where a camera reset starts a new time epoch
+/// inside the datagram, the index in `out` of its first event is pushed to `epoch_starts`.
+pub fn decode_events(
+    datagram: &Datagram,
+    sensor: Sensor,
+    time: &mut StreamClock,
+    out: &mut Vec<Event>,
+    epoch_starts: &mut Vec<usize>,
+) -> Skipped {
+    out.reserve(datagram.len());
+    // A constant sensor per arm lets the address layout and image size fold into the loop.
+    match sensor {
+        Sensor::Davis240c => decode_as(datagram, Sensor::Davis240c, time, out, epoch_starts),
+        Sensor::Davis346 => decode_as(datagram, Sensor::Davis346, time, out, epoch_starts),
+        Sensor::Dvs128 => decode_as(datagram, Sensor::Dvs128, time, out, epoch_starts),
+    }
+}
+
+#[inline(always)]
+fn decode_as(
+    datagram: &Datagram,
+    sensor: Sensor,
+    time: &mut StreamClock,
+    out: &mut Vec<Event>,
+    epoch_starts: &mut Vec<usize>,
+) -> Skipped {
+    let mut skipped = Skipped::default();
+    time.begin_datagram();
+    for (addr, ts) in datagram.events() {
+        match sensor.decode_address(addr) {
+            AddressKind::Dvs(d) => {
+                let Some((x, y)) = sensor.to_image(d.raw_x, d.raw_y) else {
+                    skipped.outside += 1;
+                    continue;
+                };
+                time.place(ts, Pixel { x, y, on: d.on }, out, epoch_starts);
+            }
+            AddressKind::ApsImu => skipped.aps_imu += 1,
+            AddressKind::External => skipped.external += 1,
+        }
+    }
+    skipped
+}
+
+/// Events of a SPIF datagram from AEStream, and how many carried no timestamp.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SpifDecoded {
+    pub outside: u64,
+    /// Events stamped with `recv_us`, the datagram's arrival, for want of their own time.
+    pub receive_timed: u64,
+}
+
+/// Appends a SPIF datagram's events to `out`. Events with a timestamp word go through
+/// `time` like jAER's; events without one take `recv_us` (µs on acquire's clock). A stream
+/// keeps one of the two time bases: events of the other are dropped and counted by `time`
+/// (see [`StreamClock::accepts_base`]). A new epoch's first index is pushed to
+/// `epoch_starts`, as for jAER.
+pub fn decode_spif(
+    buf: &[u8],
+    sensor: Sensor,
+    recv_us: i64,
+    time: &mut StreamClock,
+    out: &mut Vec<Event>,
+    epoch_starts: &mut Vec<usize>,
+) -> Result<SpifDecoded, SpifError> {
+    // One pass: the words are checked as they are decoded (a datagram cut inside an event
+    // is refused after the fact: its events and the clock's steps are taken back).
+    if buf.is_empty() {
+        return Err(SpifError::Empty);
+    }
+    if !buf.len().is_multiple_of(4) {
+        return Err(SpifError::PartialWord { len: buf.len() });
+    }
+    let (out_len, epochs_len, clock) = (out.len(), epoch_starts.len(), time.clone());
+    out.reserve(buf.len() / 4);
+    time.begin_datagram();
+    let mut d = SpifDecoded::default();
+    let mut words = buf
+        .chunks_exact(4)
+        .map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]]));
+    while let Some(w) = words.next() {
+        let ev = crate::spif::event_of(w);
+        let raw = if w & crate::spif::NO_TIMESTAMP_BIT != 0 {
+            None
+        } else {
+            let Some(raw) = words.next() else {
+                out.truncate(out_len);
+                epoch_starts.truncate(epochs_len);
+                *time = clock;
+                return Err(SpifError::MissingTimestamp);
+            };
+            Some(raw)
+        };
+        let Some((x, y)) = sensor.camera_image(ev.x, ev.y) else {
+            d.outside += 1;
+            continue;
+        };
+        let base = if raw.is_some() {
+            TimeBase::Sensor
+        } else {
+            TimeBase::Arrival
+        };
+        if !time.accepts_base(base) {
+            continue;
+        }
+        let px = Pixel { x, y, on: ev.on };
+        match raw {
+            Some(raw) => time.place_u32(raw, px, out, epoch_starts),
+            None => {
+                d.receive_timed += 1;
+                time.place_arrival(recv_us, px, out, epoch_starts);
+            }
+        }
+    }
+    time.end_datagram();
+    Ok(d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::jaer::DatagramFormat;
+    use crate::spif::{SpifEvent, encode};
+
+    #[test]
+    fn spif_keeps_image_coordinates_and_times() {
+        let mut buf = Vec::new();
+        for (x, y, t) in [
+            (0, 0, Some(10)),
+            (345, 259, None),
+            (346, 0, Some(20)),
+            (5, 6, Some(30)),
+        ] {
+            encode(&SpifEvent { x, y, on: true, t }, &mut buf);
+        }
+        let (mut time, mut out, mut epochs) = (StreamClock::default(), Vec::new(), Vec::new());
+        let d = decode_spif(
+            &buf,
+            Sensor::Davis346,
+            777,
+            &mut time,
+            &mut out,
+            &mut epochs,
+        )
+        .unwrap();
+        // The event without a timestamp does not join a timed stream: dropped, counted.
+        assert_eq!(
+            d,
+            SpifDecoded {
+                outside: 1,
+                receive_timed: 0
+            }
+        );
+        assert_eq!(time.mixed_base(), 1);
+        assert_eq!(
+            out,
+            vec![Event::new(10, 0, 0, true), Event::new(30, 5, 6, true)]
+        );
+        assert!(epochs.is_empty());
+        // Cut inside the last event (its timestamp word missing): refused, nothing appended.
+        let n = out.len();
+        let mut cut = buf.clone();
+        cut.truncate(cut.len() - 4);
+        assert_eq!(
+            decode_spif(&cut, Sensor::Davis346, 0, &mut time, &mut out, &mut epochs),
+            Err(SpifError::MissingTimestamp)
+        );
+        assert_eq!(out.len(), n);
+        assert!(
+            decode_spif(
+                &buf[..3],
+                Sensor::Davis346,
+                0,
+                &mut time,
+                &mut out,
+                &mut epochs
+            )
+            .is_err()
+        );
+        // Empty, not whole words, a timestamp announced and missing: refused with a reason.
+        let mut spif =
+            |b: &[u8]| decode_spif(b, Sensor::Davis346, 0, &mut time, &mut out, &mut epochs);
+        assert_eq!(spif(&[]), Err(SpifError::Empty));
+        assert_eq!(spif(&[1, 2, 3]), Err(SpifError::PartialWord { len: 3 }));
+        let e = spif(&0x00d7_80a4u32.to_le_bytes()).unwrap_err();
+        assert_eq!(e, SpifError::MissingTimestamp);
+        assert!(e.to_string().contains("timestamp word is missing"));
+    }
+    use crate::sensor::RawDvs;
+
+    #[test]
+    fn decodes_flips_skips_and_splits_epochs() {
+        let s = Sensor::Davis240c;
+        let ev = |x, y, on| {
+            s.encode_address(RawDvs {
+                raw_x: x,
+                raw_y: y,
+                on,
+            })
+        };
+        let words = [
+            (ev(0, 0, true), 1_000_000),
+            (1 << 31, 1_000_001),           // APS
+            (1 << 10, 1_000_002),           // external
+            (ev(1000, 0, true), 1_000_003), // outside
+            (ev(239, 179, false), 5),       // camera reset: time jumps back...
+            (ev(238, 179, true), 6),        // ...which the next event confirms
+        ];
+        let mut buf = Vec::new();
+        DatagramFormat::default().encode(1, &words, &mut buf);
+        let d = DatagramFormat::default().decode(&buf).unwrap();
+        let (mut time, mut out, mut epochs) = (StreamClock::default(), Vec::new(), Vec::new());
+        let skipped = decode_events(&d, s, &mut time, &mut out, &mut epochs);
+        assert_eq!(
+            skipped,
+            Skipped {
+                outside: 1,
+                aps_imu: 1,
+                external: 1
+            }
+        );
+        assert_eq!(
+            out,
+            vec![
+                Event::new(1_000_000, 239, 179, true),
+                Event::new(5, 0, 0, false),
+                Event::new(6, 1, 0, true)
+            ]
+        );
+        assert_eq!(epochs, vec![1]);
+    }
+}

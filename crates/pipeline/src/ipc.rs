@@ -1,0 +1,397 @@
+//! Service names, QoS and the publisher/subscriber pairs every stage uses.
+//!
+//! Each data stream is an iceoryx2 publish-subscribe service paired with an event service of
+//! the same name: the sender notifies after each send so receivers sleep in a WaitSet instead
+//! of polling. Every service is opened with the same settings from here, so processes agree:
+//! no safe overflow and `DiscardData`, so a full or dead subscriber never blocks a publisher;
+//! what was not delivered is counted by the sender (iceoryx2 keeps no drop counters).
+
+use crate::wire::{BatchHeader, Classification, Event, Frame, StageStats, TraceRecord};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use std::fmt::Debug;
+
+/// The iceoryx2 service variant evgest uses: inter-process shared memory.
+pub type Service = ipc::Service;
+
+/// A WaitSet that leaves signals to the process (see [`crate::process::Shutdown`]).
+pub fn waitset() -> Result<WaitSet<ipc::Service>, IpcError> {
+    WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| err("creating the WaitSet", e))
+}
+
+/// The default prefix of every service name ("evgest/events", ...).
+pub const DEFAULT_PREFIX: &str = "evgest";
+/// Frames kept as history so a newly started classifier has a full window at once.
+pub const FRAME_HISTORY: usize = 15;
+
+/// Errors from iceoryx2, with the service they concern.
+pub type IpcError = Box<dyn std::error::Error + Send + Sync>;
+
+fn err(what: &str, e: impl Debug) -> IpcError {
+    format!(
+        "{what}: {e:?} (another evgest of a different version may hold the service; \
+         stop it or use another --ipc-prefix)"
+    )
+    .into()
+}
+
+/// The names of the four streams under one prefix; a prefix separates pipelines on one host.
+#[derive(Clone, Debug)]
+pub struct Names {
+    prefix: String,
+}
+
+impl Names {
+    pub fn new(prefix: &str) -> Names {
+        Names {
+            prefix: prefix.trim_end_matches('/').to_string(),
+        }
+    }
+    pub fn events(&self) -> String {
+        format!("{}/events", self.prefix)
+    }
+    pub fn frames(&self) -> String {
+        format!("{}/frames", self.prefix)
+    }
+    pub fn classifications(&self) -> String {
+        format!("{}/classifications", self.prefix)
+    }
+    pub fn stats(&self) -> String {
+        format!("{}/stats", self.prefix)
+    }
+    pub fn trace(&self) -> String {
+        format!("{}/trace", self.prefix)
+    }
+}
+
+/// Queue sizes of one stream.
+#[derive(Clone, Copy, Debug)]
+pub struct Qos {
+    pub history: usize,
+    pub buffer: usize,
+    pub max_publishers: usize,
+    pub max_subscribers: usize,
+}
+
+/// Events: deep buffers, since acquire must never wait; no history (old events are useless).
+pub const EVENTS_QOS: Qos = Qos {
+    history: 0,
+    buffer: 64,
+    max_publishers: 2,
+    max_subscribers: 4,
+};
+/// Frames: a window of history for late classifiers, room for a classifier that falls behind.
+pub const FRAMES_QOS: Qos = Qos {
+    history: FRAME_HISTORY,
+    buffer: 32,
+    max_publishers: 2,
+    max_subscribers: 8,
+};
+/// Classifications: small samples, several classifiers (A/B) and many listeners.
+pub const CLASSIFICATIONS_QOS: Qos = Qos {
+    history: 1,
+    buffer: 64,
+    max_publishers: 4,
+    max_subscribers: 8,
+};
+/// Trace: a record per processing cycle of every stage; only sent while someone listens.
+pub const TRACE_QOS: Qos = Qos {
+    history: 0,
+    buffer: 4096,
+    max_publishers: 16,
+    max_subscribers: 4,
+};
+/// Stats: every stage publishes.
+pub const STATS_QOS: Qos = Qos {
+    history: 0,
+    buffer: 64,
+    max_publishers: 16,
+    max_subscribers: 8,
+};
+
+/// A node for this process. Dead nodes (from a crashed stage) are cleaned first, so their
+/// stale shared memory never blocks this one.
+pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
+    // iceoryx2 warns that it runs on its default config; only errors matter to an operator
+    // (IOX2_LOG_LEVEL overrides).
+    set_log_level_from_env_or(LogLevel::Error);
+    let node_name = NodeName::new(name).map_err(|e| err("node name", e))?;
+    let node = NodeBuilder::new()
+        .name(&node_name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| err("creating the iceoryx2 node", e))?;
+    node.try_cleanup_dead_nodes();
+    Ok(node)
+}
+
+/// Removes the resources of nodes whose process died (a `kill -9`ed monitor or recorder):
+/// their subscriber ports leave the services, so senders stop counting them as missing
+/// every sample. Every stage calls it at each stats interval; returns the nodes removed.
+pub fn sweep_dead_nodes() -> usize {
+    let mut removed = 0;
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state
+            && view.try_remove_stale_resources().is_ok()
+        {
+            removed += 1;
+        }
+        CallbackProgression::Continue
+    });
+    removed
+}
+
+/// Nodes whose process died without cleaning up (their shared memory is still there).
+/// Every stage removes them when it starts and at each sweep; this tells whether any are
+/// left. A node without details (a process killed while its node was being created or
+/// removed) holds no ports and cannot be cleaned by iceoryx2: it is not counted.
+pub fn dead_nodes() -> usize {
+    use iceoryx2::node::NodeView;
+    let mut dead = 0;
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state
+            && view.details().is_some()
+        {
+            dead += 1;
+        }
+        CallbackProgression::Continue
+    });
+    dead
+}
+
+fn service_name(name: &str) -> Result<ServiceName, IpcError> {
+    ServiceName::new(name).map_err(|e| err(&format!("service name '{name}'"), e))
+}
+
+fn open_event(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> Result<EventFactory<ipc::Service>, IpcError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(32)
+        .max_listeners(32)
+        .open_or_create()
+        .map_err(|e| err(&format!("opening event service '{name}'"), e))
+}
+
+/// The sending half of a stream: publisher, its service (to count subscribers) and notifier.
+pub struct Sender<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'static> {
+    pub publisher: Publisher<ipc::Service, P, H>,
+    service: PubSubFactory<ipc::Service, P, H>,
+    notifier: Notifier<ipc::Service>,
+}
+
+impl<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend> Sender<P, H> {
+    /// Subscribers connected now.
+    pub fn subscribers(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
+    }
+
+    /// Wakes the receivers after one or more sends.
+    pub fn notify(&self) {
+        let _ = self.notifier.notify();
+    }
+
+    /// How many subscribers a sample that reached `delivered` of them missed.
+    pub fn undelivered(&self, delivered: usize) -> usize {
+        self.subscribers().saturating_sub(delivered)
+    }
+}
+
+/// The receiving half of a stream: subscriber and the listener a WaitSet waits on.
+pub struct Receiver<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'static> {
+    pub subscriber: Subscriber<ipc::Service, P, H>,
+    pub listener: Listener<ipc::Service>,
+}
+
+impl<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend> Receiver<P, H> {
+    /// Consumes pending wake-ups (the samples themselves are read with `subscriber.receive()`).
+    pub fn clear_wakeups(&self) {
+        let _ = self.listener.try_wait(|_| {});
+    }
+}
+
+/// Opens one stream's pub-sub service with its QoS (the same in every process).
+macro_rules! open_pubsub {
+    ($node:expr, $name:expr, $payload:ty, $header:ty, $qos:expr) => {
+        $node
+            .service_builder(&service_name($name)?)
+            .publish_subscribe::<$payload>()
+            .user_header::<$header>()
+            .enable_safe_overflow(false)
+            .history_size($qos.history)
+            .subscriber_max_buffer_size($qos.buffer.max($qos.history))
+            .max_publishers($qos.max_publishers)
+            .max_subscribers($qos.max_subscribers)
+            .open_or_create()
+            .map_err(|e| err(&format!("opening service '{}'", $name), e))?
+    };
+}
+
+/// Defines the sender and receiver constructors of one stream.
+macro_rules! stream {
+    ($send:ident, $recv:ident, $names:ident, $payload:ty, $header:ty, $qos:expr, |$b:ident| $publisher:expr) => {
+        pub fn $send(
+            node: &Node<ipc::Service>,
+            names: &Names,
+        ) -> Result<Sender<$payload, $header>, IpcError> {
+            let name = names.$names();
+            let service = open_pubsub!(node, &name, $payload, $header, $qos);
+            let $b = service
+                .publisher_builder()
+                .backpressure_strategy(BackpressureStrategy::DiscardData);
+            let publisher = $publisher.map_err(|e| err(&format!("publisher on '{name}'"), e))?;
+            let notifier = open_event(node, &name)?
+                .notifier_builder()
+                .create()
+                .map_err(|e| err(&format!("notifier on '{name}'"), e))?;
+            Ok(Sender {
+                publisher,
+                service,
+                notifier,
+            })
+        }
+
+        pub fn $recv(
+            node: &Node<ipc::Service>,
+            names: &Names,
+        ) -> Result<Receiver<$payload, $header>, IpcError> {
+            let name = names.$names();
+            let service = open_pubsub!(node, &name, $payload, $header, $qos);
+            let subscriber = service
+                .subscriber_builder()
+                .buffer_size($qos.buffer.max($qos.history))
+                .create()
+                .map_err(|e| err(&format!("subscriber on '{name}'"), e))?;
+            let listener = open_event(node, &name)?
+                .listener_builder()
+                .create()
+                .map_err(|e| err(&format!("listener on '{name}'"), e))?;
+            Ok(Receiver {
+                subscriber,
+                listener,
+            })
+        }
+    };
+}
+
+stream!(
+    events_sender,
+    events_receiver,
+    events,
+    [Event],
+    BatchHeader,
+    EVENTS_QOS,
+    |b| b
+        .initial_max_slice_len(evgest_formats::jaer::MAX_EVENTS_PER_DATAGRAM)
+        .allocation_strategy(AllocationStrategy::PowerOfTwo)
+        .create()
+);
+stream!(
+    frames_sender,
+    frames_receiver,
+    frames,
+    Frame,
+    (),
+    FRAMES_QOS,
+    |b| b.create()
+);
+stream!(
+    classifications_sender,
+    classifications_receiver,
+    classifications,
+    Classification,
+    (),
+    CLASSIFICATIONS_QOS,
+    |b| b.create()
+);
+stream!(
+    stats_sender,
+    stats_receiver,
+    stats,
+    StageStats,
+    (),
+    STATS_QOS,
+    |b| b.create()
+);
+stream!(
+    trace_sender,
+    trace_receiver,
+    trace,
+    TraceRecord,
+    (),
+    TRACE_QOS,
+    |b| b.create()
+);
+
+/// How often a stage looks for dead nodes to remove.
+pub const SWEEP_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// The statistics and trace outputs every stage has.
+pub struct StageOutputs {
+    pub stats: Sender<StageStats, ()>,
+    pub trace: Sender<TraceRecord, ()>,
+    swept: std::cell::Cell<std::time::Instant>,
+}
+
+impl StageOutputs {
+    pub fn open(node: &Node<ipc::Service>, names: &Names) -> Result<StageOutputs, IpcError> {
+        Ok(StageOutputs {
+            stats: stats_sender(node, names)?,
+            trace: trace_sender(node, names)?,
+            swept: std::cell::Cell::new(std::time::Instant::now()),
+        })
+    }
+
+    /// Ends a cycle: its trace record goes out when a recorder listens (otherwise this costs
+    /// one look at the subscriber count), and the interval's stats when they are due.
+    pub fn cycle(&self, stats: &mut crate::stats::StatsRecorder, backlog: u32, lag_us: i64) {
+        if self.trace.subscribers() > 0 {
+            self.trace.send_value(stats.end_cycle(backlog, lag_us));
+        } else {
+            stats.reset_cycle();
+        }
+        self.stats_if_due(stats, backlog, lag_us);
+    }
+
+    /// Sends the interval's stats when they are due (also when no cycle ran), and then,
+    /// at most once every [`SWEEP_EVERY`], sweeps away dead nodes ([`sweep_dead_nodes`]).
+    pub fn stats_if_due(&self, stats: &mut crate::stats::StatsRecorder, backlog: u32, lag_us: i64) {
+        if stats.due() {
+            self.stats.send_value(stats.snapshot(backlog, lag_us));
+            if self.swept.get().elapsed() < SWEEP_EVERY {
+                return;
+            }
+            self.swept.set(std::time::Instant::now());
+            let removed = sweep_dead_nodes();
+            if removed > 0 {
+                eprintln!(
+                    "evgest: removed {removed} dead iceoryx2 node(s) (a stage or tool that was \
+                     killed); their queues no longer count as undelivered"
+                );
+            }
+        }
+    }
+}
+
+impl<P: Debug + ZeroCopySend + IceoryxSend + Copy + 'static> Sender<P, ()> {
+    /// Sends a copy of a small value and wakes the receivers; returns the subscribers that
+    /// missed it (full queue) so the caller can count them.
+    pub fn send_value(&self, value: P) -> usize {
+        let missed = match self.publisher.send_copy(value) {
+            Ok(delivered) => self.undelivered(delivered),
+            Err(_) => self.subscribers().max(1),
+        };
+        self.notify();
+        missed
+    }
+}

@@ -1,0 +1,9 @@
+//! The pipeline's shared parts.
+pub mod ipc;
+pub mod model;
+pub mod process;
+pub mod report;
+pub mod stats;
+pub mod training;
+pub mod window;
+pub mod wire;

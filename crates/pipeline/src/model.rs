@@ -1,0 +1,181 @@
+//! The model contract: the sidecar JSON next to an ONNX file.
+//!
+//! It names the classes and says how the model was trained: channel order, window, stride,
+//! TBR parameters and accumulation (time by default), and whether the output is probabilities or logits. The classifier refuses
+//! a model whose sidecar is missing, malformed or does not match the frames it receives.
+
+use crate::window::WindowSpec;
+use evgest_frames::accumulate::Accumulation;
+use evgest_frames::colormap::ChannelOrder;
+use evgest_frames::tbr::TbrParams;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The schema tag a sidecar must carry.
+pub const SCHEMA: &str = "evgest-model/1";
+
+/// What the network's output holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OutputKind {
+    Probabilities,
+    Logits,
+}
+
+/// The sidecar JSON of a model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sidecar {
+    pub schema: String,
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// False for test models with random weights: their predictions mean nothing.
+    pub trained: bool,
+    pub classes: Vec<String>,
+    pub channel_order: ChannelOrder,
+    pub output: OutputKind,
+    pub window: usize,
+    pub stride: usize,
+    pub tbr: TbrParams,
+    /// How the frames it was trained on were accumulated; absent = `time`, which is what
+    /// every sidecar written before count and area existed means.
+    #[serde(default, skip_serializing_if = "Accumulation::is_time")]
+    pub accumulation: Accumulation,
+}
+
+/// The sidecar path of a model: the same name with `.json`.
+pub fn sidecar_path(model: &Path) -> PathBuf {
+    model.with_extension("json")
+}
+
+impl Sidecar {
+    /// Reads and validates the sidecar of `model`.
+    pub fn load_for(model: &Path) -> Result<Sidecar, String> {
+        let path = sidecar_path(model);
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            format!(
+                "{}: cannot read the model's sidecar ({e}); every model needs a JSON file next \
+                 to it naming its classes, channel order, window, stride and TBR parameters \
+                 (see README, 'Plugging in a model')",
+                path.display()
+            )
+        })?;
+        let card: Sidecar =
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        card.validate()
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(card)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if self.schema != SCHEMA {
+            return Err(format!("schema is '{}', expected '{SCHEMA}'", self.schema));
+        }
+        if self.name.is_empty() {
+            return Err("name is empty".into());
+        }
+        if self.classes.is_empty() || self.classes.len() > crate::wire::MAX_CLASSES {
+            return Err(format!(
+                "classes: {} given, 1..={} supported",
+                self.classes.len(),
+                crate::wire::MAX_CLASSES
+            ));
+        }
+        self.window_spec()
+            .validate()
+            .map_err(|e| format!("window/stride: {e}"))?;
+        self.tbr.validate().map_err(|e| format!("tbr: {e}"))?;
+        self.accumulation
+            .validate(self.tbr.bins)
+            .map_err(|e| format!("accumulation: {e}"))
+    }
+
+    pub fn window_spec(&self) -> WindowSpec {
+        WindowSpec {
+            length: self.window,
+            stride: self.stride,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"{"schema":"evgest-model/1","name":"m","trained":false,
+        "classes":["idle","pick"],"channel_order":"BGR","output":"probabilities",
+        "window":15,"stride":2,"tbr":{"period_us":100000,"bins":8}}"#;
+
+    #[test]
+    fn parses_and_validates() {
+        let s: Sidecar = serde_json::from_str(GOOD).unwrap();
+        s.validate().unwrap();
+        assert_eq!(s.channel_order, ChannelOrder::Bgr);
+        assert_eq!(
+            s.window_spec(),
+            WindowSpec {
+                length: 15,
+                stride: 2
+            }
+        );
+    }
+
+    #[test]
+    fn refuses_unknown_keys_and_bad_values() {
+        let typo = GOOD.replace("\"stride\"", "\"strde\"");
+        assert!(
+            serde_json::from_str::<Sidecar>(&typo)
+                .unwrap_err()
+                .to_string()
+                .contains("strde")
+        );
+        let mut s: Sidecar = serde_json::from_str(GOOD).unwrap();
+        s.stride = 0;
+        assert!(s.validate().unwrap_err().contains("stride"));
+        s.stride = 2;
+        s.schema = "x".into();
+        assert!(s.validate().unwrap_err().contains("schema"));
+    }
+
+    #[test]
+    fn accumulation_defaults_to_time_and_is_checked() {
+        let s: Sidecar = serde_json::from_str(GOOD).unwrap();
+        assert_eq!(s.accumulation, Accumulation::Time);
+        // A time sidecar is written exactly as before.
+        assert!(!serde_json::to_string(&s).unwrap().contains("accumulation"));
+        let count = GOOD.replace(
+            "\"stride\":2,",
+            "\"stride\":2,\"accumulation\":{\"mode\":\"count\",\"events_per_frame\":7500},",
+        );
+        let c: Sidecar = serde_json::from_str(&count).unwrap();
+        c.validate().unwrap();
+        assert_eq!(
+            c.accumulation,
+            Accumulation::Count {
+                events_per_frame: 7500
+            }
+        );
+        let bad = count.replace("7500", "3");
+        let e = serde_json::from_str::<Sidecar>(&bad)
+            .unwrap()
+            .validate()
+            .unwrap_err();
+        assert!(e.starts_with("accumulation: events per frame = 3"), "{e}");
+        let typo = count.replace("events_per_frame", "events_per_frmae");
+        assert!(serde_json::from_str::<Sidecar>(&typo).is_err());
+    }
+
+    #[test]
+    fn the_shipped_model_declares_time() {
+        let repo = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+        let s = Sidecar::load_for(&repo.join("models/evgest-default/evgest-default.onnx")).unwrap();
+        assert_eq!(s.accumulation, Accumulation::Time);
+    }
+
+    #[test]
+    fn missing_sidecar_says_what_to_do() {
+        let e = Sidecar::load_for(Path::new("/nonexistent/model.onnx")).unwrap_err();
+        assert!(e.contains("model.json") && e.contains("sidecar"), "{e}");
+    }
+}

@@ -1,0 +1,382 @@
+//! The types that cross process boundaries, each defined once.
+//!
+//! All are `#[repr(C)]`, fixed-size and [`ZeroCopySend`], so iceoryx2 moves them through
+//! shared memory without serialising: a receiver reads the sample where the sender wrote
+//! it. (The stages still copy into and out of samples; docs/ARCHITECTURE.md lists where.) Times: `*_ns` are wall-clock UNIX-epoch
+//! nanoseconds (comparable across processes); `t_*` are sensor µs.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// The model frame's geometry (64×64×3, HWC), defined where frames are made.
+pub use evgest_frames::model_input::{FRAME_CHANNELS, FRAME_SIDE, FRAME_VALUES};
+/// The largest sensor a frame can carry the TBR image of (DAVIS346).
+pub const MAX_SENSOR_PIXELS: usize = 346 * 260;
+/// The most classes a classification carries.
+pub const MAX_CLASSES: usize = 16;
+/// Bytes of a short fixed-size name (class, model, counter).
+pub const NAME_LEN: usize = 32;
+
+/// A short UTF-8 name in a fixed buffer, zero-padded.
+#[derive(Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct Name(pub [u8; NAME_LEN]);
+
+impl Name {
+    /// Truncates at a character boundary to fit.
+    pub fn new(s: &str) -> Name {
+        let mut buf = [0u8; NAME_LEN];
+        let mut n = s.len().min(NAME_LEN);
+        while !s.is_char_boundary(n) {
+            n -= 1;
+        }
+        buf[..n].copy_from_slice(&s.as_bytes()[..n]);
+        Name(buf)
+    }
+
+    pub fn as_str(&self) -> &str {
+        let n = self.0.iter().position(|&b| b == 0).unwrap_or(NAME_LEN);
+        std::str::from_utf8(&self.0[..n]).unwrap_or("?")
+    }
+}
+
+impl Default for Name {
+    fn default() -> Self {
+        Name([0; NAME_LEN])
+    }
+}
+
+impl std::fmt::Debug for Name {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:?}", self.as_str())
+    }
+}
+
+/// One DVS event in image coordinates; defined with the decoders that make it
+/// ([`evgest_formats::event`]) and carried as the payload of an event batch.
+pub use evgest_formats::event::Event;
+
+/// Header of an event batch (`evgest/events`); the payload is a slice of [`Event`].
+#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct BatchHeader {
+    /// Batches published since acquire started.
+    pub batch_seq: u64,
+    /// jAER sequence numbers of the first and last datagram in the batch (0 when off).
+    pub first_udp_seq: u32,
+    pub last_udp_seq: u32,
+    /// Datagrams lost (sequence gaps) just before this batch.
+    pub datagrams_lost_before: u64,
+    /// When the datagram arrived (wall clock, ns).
+    pub recv_ns: u64,
+    pub sensor_width: u16,
+    pub sensor_height: u16,
+    /// Time epoch: grows by one when the camera is reset (time jumps back).
+    pub epoch: u32,
+    /// Names one acquire run: a new value means a new stream (a restarted acquire, whose
+    /// time and epochs start anew), so the framer re-anchors.
+    pub stream_id: u64,
+}
+
+/// A TBR frame as the model sees it, plus the grey TBR image it came from (`evgest/frames`).
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[repr(C)]
+pub struct FrameHeader {
+    pub index: u64,
+    /// Sensor time covered, `[t_start, t_end)` µs.
+    pub t_start: i64,
+    pub t_end: i64,
+    pub event_count: u32,
+    pub epoch: u32,
+    /// When the latest batch feeding this frame arrived at acquire (wall ns; 0 for none).
+    pub input_recv_ns: u64,
+    /// When the framer published it (wall ns).
+    pub produced_ns: u64,
+    /// TBR parameters it was made with, so a classifier can refuse a mismatch.
+    pub tbr_period_us: i64,
+    pub tbr_bins: u32,
+    /// 0 = RGB, 1 = BGR.
+    pub channel_order: u8,
+    /// How the TBR bins were cut: 0 = time, 1 = count, 2 = area; with its parameters in
+    /// `accumulation_area_px` (area) and `accumulation_events` (count: events per frame;
+    /// area: events per block that end a bin). See [`FrameHeader::accumulation`].
+    pub accumulation: u8,
+    pub accumulation_area_px: u16,
+    pub tbr_width: u16,
+    pub tbr_height: u16,
+    pub accumulation_events: u32,
+    /// The framer's segment: frames of one segment follow each other in one time base;
+    /// a new stream, epoch or skipped gap starts the next ([`evgest_frames::tbr`]).
+    pub segment: u32,
+    pub _reserved: u32,
+}
+
+impl FrameHeader {
+    /// The accumulation the frame was made with (`None`: a tag this build does not know).
+    pub fn accumulation(&self) -> Option<evgest_frames::accumulate::Accumulation> {
+        evgest_frames::accumulate::Accumulation::from_wire(
+            self.accumulation,
+            self.accumulation_area_px,
+            self.accumulation_events,
+        )
+    }
+}
+
+/// One frame sample: header, 64×64×3 f32 HWC in [0, 1], and the grey TBR image.
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[repr(C)]
+pub struct Frame {
+    pub header: FrameHeader,
+    pub values: [f32; FRAME_VALUES],
+    /// Row-major grey TBR image, `tbr_width × tbr_height` bytes used.
+    pub tbr: [u8; MAX_SENSOR_PIXELS],
+}
+
+impl Frame {
+    /// The used part of the TBR image.
+    pub fn tbr_pixels(&self) -> &[u8] {
+        let n = self.header.tbr_width as usize * self.header.tbr_height as usize;
+        &self.tbr[..n.min(MAX_SENSOR_PIXELS)]
+    }
+}
+
+/// A classification of one window (`evgest/classifications`).
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[repr(C)]
+pub struct Classification {
+    /// Frame indices of the window, inclusive.
+    pub first_frame: u64,
+    pub last_frame: u64,
+    /// Sensor time spanned by the window, µs.
+    pub t_start: i64,
+    pub t_end: i64,
+    pub n_classes: u32,
+    /// Index of the most probable class.
+    pub label: u32,
+    pub probabilities: [f32; MAX_CLASSES],
+    pub class_names: [Name; MAX_CLASSES],
+    pub model: Name,
+    /// Time spent in the network, µs.
+    pub inference_us: u32,
+    /// New frames per classification at the classifier (its window stride); 0 = not said.
+    pub stride: u32,
+    /// The framer's segment of the window's frames (a window never spans two).
+    pub segment: u32,
+    pub _reserved: u32,
+    /// From the arrival of the window's newest data at acquire to publication, µs.
+    pub latency_us: u64,
+    pub produced_ns: u64,
+    /// Classifications this classifier published before this one.
+    pub seq: u64,
+}
+
+impl Classification {
+    pub fn label_name(&self) -> &str {
+        self.class_names[self.label as usize % MAX_CLASSES].as_str()
+    }
+    pub fn probabilities(&self) -> &[f32] {
+        &self.probabilities[..(self.n_classes as usize).min(MAX_CLASSES)]
+    }
+}
+
+/// Which stage a stats sample comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct StageId(pub u32);
+
+impl StageId {
+    pub const ACQUIRE: StageId = StageId(1);
+    pub const FRAMER: StageId = StageId(2);
+    pub const CLASSIFIER: StageId = StageId(3);
+    pub const REPLAY: StageId = StageId(4);
+    pub const MONITOR: StageId = StageId(5);
+    pub const BRIDGE: StageId = StageId(6);
+    pub const RECORD: StageId = StageId(7);
+
+    pub fn name(self) -> &'static str {
+        match self {
+            StageId::ACQUIRE => "acquire",
+            StageId::FRAMER => "framer",
+            StageId::CLASSIFIER => "classifier",
+            StageId::REPLAY => "replay",
+            StageId::MONITOR => "monitor",
+            StageId::BRIDGE => "bridge",
+            StageId::RECORD => "record",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Most named counters one stats sample carries.
+pub const MAX_COUNTERS: usize = 32;
+/// Most named timings one stats sample carries.
+pub const MAX_TIMINGS: usize = 8;
+
+/// A named, monotonically growing count (events in, drops of one kind, ...).
+#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct Counter {
+    pub name: Name,
+    pub value: u64,
+}
+
+/// The distribution of one step's duration over the last interval, µs.
+#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct Timing {
+    pub name: Name,
+    pub count: u64,
+    pub p50_us: f32,
+    pub p99_us: f32,
+    pub max_us: f32,
+    pub mean_us: f32,
+}
+
+/// What a stage reports about itself about once a second (`evgest/stats`).
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[repr(C)]
+pub struct StageStats {
+    pub stage: StageId,
+    pub pid: u32,
+    /// A name that tells instances apart (the model for a classifier).
+    pub instance: Name,
+    pub seq: u64,
+    pub produced_ns: u64,
+    /// Length of the interval the rates and timings cover, ms.
+    pub interval_ms: u32,
+    /// Samples waiting at the stage's input when the stats were taken.
+    pub backlog: u32,
+    /// Wall clock now minus the wall-clock arrival of the newest data processed, µs.
+    pub lag_us: i64,
+    /// Items in and out per second over the interval.
+    pub rate_in: f32,
+    pub rate_out: f32,
+    pub n_counters: u32,
+    pub n_timings: u32,
+    pub counters: [Counter; MAX_COUNTERS],
+    pub timings: [Timing; MAX_TIMINGS],
+}
+
+impl StageStats {
+    pub fn counters(&self) -> &[Counter] {
+        &self.counters[..(self.n_counters as usize).min(MAX_COUNTERS)]
+    }
+    pub fn timings(&self) -> &[Timing] {
+        &self.timings[..(self.n_timings as usize).min(MAX_TIMINGS)]
+    }
+    pub fn counter(&self, name: &str) -> Option<u64> {
+        self.counters()
+            .iter()
+            .find(|c| c.name.as_str() == name)
+            .map(|c| c.value)
+    }
+}
+
+/// One processing cycle of one stage (`evgest/trace`): what the paper's per-step timing
+/// plots are made of. Step `k` has the name of the stage's timing `k`.
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[repr(C)]
+pub struct TraceRecord {
+    pub stage: StageId,
+    pub pid: u32,
+    pub instance: Name,
+    pub cycle: u64,
+    pub wall_ns: u64,
+    /// Samples waiting at the input when the cycle began.
+    pub backlog: u32,
+    pub n_steps: u32,
+    pub lag_us: i64,
+    /// Time spent in each step during the cycle, µs.
+    pub steps_us: [f32; MAX_TIMINGS],
+    pub step_names: [Name; MAX_TIMINGS],
+}
+
+impl TraceRecord {
+    pub fn steps(&self) -> impl Iterator<Item = (&str, f32)> {
+        let n = (self.n_steps as usize).min(MAX_TIMINGS);
+        self.step_names[..n]
+            .iter()
+            .map(Name::as_str)
+            .zip(self.steps_us[..n].iter().copied())
+    }
+}
+
+/// A stream identity for one acquire run: the start time and the process id, never 0.
+pub fn new_stream_id() -> u64 {
+    (now_ns() ^ ((std::process::id() as u64) << 44)) | 1
+}
+
+/// Wall clock now, UNIX-epoch ns.
+pub fn now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_truncate_on_char_boundaries() {
+        assert_eq!(Name::new("screw").as_str(), "screw");
+        let long = "é".repeat(40);
+        let n = Name::new(&long);
+        assert_eq!(n.as_str().len(), 32);
+        assert!(n.as_str().chars().all(|c| c == 'é'));
+    }
+
+    /// The sum of the fields' sizes equals the type's size: no hidden padding, so every
+    /// byte that crosses shared memory is a named field (and initialised).
+    macro_rules! no_padding {
+        ($t:ty, $size:expr, [$($field:tt : $ft:ty),* $(,)?]) => {{
+            let fields = 0 $(+ std::mem::size_of::<$ft>())*;
+            assert_eq!(std::mem::size_of::<$t>(), $size, stringify!($t));
+            assert_eq!(fields, $size, concat!(stringify!($t), ": padding or a field left out"));
+            $(let _ = std::mem::offset_of!($t, $field);)*
+        }};
+    }
+
+    #[test]
+    fn every_shared_memory_type_has_its_size_and_no_hidden_padding() {
+        no_padding!(Name, 32, [0: [u8; NAME_LEN]]);
+        no_padding!(Event, 16, [t: i64, x: u16, y: u16, on: u8, _pad: [u8; 3]]);
+        no_padding!(BatchHeader, 48, [
+            batch_seq: u64, first_udp_seq: u32, last_udp_seq: u32, datagrams_lost_before: u64,
+            recv_ns: u64, sensor_width: u16, sensor_height: u16, epoch: u32, stream_id: u64,
+        ]);
+        no_padding!(FrameHeader, 80, [
+            index: u64, t_start: i64, t_end: i64, event_count: u32, epoch: u32,
+            input_recv_ns: u64, produced_ns: u64, tbr_period_us: i64, tbr_bins: u32,
+            channel_order: u8, accumulation: u8, accumulation_area_px: u16, tbr_width: u16,
+            tbr_height: u16, accumulation_events: u32, segment: u32, _reserved: u32,
+        ]);
+        no_padding!(Frame, 80 + FRAME_VALUES * 4 + MAX_SENSOR_PIXELS, [
+            header: FrameHeader, values: [f32; FRAME_VALUES], tbr: [u8; MAX_SENSOR_PIXELS],
+        ]);
+        no_padding!(Classification, 4 * 8 + 2 * 4 + MAX_CLASSES * 36 + 32 + 4 * 4 + 3 * 8, [
+            first_frame: u64, last_frame: u64, t_start: i64, t_end: i64, n_classes: u32,
+            label: u32, probabilities: [f32; MAX_CLASSES], class_names: [Name; MAX_CLASSES],
+            model: Name, inference_us: u32, stride: u32, segment: u32, _reserved: u32,
+            latency_us: u64, produced_ns: u64, seq: u64,
+        ]);
+        no_padding!(StageId, 4, [0: u32]);
+        no_padding!(Counter, 40, [name: Name, value: u64]);
+        no_padding!(Timing, 56, [
+            name: Name, count: u64, p50_us: f32, p99_us: f32, max_us: f32, mean_us: f32,
+        ]);
+        no_padding!(StageStats, 4 + 4 + 32 + 8 + 8 + 4 + 4 + 8 + 4 + 4 + 4 + 4
+            + MAX_COUNTERS * 40 + MAX_TIMINGS * 56, [
+            stage: StageId, pid: u32, instance: Name, seq: u64, produced_ns: u64,
+            interval_ms: u32, backlog: u32, lag_us: i64, rate_in: f32, rate_out: f32,
+            n_counters: u32, n_timings: u32, counters: [Counter; MAX_COUNTERS],
+            timings: [Timing; MAX_TIMINGS],
+        ]);
+        no_padding!(TraceRecord, 4 + 4 + 32 + 8 + 8 + 4 + 4 + 8 + MAX_TIMINGS * 4
+            + MAX_TIMINGS * 32, [
+            stage: StageId, pid: u32, instance: Name, cycle: u64, wall_ns: u64, backlog: u32,
+            n_steps: u32, lag_us: i64, steps_us: [f32; MAX_TIMINGS],
+            step_names: [Name; MAX_TIMINGS],
+        ]);
+    }
+}

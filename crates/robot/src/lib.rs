@@ -1,0 +1,5 @@
+//! What a robot acts on.
+pub mod config;
+pub mod evaluate;
+pub mod plan;
+pub mod validate;

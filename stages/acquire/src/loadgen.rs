@@ -1,0 +1,163 @@
+//! `evgest-acquire loadgen`: a synthetic jAER stream at a chosen event rate through the real
+//! UDP path, uniform or bursty, to find where the pipeline stops keeping up.
+//!
+//! Datagrams are prepared once (random pixels of the sensor, full 7874-event datagrams by
+//! default) and only their sequence numbers and timestamps are rewritten per send, so the
+//! generator itself is not what limits the rate.
+
+use crate::listen::FormatArgs;
+use anyhow::{Context, Result};
+use evgest_formats::sensor::{RawDvs, Sensor};
+use evgest_pipeline::process::Shutdown;
+use rand::{RngExt, SeedableRng};
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+/// How events are spread in time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Pattern {
+    /// The same rate all the time.
+    Uniform,
+    /// 50 ms at 4× the rate, then 150 ms without events (the same mean rate).
+    Bursty,
+}
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct LoadArgs {
+    /// Mean event rate, events per second (e.g. 1e6, 12e6, 50e6).
+    #[arg(long, default_value_t = 1e6)]
+    pub rate: f64,
+    #[arg(long, value_enum, default_value_t = Pattern::Uniform)]
+    pub pattern: Pattern,
+    /// How long to send, seconds.
+    #[arg(long, default_value_t = 10.0)]
+    pub duration_s: f64,
+    #[arg(long, default_value = "127.0.0.1:8991", value_name = "ADDR:PORT")]
+    pub to: SocketAddr,
+    /// Events per datagram (jAER's maximum: 7874).
+    #[arg(long, default_value_t = evgest_formats::jaer::MAX_EVENTS_PER_DATAGRAM)]
+    pub events_per_datagram: usize,
+    #[arg(long, default_value = "davis240c")]
+    pub sensor: Sensor,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+/// Is the generator sending at `t` seconds into the run, and at what multiple of the rate?
+fn gain(pattern: Pattern, t: f64) -> f64 {
+    match pattern {
+        Pattern::Uniform => 1.0,
+        Pattern::Bursty => {
+            if (t % 0.2) < 0.05 {
+                4.0
+            } else {
+                0.0
+            }
+        }
+    }
+}
+
+pub fn run(args: LoadArgs) -> Result<()> {
+    anyhow::ensure!(args.rate > 0.0, "--rate {} must be positive", args.rate);
+    let per = args
+        .events_per_datagram
+        .clamp(1, evgest_formats::jaer::MAX_EVENTS_PER_DATAGRAM);
+    let shutdown = Shutdown::install()?;
+    let socket = UdpSocket::bind("127.0.0.1:0").context("opening a UDP socket")?;
+    let _ = socket2::SockRef::from(&socket).set_send_buffer_size(8 << 20);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+    let (w, h) = (args.sensor.width(), args.sensor.height());
+    let addresses: Vec<u32> = (0..per * 16)
+        .map(|_| {
+            args.sensor.encode_address(RawDvs {
+                raw_x: rng.random_range(0..w),
+                raw_y: rng.random_range(0..h),
+                on: rng.random(),
+            })
+        })
+        .collect();
+    let format = args.format.format();
+    let mut words: Vec<(u32, i32)> = Vec::with_capacity(per);
+    let mut buf = Vec::with_capacity(64 * 1024);
+    let start = Instant::now();
+    let (mut sent_events, mut datagrams, mut errors) = (0u64, 0u64, 0u64);
+    let mut t_sensor_us = 0f64;
+    let mut seq = 1u32;
+    eprintln!(
+        "evgest-acquire loadgen: {:.2} Mev/s {:?} for {} s → {} ({} events per datagram)",
+        args.rate / 1e6,
+        args.pattern,
+        args.duration_s,
+        args.to,
+        per
+    );
+    while !shutdown.requested() {
+        let elapsed = start.elapsed().as_secs_f64();
+        if elapsed >= args.duration_s {
+            break;
+        }
+        let g = gain(args.pattern, elapsed);
+        if g == 0.0 {
+            std::thread::sleep(Duration::from_millis(1));
+            t_sensor_us = elapsed * 1e6;
+            continue;
+        }
+        // Events due by now at the current rate; send whole datagrams.
+        let due = (args.rate * g * elapsed) as u64;
+        let behind = if args.pattern == Pattern::Uniform {
+            due.saturating_sub(sent_events)
+        } else {
+            per as u64
+        };
+        if behind < per as u64 {
+            std::thread::sleep(Duration::from_micros(200));
+            continue;
+        }
+        let dt = 1e6 / (args.rate * g);
+        let offset = (datagrams as usize * per) % (addresses.len() - per);
+        words.clear();
+        for &a in &addresses[offset..offset + per] {
+            t_sensor_us += dt;
+            words.push((a, t_sensor_us as i64 as i32));
+        }
+        format.encode(seq, &words, &mut buf);
+        match socket.send_to(&buf, args.to) {
+            Ok(_) => {
+                sent_events += per as u64;
+                datagrams += 1;
+            }
+            Err(_) => errors += 1,
+        }
+        seq = seq.wrapping_add(1);
+        if args.pattern == Pattern::Bursty {
+            // Pace bursts by the wall clock at 4× the rate.
+            let ahead = t_sensor_us / 1e6 - start.elapsed().as_secs_f64();
+            if ahead > 0.0 {
+                std::thread::sleep(Duration::from_secs_f64(ahead));
+            }
+        }
+    }
+    let secs = start.elapsed().as_secs_f64();
+    eprintln!(
+        "evgest-acquire loadgen: sent {sent_events} events in {datagrams} datagrams in {secs:.2} s ({:.2} Mev/s; {errors} send errors)",
+        sent_events as f64 / secs / 1e6
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bursty_has_the_same_mean_rate() {
+        let mean: f64 = (0..2000)
+            .map(|i| gain(Pattern::Bursty, i as f64 * 1e-4))
+            .sum::<f64>()
+            / 2000.0;
+        assert!((mean - 1.0).abs() < 0.01, "{mean}");
+        assert_eq!(gain(Pattern::Uniform, 3.3), 1.0);
+    }
+}

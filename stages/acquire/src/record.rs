@@ -1,0 +1,331 @@
+//! `evgest-acquire record`: the live event stream → AEDAT 2.0 files, for replay, offline
+//! evaluation, the dataset builder and jAER.
+//!
+//! It is one more subscriber of `evgest/events`, in its own process, so a slow disk can
+//! never hold up the UDP receiver: acquire never waits for a subscriber, and batches the
+//! recorder could not take in time are counted on both sides (acquire's
+//! `drop_ipc_undelivered`, the recorder's `drop_batches_missed`). Whatever the input (jAER,
+//! SPIF, a replay), the file holds jAER's raw addresses, so a recording read back gives
+//! the frames the live stream gave.
+
+use anyhow::{Context, Result, bail};
+use evgest_formats::aedat::Writer;
+use evgest_formats::recording::RawEvent;
+use evgest_formats::sensor::Sensor;
+use evgest_pipeline::ipc;
+use evgest_pipeline::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
+use evgest_pipeline::stats::StatsRecorder;
+use evgest_pipeline::wire::{BatchHeader, Event, StageId, now_ns};
+use iceoryx2::prelude::CallbackProgression;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args, Debug)]
+pub struct RecordArgs {
+    /// The AEDAT 2.0 file to write (`.aedat`). A camera reset, a restarted acquire or
+    /// another sensor starts the next file: NAME-1.aedat, NAME-2.aedat, ...
+    #[arg(value_name = "FILE")]
+    pub out: PathBuf,
+    /// Replace files that exist (otherwise an existing file is refused).
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Stop by itself after this many seconds (wall clock from start): one take of a
+    /// gesture for a dataset. Without it, recording goes on until SIGINT/SIGTERM.
+    #[arg(long, value_name = "SECS")]
+    pub duration_s: Option<f64>,
+    #[command(flatten)]
+    pub ipc: IpcArgs,
+}
+
+const BATCHES: usize = 0;
+const EVENTS: usize = 1;
+const FILES: usize = 2;
+const MISSED: usize = 3;
+const OUTSIDE: usize = 4;
+const COUNTERS: [&str; 5] = [
+    "batches",
+    "events",
+    "files",
+    // Batches acquire published that this recorder never got (its queue was full).
+    "drop_batches_missed",
+    // Events outside the sensor the batch names (cannot be stored as a jAER address).
+    "drop_outside_sensor",
+];
+const T_WRITE: usize = 0;
+const T_CYCLE: usize = 1;
+const TIMINGS: [&str; 2] = ["write", "cycle"];
+
+/// The `k`-th file of a recording: `out` itself, then `stem-k.ext`.
+pub fn file_name(out: &Path, k: u32) -> PathBuf {
+    if k == 0 {
+        return out.to_path_buf();
+    }
+    let stem = out.file_stem().unwrap_or_default().to_string_lossy();
+    let name = match out.extension() {
+        Some(ext) => format!("{stem}-{k}.{}", ext.to_string_lossy()),
+        None => format!("{stem}-{k}"),
+    };
+    out.with_file_name(name)
+}
+
+/// What a file holds: one unbroken stream of one acquire, one sensor, one time epoch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Stream {
+    /// The acquire run ([`evgest_pipeline::wire::BatchHeader::stream_id`]).
+    id: u64,
+    sensor: Sensor,
+    epoch: u32,
+}
+
+/// The file being written.
+struct OpenFile {
+    writer: Writer<File>,
+    stream: Stream,
+    path: PathBuf,
+}
+
+/// The file being written and where the stream stands.
+struct Recorder {
+    args: RecordArgs,
+    file: Option<OpenFile>,
+    next_file: u32,
+    last_batch: Option<u64>,
+    /// When the newest batch's data arrived at acquire (wall clock, ns).
+    last_recv_ns: u64,
+    raw: Vec<RawEvent>,
+    stats: StatsRecorder,
+}
+
+impl Recorder {
+    fn open(&mut self, stream: Stream, prefix: &str) -> Result<()> {
+        self.close()?;
+        let path = file_name(&self.args.out, self.next_file);
+        self.next_file += 1;
+        let file = create(&path, self.args.overwrite)?;
+        let since = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default()
+            .as_secs();
+        let comments = [
+            format!("Recorded live by evgest-acquire record from {prefix}/events"),
+            format!(
+                "Started at UNIX time {since} s; acquire's time epoch {}",
+                stream.epoch
+            ),
+        ];
+        let writer = Writer::new(file, stream.sensor, &comments)
+            .with_context(|| format!("writing the header of {}", path.display()))?;
+        eprintln!(
+            "evgest-acquire record: writing {} ({}, epoch {})",
+            path.display(),
+            stream.sensor,
+            stream.epoch
+        );
+        self.stats.add(FILES, 1);
+        self.file = Some(OpenFile {
+            writer,
+            stream,
+            path,
+        });
+        Ok(())
+    }
+
+    fn close(&mut self) -> Result<()> {
+        if let Some(OpenFile { writer, path, .. }) = self.file.take() {
+            let n = writer.written();
+            writer
+                .finish()
+                .with_context(|| format!("closing {}", path.display()))?;
+            eprintln!(
+                "evgest-acquire record: closed {} ({n} events)",
+                path.display()
+            );
+        }
+        Ok(())
+    }
+
+    fn batch(&mut self, h: &BatchHeader, events: &[Event], prefix: &str) -> Result<()> {
+        let Some(sensor) = Sensor::from_size(h.sensor_width, h.sensor_height) else {
+            // acquire only publishes the sensors it knows; counted, never a crash.
+            self.stats.add(OUTSIDE, events.len() as u64);
+            return Ok(());
+        };
+        let stream = Stream {
+            id: h.stream_id,
+            sensor,
+            epoch: h.epoch,
+        };
+        // A restarted acquire has another stream identity and numbers its batches anew.
+        let restarted = self.file.as_ref().is_some_and(|f| f.stream.id != stream.id);
+        if restarted {
+            self.last_batch = None;
+        }
+        if let Some(last) = self.last_batch
+            && h.batch_seq > last + 1
+        {
+            self.stats.add(MISSED, h.batch_seq - last - 1);
+        }
+        self.last_batch = Some(h.batch_seq);
+        self.last_recv_ns = h.recv_ns;
+        if restarted || self.file.as_ref().is_none_or(|f| f.stream != stream) {
+            self.open(stream, prefix)?;
+        }
+        self.raw.clear();
+        for e in events {
+            if e.x >= sensor.width() || e.y >= sensor.height() {
+                self.stats.add(OUTSIDE, 1);
+                continue;
+            }
+            let (raw_x, raw_y) = sensor.to_raw(e.x, e.y);
+            self.raw.push(RawEvent {
+                t: e.t,
+                raw_x,
+                raw_y,
+                on: e.on != 0,
+            });
+        }
+        let file = self.file.as_mut().expect("opened above");
+        let t0 = Instant::now();
+        file.writer.events(&self.raw).with_context(|| {
+            format!(
+                "writing {}: the recording stops here (disk full? check the free space, or \
+                 record somewhere else)",
+                file.path.display()
+            )
+        })?;
+        self.stats.time(T_WRITE, t0.elapsed());
+        self.stats.add(BATCHES, 1);
+        self.stats.add(EVENTS, self.raw.len() as u64);
+        Ok(())
+    }
+}
+
+/// Refuses to replace a file unless told to.
+fn refuse_existing(path: &Path, overwrite: bool) -> Result<()> {
+    if path.exists() && !overwrite {
+        bail!(
+            "{} exists: choose another name, or pass --overwrite to replace it",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+fn create(path: &Path, overwrite: bool) -> Result<File> {
+    refuse_existing(path, overwrite)?;
+    File::create(path).with_context(|| format!("creating {}", path.display()))
+}
+
+pub fn run(args: RecordArgs) -> Result<()> {
+    // Refused before anything is opened, not at the first batch.
+    refuse_existing(&args.out, args.overwrite)?;
+    let duration = match args.duration_s {
+        Some(s) if s.is_finite() && s > 0.0 && s <= 1e7 => Some(Duration::from_secs_f64(s)),
+        Some(s) => bail!("--duration-s {s}: give a number of seconds above 0"),
+        None => None,
+    };
+    let shutdown = Shutdown::install()?;
+    let names = args.ipc.names();
+    let prefix = args.ipc.ipc_prefix.clone();
+    let node = ipc::node("evgest-acquire-record").map_err(anyhow::Error::msg)?;
+    let input = ipc::events_receiver(&node, &names).map_err(anyhow::Error::msg)?;
+    let outputs = ipc::StageOutputs::open(&node, &names).map_err(anyhow::Error::msg)?;
+    let stats = StatsRecorder::new(
+        StageId::RECORD,
+        "record",
+        &COUNTERS,
+        &TIMINGS,
+        (EVENTS, EVENTS),
+        args.ipc.stats_interval(),
+    );
+    let waitset = ipc::waitset().map_err(anyhow::Error::msg)?;
+    let on_input = waitset
+        .attach_notification(&input.listener)
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    announce_ready(
+        "evgest-acquire record",
+        &format!("{} → {}", names.events(), args.out.display()),
+    );
+    let mut rec = Recorder {
+        args,
+        file: None,
+        next_file: 0,
+        last_batch: None,
+        last_recv_ns: 0,
+        raw: Vec::new(),
+        stats,
+    };
+    let mut watchdog = Watchdog::from_env();
+    let started = Instant::now();
+    let result = (|| -> Result<()> {
+        while !shutdown.requested() && duration.is_none_or(|d| started.elapsed() < d) {
+            watchdog.tick();
+            // Wake in time for the end of --duration-s.
+            let wait = duration.map_or(Duration::from_millis(100), |d| {
+                d.saturating_sub(started.elapsed())
+                    .min(Duration::from_millis(100))
+            });
+            let mut woke = false;
+            waitset
+                .wait_and_process_once_with_timeout(
+                    |id| {
+                        woke |= id.has_event_from(&on_input);
+                        CallbackProgression::Continue
+                    },
+                    wait,
+                )
+                .map_err(|e| anyhow::anyhow!("waiting for event batches: {e:?}"))?;
+            if woke {
+                input.clear_wakeups();
+            }
+            let cycle = Instant::now();
+            let mut backlog = 0u32;
+            while let Some(sample) = input
+                .subscriber
+                .receive()
+                .map_err(|e| anyhow::anyhow!("receiving event batches: {e:?}"))?
+            {
+                backlog += 1;
+                rec.batch(sample.user_header(), sample.payload(), &prefix)?;
+            }
+            if backlog > 0 {
+                // How far behind acquire the file is; with nothing queued it is not behind,
+                // however long the stream has been quiet.
+                let lag = now_ns().saturating_sub(rec.last_recv_ns) as i64 / 1000;
+                rec.stats.time(T_CYCLE, cycle.elapsed());
+                outputs.cycle(&mut rec.stats, backlog, lag);
+            } else {
+                outputs.stats_if_due(&mut rec.stats, backlog, 0);
+            }
+        }
+        Ok(())
+    })();
+    announce_stopping();
+    let closed = rec.close();
+    // One last stats sample with the final counts.
+    outputs.stats.send_value(rec.stats.snapshot(0, 0));
+    eprintln!(
+        "evgest-acquire record: stopping: {} events in {} batches to {} file(s), {} batches \
+         missed, {} events outside the sensor",
+        rec.stats.get(EVENTS),
+        rec.stats.get(BATCHES),
+        rec.stats.get(FILES),
+        rec.stats.get(MISSED),
+        rec.stats.get(OUTSIDE)
+    );
+    result.and(closed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn later_files_are_numbered_beside_the_first() {
+        let out = Path::new("/data/cell1/session.aedat");
+        assert_eq!(file_name(out, 0), out);
+        assert_eq!(file_name(out, 2), Path::new("/data/cell1/session-2.aedat"));
+        assert_eq!(file_name(Path::new("rec"), 1), Path::new("rec-1"));
+    }
+}

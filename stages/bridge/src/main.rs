@@ -1,0 +1,17 @@
+//! `evgest-bridge`: the classifier's classifications (iceoryx2) → JSON samples on Zenoh,
+//! for robot controllers (directly, or ROS 2 through rmw_zenoh).
+
+mod derive;
+mod keys;
+mod live;
+mod payload;
+#[cfg(test)]
+mod schema_check;
+mod session;
+
+use clap::Parser;
+
+fn main() -> std::process::ExitCode {
+    let args = live::Args::parse();
+    evgest_pipeline::process::exit_code("evgest-bridge", live::run(args))
+}

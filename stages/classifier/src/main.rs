@@ -1,0 +1,37 @@
+//! `evgest-classifier`: sliding windows of frames → a 3D CNN (tract-onnx) → classifications;
+//! `evgest-classifier offline`: the same on a recording, against ground truth.
+
+mod live;
+mod network;
+mod offline;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "evgest-classifier",
+    version,
+    about,
+    args_conflicts_with_subcommands = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    live: live::LiveArgs,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Classify recordings offline (stride 1 by default) against ground truth.
+    Offline(offline::OfflineArgs),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Some(Command::Offline(args)) => offline::run(args),
+        None => live::run(cli.live),
+    };
+    evgest_pipeline::process::exit_code("evgest-classifier", result)
+}

@@ -1,0 +1,527 @@
+//! `evgest-classifier offline`: classify a recording, or recordings back to back, through
+//! the same framing and model code as the live pipeline, against ground truth, far faster
+//! than real time. Writes a per-window CSV, prints accuracy per class and the confusion
+//! matrix, and draws the prediction/ground-truth timeline (the paper's Fig. 6).
+
+use crate::network::{Network, argmax};
+use anyhow::{Context, Result, bail};
+use evgest_formats::recording::{Recording, Segment, concatenate, open_all};
+use evgest_formats::sensor::Sensor;
+use evgest_frames::frame_events_with;
+use evgest_pipeline::training::augment::Augment;
+use evgest_pipeline::window::{SlidingWindow, WindowSpec};
+use evgest_plot::{Span, timeline_png};
+use evgest_robot::config::Config;
+use evgest_robot::evaluate::{Decision, Truth, score, truth_at, truth_of};
+use evgest_robot::plan::PlanTracker;
+use evgest_robot::validate::Validator;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct OfflineArgs {
+    /// Recordings (.npy, .aedat or .aedat4), classified as one stream, back to back.
+    #[arg(required = true, value_name = "RECORDING")]
+    pub recordings: Vec<PathBuf>,
+    #[arg(long, default_value = crate::live::DEFAULT_MODEL, value_name = "PATH")]
+    pub model: PathBuf,
+    /// New frames per classification (1 = every window, 93 % overlap).
+    #[arg(long, default_value_t = 1)]
+    pub stride: usize,
+    /// Ground truth of a continuous recording: lines `label, start_us, end_us` in the
+    /// recording's timestamps. Without it, each recording's class is its folder's name
+    /// (EDAT24's layout `<class>/<name>_events.npy`).
+    #[arg(long, value_name = "CSV")]
+    pub labels: Option<PathBuf>,
+    /// Output folder for windows.csv, summary.json and timeline.png.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    #[arg(long, default_value = "davis240c")]
+    pub sensor: Sensor,
+    /// Robot-side config (`[validation]`, `plan`): also run the validator and the plan
+    /// tracker, write validated.csv and compare raw and validated streams.
+    #[arg(long, value_name = "TOML")]
+    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub degrade: DegradeArgs,
+}
+
+/// A harder test than the clean recordings: events dropped and noise added (a less
+/// sensitive bias, a noisier sensor), drawn from a seed so a run can be repeated.
+#[derive(clap::Args, Clone, Debug)]
+pub struct DegradeArgs {
+    /// Fraction of events dropped, 0..1.
+    #[arg(long, default_value_t = 0.0, value_name = "FRACTION")]
+    pub degrade_dropout: f64,
+    /// Uniform noise events added per pixel per second.
+    #[arg(long, default_value_t = 0.0, value_name = "RATE")]
+    pub degrade_noise: f64,
+    #[arg(long, default_value_t = 1, value_name = "SEED")]
+    pub degrade_seed: u64,
+}
+
+impl DegradeArgs {
+    fn apply(&self, recordings: &mut [Recording]) -> Result<()> {
+        if !(0.0..=1.0).contains(&self.degrade_dropout) || self.degrade_noise < 0.0 {
+            bail!("--degrade-dropout takes 0..1 and --degrade-noise a rate ≥ 0");
+        }
+        if self.degrade_dropout == 0.0 && self.degrade_noise == 0.0 {
+            return Ok(());
+        }
+        let a = Augment::degradation(self.degrade_dropout, self.degrade_noise);
+        for (i, r) in recordings.iter_mut().enumerate() {
+            r.events = a.apply_seeded(&r.events, r.sensor, self.degrade_seed + i as u64);
+        }
+        Ok(())
+    }
+}
+
+fn class_index(classes: &[String], name: &str, what: &str) -> Result<usize> {
+    classes
+        .iter()
+        .position(|c| c.eq_ignore_ascii_case(name.trim()))
+        .with_context(|| {
+            format!(
+                "{what}: '{}' is not one of the model's classes {classes:?}",
+                name.trim()
+            )
+        })
+}
+
+fn truth_from_segments(segments: &[Segment], classes: &[String]) -> Result<Vec<Truth>> {
+    segments
+        .iter()
+        .map(|s| {
+            let folder = s
+                .source
+                .parent()
+                .and_then(|p| p.file_name())
+                .and_then(|n| n.to_str())
+                .unwrap_or("");
+            let class = class_index(
+                classes,
+                folder,
+                &format!(
+                    "{} (class from its folder name; or pass --labels)",
+                    s.source.display()
+                ),
+            )?;
+            Ok(Truth {
+                class,
+                t_start: s.t_start,
+                t_end: s.t_end + 1,
+            })
+        })
+        .collect()
+}
+
+/// Parses `label, start_us, end_us` lines (blank lines and `#` comments skipped).
+pub fn parse_labels(text: &str, classes: &[String], path: &Path) -> Result<Vec<Truth>> {
+    let mut out = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        let at = || format!("{}:{}", path.display(), n + 1);
+        if f.len() != 3 {
+            bail!("{}: expected 'label, start_us, end_us', got '{line}'", at());
+        }
+        let num = |s: &str| {
+            s.parse::<i64>()
+                .with_context(|| format!("{}: '{s}' is not a time in µs", at()))
+        };
+        let (t_start, t_end) = (num(f[1])?, num(f[2])?);
+        if t_end <= t_start {
+            bail!("{}: the end {t_end} is not after the start {t_start}", at());
+        }
+        out.push(Truth {
+            class: class_index(classes, f[0], &at())?,
+            t_start,
+            t_end,
+        });
+    }
+    Ok(out)
+}
+
+pub fn run(args: OfflineArgs) -> Result<()> {
+    let started = Instant::now();
+    let mut net = Network::load(&args.model).map_err(anyhow::Error::msg)?;
+    let classes = net.card.classes.clone();
+    let spec = WindowSpec {
+        length: net.card.window,
+        stride: args.stride,
+    };
+    spec.validate().map_err(anyhow::Error::msg)?;
+    let config = match &args.config {
+        Some(p) => Config::from_path(p).map_err(anyhow::Error::msg)?,
+        None => Config::default(),
+    };
+    if let Some(plan) = &config.plan {
+        plan.check_classes(&classes).map_err(anyhow::Error::msg)?;
+    }
+    // Evaluating a config at another stride than it was tuned for is allowed (that is how
+    // one compares), but said, and recorded in the summary.
+    let stride_mismatch = config
+        .validation
+        .as_ref()
+        .and_then(|v| v.stride_mismatch(spec.stride as u32));
+    if let Some(why) = &stride_mismatch {
+        eprintln!("evgest-classifier: warning: {why}");
+    }
+    let mut validator = config.validation.clone().map(Validator::new);
+    let mut tracker = config.plan.clone().map(PlanTracker::new);
+    let mut recordings = open_all(&args.recordings, args.sensor)?;
+    args.degrade.apply(&mut recordings)?;
+    let (events, segments) = concatenate(&recordings, 0);
+    let truth = match &args.labels {
+        Some(p) => parse_labels(
+            &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+            &classes,
+            p,
+        )?,
+        None => truth_from_segments(&segments, &classes)?,
+    };
+    // Framed the way the model's sidecar says (time, count or area), as its training frames were.
+    let frames = frame_events_with(
+        &events,
+        args.sensor,
+        net.card.tbr,
+        net.card.accumulation,
+        net.card.channel_order,
+    );
+    let mut window: SlidingWindow<usize> = SlidingWindow::new(spec);
+    let n = classes.len();
+    let mut confusion = vec![vec![0u64; n]; n];
+    let mut csv =
+        String::from("window_start_us,window_end_us,first_frame,last_frame,predicted,truth");
+    for c in &classes {
+        let _ = write!(csv, ",p_{c}");
+    }
+    csv.push('\n');
+    let (mut predicted_spans, mut truth_spans) = (Vec::new(), Vec::new());
+    let t_origin = frames.spans.first().map(|s| s.0).unwrap_or(0);
+    let secs = |t: i64| (t - t_origin) as f64 / 1e6;
+    let mut inference = std::time::Duration::ZERO;
+    let (mut raw_stream, mut validated_stream) = (Vec::new(), Vec::new());
+    let mut validated_spans = Vec::new();
+    let mut validated_csv = String::from(
+        "window_end_us,truth_now,raw,raw_p,validated,confidence,plan_step,expected_next,progress\n",
+    );
+    for i in 0..frames.len() {
+        let (segment, index) = frames.positions[i];
+        if !window.push_in(segment, index, i).0 {
+            continue;
+        }
+        // Positions in `frames` (the window holds them), which are frame indices until a
+        // skipped gap.
+        let (first, last) = (
+            *window.frames().next().unwrap() as u64,
+            *window.frames().last().unwrap() as u64,
+        );
+        let t0 = Instant::now();
+        let probs = net
+            .classify(window.frames().map(|&f| frames.frame(f)), false)
+            .map_err(anyhow::Error::msg)?;
+        inference += t0.elapsed();
+        let pred = argmax(&probs);
+        let (t_start, t_end) = (
+            frames.spans[first as usize].0,
+            frames.spans[last as usize].1,
+        );
+        let gt = truth_of(&truth, t_start, t_end);
+        raw_stream.push(Decision {
+            t: t_end,
+            label: Some(pred),
+        });
+        if let Some(v) = validator.as_mut() {
+            let out = v.push(t_end, &probs);
+            validated_stream.push(Decision {
+                t: t_end,
+                label: out.state.action(),
+            });
+            let name = out.state.name(&classes);
+            let progress = match tracker.as_mut() {
+                Some(tr) if out.changed => tr.observe(name).to_string(),
+                _ => String::new(),
+            };
+            let position = tracker.as_ref().map(|t| t.position());
+            let _ = writeln!(
+                validated_csv,
+                "{t_end},{},{},{:.4},{name},{:.4},{},{},{progress}",
+                truth_at(&truth, t_end).map_or("", |g| classes[g].as_str()),
+                classes[pred],
+                probs[pred],
+                out.confidence,
+                position
+                    .as_ref()
+                    .and_then(|p| p.step.clone())
+                    .unwrap_or_default(),
+                position
+                    .as_ref()
+                    .and_then(|p| p.expected_next.clone())
+                    .unwrap_or_default(),
+            );
+        }
+        if let Some(g) = gt {
+            confusion[g][pred] += 1;
+        }
+        let _ = write!(
+            csv,
+            "{t_start},{t_end},{first},{last},{},{}",
+            classes[pred],
+            gt.map(|g| classes[g].as_str()).unwrap_or("")
+        );
+        for p in &probs {
+            let _ = write!(csv, ",{p:.6}");
+        }
+        csv.push('\n');
+        // On the timeline a window's label is drawn over its newest `stride` frames.
+        let newest = frames.spans[(last as usize + 1).saturating_sub(spec.stride)].0;
+        predicted_spans.push(Span {
+            t_start: secs(newest),
+            t_end: secs(t_end),
+            class: pred,
+        });
+        if let Some(d) = validated_stream.last() {
+            validated_spans.push(Span {
+                t_start: secs(newest),
+                t_end: secs(t_end),
+                // Uncertain is drawn as one more class after the model's.
+                class: d.label.unwrap_or(classes.len()),
+            });
+        }
+    }
+    for t in &truth {
+        truth_spans.push(Span {
+            t_start: secs(t.t_start),
+            t_end: secs(t.t_end),
+            class: t.class,
+        });
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::write(args.out.join("windows.csv"), &csv)?;
+    let t_max = frames.spans.last().map(|s| secs(s.1)).unwrap_or(0.0);
+    let mut rows = vec![("prediction", predicted_spans)];
+    let mut legend = classes.clone();
+    if validator.is_some() {
+        rows.push(("validated", validated_spans));
+        legend.push(evgest_robot::validate::UNCERTAIN.to_string());
+    }
+    rows.push(("ground truth", truth_spans));
+    timeline_png(
+        &args.out.join("timeline.png"),
+        &format!(
+            "{}: prediction vs ground truth (stride {})",
+            net.card.name, spec.stride
+        ),
+        &legend,
+        &rows,
+        0.0,
+        t_max,
+    )?;
+    let wall = started.elapsed().as_secs_f64();
+    let sensor_s = (events.last().map(|e| e.t).unwrap_or(0)
+        - events.first().map(|e| e.t).unwrap_or(0)) as f64
+        / 1e6;
+    let summary = summarise(&classes, &confusion);
+    let windows_n: u64 = confusion.iter().flatten().sum();
+    println!("{}", summary.text);
+    println!(
+        "{} frames, {} labelled windows; {:.2} s of recording classified in {:.2} s ({:.1}× real time; network {:.1} ms per window)",
+        frames.len(),
+        windows_n,
+        sensor_s,
+        wall,
+        sensor_s / wall,
+        inference.as_secs_f64() * 1e3 / windows_n.max(1) as f64
+    );
+    if !net.card.trained {
+        println!(
+            "note: model '{}' is UNTRAINED; these numbers mean nothing",
+            net.card.name
+        );
+    }
+    let validation = validator.as_ref().map(|v| {
+        let (raw, val) = (score(&raw_stream, &truth), score(&validated_stream, &truth));
+        println!("{}", validation_table(&raw, &val));
+        serde_json::json!({
+            "config": v.config(), "raw": raw, "validated": val,
+            "added_delay_ms_mean": val.delay_ms_mean - raw.delay_ms_mean,
+            "stride_mismatch": stride_mismatch,
+            "plan": tracker.as_ref().map(|t| serde_json::json!({
+                "name": t.plan().name, "final": t.position(),
+            })),
+        })
+    });
+    if validator.is_some() {
+        std::fs::write(args.out.join("validated.csv"), &validated_csv)?;
+    }
+    let json = serde_json::json!({
+        "model": net.card.name, "trained": net.card.trained, "stride": spec.stride, "classes": classes,
+        "confusion": confusion, "accuracy": summary.accuracy, "per_class_recall": summary.recall,
+        "frames": frames.len(), "windows": windows_n, "recording_s": sensor_s, "wall_s": wall,
+        "realtime_factor": sensor_s / wall,
+        "recordings": args.recordings, "validation": validation,
+        "degrade": {"dropout": args.degrade.degrade_dropout, "noise": args.degrade.degrade_noise,
+                    "seed": args.degrade.degrade_seed},
+    });
+    std::fs::write(
+        args.out.join("summary.json"),
+        serde_json::to_string_pretty(&json)?,
+    )?;
+    eprintln!(
+        "evgest-classifier offline: wrote windows.csv, summary.json and timeline.png to {}",
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// The raw and validated streams side by side, judged at each window's end.
+fn validation_table(
+    raw: &evgest_robot::evaluate::Score,
+    val: &evgest_robot::evaluate::Score,
+) -> String {
+    let mut t = String::from("judged at each window's end   raw       validated\n");
+    let mut row = |name: &str, a: String, b: String| {
+        let _ = writeln!(t, "{name:<29} {a:<9} {b}");
+    };
+    let pct = |x: f64| format!("{:.1} %", x * 100.0);
+    row("accuracy (decided)", pct(raw.accuracy), pct(val.accuracy));
+    row(
+        "coverage (not uncertain)",
+        pct(raw.coverage),
+        pct(val.coverage),
+    );
+    row(
+        "wrong decisions",
+        (raw.decided - raw.correct).to_string(),
+        (val.decided - val.correct).to_string(),
+    );
+    row(
+        "wrong episodes (flicker)",
+        raw.wrong_episodes.to_string(),
+        val.wrong_episodes.to_string(),
+    );
+    row(
+        "changes followed",
+        format!("{}/{}", raw.transitions_followed, raw.transitions),
+        format!("{}/{}", val.transitions_followed, val.transitions),
+    );
+    row(
+        "delay mean (ms)",
+        format!("{:.0}", raw.delay_ms_mean),
+        format!("{:.0}", val.delay_ms_mean),
+    );
+    row(
+        "delay max (ms)",
+        format!("{:.0}", raw.delay_ms_max),
+        format!("{:.0}", val.delay_ms_max),
+    );
+    t
+}
+
+/// Accuracy, per-class recall and a printable confusion matrix.
+pub struct Summary {
+    pub accuracy: f64,
+    pub recall: Vec<Option<f64>>,
+    pub text: String,
+}
+
+pub fn summarise(classes: &[String], confusion: &[Vec<u64>]) -> Summary {
+    let total: u64 = confusion.iter().flatten().sum();
+    let correct: u64 = (0..classes.len()).map(|i| confusion[i][i]).sum();
+    let accuracy = if total == 0 {
+        0.0
+    } else {
+        correct as f64 / total as f64
+    };
+    let recall: Vec<Option<f64>> = confusion
+        .iter()
+        .enumerate()
+        .map(|(i, row)| {
+            let n: u64 = row.iter().sum();
+            (n > 0).then(|| row[i] as f64 / n as f64)
+        })
+        .collect();
+    let mut text = format!(
+        "accuracy {:.1} % ({correct}/{total} windows)\n",
+        accuracy * 100.0
+    );
+    let _ = write!(text, "{:>10} |", "truth\\pred");
+    for c in classes {
+        let _ = write!(text, "{c:>8}");
+    }
+    let _ = writeln!(text, " | recall");
+    for (i, row) in confusion.iter().enumerate() {
+        let _ = write!(text, "{:>10} |", classes[i]);
+        for v in row {
+            let _ = write!(text, "{v:>8}");
+        }
+        match recall[i] {
+            Some(r) => {
+                let _ = writeln!(text, " | {:.1} %", r * 100.0);
+            }
+            None => {
+                let _ = writeln!(text, " | -");
+            }
+        }
+    }
+    Summary {
+        accuracy,
+        recall,
+        text,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn classes() -> Vec<String> {
+        ["idle", "pick"].iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn labels_csv_parses_and_refuses_bad_lines() {
+        let p = Path::new("l.csv");
+        let t = parse_labels("# c\nidle, 0, 10\n\nPICK,10,20\n", &classes(), p).unwrap();
+        assert_eq!(
+            t[1],
+            Truth {
+                class: 1,
+                t_start: 10,
+                t_end: 20
+            }
+        );
+        assert!(
+            parse_labels("screw, 0, 1", &classes(), p)
+                .unwrap_err()
+                .to_string()
+                .contains("not one of")
+        );
+        assert!(
+            parse_labels("idle, 5, 1", &classes(), p)
+                .unwrap_err()
+                .to_string()
+                .contains("not after")
+        );
+        assert!(
+            parse_labels("idle, x, 1", &classes(), p)
+                .unwrap_err()
+                .to_string()
+                .contains("l.csv:1")
+        );
+    }
+
+    #[test]
+    fn confusion_summary_by_hand() {
+        let s = summarise(&classes(), &[vec![3, 1], vec![0, 0]]);
+        assert_eq!(s.accuracy, 0.75);
+        assert_eq!(s.recall, vec![Some(0.75), None]);
+        assert!(s.text.contains("75.0 %"));
+    }
+}

@@ -1,0 +1,173 @@
+//! `evgest-framer`: event batches → TBR frames → 64×64×3 model frames on `evgest/frames`;
+//! `evgest-framer offline`: the same frames from a recording, written as `.npy`.
+
+mod dataset;
+mod live;
+mod offline;
+
+use clap::{Parser, Subcommand};
+use evgest_frames::accumulate::{Accumulation, Mode};
+use evgest_frames::colormap::ChannelOrder;
+use evgest_frames::tbr::TbrParams;
+
+#[derive(Parser)]
+#[command(
+    name = "evgest-framer",
+    version,
+    about,
+    args_conflicts_with_subcommands = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    live: live::LiveArgs,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Frame recordings offline through the same code path and write them as .npy.
+    Offline(offline::OfflineArgs),
+    /// Build training windows (.npy + manifest) from a folder of recordings, one sub-folder per class.
+    Dataset(dataset::DatasetArgs),
+}
+
+/// How frames are made; shared by the live framer, `offline` and `dataset`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct FrameArgs {
+    /// TBR frame period T, µs (time accumulation only) [default: 100000].
+    #[arg(long, value_name = "US")]
+    pub period_us: Option<i64>,
+    /// TBR bins per frame N (1..=8).
+    #[arg(long, default_value_t = 8)]
+    pub bins: u32,
+    /// Where TBR bins end: time (bins of T/N, the default and what the shipped model
+    /// expects), count (frames of --events-per-frame events) or area (a bin ends when a
+    /// block of --area-px × --area-px pixels has received --area-events events).
+    #[arg(long, value_enum, default_value_t = Mode::Time, value_name = "MODE")]
+    pub accumulate: Mode,
+    /// Count: events per frame [default: 5000].
+    #[arg(long, value_name = "EVENTS")]
+    pub events_per_frame: Option<u32>,
+    /// Area: side of a square block, pixels [default: 20].
+    #[arg(long, value_name = "PX")]
+    pub area_px: Option<u16>,
+    /// Area: events one block must receive to end a bin [default: 100].
+    #[arg(long, value_name = "EVENTS")]
+    pub area_events: Option<u32>,
+    /// Channel order of the Jet frames (OpenCV's, and the paper's, is BGR).
+    #[arg(long, default_value = "BGR", value_name = "RGB|BGR")]
+    pub channel_order: ChannelOrder,
+}
+
+impl FrameArgs {
+    pub fn tbr(&self) -> anyhow::Result<TbrParams> {
+        let p = TbrParams {
+            period_us: self.period_us.unwrap_or(TbrParams::default().period_us),
+            bins: self.bins,
+        };
+        p.validate().map_err(anyhow::Error::msg)?;
+        Ok(p)
+    }
+
+    /// The accumulation, checked against the number of bins.
+    pub fn accumulation(&self) -> anyhow::Result<Accumulation> {
+        if self.accumulate != Mode::Time && self.period_us.is_some() {
+            anyhow::bail!(
+                "--period-us sets time frames; --accumulate {} frames end by events: \
+                 remove --period-us",
+                self.accumulate
+            );
+        }
+        let a = Accumulation::from_parts(
+            self.accumulate,
+            self.events_per_frame,
+            self.area_px,
+            self.area_events,
+        )
+        .map_err(anyhow::Error::msg)?;
+        a.validate(self.bins)
+            .map_err(|e| anyhow::anyhow!("--accumulate {}: {e}", self.accumulate))?;
+        Ok(a)
+    }
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Some(Command::Offline(args)) => offline::run(args),
+        Some(Command::Dataset(args)) => dataset::run(args),
+        None => live::run(cli.live),
+    };
+    evgest_pipeline::process::exit_code("evgest-framer", result)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+    use evgest_frames::accumulate::{
+        DEFAULT_AREA_EVENTS, DEFAULT_AREA_PX, DEFAULT_EVENTS_PER_FRAME,
+    };
+
+    #[test]
+    fn every_subcommand_takes_the_same_accumulation_options() {
+        for prefix in [
+            &[][..],
+            &["offline", "r.npy", "--out", "o"][..],
+            &["dataset", "d", "--out", "o"][..],
+        ] {
+            let args = [
+                &["evgest-framer"][..],
+                prefix,
+                &["--accumulate", "area", "--area-events", "7"],
+            ]
+            .concat();
+            let cli = Cli::try_parse_from(&args).unwrap();
+            let frame = match cli.command {
+                Some(Command::Offline(a)) => a.frame,
+                Some(Command::Dataset(a)) => a.frame,
+                None => cli.live.frame,
+            };
+            assert_eq!(
+                frame.accumulation().unwrap(),
+                Accumulation::Area {
+                    area_px: DEFAULT_AREA_PX,
+                    area_events: 7
+                }
+            );
+        }
+    }
+
+    #[test]
+    fn a_period_with_count_or_area_is_refused() {
+        let cli = Cli::try_parse_from([
+            "evgest-framer",
+            "--accumulate",
+            "count",
+            "--period-us",
+            "50000",
+        ])
+        .unwrap();
+        let e = cli.live.frame.accumulation().unwrap_err().to_string();
+        assert!(e.contains("remove --period-us"), "{e}");
+        let cli = Cli::try_parse_from(["evgest-framer", "--period-us", "50000"]).unwrap();
+        assert_eq!(cli.live.frame.tbr().unwrap().period_us, 50_000);
+        assert!(cli.live.frame.accumulation().is_ok());
+    }
+
+    #[test]
+    fn the_help_shows_the_library_defaults() {
+        let help = Cli::command().render_long_help().to_string();
+        for d in [
+            DEFAULT_EVENTS_PER_FRAME,
+            DEFAULT_AREA_PX as u32,
+            DEFAULT_AREA_EVENTS,
+        ] {
+            assert!(
+                help.contains(&format!("[default: {d}]")),
+                "{d} missing in:\n{help}"
+            );
+        }
+    }
+}

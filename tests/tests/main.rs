@@ -1,0 +1,24 @@
+//! The integration tests: one binary, so the real stages are linked and started once per
+//! run rather than once per file. Each module starts the real binaries and talks to them
+//! over real UDP, shared memory and clients; `chaos` and `watchdog` stay binaries of their
+//! own (the soak runs alone, and the watchdog test sets the process environment).
+
+mod accumulate;
+mod aedat4;
+mod bench;
+mod bridge;
+mod crash;
+mod dataset;
+mod faults;
+mod framing;
+mod hostile;
+mod observability;
+mod offline;
+mod overload;
+mod pipeline;
+mod record;
+mod security;
+mod spif;
+mod swap;
+mod systemd;
+mod validation;
