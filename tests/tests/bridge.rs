@@ -280,7 +280,7 @@ fn classifications_reach_a_zenoh_subscriber_in_another_process() {
     assert_eq!(stats.len(), 2, "stats of both bridges: {:?}", stats.keys());
     for (cell, st) in &stats {
         for c in st.counters() {
-            if c.name.as_str().starts_with("drop_") {
+            if evgest_pipeline::stats::is_drop(c.name.as_str()) {
                 assert_eq!(c.value, 0, "{cell}: {} = {}", c.name.as_str(), c.value);
             }
         }

@@ -151,7 +151,9 @@ fn kill_and_restart(stage: &str) {
         "the pipeline runs before the crash: {seen:?}"
     );
 
-    p.slot(stage).take().unwrap().kill9();
+    let killed = p.slot(stage).take().unwrap();
+    let killed_pid = killed.pid();
+    killed.kill9();
     // The others keep running and keep producing what they can without the dead stage.
     let (during, _) = w.watch(Duration::from_millis(1500), |_| false);
     for other in ["acquire", "framer", "classifier", "monitor"]
@@ -202,9 +204,9 @@ fn kill_and_restart(stage: &str) {
         restarted.stdout_lines().first(),
         restarted.log()
     );
-    assert_eq!(
-        ipc::dead_nodes(),
-        0,
+    // Only the killed process's node: other tests of this binary kill stages of their own.
+    assert!(
+        !ipc::dead_node_pids().contains(&killed_pid),
         "the restarted {stage} cleaned the dead node's resources"
     );
     if stage == "monitor" {

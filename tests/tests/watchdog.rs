@@ -3,7 +3,7 @@
 //! a process that is otherwise alive) stops the heartbeats and systemd restarts the stage.
 //! Its own test binary: it sets the notify variables for this process.
 
-use evgest_pipeline::process::Watchdog;
+use evgest_pipeline::runtime::Watchdog;
 use std::os::unix::net::UnixDatagram;
 use std::time::{Duration, Instant};
 

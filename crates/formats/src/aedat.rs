@@ -1,5 +1,6 @@
 //! jAER AEDAT 2.0 recordings: `#` header lines, then big-endian (address, timestamp) pairs.
 
+use crate::recording::Malformed;
 use crate::recording::{RawEvent, Recording, RecordingError};
 use crate::sensor::{AddressKind, Sensor};
 use crate::time::TimeUnwrapper;
@@ -33,7 +34,7 @@ pub fn read(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
 /// one more header line; the same trap is documented in jAER's MATLAB loader. So a header
 /// line must be text (no control bytes but tab and CR), and where the last lines leave data
 /// that is not a whole number of 8-byte events, the header ends before them.
-fn header_len(bytes: &[u8]) -> Result<usize, String> {
+fn header_len(bytes: &[u8]) -> Result<usize, Malformed> {
     if let Some(end) = marked_header_len(bytes) {
         return Ok(end);
     }
@@ -43,7 +44,9 @@ fn header_len(bytes: &[u8]) -> Result<usize, String> {
     while pos < bytes.len() && bytes[pos] == b'#' {
         let Some(n) = bytes[pos..].iter().position(|&b| b == b'\n') else {
             if ends.is_empty() {
-                return Err("the header never ends: a '#' line has no newline".into());
+                return Err(Malformed(
+                    "the header never ends: a '#' line has no newline".into(),
+                ));
             }
             break;
         };
@@ -76,11 +79,11 @@ fn marked_header_len(bytes: &[u8]) -> Option<usize> {
 }
 
 /// Parses AEDAT 2.0 bytes into DVS events and the count of skipped non-DVS words.
-pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<(Vec<RawEvent>, u64), String> {
+pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<(Vec<RawEvent>, u64), Malformed> {
     if !bytes.starts_with(b"#!AER-DAT") {
-        return Err(format!(
+        return Err(Malformed(format!(
             "no AEDAT header: the file must start with '{MAGIC}' (is it an AEDAT 2.0 recording?)"
-        ));
+        )));
     }
     if bytes.starts_with(b"#!AER-DAT4.0") {
         return Err(
@@ -90,19 +93,19 @@ pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<(Vec<RawEvent>, u64), Strin
     }
     if !bytes.starts_with(MAGIC.as_bytes()) {
         let line = bytes.split(|&b| b == b'\n').next().unwrap_or_default();
-        return Err(format!(
+        return Err(Malformed(format!(
             "unsupported AEDAT version '{}': evgest reads AEDAT 2.0 (jAER); convert the file with jAER",
             String::from_utf8_lossy(line).trim()
-        ));
+        )));
     }
     let data = &bytes[header_len(bytes)?..];
     if !data.len().is_multiple_of(8) {
-        return Err(format!(
+        return Err(Malformed(format!(
             "truncated data: {} bytes after the header is not a whole number of 8-byte events \
              ({} bytes left over)",
             data.len(),
             data.len() % 8
-        ));
+        )));
     }
     let mut unwrap = TimeUnwrapper::default();
     let mut events = Vec::with_capacity(data.len() / 8);
@@ -112,10 +115,10 @@ pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<(Vec<RawEvent>, u64), Strin
         let ts = i32::from_be_bytes([c[4], c[5], c[6], c[7]]);
         let (t, reset) = unwrap.unwrap(ts);
         if reset {
-            return Err(format!(
+            return Err(Malformed(format!(
                 "event {i}: the timestamp jumps from the previous one (camera reset?); \
                  split the recording there"
-            ));
+            )));
         }
         match sensor.decode_address(addr) {
             AddressKind::Dvs(d) => events.push(RawEvent {
@@ -309,12 +312,14 @@ mod tests {
 
     /// The header as jAER's `AEFileInputStream` reads it: CRLF lines starting with `#`, the
     /// version line first, up to and including the end marker; the data right after it.
-    fn jaer_header_rules(bytes: &[u8]) -> Result<usize, String> {
+    fn jaer_header_rules(bytes: &[u8]) -> Result<usize, Malformed> {
         let mut pos = 0;
         let mut first = true;
         loop {
             if bytes.get(pos) != Some(&b'#') {
-                return Err(format!("byte {pos}: header line does not start with '#'"));
+                return Err(Malformed(format!(
+                    "byte {pos}: header line does not start with '#'"
+                )));
             }
             let n = bytes[pos..]
                 .windows(2)
@@ -322,10 +327,10 @@ mod tests {
                 .ok_or("a header line has no CRLF")?;
             let line = &bytes[pos..pos + n];
             if line.contains(&b'\n') {
-                return Err("a bare LF inside the header".into());
+                return Err(Malformed("a bare LF inside the header".into()));
             }
             if first && line != MAGIC.as_bytes() {
-                return Err("the first line is not the version line".into());
+                return Err(Malformed("the first line is not the version line".into()));
             }
             first = false;
             pos += n + 2;
@@ -364,15 +369,25 @@ mod tests {
 
     #[test]
     fn malformed_files_give_clear_errors() {
-        let e = parse(b"\x00\x01garbage", Sensor::Davis240c).unwrap_err();
+        let e = parse(b"\x00\x01garbage", Sensor::Davis240c)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("no AEDAT header"), "{e}");
-        let e = parse(b"#!AER-DAT3.1\r\n", Sensor::Davis240c).unwrap_err();
+        let e = parse(b"#!AER-DAT3.1\r\n", Sensor::Davis240c)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("unsupported AEDAT version"), "{e}");
-        let e = parse(b"#!AER-DAT4.0\r\n", Sensor::Davis240c).unwrap_err();
+        let e = parse(b"#!AER-DAT4.0\r\n", Sensor::Davis240c)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("name it .aedat4"), "{e}");
-        let e = parse(b"#!AER-DAT2.0\r\n\x00\x00\x00", Sensor::Davis240c).unwrap_err();
+        let e = parse(b"#!AER-DAT2.0\r\n\x00\x00\x00", Sensor::Davis240c)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("truncated"), "{e}");
-        let e = parse(b"#!AER-DAT2.0", Sensor::Davis240c).unwrap_err();
+        let e = parse(b"#!AER-DAT2.0", Sensor::Davis240c)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("never ends"), "{e}");
         assert_eq!(
             parse(b"#!AER-DAT2.0\r\n# c\r\n", Sensor::Davis240c)

@@ -27,6 +27,7 @@
 //! unbounded allocation. Flatbuffers are checked with the `flatbuffers` verifier before any
 //! field is read.
 
+use crate::recording::Malformed;
 use crate::recording::{RawEvent, Recording, RecordingError};
 use crate::sensor::Sensor;
 use flatbuffers::{
@@ -111,7 +112,7 @@ pub fn read(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
 }
 
 /// Parses the bytes of an AEDAT 4.0 file; `sensor` must match the resolution it records.
-pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<Parsed, String> {
+pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<Parsed, Malformed> {
     let header = Header::parse(bytes)?;
     let events_stream = header
         .streams
@@ -127,12 +128,12 @@ pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<Parsed, String> {
         })?;
     let recorded = recorded_sensor(events_stream)?;
     if recorded != sensor {
-        return Err(format!(
+        return Err(Malformed(format!(
             "recorded with a {}×{} camera: pass --sensor {} (not {sensor})",
             recorded.width(),
             recorded.height(),
             recorded.name()
-        ));
+        )));
     }
     let mut parsed = Parsed {
         events: Vec::new(),
@@ -148,18 +149,18 @@ pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<Parsed, String> {
     while pos < end {
         let start = pos;
         if end - pos < 8 {
-            return Err(format!(
+            return Err(Malformed(format!(
                 "truncated: packet {index} at byte {pos} has only {} of its 8 header bytes; \
                  the recording was cut off (copy it again, or re-export it from DV)",
                 end - pos
-            ));
+            )));
         }
         let id = i32::from_le_bytes(bytes[pos..pos + 4].try_into().unwrap());
         let size = i32::from_le_bytes(bytes[pos + 4..pos + 8].try_into().unwrap());
         let body_start = pos + 8;
         let left = end - body_start;
         if size < 0 || size as usize > left {
-            return Err(format!(
+            return Err(Malformed(format!(
                 "truncated or damaged: packet {index} at byte {pos} claims {size} bytes \
                  but only {left} remain{}; copy the recording again, or re-export it from DV",
                 if header.data_end < bytes.len() {
@@ -167,7 +168,7 @@ pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<Parsed, String> {
                 } else {
                     ""
                 }
-            ));
+            )));
         }
         let body = &bytes[body_start..body_start + size as usize];
         pos = body_start + size as usize;
@@ -183,11 +184,11 @@ pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<Parsed, String> {
         } else if header.streams.iter().any(|s| s.id == id) {
             parsed.skipped_packets += 1;
         } else {
-            return Err(format!(
+            return Err(Malformed(format!(
                 "damaged: packet {index} at byte {start} belongs to stream {id}, which the \
                  description does not list (it lists {})",
                 describe_streams(&header.streams)
-            ));
+            )));
         }
         index += 1;
     }
@@ -195,13 +196,13 @@ pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<Parsed, String> {
 }
 
 /// The sensor an event stream's `sizeX`/`sizeY` name.
-fn recorded_sensor(stream: &Stream) -> Result<Sensor, String> {
+fn recorded_sensor(stream: &Stream) -> Result<Sensor, Malformed> {
     let Some((w, h)) = stream.size else {
-        return Err(format!(
+        return Err(Malformed(format!(
             "the description gives no sizeX/sizeY for event stream {}; \
              evgest needs the camera's resolution",
             stream.id
-        ));
+        )));
     };
     u16::try_from(w)
         .ok()
@@ -218,6 +219,7 @@ fn recorded_sensor(stream: &Stream) -> Result<Sensor, String> {
                     .join(", ")
             )
         })
+        .map_err(Malformed)
 }
 
 fn describe_streams(streams: &[Stream]) -> String {
@@ -242,9 +244,11 @@ struct Header {
 }
 
 impl Header {
-    fn parse(bytes: &[u8]) -> Result<Header, String> {
+    fn parse(bytes: &[u8]) -> Result<Header, Malformed> {
         if bytes.len() < MAGIC.len() && MAGIC.starts_with(bytes) && !bytes.is_empty() {
-            return Err("truncated: the file ends inside its first line".into());
+            return Err(Malformed(
+                "truncated: the file ends inside its first line".into(),
+            ));
         }
         if !bytes.starts_with(MAGIC) {
             let line = bytes.split(|&b| b == b'\n').next().unwrap_or_default();
@@ -255,6 +259,7 @@ impl Header {
                      '#!AER-DAT4.0' (rename AEDAT 2.0 files to .aedat)",
                     line.trim()
                 )
+                .into()
             } else {
                 "not an AEDAT 4.0 file: it must start with '#!AER-DAT4.0' \
                  (is it a DV recording?)"
@@ -263,14 +268,16 @@ impl Header {
         }
         let rest = &bytes[MAGIC.len()..];
         if rest.len() < 4 {
-            return Err("truncated: the file ends before its header's size".into());
+            return Err(Malformed(
+                "truncated: the file ends before its header's size".into(),
+            ));
         }
         let size = u32::from_le_bytes(rest[..4].try_into().unwrap()) as usize;
         if size > rest.len() - 4 {
-            return Err(format!(
+            return Err(Malformed(format!(
                 "truncated: the header claims {size} bytes but only {} follow",
                 rest.len() - 4
-            ));
+            )));
         }
         let buf = &rest[..4 + size];
         if !has_identifier(buf, b"IOHE") {
@@ -279,7 +286,7 @@ impl Header {
             );
         }
         let ioheader = flatbuffers::size_prefixed_root::<Ioheader>(buf)
-            .map_err(|e| format!("damaged header: {}", flatbuffer_error(&e)))?;
+            .map_err(|e| Malformed(format!("damaged header: {}", flatbuffer_error(&e))))?;
         let code = ioheader.compression();
         let compression = Compression::from_code(code).ok_or_else(|| {
             format!(
@@ -296,12 +303,12 @@ impl Header {
         let data_end = if table < 0 {
             bytes.len()
         } else if (table as u64) < data_start as u64 || table as u64 > bytes.len() as u64 {
-            return Err(format!(
+            return Err(Malformed(format!(
                 "truncated or damaged: the header puts the file data table at byte {table} \
                  but the packets start at byte {data_start} and the file has {} bytes; \
                  copy the recording again",
                 bytes.len()
-            ));
+            )));
         } else {
             table as usize
         };
@@ -333,34 +340,35 @@ fn read_event_packet(
     index: u64,
     sensor: Sensor,
     out: &mut Vec<RawEvent>,
-) -> Result<(), String> {
-    let data = decompress(body, compression).map_err(|e| format!("packet {index}: {e}"))?;
+) -> Result<(), Malformed> {
+    let data =
+        decompress(body, compression).map_err(|e| Malformed(format!("packet {index}: {e}")))?;
     if !has_identifier(&data, b"EVTS") {
-        return Err(format!(
+        return Err(Malformed(format!(
             "damaged: packet {index} of the event stream is not an event packet \
              (identifier EVTS)"
-        ));
+        )));
     }
     let packet = flatbuffers::size_prefixed_root::<EventPacket>(&data)
-        .map_err(|e| format!("damaged: packet {index}: {}", flatbuffer_error(&e)))?;
+        .map_err(|e| Malformed(format!("damaged: packet {index}: {}", flatbuffer_error(&e))))?;
     let Some(elements) = packet.elements() else {
         return Ok(());
     };
     if out.len() + elements.len() > MAX_EVENTS {
-        return Err(format!(
+        return Err(Malformed(format!(
             "more than {MAX_EVENTS} events: too long to hold in memory; \
              cut the recording into shorter files"
-        ));
+        )));
     }
     out.reserve(elements.len());
     let (w, h) = (sensor.width() as i16, sensor.height() as i16);
     for (i, e) in elements.iter().enumerate() {
         if !(0..w).contains(&e.x) || !(0..h).contains(&e.y) {
-            return Err(format!(
+            return Err(Malformed(format!(
                 "damaged: packet {index}, event {i} at x={} y={} lies outside the \
                  {w}×{h} pixels the description gives",
                 e.x, e.y
-            ));
+            )));
         }
         let (raw_x, raw_y) = sensor.to_raw(e.x as u16, e.y as u16);
         out.push(RawEvent {
@@ -375,7 +383,7 @@ fn read_event_packet(
 
 /// A packet's flatbuffer bytes, decompressed as the header says, at most
 /// [`MAX_PACKET_BYTES`].
-fn decompress(body: &[u8], compression: Compression) -> Result<Cow<'_, [u8]>, String> {
+fn decompress(body: &[u8], compression: Compression) -> Result<Cow<'_, [u8]>, Malformed> {
     let limit = MAX_PACKET_BYTES as u64 + 1;
     let mut out = Vec::new();
     let result = match compression {
@@ -383,26 +391,26 @@ fn decompress(body: &[u8], compression: Compression) -> Result<Cow<'_, [u8]>, St
         Compression::Lz4 | Compression::Lz4High => lz4_flex::frame::FrameDecoder::new(body)
             .take(limit)
             .read_to_end(&mut out)
-            .map_err(|e| format!("damaged LZ4 frame: {e}")),
+            .map_err(|e| Malformed(format!("damaged LZ4 frame: {e}"))),
         Compression::Zstd | Compression::ZstdHigh => {
             ruzstd::decoding::StreamingDecoder::new_with_max_window_size(
                 body,
                 MAX_PACKET_BYTES as u64,
             )
-            .map_err(|e| format!("damaged zstd frame: {e}"))
+            .map_err(|e| Malformed(format!("damaged zstd frame: {e}")))
             .and_then(|d| {
                 d.take(limit)
                     .read_to_end(&mut out)
-                    .map_err(|e| format!("damaged zstd frame: {e}"))
+                    .map_err(|e| Malformed(format!("damaged zstd frame: {e}")))
             })
         }
     };
     result?;
     if out.len() > MAX_PACKET_BYTES {
-        return Err(format!(
+        return Err(Malformed(format!(
             "decompresses to more than {MAX_PACKET_BYTES} bytes, beyond what a DV packet \
              holds; the file is damaged or hostile"
-        ));
+        )));
     }
     Ok(Cow::Owned(out))
 }
@@ -411,7 +419,7 @@ fn decompress(body: &[u8], compression: Compression) -> Result<Cow<'_, [u8]>, St
 /// `outInfo` is a stream, its `typeIdentifier` attribute says what it carries and its
 /// `info` node gives `sizeX`/`sizeY`. A few lines of scanning rather than an XML crate: DV
 /// writes a fixed, simple shape (no entities or CDATA in the keys evgest reads).
-fn parse_description(xml: &str) -> Result<Vec<Stream>, String> {
+fn parse_description(xml: &str) -> Result<Vec<Stream>, Malformed> {
     let mut streams: Vec<Stream> = Vec::new();
     let mut path: Vec<&str> = Vec::new();
     let mut rest = xml;
@@ -422,7 +430,9 @@ fn parse_description(xml: &str) -> Result<Vec<Stream>, String> {
             continue;
         }
         let Some(close) = rest.find('>') else {
-            return Err("damaged stream description: an XML tag never ends".into());
+            return Err(Malformed(
+                "damaged stream description: an XML tag never ends".into(),
+            ));
         };
         let tag = &rest[1..close];
         rest = &rest[close + 1..];
@@ -454,9 +464,9 @@ fn parse_description(xml: &str) -> Result<Vec<Stream>, String> {
                 continue;
             };
             let Ok(id) = id.parse::<i32>() else {
-                return Err(format!(
+                return Err(Malformed(format!(
                     "damaged stream description: stream '{id}' is not a number"
-                ));
+                )));
             };
             let stream = match streams.iter().position(|s| s.id == id) {
                 Some(i) => &mut streams[i],
@@ -808,7 +818,9 @@ mod tests {
         for compression in [0, 1, 3] {
             let whole = file(compression, &xml, &packets, true);
             for n in 0..whole.len() - TABLE.len() {
-                let e = parse(&whole[..n], Sensor::Davis240c).unwrap_err();
+                let e = parse(&whole[..n], Sensor::Davis240c)
+                    .unwrap_err()
+                    .to_string();
                 assert!(
                     e.contains("truncated") || e.contains("not an AEDAT 4.0"),
                     "{n}: {e}"
@@ -817,7 +829,9 @@ mod tests {
         }
         // Without a file data table, a cut inside a packet is still caught.
         let whole = file(0, &xml, &packets, false);
-        let e = parse(&whole[..whole.len() - 3], Sensor::Davis240c).unwrap_err();
+        let e = parse(&whole[..whole.len() - 3], Sensor::Davis240c)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("truncated"), "{e}");
     }
 
@@ -842,12 +856,14 @@ mod tests {
         let (xml, packets, _) = sample();
         let mut bytes = file(0, &xml, &packets, false);
         bytes[11] = b'1';
-        let e = parse(&bytes, Sensor::Davis240c).unwrap_err();
+        let e = parse(&bytes, Sensor::Davis240c).unwrap_err().to_string();
         assert!(
             e.contains("unsupported AEDAT version '#!AER-DAT4.1'"),
             "{e}"
         );
-        let e = parse(b"\x93NUMPY", Sensor::Davis240c).unwrap_err();
+        let e = parse(b"\x93NUMPY", Sensor::Davis240c)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("not an AEDAT 4.0 file"), "{e}");
     }
 
@@ -858,10 +874,10 @@ mod tests {
             let mut bytes = file(0, &xml, &packets, table);
             let first = MAGIC.len() + ioheader(0, 0, &xml).len();
             bytes[first + 4..first + 8].copy_from_slice(&i32::MAX.to_le_bytes());
-            let e = parse(&bytes, Sensor::Davis240c).unwrap_err();
+            let e = parse(&bytes, Sensor::Davis240c).unwrap_err().to_string();
             assert!(e.contains("claims 2147483647 bytes"), "{e}");
             bytes[first + 4..first + 8].copy_from_slice(&(-1i32).to_le_bytes());
-            let e = parse(&bytes, Sensor::Davis240c).unwrap_err();
+            let e = parse(&bytes, Sensor::Davis240c).unwrap_err().to_string();
             assert!(e.contains("claims -1 bytes"), "{e}");
         }
     }
@@ -869,13 +885,17 @@ mod tests {
     #[test]
     fn wrong_sensor_names_the_right_one() {
         let (xml, packets, _) = sample();
-        let e = parse(&file(0, &xml, &packets, false), Sensor::Davis346).unwrap_err();
+        let e = parse(&file(0, &xml, &packets, false), Sensor::Davis346)
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("recorded with a 240×180 camera: pass --sensor davis240c"),
             "{e}"
         );
         let xml = description(&[(0, "EVTS", 640, 480)]);
-        let e = parse(&file(0, &xml, &[], false), Sensor::Davis346).unwrap_err();
+        let e = parse(&file(0, &xml, &[], false), Sensor::Davis346)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("640×480 camera; evgest knows"), "{e}");
     }
 
@@ -883,40 +903,51 @@ mod tests {
     fn damaged_packets_give_clear_errors() {
         let xml = description(&[(0, "EVTS", 240, 180)]);
         let s = Sensor::Davis240c;
-        let e = parse(&file(0, &xml, &[(0, b"garbage!".to_vec())], false), s).unwrap_err();
+        let e = parse(&file(0, &xml, &[(0, b"garbage!".to_vec())], false), s)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("not an event packet"), "{e}");
-        let e = parse(&file(0, &xml, &[(7, event_packet(&[]))], false), s).unwrap_err();
+        let e = parse(&file(0, &xml, &[(7, event_packet(&[]))], false), s)
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("stream 7, which the description does not list"),
             "{e}"
         );
         let outside = event_packet(&[ev(0, 240, 0, true)]);
-        let e = parse(&file(0, &xml, &[(0, outside)], false), s).unwrap_err();
+        let e = parse(&file(0, &xml, &[(0, outside)], false), s)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("x=240 y=0 lies outside"), "{e}");
         let negative = event_packet(&[ev(0, 3, -1, true)]);
-        let e = parse(&file(0, &xml, &[(0, negative)], false), s).unwrap_err();
+        let e = parse(&file(0, &xml, &[(0, negative)], false), s)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("lies outside"), "{e}");
         let mut bad = file(1, &xml, &[(0, event_packet(&[ev(0, 1, 1, true)]))], false);
         let first = MAGIC.len() + ioheader(1, 0, &xml).len();
         bad[first + 8] ^= 0xFF; // the LZ4 frame's magic number
-        let e = parse(&bad, s).unwrap_err();
+        let e = parse(&bad, s).unwrap_err().to_string();
         assert!(e.contains("packet 0: damaged LZ4 frame"), "{e}");
         let mut bad = file(3, &xml, &[(0, event_packet(&[ev(0, 1, 1, true)]))], false);
         bad[first + 8] ^= 0xFF; // the zstd frame's magic number
-        let e = parse(&bad, s).unwrap_err();
+        let e = parse(&bad, s).unwrap_err().to_string();
         assert!(e.contains("packet 0: damaged zstd frame"), "{e}");
         let e = parse(
             &file(0, &description(&[(1, "FRME", 240, 180)]), &[], false),
             s,
         )
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("no event stream"), "{e}");
         // A flatbuffer whose vector claims more elements than it holds.
         let mut fb = event_packet(&[ev(0, 1, 1, true)]);
         let len_at = fb.len() - 20; // the vector's length word precedes its one element
         assert_eq!(fb[len_at..len_at + 4], 1u32.to_le_bytes());
         fb[len_at..len_at + 4].copy_from_slice(&1_000_000u32.to_le_bytes());
-        let e = parse(&file(0, &xml, &[(0, fb)], false), s).unwrap_err();
+        let e = parse(&file(0, &xml, &[(0, fb)], false), s)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("damaged: packet 0"), "{e}");
     }
 
@@ -929,7 +960,7 @@ mod tests {
             ruzstd::encoding::CompressionLevel::Fastest,
         );
         drop(zeros);
-        let e = decompress(&z, Compression::Zstd).unwrap_err();
+        let e = decompress(&z, Compression::Zstd).unwrap_err().to_string();
         assert!(e.contains("more than"), "{e}");
     }
 

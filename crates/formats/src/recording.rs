@@ -32,7 +32,7 @@ pub struct Recording {
 /// Why a recording could not be read. Every message names the file and what to do.
 #[derive(Debug, Error)]
 pub enum RecordingError {
-    #[error("{path}: cannot read the file: {source}")]
+    #[error("{path}: cannot read the file")]
     Io {
         path: PathBuf,
         source: std::io::Error,
@@ -46,11 +46,29 @@ pub enum RecordingError {
 }
 
 impl RecordingError {
-    pub(crate) fn format(path: &Path, msg: impl Into<String>) -> Self {
+    pub(crate) fn format(path: &Path, msg: impl std::fmt::Display) -> Self {
         RecordingError::Format {
             path: path.to_path_buf(),
-            msg: msg.into(),
+            msg: msg.to_string(),
         }
+    }
+}
+
+/// What is wrong inside a recording's bytes (a header, a packet, an event); the message
+/// says where, and what to do when something can be done.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct Malformed(pub String);
+
+impl From<String> for Malformed {
+    fn from(msg: String) -> Malformed {
+        Malformed(msg)
+    }
+}
+
+impl From<&str> for Malformed {
+    fn from(msg: &str) -> Malformed {
+        Malformed(msg.to_string())
     }
 }
 

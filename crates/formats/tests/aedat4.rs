@@ -100,7 +100,9 @@ fn real_dv_recording_with_the_wrong_sensor_says_which_to_pass() {
 fn truncated_real_recording_is_an_error() {
     let bytes = std::fs::read(fixture()).unwrap();
     for cut in [bytes.len() / 2, bytes.len() - 30_000, 20] {
-        let e = aedat4::parse(&bytes[..cut], Sensor::Davis346).unwrap_err();
+        let e = aedat4::parse(&bytes[..cut], Sensor::Davis346)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("truncated"), "{cut}: {e}");
     }
 }

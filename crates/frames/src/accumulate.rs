@@ -22,6 +22,12 @@
 
 use serde::{Deserialize, Serialize};
 
+/// An accumulation that cannot make frames, or a parameter given to the wrong one; the
+/// message names it.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct InvalidAccumulation(pub String);
+
 /// Default events per frame in count mode. The bundled EDAT24 recordings carry 16 k (idle),
 /// 41 k (screw), 85 k (pick) and 107 k (place) events/s, 55 k/s over the four; 5 000 events
 /// per frame give the time mode's 10 frames/s at that mean (3 frames/s idle, 21 placing).
@@ -76,13 +82,15 @@ impl std::fmt::Display for Mode {
 }
 
 impl std::str::FromStr for Mode {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Mode, String> {
+    type Err = InvalidAccumulation;
+    fn from_str(s: &str) -> Result<Mode, InvalidAccumulation> {
         match s.to_ascii_lowercase().as_str() {
             "time" => Ok(Mode::Time),
             "count" => Ok(Mode::Count),
             "area" => Ok(Mode::Area),
-            _ => Err(format!("accumulation '{s}': expected time, count or area")),
+            _ => Err(InvalidAccumulation(format!(
+                "accumulation '{s}': expected time, count or area"
+            ))),
         }
     }
 }
@@ -101,12 +109,12 @@ impl Accumulation {
         events_per_frame: Option<u32>,
         area_px: Option<u16>,
         area_events: Option<u32>,
-    ) -> Result<Accumulation, String> {
+    ) -> Result<Accumulation, InvalidAccumulation> {
         let stray = |what: &str, used_by: &str| {
-            Err(format!(
+            Err(InvalidAccumulation(format!(
                 "{what} applies to --accumulate {used_by} only, not --accumulate {}",
                 mode.name()
-            ))
+            )))
         };
         if mode != Mode::Count && events_per_frame.is_some() {
             return stray("--events-per-frame", "count");
@@ -142,15 +150,15 @@ impl Accumulation {
     }
 
     /// Refuses impossible parameters for frames of `bins` bins, naming the wrong one.
-    pub fn validate(&self, bins: u32) -> Result<(), String> {
+    pub fn validate(&self, bins: u32) -> Result<(), InvalidAccumulation> {
         match *self {
             Accumulation::Time => Ok(()),
             Accumulation::Count { events_per_frame } => {
                 if events_per_frame < bins.max(1) {
-                    return Err(format!(
+                    return Err(InvalidAccumulation(format!(
                         "events per frame = {events_per_frame}: must be at least the number of \
                          bins ({bins}), so that every bin holds an event"
-                    ));
+                    )));
                 }
                 Ok(())
             }
@@ -159,17 +167,17 @@ impl Accumulation {
                 area_events,
             } => {
                 if !(1..=MAX_AREA_PX).contains(&area_px) {
-                    return Err(format!(
+                    return Err(InvalidAccumulation(format!(
                         "area block = {area_px} px: must be 1..={MAX_AREA_PX} (the side of a \
                          square block of pixels)"
-                    ));
+                    )));
                 }
                 if area_events == 0 {
-                    return Err(
+                    return Err(InvalidAccumulation(
                         "area events = 0: a bin ends when a block has received this many events, \
                          so it must be at least 1"
                             .into(),
-                    );
+                    ));
                 }
                 Ok(())
             }
@@ -423,21 +431,24 @@ mod tests {
             events_per_frame: 7,
         }
         .validate(8)
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("events per frame = 7") && e.contains("8"), "{e}");
         let e = Accumulation::Area {
             area_px: 0,
             area_events: 10,
         }
         .validate(8)
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("area block = 0"), "{e}");
         let e = Accumulation::Area {
             area_px: 20,
             area_events: 0,
         }
         .validate(8)
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("area events = 0"), "{e}");
         for ok in [
             Accumulation::Time,
@@ -446,17 +457,22 @@ mod tests {
         ] {
             ok.validate(8).unwrap();
         }
-        let e = Accumulation::from_parts(Mode::Time, Some(100), None, None).unwrap_err();
+        let e = Accumulation::from_parts(Mode::Time, Some(100), None, None)
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("--events-per-frame") && e.contains("count"),
             "{e}"
         );
-        let e = Accumulation::from_parts(Mode::Count, None, None, Some(5)).unwrap_err();
+        let e = Accumulation::from_parts(Mode::Count, None, None, Some(5))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("--area-events"), "{e}");
         assert!(
             "sometimes"
                 .parse::<Mode>()
                 .unwrap_err()
+                .0
                 .contains("time, count or area")
         );
     }

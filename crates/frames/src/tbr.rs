@@ -22,6 +22,11 @@ use crate::accumulate::{Accumulation, Slicer};
 use evgest_formats::event::Event;
 use serde::{Deserialize, Serialize};
 
+/// TBR parameters that cannot make frames; the message names the wrong one.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct InvalidTbr(pub String);
+
 /// The most frames one step of sensor time closes; a longer gap is skipped (see the module).
 pub const MAX_GAP_FRAMES: i64 = 20;
 
@@ -46,18 +51,18 @@ impl Default for TbrParams {
 
 impl TbrParams {
     /// Refuses impossible parameters with a message that says which one is wrong.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidTbr> {
         if !(1..=8).contains(&self.bins) {
-            return Err(format!(
+            return Err(InvalidTbr(format!(
                 "TBR bins = {}: must be 1..=8 (one byte per pixel)",
                 self.bins
-            ));
+            )));
         }
         if self.period_us < self.bins as i64 {
-            return Err(format!(
+            return Err(InvalidTbr(format!(
                 "TBR period = {} µs: must be at least one µs per bin ({} bins)",
                 self.period_us, self.bins
-            ));
+            )));
         }
         Ok(())
     }
@@ -422,6 +427,7 @@ mod tests {
             }
             .validate()
             .unwrap_err()
+            .0
             .contains("bins")
         );
         assert!(

@@ -158,7 +158,7 @@ fn datagram_decode(c: &mut Criterion) {
 fn spif_batch(n: usize) -> Vec<u8> {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../tests/data/aestream/dv-test-data.with-timestamps.udp"
+        "/../../tests/data/aestream/dv-test-data.with-timestamps.udp"
     );
     let bytes = std::fs::read(path).expect("the captured AEStream datagrams");
     let mut out = Vec::new();

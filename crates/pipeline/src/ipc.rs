@@ -7,24 +7,34 @@
 //! what was not delivered is counted by the sender (iceoryx2 keeps no drop counters).
 
 use crate::wire::{BatchHeader, Classification, Event, Frame, StageStats, TraceRecord};
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::Listener as IceoryxListener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use std::error::Error;
 use std::fmt::Debug;
 
 /// The iceoryx2 service variant evgest uses: inter-process shared memory.
 pub type Service = ipc::Service;
+/// What a WaitSet waits on: the event half of a stream.
+pub type Listener = IceoryxListener<ipc::Service>;
 
-/// A WaitSet that leaves signals to the process (see [`crate::process::Shutdown`]).
+/// A WaitSet that leaves signals to the process (see [`crate::runtime::Shutdown`]).
 pub fn waitset() -> Result<WaitSet<ipc::Service>, IpcError> {
     WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| err("creating the WaitSet", e))
+        .map_err(IpcError::WaitSet)
+}
+
+/// Consumes a listener's pending wake-ups (the samples themselves are read with
+/// [`Receiver::receive`]).
+pub fn clear_wakeups(listener: &Listener) {
+    let _ = listener.try_wait(|_| {});
 }
 
 /// The default prefix of every service name ("evgest/events", ...).
@@ -32,15 +42,61 @@ pub const DEFAULT_PREFIX: &str = "evgest";
 /// Frames kept as history so a newly started classifier has a full window at once.
 pub const FRAME_HISTORY: usize = 15;
 
-/// Errors from iceoryx2, with the service they concern.
-pub type IpcError = Box<dyn std::error::Error + Send + Sync>;
+/// An iceoryx2 error with what evgest was doing and the service it concerns; the error
+/// of iceoryx2 is kept as the source.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    #[error("'{name}' is not a valid iceoryx2 name (check --ipc-prefix)")]
+    Name {
+        name: String,
+        #[source]
+        source: Box<dyn Error + Send + Sync>,
+    },
+    #[error("creating the iceoryx2 node (is /dev/shm writable and not full?)")]
+    Node(#[source] iceoryx2::node::NodeCreationFailure),
+    #[error(
+        "opening the shared-memory service '{service}' (another evgest of a different \
+         version may hold it: stop that one, or use another --ipc-prefix)"
+    )]
+    Open {
+        service: String,
+        #[source]
+        source: Box<dyn Error + Send + Sync>,
+    },
+    #[error(
+        "creating the {port} on '{service}' (every port of the service may be taken: \
+         stop a stage or tool that uses it, or use another --ipc-prefix)"
+    )]
+    Port {
+        port: &'static str,
+        service: String,
+        #[source]
+        source: Box<dyn Error + Send + Sync>,
+    },
+    #[error("creating the WaitSet")]
+    WaitSet(#[source] iceoryx2::waitset::WaitSetCreateError),
+    #[error("attaching an input to the WaitSet")]
+    Attach(#[source] iceoryx2::waitset::WaitSetAttachmentError),
+    #[error("waiting for input")]
+    Wait(#[source] iceoryx2::waitset::WaitSetRunError),
+    #[error("receiving from '{service}'")]
+    Receive {
+        service: String,
+        #[source]
+        source: iceoryx2::port::ReceiveError,
+    },
+}
 
-fn err(what: &str, e: impl Debug) -> IpcError {
-    format!(
-        "{what}: {e:?} (another evgest of a different version may hold the service; \
-         stop it or use another --ipc-prefix)"
-    )
-    .into()
+fn port_error(
+    port: &'static str,
+    service: &str,
+) -> impl FnOnce(Box<dyn Error + Send + Sync>) -> IpcError {
+    let service = service.to_string();
+    move |source| IpcError::Port {
+        port,
+        service,
+        source,
+    }
 }
 
 /// The names of the four streams under one prefix; a prefix separates pipelines on one host.
@@ -123,12 +179,15 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
     // iceoryx2 warns that it runs on its default config; only errors matter to an operator
     // (IOX2_LOG_LEVEL overrides).
     set_log_level_from_env_or(LogLevel::Error);
-    let node_name = NodeName::new(name).map_err(|e| err("node name", e))?;
+    let node_name = NodeName::new(name).map_err(|e| IpcError::Name {
+        name: name.to_string(),
+        source: Box::new(e),
+    })?;
     let node = NodeBuilder::new()
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| err("creating the iceoryx2 node", e))?;
+        .map_err(IpcError::Node)?;
     node.try_cleanup_dead_nodes();
     Ok(node)
 }
@@ -149,18 +208,19 @@ pub fn sweep_dead_nodes() -> usize {
     removed
 }
 
-/// Nodes whose process died without cleaning up (their shared memory is still there).
-/// Every stage removes them when it starts and at each sweep; this tells whether any are
-/// left. A node without details (a process killed while its node was being created or
-/// removed) holds no ports and cannot be cleaned by iceoryx2: it is not counted.
-pub fn dead_nodes() -> usize {
+/// The processes whose nodes died without cleaning up (their shared memory is still
+/// there). Every stage removes such nodes when it starts and at each sweep; this tells
+/// whether any are left. A node without details (a process killed while its node was being
+/// created or removed) holds no ports and cannot be cleaned by iceoryx2: it is not listed.
+pub fn dead_node_pids() -> Vec<u32> {
     use iceoryx2::node::NodeView;
-    let mut dead = 0;
+    let mut dead = Vec::new();
     let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
         if let NodeState::Dead(view) = state
             && view.details().is_some()
         {
-            dead += 1;
+            let pid = view.id().pid::<ipc::Service>();
+            dead.push(pid.map_or(0, |p| p.value() as u32));
         }
         CallbackProgression::Continue
     });
@@ -168,7 +228,10 @@ pub fn dead_nodes() -> usize {
 }
 
 fn service_name(name: &str) -> Result<ServiceName, IpcError> {
-    ServiceName::new(name).map_err(|e| err(&format!("service name '{name}'"), e))
+    ServiceName::new(name).map_err(|e| IpcError::Name {
+        name: name.to_string(),
+        source: Box::new(e),
+    })
 }
 
 fn open_event(
@@ -180,7 +243,10 @@ fn open_event(
         .max_notifiers(32)
         .max_listeners(32)
         .open_or_create()
-        .map_err(|e| err(&format!("opening event service '{name}'"), e))
+        .map_err(|e| IpcError::Open {
+            service: format!("{name} (event)"),
+            source: Box::new(e),
+        })
 }
 
 /// The sending half of a stream: publisher, its service (to count subscribers) and notifier.
@@ -210,13 +276,36 @@ impl<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend> Sender<P, H> {
 /// The receiving half of a stream: subscriber and the listener a WaitSet waits on.
 pub struct Receiver<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'static> {
     pub subscriber: Subscriber<ipc::Service, P, H>,
-    pub listener: Listener<ipc::Service>,
+    pub listener: Listener,
+    /// The stream's service name, for errors.
+    name: String,
 }
 
 impl<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend> Receiver<P, H> {
-    /// Consumes pending wake-ups (the samples themselves are read with `subscriber.receive()`).
+    /// Consumes pending wake-ups (the samples themselves are read with `receive`).
     pub fn clear_wakeups(&self) {
-        let _ = self.listener.try_wait(|_| {});
+        clear_wakeups(&self.listener);
+    }
+
+    fn receive_error(&self, source: iceoryx2::port::ReceiveError) -> IpcError {
+        IpcError::Receive {
+            service: self.name.clone(),
+            source,
+        }
+    }
+}
+
+impl<P: Debug + IceoryxSend, H: Debug + ZeroCopySend> Receiver<P, H> {
+    /// The next queued sample, if any.
+    pub fn receive(&self) -> Result<Option<Sample<ipc::Service, P, H>>, IpcError> {
+        self.subscriber.receive().map_err(|e| self.receive_error(e))
+    }
+}
+
+impl<P: Debug + ZeroCopySend, H: Debug + ZeroCopySend> Receiver<[P], H> {
+    /// The next queued sample, if any.
+    pub fn receive(&self) -> Result<Option<Sample<ipc::Service, [P], H>>, IpcError> {
+        self.subscriber.receive().map_err(|e| self.receive_error(e))
     }
 }
 
@@ -233,13 +322,19 @@ macro_rules! open_pubsub {
             .max_publishers($qos.max_publishers)
             .max_subscribers($qos.max_subscribers)
             .open_or_create()
-            .map_err(|e| err(&format!("opening service '{}'", $name), e))?
+            .map_err(|e| IpcError::Open {
+                service: $name.to_string(),
+                source: Box::new(e),
+            })?
     };
 }
 
-/// Defines the sender and receiver constructors of one stream.
+/// Defines the two constructors of one stream, `pub fn $send(node, names) -> Sender` and
+/// `pub fn $recv(node, names) -> Receiver`, opened with the stream's QoS. The invocations
+/// below name both functions first, so `grep -n "events_sender"` finds where it is made.
 macro_rules! stream {
     ($send:ident, $recv:ident, $names:ident, $payload:ty, $header:ty, $qos:expr, |$b:ident| $publisher:expr) => {
+        #[doc = concat!("Opens the sending half of the `", stringify!($names), "` stream (publisher and notifier).")]
         pub fn $send(
             node: &Node<ipc::Service>,
             names: &Names,
@@ -249,11 +344,12 @@ macro_rules! stream {
             let $b = service
                 .publisher_builder()
                 .backpressure_strategy(BackpressureStrategy::DiscardData);
-            let publisher = $publisher.map_err(|e| err(&format!("publisher on '{name}'"), e))?;
+            let publisher = $publisher
+                .map_err(|e| port_error("publisher", &name)(Box::new(e)))?;
             let notifier = open_event(node, &name)?
                 .notifier_builder()
                 .create()
-                .map_err(|e| err(&format!("notifier on '{name}'"), e))?;
+                .map_err(|e| port_error("notifier", &name)(Box::new(e)))?;
             Ok(Sender {
                 publisher,
                 service,
@@ -261,6 +357,7 @@ macro_rules! stream {
             })
         }
 
+        #[doc = concat!("Opens the receiving half of the `", stringify!($names), "` stream (subscriber and listener).")]
         pub fn $recv(
             node: &Node<ipc::Service>,
             names: &Names,
@@ -271,14 +368,15 @@ macro_rules! stream {
                 .subscriber_builder()
                 .buffer_size($qos.buffer.max($qos.history))
                 .create()
-                .map_err(|e| err(&format!("subscriber on '{name}'"), e))?;
+                .map_err(|e| port_error("subscriber", &name)(Box::new(e)))?;
             let listener = open_event(node, &name)?
                 .listener_builder()
                 .create()
-                .map_err(|e| err(&format!("listener on '{name}'"), e))?;
+                .map_err(|e| port_error("listener", &name)(Box::new(e)))?;
             Ok(Receiver {
                 subscriber,
                 listener,
+                name,
             })
         }
     };

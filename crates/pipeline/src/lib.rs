@@ -1,8 +1,8 @@
 //! The pipeline's shared parts.
 pub mod ipc;
 pub mod model;
-pub mod process;
 pub mod report;
+pub mod runtime;
 pub mod stats;
 pub mod training;
 pub mod window;

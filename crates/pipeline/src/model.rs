@@ -44,6 +44,36 @@ pub struct Sidecar {
     pub accumulation: Accumulation,
 }
 
+/// A sidecar whose settings cannot describe a model; the message names the setting.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct InvalidSidecar(pub String);
+
+/// Why a model's sidecar could not be used; each variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum SidecarError {
+    #[error(
+        "{}: cannot read the model's sidecar; every model needs a JSON file next to it naming \
+         its classes, channel order, window, stride and TBR parameters (see docs/TRAINING.md, \
+         'The model contract')",
+        path.display()
+    )]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: not a valid sidecar", path.display())]
+    Json {
+        path: PathBuf,
+        source: serde_json::Error,
+    },
+    #[error("{}: {reason}", path.display())]
+    Invalid {
+        path: PathBuf,
+        reason: InvalidSidecar,
+    },
+}
+
 /// The sidecar path of a model: the same name with `.json`.
 pub fn sidecar_path(model: &Path) -> PathBuf {
     model.with_extension("json")
@@ -51,44 +81,46 @@ pub fn sidecar_path(model: &Path) -> PathBuf {
 
 impl Sidecar {
     /// Reads and validates the sidecar of `model`.
-    pub fn load_for(model: &Path) -> Result<Sidecar, String> {
+    pub fn load_for(model: &Path) -> Result<Sidecar, SidecarError> {
         let path = sidecar_path(model);
-        let text = std::fs::read_to_string(&path).map_err(|e| {
-            format!(
-                "{}: cannot read the model's sidecar ({e}); every model needs a JSON file next \
-                 to it naming its classes, channel order, window, stride and TBR parameters \
-                 (see README, 'Plugging in a model')",
-                path.display()
-            )
+        let text = std::fs::read_to_string(&path).map_err(|source| SidecarError::Read {
+            path: path.clone(),
+            source,
         })?;
-        let card: Sidecar =
-            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let card: Sidecar = serde_json::from_str(&text).map_err(|source| SidecarError::Json {
+            path: path.clone(),
+            source,
+        })?;
         card.validate()
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+            .map_err(|reason| SidecarError::Invalid { path, reason })?;
         Ok(card)
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidSidecar> {
+        let invalid = |why: String| Err(InvalidSidecar(why));
         if self.schema != SCHEMA {
-            return Err(format!("schema is '{}', expected '{SCHEMA}'", self.schema));
+            return invalid(format!("schema is '{}', expected '{SCHEMA}'", self.schema));
         }
         if self.name.is_empty() {
-            return Err("name is empty".into());
+            return invalid("name is empty".into());
         }
         if self.classes.is_empty() || self.classes.len() > crate::wire::MAX_CLASSES {
-            return Err(format!(
+            return invalid(format!(
                 "classes: {} given, 1..={} supported",
                 self.classes.len(),
                 crate::wire::MAX_CLASSES
             ));
         }
-        self.window_spec()
-            .validate()
-            .map_err(|e| format!("window/stride: {e}"))?;
-        self.tbr.validate().map_err(|e| format!("tbr: {e}"))?;
-        self.accumulation
-            .validate(self.tbr.bins)
-            .map_err(|e| format!("accumulation: {e}"))
+        if let Err(e) = self.window_spec().validate() {
+            return invalid(format!("window/stride: {e}"));
+        }
+        if let Err(e) = self.tbr.validate() {
+            return invalid(format!("tbr: {e}"));
+        }
+        if let Err(e) = self.accumulation.validate(self.tbr.bins) {
+            return invalid(format!("accumulation: {e}"));
+        }
+        Ok(())
     }
 
     pub fn window_spec(&self) -> WindowSpec {
@@ -132,10 +164,10 @@ mod tests {
         );
         let mut s: Sidecar = serde_json::from_str(GOOD).unwrap();
         s.stride = 0;
-        assert!(s.validate().unwrap_err().contains("stride"));
+        assert!(s.validate().unwrap_err().0.contains("stride"));
         s.stride = 2;
         s.schema = "x".into();
-        assert!(s.validate().unwrap_err().contains("schema"));
+        assert!(s.validate().unwrap_err().0.contains("schema"));
     }
 
     #[test]
@@ -160,7 +192,8 @@ mod tests {
         let e = serde_json::from_str::<Sidecar>(&bad)
             .unwrap()
             .validate()
-            .unwrap_err();
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("accumulation: events per frame = 3"), "{e}");
         let typo = count.replace("events_per_frame", "events_per_frmae");
         assert!(serde_json::from_str::<Sidecar>(&typo).is_err());
@@ -168,14 +201,16 @@ mod tests {
 
     #[test]
     fn the_shipped_model_declares_time() {
-        let repo = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+        let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let s = Sidecar::load_for(&repo.join("models/evgest-default/evgest-default.onnx")).unwrap();
         assert_eq!(s.accumulation, Accumulation::Time);
     }
 
     #[test]
     fn missing_sidecar_says_what_to_do() {
-        let e = Sidecar::load_for(Path::new("/nonexistent/model.onnx")).unwrap_err();
+        let e = Sidecar::load_for(Path::new("/nonexistent/model.onnx"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("model.json") && e.contains("sidecar"), "{e}");
     }
 }

@@ -44,7 +44,7 @@ pub fn stats_json(s: &StageStats) -> Value {
 pub fn total_drops(s: &StageStats) -> u64 {
     s.counters()
         .iter()
-        .filter(|c| c.name.as_str().starts_with("drop_"))
+        .filter(|c| crate::stats::is_drop(c.name.as_str()))
         .map(|c| c.value)
         .sum()
 }

@@ -1,7 +1,34 @@
 //! Per-stage statistics: named counters and step timings, summarised once per interval.
 //!
-//! Recording a timing is a push into a preallocated vector; the summary (sort, percentiles)
-//! happens once per interval, off the per-event path.
+//! A stage declares its counters and its timed steps once each, with [`declare_stats!`]:
+//! one declaration gives the index (the enum), the name other processes see, and whether
+//! the counter is a drop ([`is_drop`], the one rule the monitor, the JSON report, the
+//! Prometheus metrics and the tests share). Every stage also has the `cycle` timing, added
+//! here. Recording a timing is a push into a preallocated vector; the summary (sort,
+//! percentiles) happens once per interval, off the per-event path.
+//!
+//! ```
+//! use evgest_pipeline::declare_stats;
+//! use evgest_pipeline::stats::StatsRecorder;
+//! use evgest_pipeline::wire::StageId;
+//!
+//! declare_stats! {
+//!     /// What the stage counts.
+//!     enum Count { Batches = "batches", Late = "drop_late_events" }
+//! }
+//! declare_stats! {
+//!     enum Step { Decode = "decode" }
+//! }
+//! let mut stats = StatsRecorder::new::<Count, Step>(
+//!     StageId::FRAMER, "framer", (Count::Batches, Count::Batches),
+//!     std::time::Duration::from_secs(1),
+//! );
+//! stats.add(Count::Late, 2);
+//! assert!(Count::Late.is_drop() && !Count::Batches.is_drop());
+//! let sample = stats.snapshot(0, 0);
+//! assert_eq!(sample.counter("drop_late_events"), Some(2));
+//! assert_eq!(sample.timings()[1].name.as_str(), "cycle");
+//! ```
 
 use crate::wire::{
     Counter, MAX_COUNTERS, MAX_TIMINGS, Name, StageId, StageStats, Timing, TraceRecord, now_ns,
@@ -10,6 +37,70 @@ use std::time::{Duration, Instant};
 
 /// Samples kept per timing and interval; beyond that only count and max are exact.
 const MAX_SAMPLES: usize = 1 << 16;
+
+/// Counters whose name starts with this count data lost; every other counter is not a loss.
+pub const DROP_PREFIX: &str = "drop_";
+
+/// Whether a counter, by its name, counts data lost (the rule every process applies to the
+/// stats it receives).
+pub fn is_drop(counter: &str) -> bool {
+    counter.starts_with(DROP_PREFIX)
+}
+
+/// The timing every stage has: one processing cycle, from waking to the end of its work.
+pub const CYCLE_TIMING: &str = "cycle";
+
+/// A list of counters or timed steps declared with [`declare_stats!`]: the enum's value is
+/// the index, `NAMES` holds the names in the same order.
+pub trait StatList: Copy + Into<usize> + 'static {
+    const NAMES: &'static [&'static str];
+}
+
+/// Declares a stage's counters (or timed steps) once: an enum whose discriminant is the
+/// index into [`StatsRecorder`], the names in wire order, and whether each counter is a
+/// drop. See the [module example](self).
+#[macro_export]
+macro_rules! declare_stats {
+    (
+        $(#[$meta:meta])*
+        $vis:vis enum $list:ident {
+            $($(#[$entry_meta:meta])* $entry:ident = $name:literal),+ $(,)?
+        }
+    ) => {
+        $(#[$meta])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+        #[repr(usize)]
+        $vis enum $list {
+            $($(#[$entry_meta])* $entry),+
+        }
+
+        impl $crate::stats::StatList for $list {
+            const NAMES: &'static [&'static str] = &[$($name),+];
+        }
+
+        #[allow(dead_code)]
+        impl $list {
+            /// Every entry, in wire order.
+            pub const ALL: &'static [$list] = &[$($list::$entry),+];
+
+            /// The name other processes see (monitor, JSON, Prometheus).
+            pub fn name(self) -> &'static str {
+                <$list as $crate::stats::StatList>::NAMES[self as usize]
+            }
+
+            /// Whether this counter counts data lost ([`$crate::stats::is_drop`]).
+            pub fn is_drop(self) -> bool {
+                $crate::stats::is_drop(self.name())
+            }
+        }
+
+        impl From<$list> for usize {
+            fn from(entry: $list) -> usize {
+                entry as usize
+            }
+        }
+    };
+}
 
 /// Collects one stage's counters and timings and turns them into [`StageStats`].
 #[derive(Debug)]
@@ -33,8 +124,28 @@ pub struct StatsRecorder {
 }
 
 impl StatsRecorder {
+    /// A recorder of the counters `C` and the timed steps `T` (plus [`CYCLE_TIMING`]);
     /// `rate_from` names the counters whose growth gives the input and output rates.
-    pub fn new(
+    pub fn new<C: StatList, T: StatList>(
+        stage: StageId,
+        instance: &str,
+        rate_from: (C, C),
+        interval: Duration,
+    ) -> Self {
+        let mut timings = T::NAMES.to_vec();
+        timings.push(CYCLE_TIMING);
+        Self::with_names(
+            stage,
+            instance,
+            C::NAMES,
+            &timings,
+            (rate_from.0.into(), rate_from.1.into()),
+            interval,
+        )
+    }
+
+    /// A recorder of counters and timings named at run time (a tool that is no stage).
+    pub fn with_names(
         stage: StageId,
         instance: &str,
         counters: &[&'static str],
@@ -68,23 +179,39 @@ impl StatsRecorder {
     }
 
     #[inline]
-    pub fn add(&mut self, counter: usize, n: u64) {
-        self.counters[counter] += n;
+    pub fn add(&mut self, counter: impl Into<usize>, n: u64) {
+        self.counters[counter.into()] += n;
+    }
+
+    /// Raises a counter to `total` (a count kept elsewhere, such as the kernel's or a
+    /// codec's); a smaller total changes nothing.
+    #[inline]
+    pub fn catch_up(&mut self, counter: impl Into<usize>, total: u64) {
+        let c = &mut self.counters[counter.into()];
+        *c = (*c).max(total);
     }
 
     /// Takes back part of a count that turned out wrong (a "lost" datagram that arrived late).
     #[inline]
-    pub fn sub(&mut self, counter: usize, n: u64) {
-        self.counters[counter] = self.counters[counter].saturating_sub(n);
+    pub fn sub(&mut self, counter: impl Into<usize>, n: u64) {
+        let c = &mut self.counters[counter.into()];
+        *c = c.saturating_sub(n);
     }
 
-    pub fn get(&self, counter: usize) -> u64 {
-        self.counters[counter]
+    pub fn get(&self, counter: impl Into<usize>) -> u64 {
+        self.counters[counter.into()]
     }
 
     /// Records one duration of step `timing`.
+    /// Records one processing cycle ([`CYCLE_TIMING`], the last timing).
     #[inline]
-    pub fn time(&mut self, timing: usize, d: Duration) {
+    pub fn time_cycle(&mut self, d: Duration) {
+        self.time(self.timing_names.len() - 1, d);
+    }
+
+    #[inline]
+    pub fn time(&mut self, timing: impl Into<usize>, d: Duration) {
+        let timing = timing.into();
         let us = d.as_secs_f32() * 1e6;
         self.counts[timing] += 1;
         if us > self.maxima[timing] {
@@ -220,7 +347,7 @@ mod tests {
 
     #[test]
     fn snapshot_carries_counters_and_resets_timings() {
-        let mut r = StatsRecorder::new(
+        let mut r = StatsRecorder::with_names(
             StageId::FRAMER,
             "f",
             &["in", "out"],
@@ -228,9 +355,9 @@ mod tests {
             (0, 1),
             Duration::ZERO,
         );
-        r.add(0, 10);
-        r.add(1, 2);
-        r.time(0, Duration::from_micros(7));
+        r.add(0usize, 10);
+        r.add(1usize, 2);
+        r.time(0usize, Duration::from_micros(7));
         let s = r.snapshot(3, 42);
         assert_eq!(s.counter("in"), Some(10));
         assert_eq!(s.counter("out"), Some(2));
@@ -240,8 +367,8 @@ mod tests {
         assert_eq!(r.snapshot(0, 0).timings()[0].count, 0);
         // A cycle sums its steps: 7 µs so far, then 3 + 4 in the next cycle.
         assert_eq!(r.end_cycle(0, 0).steps().next(), Some(("step", 7.0)));
-        r.time(0, Duration::from_micros(3));
-        r.time(0, Duration::from_micros(4));
+        r.time(0usize, Duration::from_micros(3));
+        r.time(0usize, Duration::from_micros(4));
         let t = r.end_cycle(2, 5);
         assert_eq!(t.steps().collect::<Vec<_>>(), vec![("step", 7.0)]);
         assert_eq!((t.cycle, t.backlog), (2, 2));

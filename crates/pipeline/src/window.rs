@@ -6,6 +6,11 @@
 
 use std::collections::VecDeque;
 
+/// A window length or stride that cannot be used; the message says which.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct InvalidWindow(pub String);
+
 /// A window length and stride; stride 1 = 93 % overlap at length 15, stride 2 = 87 %.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct WindowSpec {
@@ -14,15 +19,15 @@ pub struct WindowSpec {
 }
 
 impl WindowSpec {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidWindow> {
         if self.length == 0 {
-            return Err("window length must be at least 1".into());
+            return Err(InvalidWindow("window length must be at least 1".into()));
         }
         if self.stride == 0 || self.stride > self.length {
-            return Err(format!(
+            return Err(InvalidWindow(format!(
                 "stride {} must be 1..={} (the window length)",
                 self.stride, self.length
-            ));
+            )));
         }
         Ok(())
     }

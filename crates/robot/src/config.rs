@@ -13,10 +13,10 @@
 //! min_dwell_ms = 100    # how long a new state must hold before it is reported
 //! ```
 
-use crate::plan::Plan;
-use crate::validate::ValidationConfig;
+use crate::plan::{InvalidPlan, Plan, PlanError};
+use crate::validate::{InvalidValidation, ValidationConfig};
 use serde::Deserialize;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// The parsed configuration.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -37,16 +37,20 @@ struct File {
 
 impl Config {
     /// Reads and checks a config file; every error names the file and the setting.
-    pub fn from_path(path: &Path) -> Result<Config, String> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("{}: cannot read the config: {e}", path.display()))?;
-        Config::parse(&text, path.parent().unwrap_or(Path::new(".")))
-            .map_err(|e| format!("{}: {e}", path.display()))
+    pub fn from_path(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Config::parse(&text, path.parent().unwrap_or(Path::new("."))).map_err(|e| ConfigError::In {
+            path: path.to_path_buf(),
+            source: Box::new(e),
+        })
     }
 
     /// Parses config text; a plan path is taken relative to `dir`.
-    pub fn parse(text: &str, dir: &Path) -> Result<Config, String> {
-        let file: File = toml::from_str(text).map_err(|e| e.to_string())?;
+    pub fn parse(text: &str, dir: &Path) -> Result<Config, ConfigError> {
+        let file: File = toml::from_str(text).map_err(ConfigError::Toml)?;
         if let Some(v) = &file.validation {
             v.validate()?;
         }
@@ -54,15 +58,11 @@ impl Config {
             None => None,
             Some(toml::Value::String(p)) => Some(Plan::from_path(&dir.join(p))?),
             Some(table @ toml::Value::Table(_)) => {
-                let p = Plan::deserialize(table).map_err(|e| format!("[plan]: {e}"))?;
-                p.validate().map_err(|e| format!("[plan]: {e}"))?;
+                let p = Plan::deserialize(table).map_err(ConfigError::InlinePlan)?;
+                p.validate().map_err(ConfigError::InlinePlanInvalid)?;
                 Some(p)
             }
-            Some(other) => {
-                return Err(format!(
-                    "plan = {other}: give a plan file's path or a [plan] table with steps"
-                ));
-            }
+            Some(other) => return Err(ConfigError::PlanValue(other.to_string())),
         };
         Config {
             validation: file.validation,
@@ -73,7 +73,7 @@ impl Config {
 
     /// Adds what command-line flags ask for (`validate`: validation with its defaults when
     /// the file has none; `plan`: this plan instead of the file's), checked like a file.
-    pub fn with_flags(mut self, validate: bool, plan: Option<Plan>) -> Result<Config, String> {
+    pub fn with_flags(mut self, validate: bool, plan: Option<Plan>) -> Result<Config, ConfigError> {
         if validate && self.validation.is_none() {
             self.validation = Some(ValidationConfig::default());
         }
@@ -84,16 +84,44 @@ impl Config {
     }
 
     /// The plan follows validated actions, so it needs validation.
-    fn checked(self) -> Result<Config, String> {
+    fn checked(self) -> Result<Config, ConfigError> {
         if self.plan.is_some() && self.validation.is_none() {
-            return Err(
-                "a plan needs validated actions: add a [validation] section (the defaults \
-                 are fine: an empty [validation] line) or, for the bridge, --validate"
-                    .into(),
-            );
+            return Err(ConfigError::PlanWithoutValidation);
         }
         Ok(self)
     }
+}
+
+/// Why a config could not be used; the message names the setting, the chain the cause.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{}: cannot read the config", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}", path.display())]
+    In {
+        path: PathBuf,
+        source: Box<ConfigError>,
+    },
+    #[error("not a valid config")]
+    Toml(#[source] toml::de::Error),
+    #[error(transparent)]
+    Validation(#[from] InvalidValidation),
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+    #[error("[plan]")]
+    InlinePlan(#[source] toml::de::Error),
+    #[error("[plan]: {0}")]
+    InlinePlanInvalid(InvalidPlan),
+    #[error("plan = {0}: give a plan file's path or a [plan] table with steps")]
+    PlanValue(String),
+    #[error(
+        "a plan needs validated actions: add a [validation] section (the defaults are fine: \
+         an empty [validation] line) or, for the bridge, --validate"
+    )]
+    PlanWithoutValidation,
 }
 
 #[cfg(test)]
@@ -129,7 +157,7 @@ mod tests {
 
     #[test]
     fn mistakes_are_named() {
-        let e = |t: &str| Config::parse(t, Path::new(".")).unwrap_err();
+        let e = |t: &str| crate::chain(&Config::parse(t, Path::new(".")).unwrap_err());
         assert!(e("[validation]\nsmoothin = 3\n").contains("unknown field"));
         assert!(e("[validation]\nmin_confidence = 2.0\n").contains("min_confidence"));
         assert!(e("[plan]\nsteps = [\"pick\"]\n").contains("[validation]"));
@@ -137,7 +165,7 @@ mod tests {
             .unwrap()
             .plan;
         let flags = Config::default().with_flags(false, plan.clone());
-        assert!(flags.unwrap_err().contains("--validate"));
+        assert!(flags.unwrap_err().to_string().contains("--validate"));
         let flags = Config::default().with_flags(true, plan).unwrap();
         assert_eq!(flags.validation, Some(ValidationConfig::default()));
         assert!(e("[validation]\n[plan]\nstep = [\"pick\"]\n").contains("[plan]: unknown field"));

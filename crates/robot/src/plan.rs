@@ -9,7 +9,7 @@
 //! Actions that are not assembly steps (by default `idle`) and `uncertain` are ignored.
 
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// An assembly plan, as written in its file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -47,53 +47,82 @@ fn default_ignore() -> Vec<String> {
     vec!["idle".into()]
 }
 
+/// A plan the steps cannot be followed from: a step that makes no sense, or one the model
+/// does not know; the message names it.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct InvalidPlan(pub String);
+
+/// Why a plan file could not be used; each variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error("{}: cannot read the plan", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: not a plan in TOML", path.display())]
+    Toml {
+        path: PathBuf,
+        source: toml::de::Error,
+    },
+    #[error("{}: not a plan in JSON", path.display())]
+    Json {
+        path: PathBuf,
+        source: serde_json::Error,
+    },
+    #[error("{}: a plan is a .toml or .json file with `steps = [\"pick\", ...]`", path.display())]
+    Extension { path: PathBuf },
+    #[error("{}: {reason}", path.display())]
+    Invalid { path: PathBuf, reason: InvalidPlan },
+}
+
 impl Plan {
     /// Reads a `.toml` or `.json` plan file.
-    pub fn from_path(path: &Path) -> Result<Plan, String> {
+    pub fn from_path(path: &Path) -> Result<Plan, PlanError> {
+        let at = || path.to_path_buf();
         let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("{}: cannot read the plan: {e}", path.display()))?;
+            .map_err(|source| PlanError::Read { path: at(), source })?;
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
         let plan: Plan = match ext.to_ascii_lowercase().as_str() {
-            "toml" => toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?,
-            "json" => {
-                serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?
+            "toml" => {
+                toml::from_str(&text).map_err(|source| PlanError::Toml { path: at(), source })?
             }
-            _ => {
-                return Err(format!(
-                    "{}: a plan is a .toml or .json file with `steps = [\"pick\", ...]`",
-                    path.display()
-                ));
-            }
+            "json" => serde_json::from_str(&text)
+                .map_err(|source| PlanError::Json { path: at(), source })?,
+            _ => return Err(PlanError::Extension { path: at() }),
         };
         plan.validate()
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+            .map_err(|reason| PlanError::Invalid { path: at(), reason })?;
         Ok(plan)
     }
 
     /// Refuses an empty plan or one that names an ignored action as a step.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidPlan> {
         if self.steps.is_empty() {
-            return Err("the plan has no steps: list them as steps = [\"pick\", \"place\"]".into());
+            return Err(InvalidPlan(
+                "the plan has no steps: list them as steps = [\"pick\", \"place\"]".into(),
+            ));
         }
         if let Some(s) = self.steps.iter().find(|s| self.is_ignored(s)) {
-            return Err(format!(
+            return Err(InvalidPlan(format!(
                 "step '{s}' is also in `ignore`; remove it from one of the two"
-            ));
+            )));
         }
         Ok(())
     }
 
     /// Checks every step is a class the model knows.
-    pub fn check_classes(&self, classes: &[String]) -> Result<(), String> {
+    pub fn check_classes(&self, classes: &[String]) -> Result<(), InvalidPlan> {
         match self
             .steps
             .iter()
             .find(|s| !classes.iter().any(|c| c.eq_ignore_ascii_case(s)))
         {
-            Some(s) => Err(format!(
+            Some(s) => Err(InvalidPlan(format!(
                 "plan '{}': step '{s}' is not one of the model's classes {classes:?}",
                 self.name
-            )),
+            ))),
             None => Ok(()),
         }
     }
@@ -368,19 +397,16 @@ mod tests {
         std::fs::write(&json, r#"{"steps": ["pick"], "cyclic": true}"#).unwrap();
         assert!(Plan::from_path(&json).unwrap().cyclic);
         std::fs::write(&json, r#"{"steps": []}"#).unwrap();
-        assert!(Plan::from_path(&json).unwrap_err().contains("no steps"));
+        assert!(crate::chain(&Plan::from_path(&json).unwrap_err()).contains("no steps"));
         std::fs::write(&json, r#"{"steps": ["idle"]}"#).unwrap();
-        assert!(Plan::from_path(&json).unwrap_err().contains("ignore"));
+        assert!(crate::chain(&Plan::from_path(&json).unwrap_err()).contains("ignore"));
         std::fs::write(&json, r#"{"steps": ["pick"], "stpes": 1}"#).unwrap();
-        assert!(
-            Plan::from_path(&json)
-                .unwrap_err()
-                .contains("unknown field")
-        );
+        assert!(crate::chain(&Plan::from_path(&json).unwrap_err()).contains("unknown field"));
         let classes: Vec<String> = ["idle", "pick"].iter().map(|s| s.to_string()).collect();
         assert!(
             p.check_classes(&classes)
                 .unwrap_err()
+                .0
                 .contains("'screw' is not one")
         );
         std::fs::remove_dir_all(&dir).unwrap();

@@ -14,6 +14,11 @@
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
+/// Validation parameters that cannot work; the message names the setting.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct InvalidValidation(pub String);
+
 /// The validation parameters (the `[validation]` section of the config).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -44,32 +49,32 @@ impl Default for ValidationConfig {
 
 impl ValidationConfig {
     /// Refuses parameters that cannot work, saying which and why.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidValidation> {
         if self.smoothing == 0 || self.smoothing > 100 {
-            return Err(format!(
+            return Err(InvalidValidation(format!(
                 "validation.smoothing = {}: use 1 (off) to 100 classifications",
                 self.smoothing
-            ));
+            )));
         }
         if !(0.0..=1.0).contains(&self.min_confidence) {
-            return Err(format!(
+            return Err(InvalidValidation(format!(
                 "validation.min_confidence = {}: use a probability between 0 and 1",
                 self.min_confidence
-            ));
+            )));
         }
         if self.min_dwell_ms > 60_000 {
-            return Err(format!(
+            return Err(InvalidValidation(format!(
                 "validation.min_dwell_ms = {}: over a minute would hide every action; use 0 to 60000",
                 self.min_dwell_ms
-            ));
+            )));
         }
         if let Some(s) = self.stride
             && !(1..=100).contains(&s)
         {
-            return Err(format!(
+            return Err(InvalidValidation(format!(
                 "validation.stride = {s}: the classifier stride these parameters were tuned \
                  for, 1 to 100 frames (or leave it out)"
-            ));
+            )));
         }
         Ok(())
     }
@@ -417,31 +422,41 @@ mod tests {
         // Read from the config file; left out of a summary when not set.
         let back: ValidationConfig = toml::from_str("smoothing = 3\nstride = 1\n").unwrap();
         assert_eq!(back.stride, Some(1));
-        let json = serde_json::to_string(&ValidationConfig::default()).unwrap();
+        let json = serde_json::to_string(&ValidationConfig::default())
+            .unwrap()
+            .to_string();
         assert!(!json.contains("stride"), "{json}");
     }
 
     #[test]
     fn config_is_checked() {
         assert!(ValidationConfig::default().validate().is_ok());
-        assert!(cfg(0, 0.5, 0).validate().unwrap_err().contains("smoothing"));
+        assert!(
+            cfg(0, 0.5, 0)
+                .validate()
+                .unwrap_err()
+                .0
+                .contains("smoothing")
+        );
         assert!(
             cfg(3, 1.5, 0)
                 .validate()
                 .unwrap_err()
+                .0
                 .contains("min_confidence")
         );
         assert!(
             cfg(3, 0.5, 70_000)
                 .validate()
                 .unwrap_err()
+                .0
                 .contains("min_dwell_ms")
         );
         let tuned = |stride| ValidationConfig {
             stride,
             ..ValidationConfig::default()
         };
-        assert!(tuned(Some(0)).validate().unwrap_err().contains("stride"));
+        assert!(tuned(Some(0)).validate().unwrap_err().0.contains("stride"));
         assert!(tuned(Some(2)).validate().is_ok());
         assert_eq!(State::Uncertain.name(&["idle"]), "uncertain");
         assert_eq!(State::Action(0).name(&["idle"]), "idle");

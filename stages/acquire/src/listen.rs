@@ -8,7 +8,7 @@ use evgest_formats::sensor::Sensor;
 use evgest_formats::sequence::{SequenceTracker, Verdict};
 use evgest_formats::time::StreamClock;
 use evgest_pipeline::ipc;
-use evgest_pipeline::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
+use evgest_pipeline::runtime::{Cycle, IpcArgs, StageRuntime, announce_stopping};
 use evgest_pipeline::stats::StatsRecorder;
 use evgest_pipeline::wire::{BatchHeader, Event, StageId, now_ns};
 use std::net::{IpAddr, SocketAddr, UdpSocket};
@@ -98,61 +98,39 @@ impl ListenArgs {
     }
 }
 
-// Counter indices (names: drop_* are data lost, skipped_* are words that carry no DVS event).
-const DATAGRAMS: usize = 0;
-const EVENTS: usize = 1;
-const BATCHES: usize = 2;
-const LOST: usize = 3;
-const MALFORMED: usize = 4;
-const FOREIGN: usize = 5;
-const DUPLICATE: usize = 6;
-const OUTSIDE: usize = 7;
-const UNDELIVERED: usize = 8;
-const NO_SUBSCRIBER: usize = 9;
-const LOAN_FAILED: usize = 10;
-const APS_IMU: usize = 11;
-const EXTERNAL: usize = 12;
-const EPOCHS: usize = 13;
-const STREAM_RESTARTS: usize = 14;
-const REORDERED: usize = 15;
-const STALE: usize = 16;
-const RECEIVE_TIMED: usize = 17;
-const SOCKET_OVERFLOW: usize = 18;
-const BAD_SEQUENCE: usize = 19;
-const UNCONFIRMED_JUMP: usize = 20;
-const SEQUENCE_JUMPS: usize = 21;
-const RESYNCS: usize = 22;
-const TIME_OUTLIERS: usize = 23;
-const MIXED_BASE: usize = 24;
-const TIME_JUMPS: usize = 25;
-const COUNTERS: [&str; 26] = [
-    "datagrams",
-    "events",
-    "batches",
-    "drop_udp_lost",
-    "drop_malformed",
-    "drop_foreign_sender",
-    "drop_duplicate",
-    "drop_outside_sensor",
-    "drop_ipc_undelivered",
-    "drop_no_subscriber",
-    "drop_loan_failed",
-    "skipped_aps_imu",
-    "skipped_external",
-    "epochs",
-    "stream_restarts",
-    "reordered",
-    "drop_stale",
-    "events_receive_timed",
-    "drop_socket_overflow",
-    "drop_bad_sequence",
-    "drop_unconfirmed_jump",
-    "sequence_jumps_confirmed",
-    "sequence_resyncs",
-    "drop_time_outliers",
-    "drop_mixed_time_base",
-    "time_jumps_confirmed",
-];
+evgest_pipeline::declare_stats! {
+    /// acquire's counters, in wire order: `drop_*` are data lost, `skipped_*` are words
+    /// that carry no DVS event.
+    enum Count {
+        Datagrams = "datagrams",
+        Events = "events",
+        Batches = "batches",
+        Lost = "drop_udp_lost",
+        Malformed = "drop_malformed",
+        Foreign = "drop_foreign_sender",
+        Duplicate = "drop_duplicate",
+        Outside = "drop_outside_sensor",
+        Undelivered = "drop_ipc_undelivered",
+        NoSubscriber = "drop_no_subscriber",
+        LoanFailed = "drop_loan_failed",
+        ApsImu = "skipped_aps_imu",
+        External = "skipped_external",
+        Epochs = "epochs",
+        StreamRestarts = "stream_restarts",
+        Reordered = "reordered",
+        Stale = "drop_stale",
+        ReceiveTimed = "events_receive_timed",
+        SocketOverflow = "drop_socket_overflow",
+        BadSequence = "drop_bad_sequence",
+        UnconfirmedJump = "drop_unconfirmed_jump",
+        SequenceJumps = "sequence_jumps_confirmed",
+        Resyncs = "sequence_resyncs",
+        TimeOutliers = "drop_time_outliers",
+        MixedBase = "drop_mixed_time_base",
+        TimeJumps = "time_jumps_confirmed",
+    }
+}
+
 /// A SPIF batch closes at this many events (a full jAER datagram's worth)...
 const SPIF_BATCH_EVENTS: usize = evgest_formats::jaer::MAX_EVENTS_PER_DATAGRAM;
 /// ...or this long after its first datagram arrived: AEStream sends 32–128 events per
@@ -161,10 +139,13 @@ const SPIF_LINGER: Duration = Duration::from_millis(1);
 /// How long a receive waits before the loop checks for a signal and its stats.
 const RECV_TIMEOUT: Duration = Duration::from_millis(20);
 
-const T_DECODE: usize = 0;
-const T_PUBLISH: usize = 1;
-const T_CYCLE: usize = 2;
-const TIMINGS: [&str; 3] = ["decode", "publish", "cycle"];
+evgest_pipeline::declare_stats! {
+    /// acquire's timed steps (and `cycle`).
+    enum Step {
+        Decode = "decode",
+        Publish = "publish",
+    }
+}
 
 struct Acquire {
     sensor: Sensor,
@@ -191,9 +172,9 @@ struct Acquire {
 
 impl Acquire {
     fn datagram(&mut self, buf: &[u8], from: SocketAddr, recv_ns: u64) {
-        self.stats.add(DATAGRAMS, 1);
+        self.stats.add(Count::Datagrams, 1);
         if !self.allow.is_empty() && !self.allow.contains(&from.ip()) {
-            self.stats.add(FOREIGN, 1);
+            self.stats.add(Count::Foreign, 1);
             return;
         }
         let t0 = Instant::now();
@@ -203,7 +184,7 @@ impl Acquire {
         let datagram = match self.format.decode(buf) {
             Ok(d) => d,
             Err(_) => {
-                self.stats.add(MALFORMED, 1);
+                self.stats.add(Count::Malformed, 1);
                 return;
             }
         };
@@ -217,23 +198,23 @@ impl Acquire {
             && !matches!(verdict, Verdict::JumpConfirmed { .. })
         {
             // The held jump was not confirmed (or another replaced it): it was poison.
-            self.stats.add(UNCONFIRMED_JUMP, 1);
+            self.stats.add(Count::UnconfirmedJump, 1);
         }
         match verdict {
             Verdict::InOrder { lost } => {
-                self.stats.add(LOST, lost);
+                self.stats.add(Count::Lost, lost);
                 self.lost_pending += lost;
             }
             Verdict::Reordered => {
                 // It was counted lost when the gap appeared; it arrived after all.
-                self.stats.sub(LOST, 1);
-                self.stats.add(REORDERED, 1);
+                self.stats.sub(Count::Lost, 1);
+                self.stats.add(Count::Reordered, 1);
             }
-            Verdict::Restart => self.stats.add(STREAM_RESTARTS, 1),
-            Verdict::Resync => self.stats.add(RESYNCS, 1),
-            Verdict::Duplicate => return self.stats.add(DUPLICATE, 1),
-            Verdict::Stale => return self.stats.add(STALE, 1),
-            Verdict::Invalid => return self.stats.add(BAD_SEQUENCE, 1),
+            Verdict::Restart => self.stats.add(Count::StreamRestarts, 1),
+            Verdict::Resync => self.stats.add(Count::Resyncs, 1),
+            Verdict::Duplicate => return self.stats.add(Count::Duplicate, 1),
+            Verdict::Stale => return self.stats.add(Count::Stale, 1),
+            Verdict::Invalid => return self.stats.add(Count::BadSequence, 1),
             Verdict::Jump => {
                 self.held.clear();
                 self.held.extend_from_slice(buf);
@@ -241,7 +222,7 @@ impl Acquire {
                 return;
             }
             Verdict::JumpConfirmed { .. } => {
-                self.stats.add(SEQUENCE_JUMPS, 1);
+                self.stats.add(Count::SequenceJumps, 1);
                 let held = std::mem::take(&mut self.held);
                 if let Ok(d) = self.format.decode(&held) {
                     let held_seq = d.sequence.unwrap_or(0);
@@ -271,26 +252,25 @@ impl Acquire {
             &mut self.events,
             &mut self.epoch_starts,
         );
-        self.stats.add(OUTSIDE, skipped.outside);
-        self.stats.add(APS_IMU, skipped.aps_imu);
-        self.stats.add(EXTERNAL, skipped.external);
-        self.stats.add(EPOCHS, self.epoch_starts.len() as u64);
+        self.stats.add(Count::Outside, skipped.outside);
+        self.stats.add(Count::ApsImu, skipped.aps_imu);
+        self.stats.add(Count::External, skipped.external);
+        self.stats
+            .add(Count::Epochs, self.epoch_starts.len() as u64);
         self.count_clock();
-        self.stats.time(T_DECODE, t0.elapsed());
+        self.stats.time(Step::Decode, t0.elapsed());
         self.publish_epochs(seq, recv_ns, epoch_before);
     }
 
     /// Brings the clock's own counts (outliers, mixed time bases, confirmed jumps) into
     /// the stats.
     fn count_clock(&mut self) {
-        for (counter, value) in [
-            (TIME_OUTLIERS, self.time.outliers()),
-            (MIXED_BASE, self.time.mixed_base()),
-            (TIME_JUMPS, self.time.confirmed_jumps()),
-        ] {
-            let counted = self.stats.get(counter);
-            self.stats.add(counter, value.saturating_sub(counted));
-        }
+        self.stats
+            .catch_up(Count::TimeOutliers, self.time.outliers());
+        self.stats
+            .catch_up(Count::MixedBase, self.time.mixed_base());
+        self.stats
+            .catch_up(Count::TimeJumps, self.time.confirmed_jumps());
     }
 
     /// AEStream's SPIF: no sequence number to check; events without a timestamp word take
@@ -312,19 +292,20 @@ impl Acquire {
         ) {
             Ok(d) => d,
             Err(_) => {
-                self.stats.add(MALFORMED, 1);
+                self.stats.add(Count::Malformed, 1);
                 return;
             }
         };
-        self.stats.add(OUTSIDE, decoded.outside);
-        self.stats.add(RECEIVE_TIMED, decoded.receive_timed);
+        self.stats.add(Count::Outside, decoded.outside);
+        self.stats.add(Count::ReceiveTimed, decoded.receive_timed);
         self.count_clock();
-        self.stats.time(T_DECODE, t0.elapsed());
+        self.stats.time(Step::Decode, t0.elapsed());
     }
 
     /// Publishes the SPIF events gathered so far.
     fn flush_spif(&mut self) {
-        self.stats.add(EPOCHS, self.epoch_starts.len() as u64);
+        self.stats
+            .add(Count::Epochs, self.epoch_starts.len() as u64);
         self.publish_epochs(0, self.batch_recv_ns, self.batch_epoch);
         self.events.clear();
         self.epoch_starts.clear();
@@ -352,13 +333,13 @@ impl Acquire {
         let t0 = Instant::now();
         let n = range.len() as u64;
         if self.sender.subscribers() == 0 {
-            self.stats.add(NO_SUBSCRIBER, n);
+            self.stats.add(Count::NoSubscriber, n);
             return;
         }
         let mut sample = match self.sender.publisher.loan_slice_uninit(range.len()) {
             Ok(s) => s,
             Err(_) => {
-                self.stats.add(LOAN_FAILED, n);
+                self.stats.add(Count::LoanFailed, n);
                 return;
             }
         };
@@ -377,15 +358,57 @@ impl Acquire {
         match sample.send() {
             Ok(delivered) => {
                 let missed = self.sender.undelivered(delivered) as u64;
-                self.stats.add(UNDELIVERED, missed * n);
+                self.stats.add(Count::Undelivered, missed * n);
             }
-            Err(_) => self.stats.add(UNDELIVERED, n),
+            Err(_) => self.stats.add(Count::Undelivered, n),
         }
         self.sender.notify();
         self.batch_seq += 1;
-        self.stats.add(BATCHES, 1);
-        self.stats.add(EVENTS, n);
-        self.stats.time(T_PUBLISH, t0.elapsed());
+        self.stats.add(Count::Batches, 1);
+        self.stats.add(Count::Events, n);
+        self.stats.time(Step::Publish, t0.elapsed());
+    }
+}
+
+impl Acquire {
+    /// Waits up to [`RECV_TIMEOUT`] for a datagram and handles it (for SPIF, with those
+    /// that arrive within [`SPIF_LINGER`] of it); false when none came.
+    fn receive(&mut self, socket: &UdpSocket, buf: &mut [u8]) -> std::io::Result<bool> {
+        let (n, from) = match socket.recv_from(buf) {
+            Ok(got) => got,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                ) =>
+            {
+                return Ok(false);
+            }
+            Err(e) => return Err(e),
+        };
+        let t0 = Instant::now();
+        self.datagram(&buf[..n], from, now_ns());
+        if self.wire == WireFormat::Spif {
+            // Datagrams arriving within SPIF_LINGER of the first join its batch.
+            while self.events.len() < SPIF_BATCH_EVENTS {
+                let Some(left) = SPIF_LINGER
+                    .checked_sub(t0.elapsed())
+                    .filter(|d| !d.is_zero())
+                else {
+                    break;
+                };
+                socket.set_read_timeout(Some(left))?;
+                let Ok((n, from)) = socket.recv_from(buf) else {
+                    break;
+                };
+                self.datagram(&buf[..n], from, now_ns());
+            }
+            socket.set_read_timeout(Some(RECV_TIMEOUT))?;
+            self.flush_spif();
+        }
+        Ok(true)
     }
 }
 
@@ -416,12 +439,10 @@ pub fn run(args: ListenArgs) -> Result<()> {
              restrict senders with --allow-sender"
         );
     }
-    let shutdown = Shutdown::install()?;
+    let mut rt = StageRuntime::open("evgest-acquire", &args.ipc)?;
     let socket = open_socket(&args)?;
-    let names = args.ipc.names();
-    let node = ipc::node("evgest-acquire").map_err(anyhow::Error::msg)?;
-    let sender = ipc::events_sender(&node, &names).map_err(anyhow::Error::msg)?;
-    let outputs = ipc::StageOutputs::open(&node, &names).map_err(anyhow::Error::msg)?;
+    let names = rt.names().clone();
+    let sender = ipc::events_sender(rt.node(), &names)?;
     let mut acq = Acquire {
         sensor: args.sensor,
         wire: args.format,
@@ -438,83 +459,51 @@ pub fn run(args: ListenArgs) -> Result<()> {
         batch_recv_ns: 0,
         events: Vec::with_capacity(evgest_formats::jaer::MAX_EVENTS_PER_DATAGRAM),
         epoch_starts: Vec::new(),
-        stats: StatsRecorder::new(
+        stats: StatsRecorder::new::<Count, Step>(
             StageId::ACQUIRE,
             "acquire",
-            &COUNTERS,
-            &TIMINGS,
-            (EVENTS, BATCHES),
+            (Count::Events, Count::Batches),
             args.ipc.stats_interval(),
         ),
         sender,
     };
-    announce_ready(
-        "evgest-acquire",
-        &format!(
-            "udp {} ({:?}) → {}, sensor {}",
-            socket.local_addr()?,
-            args.format,
-            names.events(),
-            args.sensor
-        ),
-    );
+    rt.ready(&format!(
+        "udp {} ({:?}) → {}, sensor {}",
+        socket.local_addr()?,
+        args.format,
+        names.events(),
+        args.sensor
+    ));
     let mut buf = vec![0u8; 65_536];
-    let mut watchdog = Watchdog::from_env();
     let kernel_drops = crate::kernel_drops::KernelDrops::new(&socket);
     let mut kernel_drops_due = Instant::now();
-    while !shutdown.requested() {
-        watchdog.tick();
+    while rt.running() {
         if kernel_drops_due.elapsed() >= args.ipc.stats_interval() {
             kernel_drops_due = Instant::now();
             if let Some(n) = kernel_drops.read() {
-                let counted = acq.stats.get(SOCKET_OVERFLOW);
-                acq.stats.add(SOCKET_OVERFLOW, n.saturating_sub(counted));
+                acq.stats.catch_up(Count::SocketOverflow, n);
             }
         }
-        match socket.recv_from(&mut buf) {
-            Ok((n, from)) => {
-                let t0 = Instant::now();
-                acq.datagram(&buf[..n], from, now_ns());
-                if acq.wire == WireFormat::Spif {
-                    // Datagrams arriving within SPIF_LINGER of the first join its batch.
-                    while acq.events.len() < SPIF_BATCH_EVENTS {
-                        let Some(left) = SPIF_LINGER
-                            .checked_sub(t0.elapsed())
-                            .filter(|d| !d.is_zero())
-                        else {
-                            break;
-                        };
-                        socket.set_read_timeout(Some(left))?;
-                        let Ok((n, from)) = socket.recv_from(&mut buf) else {
-                            break;
-                        };
-                        acq.datagram(&buf[..n], from, now_ns());
-                    }
-                    socket.set_read_timeout(Some(RECV_TIMEOUT))?;
-                    acq.flush_spif();
-                }
-                acq.stats.time(T_CYCLE, t0.elapsed());
-                // acquire's lag is its own processing time: data is "now" when it arrives.
-                outputs.cycle(&mut acq.stats, 0, t0.elapsed().as_micros() as i64);
-                continue;
-            }
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) => {}
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => bail!("receiving from UDP {bind}: {e}"),
+        let t0 = Instant::now();
+        if acq
+            .receive(&socket, &mut buf)
+            .with_context(|| format!("receiving from UDP {bind}"))?
+        {
+            // acquire's lag is its own processing time: data is "now" when it arrives.
+            let lag_us = t0.elapsed().as_micros() as i64;
+            rt.end_cycle(&mut acq.stats, Cycle { backlog: 0, lag_us }, t0);
+        } else {
+            rt.stats_if_due(&mut acq.stats, 0);
         }
-        outputs.stats_if_due(&mut acq.stats, 0, 0);
     }
     announce_stopping();
-    eprintln!(
-        "evgest-acquire: stopping: {} datagrams, {} events, {} lost, {} malformed",
-        acq.stats.get(DATAGRAMS),
-        acq.stats.get(EVENTS),
-        acq.stats.get(LOST),
-        acq.stats.get(MALFORMED)
+    let summary = format!(
+        "{} datagrams, {} events, {} lost, {} malformed",
+        acq.stats.get(Count::Datagrams),
+        acq.stats.get(Count::Events),
+        acq.stats.get(Count::Lost),
+        acq.stats.get(Count::Malformed)
     );
+    rt.stop(Some(&mut acq.stats), &summary);
     Ok(())
 }

@@ -8,7 +8,7 @@
 use crate::listen::FormatArgs;
 use anyhow::{Context, Result};
 use evgest_formats::sensor::{RawDvs, Sensor};
-use evgest_pipeline::process::Shutdown;
+use evgest_pipeline::runtime::Shutdown;
 use rand::{RngExt, SeedableRng};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};

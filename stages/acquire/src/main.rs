@@ -42,5 +42,5 @@ fn main() -> std::process::ExitCode {
         Some(Command::Record(args)) => record::run(args),
         None => listen::run(cli.listen),
     };
-    evgest_pipeline::process::exit_code("evgest-acquire", result)
+    evgest_pipeline::runtime::exit_code("evgest-acquire", result)
 }

@@ -13,10 +13,9 @@ use evgest_formats::aedat::Writer;
 use evgest_formats::recording::RawEvent;
 use evgest_formats::sensor::Sensor;
 use evgest_pipeline::ipc;
-use evgest_pipeline::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
+use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
-use evgest_pipeline::wire::{BatchHeader, Event, StageId, now_ns};
-use iceoryx2::prelude::CallbackProgression;
+use evgest_pipeline::wire::{BatchHeader, Event, StageId};
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -38,23 +37,25 @@ pub struct RecordArgs {
     pub ipc: IpcArgs,
 }
 
-const BATCHES: usize = 0;
-const EVENTS: usize = 1;
-const FILES: usize = 2;
-const MISSED: usize = 3;
-const OUTSIDE: usize = 4;
-const COUNTERS: [&str; 5] = [
-    "batches",
-    "events",
-    "files",
-    // Batches acquire published that this recorder never got (its queue was full).
-    "drop_batches_missed",
-    // Events outside the sensor the batch names (cannot be stored as a jAER address).
-    "drop_outside_sensor",
-];
-const T_WRITE: usize = 0;
-const T_CYCLE: usize = 1;
-const TIMINGS: [&str; 2] = ["write", "cycle"];
+evgest_pipeline::declare_stats! {
+    /// The recorder's counters, in wire order.
+    enum Count {
+        Batches = "batches",
+        Events = "events",
+        Files = "files",
+        /// Batches acquire published that this recorder never got (its queue was full).
+        Missed = "drop_batches_missed",
+        /// Events outside the sensor the batch names (cannot be stored as a jAER address).
+        Outside = "drop_outside_sensor",
+    }
+}
+
+evgest_pipeline::declare_stats! {
+    /// The recorder's timed steps (and `cycle`).
+    enum Step {
+        Write = "write",
+    }
+}
 
 /// The `k`-th file of a recording: `out` itself, then `stem-k.ext`.
 pub fn file_name(out: &Path, k: u32) -> PathBuf {
@@ -94,11 +95,15 @@ struct Recorder {
     /// When the newest batch's data arrived at acquire (wall clock, ns).
     last_recv_ns: u64,
     raw: Vec<RawEvent>,
+    started: Instant,
+    /// `--duration-s`: the recorder stops by itself this long after it started.
+    duration: Option<Duration>,
     stats: StatsRecorder,
 }
 
 impl Recorder {
-    fn open(&mut self, stream: Stream, prefix: &str) -> Result<()> {
+    fn open(&mut self, stream: Stream) -> Result<()> {
+        let prefix = self.args.ipc.ipc_prefix.clone();
         self.close()?;
         let path = file_name(&self.args.out, self.next_file);
         self.next_file += 1;
@@ -122,7 +127,7 @@ impl Recorder {
             stream.sensor,
             stream.epoch
         );
-        self.stats.add(FILES, 1);
+        self.stats.add(Count::Files, 1);
         self.file = Some(OpenFile {
             writer,
             stream,
@@ -145,10 +150,10 @@ impl Recorder {
         Ok(())
     }
 
-    fn batch(&mut self, h: &BatchHeader, events: &[Event], prefix: &str) -> Result<()> {
+    fn batch(&mut self, h: &BatchHeader, events: &[Event]) -> Result<()> {
         let Some(sensor) = Sensor::from_size(h.sensor_width, h.sensor_height) else {
             // acquire only publishes the sensors it knows; counted, never a crash.
-            self.stats.add(OUTSIDE, events.len() as u64);
+            self.stats.add(Count::Outside, events.len() as u64);
             return Ok(());
         };
         let stream = Stream {
@@ -164,17 +169,17 @@ impl Recorder {
         if let Some(last) = self.last_batch
             && h.batch_seq > last + 1
         {
-            self.stats.add(MISSED, h.batch_seq - last - 1);
+            self.stats.add(Count::Missed, h.batch_seq - last - 1);
         }
         self.last_batch = Some(h.batch_seq);
         self.last_recv_ns = h.recv_ns;
         if restarted || self.file.as_ref().is_none_or(|f| f.stream != stream) {
-            self.open(stream, prefix)?;
+            self.open(stream)?;
         }
         self.raw.clear();
         for e in events {
             if e.x >= sensor.width() || e.y >= sensor.height() {
-                self.stats.add(OUTSIDE, 1);
+                self.stats.add(Count::Outside, 1);
                 continue;
             }
             let (raw_x, raw_y) = sensor.to_raw(e.x, e.y);
@@ -194,9 +199,9 @@ impl Recorder {
                 file.path.display()
             )
         })?;
-        self.stats.time(T_WRITE, t0.elapsed());
-        self.stats.add(BATCHES, 1);
-        self.stats.add(EVENTS, self.raw.len() as u64);
+        self.stats.time(Step::Write, t0.elapsed());
+        self.stats.add(Count::Batches, 1);
+        self.stats.add(Count::Events, self.raw.len() as u64);
         Ok(())
     }
 }
@@ -217,6 +222,59 @@ fn create(path: &Path, overwrite: bool) -> Result<File> {
     File::create(path).with_context(|| format!("creating {}", path.display()))
 }
 
+impl Stage for Recorder {
+    type Inputs = ipc::Receiver<[Event], BatchHeader>;
+    type Error = anyhow::Error;
+
+    fn wake_on(input: &Self::Inputs) -> Vec<&ipc::Listener> {
+        vec![&input.listener]
+    }
+
+    fn cycle(&mut self, input: &Self::Inputs) -> Result<Cycle> {
+        let mut backlog = 0u32;
+        while let Some(sample) = input.receive()? {
+            backlog += 1;
+            self.batch(sample.user_header(), sample.payload())?;
+        }
+        // How far behind acquire the file is; with nothing queued it is not behind,
+        // however long the stream has been quiet.
+        let lag_us = if backlog > 0 {
+            lag_us(self.last_recv_ns)
+        } else {
+            0
+        };
+        Ok(Cycle { backlog, lag_us })
+    }
+
+    fn stats(&mut self) -> Option<&mut StatsRecorder> {
+        Some(&mut self.stats)
+    }
+
+    /// Wakes in time for the end of `--duration-s`.
+    fn max_wait(&self) -> Duration {
+        let wait = Duration::from_millis(100);
+        self.duration
+            .map_or(wait, |d| d.saturating_sub(self.started.elapsed()).min(wait))
+    }
+
+    fn finished(&self) -> bool {
+        self.duration.is_some_and(|d| self.started.elapsed() >= d)
+    }
+
+    fn stop(&mut self) -> Result<String> {
+        self.close()?;
+        Ok(format!(
+            "{} events in {} batches to {} file(s), {} batches missed, {} events outside the \
+             sensor",
+            self.stats.get(Count::Events),
+            self.stats.get(Count::Batches),
+            self.stats.get(Count::Files),
+            self.stats.get(Count::Missed),
+            self.stats.get(Count::Outside)
+        ))
+    }
+}
+
 pub fn run(args: RecordArgs) -> Result<()> {
     // Refused before anything is opened, not at the first batch.
     refuse_existing(&args.out, args.overwrite)?;
@@ -225,28 +283,16 @@ pub fn run(args: RecordArgs) -> Result<()> {
         Some(s) => bail!("--duration-s {s}: give a number of seconds above 0"),
         None => None,
     };
-    let shutdown = Shutdown::install()?;
-    let names = args.ipc.names();
-    let prefix = args.ipc.ipc_prefix.clone();
-    let node = ipc::node("evgest-acquire-record").map_err(anyhow::Error::msg)?;
-    let input = ipc::events_receiver(&node, &names).map_err(anyhow::Error::msg)?;
-    let outputs = ipc::StageOutputs::open(&node, &names).map_err(anyhow::Error::msg)?;
-    let stats = StatsRecorder::new(
+    let mut rt = StageRuntime::open("evgest-acquire-record", &args.ipc)?;
+    let names = rt.names().clone();
+    let input = ipc::events_receiver(rt.node(), &names)?;
+    let stats = StatsRecorder::new::<Count, Step>(
         StageId::RECORD,
         "record",
-        &COUNTERS,
-        &TIMINGS,
-        (EVENTS, EVENTS),
+        (Count::Events, Count::Events),
         args.ipc.stats_interval(),
     );
-    let waitset = ipc::waitset().map_err(anyhow::Error::msg)?;
-    let on_input = waitset
-        .attach_notification(&input.listener)
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    announce_ready(
-        "evgest-acquire record",
-        &format!("{} → {}", names.events(), args.out.display()),
-    );
+    let ready = format!("{} → {}", names.events(), args.out.display());
     let mut rec = Recorder {
         args,
         file: None,
@@ -254,67 +300,11 @@ pub fn run(args: RecordArgs) -> Result<()> {
         last_batch: None,
         last_recv_ns: 0,
         raw: Vec::new(),
+        started: Instant::now(),
+        duration,
         stats,
     };
-    let mut watchdog = Watchdog::from_env();
-    let started = Instant::now();
-    let result = (|| -> Result<()> {
-        while !shutdown.requested() && duration.is_none_or(|d| started.elapsed() < d) {
-            watchdog.tick();
-            // Wake in time for the end of --duration-s.
-            let wait = duration.map_or(Duration::from_millis(100), |d| {
-                d.saturating_sub(started.elapsed())
-                    .min(Duration::from_millis(100))
-            });
-            let mut woke = false;
-            waitset
-                .wait_and_process_once_with_timeout(
-                    |id| {
-                        woke |= id.has_event_from(&on_input);
-                        CallbackProgression::Continue
-                    },
-                    wait,
-                )
-                .map_err(|e| anyhow::anyhow!("waiting for event batches: {e:?}"))?;
-            if woke {
-                input.clear_wakeups();
-            }
-            let cycle = Instant::now();
-            let mut backlog = 0u32;
-            while let Some(sample) = input
-                .subscriber
-                .receive()
-                .map_err(|e| anyhow::anyhow!("receiving event batches: {e:?}"))?
-            {
-                backlog += 1;
-                rec.batch(sample.user_header(), sample.payload(), &prefix)?;
-            }
-            if backlog > 0 {
-                // How far behind acquire the file is; with nothing queued it is not behind,
-                // however long the stream has been quiet.
-                let lag = now_ns().saturating_sub(rec.last_recv_ns) as i64 / 1000;
-                rec.stats.time(T_CYCLE, cycle.elapsed());
-                outputs.cycle(&mut rec.stats, backlog, lag);
-            } else {
-                outputs.stats_if_due(&mut rec.stats, backlog, 0);
-            }
-        }
-        Ok(())
-    })();
-    announce_stopping();
-    let closed = rec.close();
-    // One last stats sample with the final counts.
-    outputs.stats.send_value(rec.stats.snapshot(0, 0));
-    eprintln!(
-        "evgest-acquire record: stopping: {} events in {} batches to {} file(s), {} batches \
-         missed, {} events outside the sensor",
-        rec.stats.get(EVENTS),
-        rec.stats.get(BATCHES),
-        rec.stats.get(FILES),
-        rec.stats.get(MISSED),
-        rec.stats.get(OUTSIDE)
-    );
-    result.and(closed)
+    rt.run(&mut rec, &input, &ready)
 }
 
 #[cfg(test)]

@@ -5,7 +5,7 @@ use anyhow::{Context, Result};
 use evgest_formats::pacing::{Packing, datagrams, due_after};
 use evgest_formats::recording::{concatenate, open_all};
 use evgest_formats::sensor::{RawDvs, Sensor};
-use evgest_pipeline::process::Shutdown;
+use evgest_pipeline::runtime::Shutdown;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};

@@ -1,6 +1,6 @@
 //! The Zenoh key expressions the bridge publishes on: `<prefix>/<cell>/<kind>`.
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 
 /// Characters Zenoh reserves in key expressions (wildcards, selectors, verbatim chunks).
 const RESERVED: &[char] = &['*', '$', '?', '#'];
@@ -64,7 +64,8 @@ impl Keys {
             let k = format!("{prefix}/{cell}/{kind}");
             // Zenoh's own canonical-form check, for anything the rules above miss.
             zenoh::key_expr::KeyExpr::try_from(k.clone())
-                .map_err(|e| anyhow::anyhow!("key expression '{k}': {e}"))?;
+                .map_err(crate::session::zenoh_error)
+                .with_context(|| format!("key expression '{k}'"))?;
             Ok(k)
         };
         Ok(Keys {

@@ -6,13 +6,12 @@ use crate::keys::Keys;
 use crate::payload::{
     ClassificationMsg, Drops, LastSeen, Published, STATUS_SCHEMA, StatusMsg, ValidationCounts,
 };
-use crate::session::{self, ZenohArgs};
-use anyhow::{Result, anyhow};
+use crate::session::{self, ZenohArgs, zenoh_error};
+use anyhow::{Context, Result};
 use evgest_pipeline::ipc;
-use evgest_pipeline::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
+use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
 use evgest_pipeline::wire::{Classification, StageId, now_ns};
-use iceoryx2::prelude::CallbackProgression;
 use serde::Serialize;
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -52,38 +51,34 @@ pub struct Args {
     pub ipc: IpcArgs,
 }
 
-const RECEIVED: usize = 0;
-const PUBLISHED: usize = 1;
-const PUB_CLASSIFICATION: usize = 2;
-const PUB_ACTION: usize = 3;
-const PUB_NEXT: usize = 4;
-const PUB_STATUS: usize = 5;
-const DROP_PUT: usize = 6;
-const DROP_GAPS: usize = 7;
-const OTHER_MODEL: usize = 8;
-const OTHER_STRIDE: usize = 9;
-const RESTARTS: usize = 10;
-const COUNTERS: [&str; 11] = [
-    "classifications",
-    "published",
-    "published_classification",
-    "published_action",
-    "published_next",
-    "published_status",
-    "drop_zenoh_put",
-    "drop_ipc_gaps",
-    // Published raw but not validated: another model than the one followed (A/B).
-    "not_validated_other_model",
-    // Validated with parameters tuned for another stride (validation.stride).
-    "validated_at_other_stride",
-    // The stream started over (time went back, a new segment): validation and plan too.
-    "validation_restarts",
-];
-const T_READ: usize = 0;
-const T_ENCODE: usize = 1;
-const T_PUT: usize = 2;
-const T_CYCLE: usize = 3;
-const TIMINGS: [&str; 4] = ["read_queue", "encode", "put", "cycle"];
+evgest_pipeline::declare_stats! {
+    /// The bridge's counters, in wire order.
+    enum Count {
+        Received = "classifications",
+        Published = "published",
+        PubClassification = "published_classification",
+        PubAction = "published_action",
+        PubNext = "published_next",
+        PubStatus = "published_status",
+        DropPut = "drop_zenoh_put",
+        DropGaps = "drop_ipc_gaps",
+        /// Published raw but not validated: another model than the one followed (A/B).
+        OtherModel = "not_validated_other_model",
+        /// Validated with parameters tuned for another stride (validation.stride).
+        OtherStride = "validated_at_other_stride",
+        /// The stream started over (time went back, a new segment): validation and plan too.
+        Restarts = "validation_restarts",
+    }
+}
+
+evgest_pipeline::declare_stats! {
+    /// The bridge's timed steps (and `cycle`).
+    enum Step {
+        Read = "read_queue",
+        Encode = "encode",
+        Put = "put",
+    }
+}
 
 /// One Zenoh publisher per key, counting what it puts and what fails.
 struct Out<'a> {
@@ -98,7 +93,7 @@ fn put(
     publisher: &Publisher<'_>,
     payload: &impl Serialize,
     stats: &mut StatsRecorder,
-    counter: usize,
+    counter: Count,
 ) {
     let t0 = Instant::now();
     let json = match serde_json::to_vec(payload) {
@@ -106,28 +101,28 @@ fn put(
         Err(e) => {
             // Cannot happen for these types (no maps with non-string keys); counted anyway.
             eprintln!("evgest-bridge: encoding a payload failed: {e}");
-            stats.add(DROP_PUT, 1);
+            stats.add(Count::DropPut, 1);
             return;
         }
     };
-    stats.time(T_ENCODE, t0.elapsed());
+    stats.time(Step::Encode, t0.elapsed());
     let t0 = Instant::now();
     match publisher.put(json).wait() {
         Ok(()) => {
             stats.add(counter, 1);
-            stats.add(PUBLISHED, 1);
+            stats.add(Count::Published, 1);
         }
         Err(e) => {
-            if stats.get(DROP_PUT) == 0 {
+            if stats.get(Count::DropPut) == 0 {
                 eprintln!(
                     "evgest-bridge: Zenoh put on '{}' failed (counted as drop_zenoh_put): {e}",
                     publisher.key_expr()
                 );
             }
-            stats.add(DROP_PUT, 1);
+            stats.add(Count::DropPut, 1);
         }
     }
-    stats.time(T_PUT, t0.elapsed());
+    stats.time(Step::Put, t0.elapsed());
 }
 
 /// Counts classifications missing from each classifier's sequence (per model).
@@ -153,32 +148,173 @@ impl Gaps {
 /// Validation and plan from `--config`, `--validate` and `--plan` (the flags add to the file).
 fn derive(args: &Args, keys: &Keys) -> Result<Box<dyn Derive>> {
     let file = match &args.config {
-        Some(path) => evgest_robot::config::Config::from_path(path).map_err(anyhow::Error::msg)?,
+        Some(path) => evgest_robot::config::Config::from_path(path)?,
         None => evgest_robot::config::Config::default(),
     };
     let plan = match &args.plan {
-        Some(path) => Some(evgest_robot::plan::Plan::from_path(path).map_err(anyhow::Error::msg)?),
+        Some(path) => Some(evgest_robot::plan::Plan::from_path(path)?),
         None => None,
     };
-    let config = file
-        .with_flags(args.validate, plan)
-        .map_err(anyhow::Error::msg)?;
+    let config = file.with_flags(args.validate, plan)?;
     Ok(match config.validation {
         None => Box::new(RawOnly),
         Some(v) => Box::new(Validating::new(&keys.cell, v, config.plan)),
     })
 }
 
+/// What the robot side sees of this bridge, besides its samples.
+struct Identity {
+    cell: String,
+    zid: String,
+    mode: String,
+    started: Instant,
+    action_on: bool,
+    next_on: bool,
+}
+
+struct Bridge<'s> {
+    identity: Identity,
+    session: &'s zenoh::Session,
+    out: Out<'s>,
+    derive: Box<dyn Derive>,
+    status_every: Duration,
+    last_status: Instant,
+    status_seq: u64,
+    gaps: Gaps,
+    last_seen: Option<Classification>,
+    stats: StatsRecorder,
+}
+
+impl Bridge<'_> {
+    fn status(&self, state: &'static str) -> StatusMsg {
+        let (id, stats, now) = (&self.identity, &self.stats, now_ns());
+        StatusMsg {
+            schema: STATUS_SCHEMA,
+            cell: id.cell.clone(),
+            state,
+            seq: self.status_seq,
+            pid: std::process::id(),
+            zid: id.zid.clone(),
+            mode: id.mode.clone(),
+            uptime_ms: id.started.elapsed().as_millis() as u64,
+            peers: self.session.info().peers_zid().wait().count(),
+            routers: self.session.info().routers_zid().wait().count(),
+            received: stats.get(Count::Received),
+            published: Published {
+                classification: stats.get(Count::PubClassification),
+                action: stats.get(Count::PubAction),
+                next: stats.get(Count::PubNext),
+                status: stats.get(Count::PubStatus),
+            },
+            drops: Drops {
+                zenoh_put: stats.get(Count::DropPut),
+                ipc_gaps: stats.get(Count::DropGaps),
+            },
+            action_enabled: id.action_on,
+            next_enabled: id.next_on,
+            validation: id.action_on.then(|| ValidationCounts {
+                not_validated_other_model: stats.get(Count::OtherModel),
+                validated_at_other_stride: stats.get(Count::OtherStride),
+            }),
+            last_classification: self.last_seen.as_ref().map(|c| LastSeen {
+                seq: c.seq,
+                model: c.model.as_str().to_string(),
+                label: c.label_name().to_string(),
+                age_ms: now.saturating_sub(c.produced_ns) / 1_000_000,
+            }),
+            published_ns: now,
+        }
+    }
+
+    fn put_status(&mut self, state: &'static str) {
+        let s = self.status(state);
+        self.status_seq += 1;
+        put(&self.out.status, &s, &mut self.stats, Count::PubStatus);
+    }
+
+    fn classification(&mut self, c: Classification) {
+        self.stats.add(Count::Received, 1);
+        self.stats.add(Count::DropGaps, self.gaps.push(&c));
+        let msg = ClassificationMsg::new(&self.identity.cell, &c, now_ns());
+        put(
+            &self.out.classification,
+            &msg,
+            &mut self.stats,
+            Count::PubClassification,
+        );
+        let derived = self.derive.push(&c, now_ns());
+        self.stats
+            .add(Count::OtherModel, derived.other_model as u64);
+        self.stats
+            .add(Count::OtherStride, derived.other_stride as u64);
+        self.stats.add(Count::Restarts, derived.restarted as u64);
+        if let Some(a) = derived.action {
+            put(&self.out.action, &a, &mut self.stats, Count::PubAction);
+        }
+        if let Some(n) = derived.next {
+            put(&self.out.next, &n, &mut self.stats, Count::PubNext);
+        }
+        self.last_seen = Some(c);
+    }
+}
+
+impl Stage for Bridge<'_> {
+    type Inputs = ipc::Receiver<Classification, ()>;
+    type Error = anyhow::Error;
+
+    fn wake_on(input: &Self::Inputs) -> Vec<&ipc::Listener> {
+        vec![&input.listener]
+    }
+
+    fn cycle(&mut self, input: &Self::Inputs) -> Result<Cycle> {
+        let mut backlog = 0u32;
+        loop {
+            let t0 = Instant::now();
+            let Some(sample) = input.receive()? else {
+                break;
+            };
+            let c: Classification = *sample.payload();
+            drop(sample);
+            self.stats.time(Step::Read, t0.elapsed());
+            backlog += 1;
+            self.classification(c);
+        }
+        if self.last_status.elapsed() >= self.status_every {
+            self.last_status = Instant::now();
+            self.put_status("running");
+        }
+        let lag = self.last_seen.as_ref().map_or(0, |c| lag_us(c.produced_ns));
+        Ok(Cycle {
+            backlog,
+            lag_us: lag,
+        })
+    }
+
+    fn stats(&mut self) -> Option<&mut StatsRecorder> {
+        Some(&mut self.stats)
+    }
+
+    fn stop(&mut self) -> Result<String> {
+        self.put_status("stopping");
+        Ok(format!(
+            "{} classifications received, {} samples published, {} put failures, {} missing \
+             from the sequence",
+            self.stats.get(Count::Received),
+            self.stats.get(Count::Published),
+            self.stats.get(Count::DropPut),
+            self.stats.get(Count::DropGaps)
+        ))
+    }
+}
+
 pub fn run(args: Args) -> Result<()> {
     // Everything that can be refused is checked before anything is opened.
     let keys = Keys::new(&args.key_prefix, &args.cell)?;
     let built = session::build(&args.zenoh)?;
-    let mut derive = derive(&args, &keys)?;
-    let shutdown = Shutdown::install()?;
-    let names = args.ipc.names();
-    let node = ipc::node("evgest-bridge").map_err(anyhow::Error::msg)?;
-    let input = ipc::classifications_receiver(&node, &names).map_err(anyhow::Error::msg)?;
-    let outputs = ipc::StageOutputs::open(&node, &names).map_err(anyhow::Error::msg)?;
+    let derive = derive(&args, &keys)?;
+    let mut rt = StageRuntime::open("evgest-bridge", &args.ipc)?;
+    let names = rt.names().clone();
+    let input = ipc::classifications_receiver(rt.node(), &names)?;
     for ep in &built.exposed {
         eprintln!(
             "evgest-bridge: warning: listening on {ep}, not only loopback: anyone who reaches \
@@ -189,7 +325,8 @@ pub fn run(args: Args) -> Result<()> {
     }
     let session = zenoh::open(built.config)
         .wait()
-        .map_err(|e| anyhow!("opening the Zenoh session (listen {:?}): {e}", built.listen))?;
+        .map_err(zenoh_error)
+        .with_context(|| format!("opening the Zenoh session (listen {:?})", built.listen))?;
     let declare = |key: &str, priority: Priority| {
         session
             .declare_publisher(key.to_string())
@@ -199,7 +336,8 @@ pub fn run(args: Args) -> Result<()> {
             .priority(priority)
             .express(true)
             .wait()
-            .map_err(|e| anyhow!("declaring the Zenoh publisher on '{key}': {e}"))
+            .map_err(zenoh_error)
+            .with_context(|| format!("declaring the Zenoh publisher on '{key}'"))
     };
     let out = Out {
         classification: declare(&keys.classification, Priority::Data)?,
@@ -212,168 +350,59 @@ pub fn run(args: Args) -> Result<()> {
         .liveliness()
         .declare_token(keys.alive.clone())
         .wait()
-        .map_err(|e| anyhow!("declaring the liveliness token '{}': {e}", keys.alive))?;
+        .map_err(zenoh_error)
+        .with_context(|| format!("declaring the liveliness token '{}'", keys.alive))?;
     let zid = session.zid().to_string();
-    let mut stats = StatsRecorder::new(
-        StageId::BRIDGE,
-        &keys.cell,
-        &COUNTERS,
-        &TIMINGS,
-        (RECEIVED, PUB_CLASSIFICATION),
-        args.ipc.stats_interval(),
-    );
-    let waitset = ipc::waitset().map_err(anyhow::Error::msg)?;
-    let on_input = waitset
-        .attach_notification(&input.listener)
-        .map_err(|e| anyhow!("{e:?}"))?;
     let (action_on, next_on) = derive.publishes();
     let status_every = Duration::from_millis(args.status_interval_ms.max(10));
-    let started = Instant::now();
-    let mut last_status = Instant::now() - status_every;
-    let mut status_seq = 0u64;
-    let mut gaps = Gaps::default();
-    let mut last_seen: Option<Classification> = None;
-    announce_ready(
-        "evgest-bridge",
-        &format!(
-            "{} → zenoh {}/{}/{{classification,action,next,status}}, {} mode, listen {:?}, \
-             connect {:?}, multicast scouting {}, action {}, next {}, zid {zid}",
-            names.classifications(),
-            args.key_prefix,
-            keys.cell,
-            built.mode,
-            built.listen,
-            built.connect,
-            if built.multicast_scouting {
-                "on"
-            } else {
-                "off"
-            },
-            if action_on { "on" } else { "off" },
-            if next_on { "on" } else { "off" },
-        ),
-    );
-    let mut watchdog = Watchdog::from_env();
-    let status =
-        |state: &'static str, seq: u64, stats: &StatsRecorder, last: &Option<Classification>| {
-            let now = now_ns();
-            StatusMsg {
-                schema: STATUS_SCHEMA,
-                cell: keys.cell.clone(),
-                state,
-                seq,
-                pid: std::process::id(),
-                zid: zid.clone(),
-                mode: built.mode.clone(),
-                uptime_ms: started.elapsed().as_millis() as u64,
-                peers: session.info().peers_zid().wait().count(),
-                routers: session.info().routers_zid().wait().count(),
-                received: stats.get(RECEIVED),
-                published: Published {
-                    classification: stats.get(PUB_CLASSIFICATION),
-                    action: stats.get(PUB_ACTION),
-                    next: stats.get(PUB_NEXT),
-                    status: stats.get(PUB_STATUS),
-                },
-                drops: Drops {
-                    zenoh_put: stats.get(DROP_PUT),
-                    ipc_gaps: stats.get(DROP_GAPS),
-                },
-                action_enabled: action_on,
-                next_enabled: next_on,
-                validation: action_on.then(|| ValidationCounts {
-                    not_validated_other_model: stats.get(OTHER_MODEL),
-                    validated_at_other_stride: stats.get(OTHER_STRIDE),
-                }),
-                last_classification: last.as_ref().map(|c| LastSeen {
-                    seq: c.seq,
-                    model: c.model.as_str().to_string(),
-                    label: c.label_name().to_string(),
-                    age_ms: now.saturating_sub(c.produced_ns) / 1_000_000,
-                }),
-                published_ns: now,
-            }
-        };
-    while !shutdown.requested() {
-        watchdog.tick();
-        let mut woke = false;
-        waitset
-            .wait_and_process_once_with_timeout(
-                |id| {
-                    woke |= id.has_event_from(&on_input);
-                    CallbackProgression::Continue
-                },
-                watchdog.max_wait(Duration::from_millis(100)),
-            )
-            .map_err(|e| anyhow!("waiting for classifications: {e:?}"))?;
-        if woke {
-            input.clear_wakeups();
-        }
-        let cycle = Instant::now();
-        let mut backlog = 0u32;
-        loop {
-            let t0 = Instant::now();
-            let Some(sample) = input
-                .subscriber
-                .receive()
-                .map_err(|e| anyhow!("receiving classifications: {e:?}"))?
-            else {
-                break;
-            };
-            let c: Classification = *sample.payload();
-            drop(sample);
-            stats.time(T_READ, t0.elapsed());
-            backlog += 1;
-            stats.add(RECEIVED, 1);
-            stats.add(DROP_GAPS, gaps.push(&c));
-            let msg = ClassificationMsg::new(&keys.cell, &c, now_ns());
-            put(&out.classification, &msg, &mut stats, PUB_CLASSIFICATION);
-            let derived = derive.push(&c, now_ns());
-            stats.add(OTHER_MODEL, derived.other_model as u64);
-            stats.add(OTHER_STRIDE, derived.other_stride as u64);
-            stats.add(RESTARTS, derived.restarted as u64);
-            if let Some(a) = derived.action {
-                put(&out.action, &a, &mut stats, PUB_ACTION);
-            }
-            if let Some(n) = derived.next {
-                put(&out.next, &n, &mut stats, PUB_NEXT);
-            }
-            last_seen = Some(c);
-        }
-        if last_status.elapsed() >= status_every {
-            last_status = Instant::now();
-            let s = status("running", status_seq, &stats, &last_seen);
-            status_seq += 1;
-            put(&out.status, &s, &mut stats, PUB_STATUS);
-        }
-        let lag = last_seen
-            .as_ref()
-            .map_or(0, |c| now_ns().saturating_sub(c.produced_ns) as i64 / 1000);
-        if backlog > 0 {
-            stats.time(T_CYCLE, cycle.elapsed());
-            outputs.cycle(&mut stats, backlog, lag);
+    let ready = format!(
+        "{} → zenoh {}/{}/{{classification,action,next,status}}, {} mode, listen {:?}, \
+         connect {:?}, multicast scouting {}, action {}, next {}, zid {zid}",
+        names.classifications(),
+        args.key_prefix,
+        keys.cell,
+        built.mode,
+        built.listen,
+        built.connect,
+        if built.multicast_scouting {
+            "on"
         } else {
-            outputs.stats_if_due(&mut stats, backlog, lag);
-        }
-    }
-    announce_stopping();
-    let s = status("stopping", status_seq, &stats, &last_seen);
-    put(&out.status, &s, &mut stats, PUB_STATUS);
-    // One last stats sample with the final counts.
-    outputs.stats.send_value(stats.snapshot(0, 0));
-    eprintln!(
-        "evgest-bridge: stopping: {} classifications received, {} samples published, {} put \
-         failures, {} missing from the sequence",
-        stats.get(RECEIVED),
-        stats.get(PUBLISHED),
-        stats.get(DROP_PUT),
-        stats.get(DROP_GAPS)
+            "off"
+        },
+        if action_on { "on" } else { "off" },
+        if next_on { "on" } else { "off" },
     );
-    drop(out);
+    let mut bridge = Bridge {
+        identity: Identity {
+            cell: keys.cell.clone(),
+            zid,
+            mode: built.mode.clone(),
+            started: Instant::now(),
+            action_on,
+            next_on,
+        },
+        session: &session,
+        out,
+        derive,
+        status_every,
+        last_status: Instant::now() - status_every,
+        status_seq: 0,
+        gaps: Gaps::default(),
+        last_seen: None,
+        stats: StatsRecorder::new::<Count, Step>(
+            StageId::BRIDGE,
+            &keys.cell,
+            (Count::Received, Count::PubClassification),
+            args.ipc.stats_interval(),
+        ),
+    };
+    rt.run(&mut bridge, &input, &ready)?;
+    drop(bridge);
     session
         .close()
         .wait()
-        .map_err(|e| anyhow!("closing the Zenoh session: {e}"))?;
+        .map_err(zenoh_error)
+        .context("closing the Zenoh session")?;
     Ok(())
 }
 

@@ -13,5 +13,5 @@ use clap::Parser;
 
 fn main() -> std::process::ExitCode {
     let args = live::Args::parse();
-    evgest_pipeline::process::exit_code("evgest-bridge", live::run(args))
+    evgest_pipeline::runtime::exit_code("evgest-bridge", live::run(args))
 }

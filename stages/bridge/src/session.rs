@@ -129,10 +129,16 @@ fn get_strings(config: &zenoh::Config, key: &str) -> Vec<String> {
     out
 }
 
+/// Zenoh's error, kept as the source of a message that says what the bridge was doing.
+pub fn zenoh_error(e: zenoh::Error) -> anyhow::Error {
+    anyhow::Error::from_boxed(e)
+}
+
 fn insert(config: &mut zenoh::Config, key: &str, value: serde_json::Value) -> Result<()> {
     config
         .insert_json5(key, &value.to_string())
-        .map_err(|e| anyhow::anyhow!("Zenoh config '{key}' = {value}: {e}"))
+        .map_err(zenoh_error)
+        .with_context(|| format!("Zenoh config '{key}' = {value}"))
 }
 
 /// Builds the session configuration.
@@ -149,7 +155,7 @@ pub fn build(args: &ZenohArgs) -> Result<Built> {
         .collect::<Result<_>>()?;
     let mut config = match &args.zenoh_config {
         Some(path) => zenoh::Config::from_file(path)
-            .map_err(|e| anyhow::anyhow!("{e}"))
+            .map_err(zenoh_error)
             .with_context(|| format!("--zenoh-config {}", path.display()))?,
         None => zenoh::Config::default(),
     };

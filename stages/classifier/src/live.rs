@@ -8,16 +8,15 @@
 //! model replaces the old one only if it fits the frames being received.
 
 use crate::network::{Network, argmax};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use evgest_frames::colormap::ChannelOrder;
 use evgest_pipeline::ipc;
-use evgest_pipeline::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
+use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
 use evgest_pipeline::window::{SlidingWindow, WindowSpec};
 use evgest_pipeline::wire::{
     Classification, FRAME_VALUES, Frame, FrameHeader, MAX_CLASSES, Name, StageId, now_ns,
 };
-use iceoryx2::prelude::CallbackProgression;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -49,32 +48,29 @@ pub struct LiveArgs {
     pub ipc: IpcArgs,
 }
 
-const FRAMES: usize = 0;
-const CLASSIFIED: usize = 1;
-const SKIPPED: usize = 2;
-const GAPS: usize = 3;
-const UNDELIVERED: usize = 4;
-const RELOADS: usize = 5;
-const RELOAD_FAILURES: usize = 6;
-const ACCUMULATION_MISMATCH: usize = 7;
-const TBR_MISMATCH: usize = 8;
-const SEGMENT_RESTARTS: usize = 9;
-const COUNTERS: [&str; 10] = [
-    "frames",
-    "classifications",
-    "drop_skipped_windows",
-    "frame_gaps",
-    "drop_ipc_undelivered",
-    "reloads",
-    "reload_failures",
-    "drop_accumulation_mismatch",
-    "drop_tbr_mismatch",
-    "segment_restarts",
-];
-const T_READ: usize = 0;
-const T_CLASSIFY: usize = 1;
-const T_CYCLE: usize = 2;
-const TIMINGS: [&str; 3] = ["read_queue", "classification", "cycle"];
+evgest_pipeline::declare_stats! {
+    /// The classifier's counters, in wire order.
+    enum Count {
+        Frames = "frames",
+        Classified = "classifications",
+        Skipped = "drop_skipped_windows",
+        Gaps = "frame_gaps",
+        Undelivered = "drop_ipc_undelivered",
+        Reloads = "reloads",
+        ReloadFailures = "reload_failures",
+        AccumulationMismatch = "drop_accumulation_mismatch",
+        TbrMismatch = "drop_tbr_mismatch",
+        SegmentRestarts = "segment_restarts",
+    }
+}
+
+evgest_pipeline::declare_stats! {
+    /// The classifier's timed steps (and `cycle`).
+    enum Step {
+        Read = "read_queue",
+        Classify = "classification",
+    }
+}
 
 /// A frame kept in the window: its header and values.
 struct Held {
@@ -84,7 +80,7 @@ struct Held {
 
 /// Why a frame does not fit a model: the counter it is dropped under and what to do.
 struct Misfit {
-    counter: usize,
+    counter: Count,
     why: String,
 }
 
@@ -100,7 +96,7 @@ fn misfit(net: &Network, h: &FrameHeader) -> Option<Misfit> {
             |a| a.describe(),
         );
         return Some(Misfit {
-            counter: ACCUMULATION_MISMATCH,
+            counter: Count::AccumulationMismatch,
             why: format!(
                 "the frames are accumulated by {got}, but model '{}' was trained on frames \
                  accumulated by {}; start the framer with {} (or load a model trained on these \
@@ -115,7 +111,7 @@ fn misfit(net: &Network, h: &FrameHeader) -> Option<Misfit> {
     let period_differs = want.is_time() && h.tbr_period_us != tbr.period_us;
     if period_differs || h.tbr_bins != tbr.bins {
         return Some(Misfit {
-            counter: TBR_MISMATCH,
+            counter: Count::TbrMismatch,
             why: format!(
                 "the frames are TBR T = {} µs, N = {}, but model '{}' was trained on T = {} µs, \
                  N = {}; start the framer with --period-us {} --bins {} (or load a model trained \
@@ -144,12 +140,12 @@ struct Loaded {
 impl Loaded {
     /// Loads and validates the model (including a test run) before anything uses it.
     fn load(args: &LiveArgs) -> Result<Loaded> {
-        let net = Network::load(&args.model).map_err(anyhow::Error::msg)?;
+        let net = Network::load(&args.model)?;
         let spec = WindowSpec {
             length: net.card.window,
             stride: args.stride.unwrap_or(net.card.stride),
         };
-        spec.validate().map_err(anyhow::Error::msg)?;
+        spec.validate().context("--stride")?;
         if !net.card.trained {
             eprintln!(
                 "evgest-classifier: warning: model '{}' is UNTRAINED (random weights, for tests); its labels mean nothing",
@@ -183,245 +179,303 @@ impl Loaded {
     }
 }
 
-pub fn run(args: LiveArgs) -> Result<()> {
-    let mut model = Loaded::load(&args)?;
-    let shutdown = Shutdown::install()?;
-    // SIGHUP: load the model file again; keep the running model if the new one fails.
-    let reload = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGHUP, Arc::clone(&reload))?;
-    let names = args.ipc.names();
-    let node = ipc::node("evgest-classifier").map_err(anyhow::Error::msg)?;
-    let frames = ipc::frames_receiver(&node, &names).map_err(anyhow::Error::msg)?;
-    let out = ipc::classifications_sender(&node, &names).map_err(anyhow::Error::msg)?;
-    let outputs = ipc::StageOutputs::open(&node, &names).map_err(anyhow::Error::msg)?;
-    let mut stats = StatsRecorder::new(
-        StageId::CLASSIFIER,
-        &model.net.card.name,
-        &COUNTERS,
-        &TIMINGS,
-        (FRAMES, CLASSIFIED),
-        args.ipc.stats_interval(),
-    );
-    let waitset = ipc::waitset().map_err(anyhow::Error::msg)?;
-    let on_frames = waitset
-        .attach_notification(&frames.listener)
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let _tick = waitset
-        .attach_interval(Duration::from_millis(100))
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let mut window: SlidingWindow<Held> = SlidingWindow::new(model.spec);
-    let mut spare: Vec<Box<[f32]>> = Vec::new();
-    let mut pending: Vec<Held> = Vec::new();
-    let mut seq = 0u64;
-    let mut last_recv_ns = 0u64;
-    // Each kind of misfit is said once per model.
-    let mut warned = [false; COUNTERS.len()];
-    // The newest frame seen: a reloaded model must fit it before it replaces the old one.
-    let mut last_header: Option<FrameHeader> = None;
-    // One loader thread for the classifier's life: with a new thread for each load, the
-    // allocator kept an arena per thread (a classifier grew by 32 MB over its reloads in the
-    // chaos soak; with one thread, 15 reloads plateau at +12 MB).
-    let (load_tx, load_rx) = std::sync::mpsc::channel::<LiveArgs>();
-    let (loaded_tx, loaded_rx) = std::sync::mpsc::channel::<Result<Loaded>>();
-    std::thread::Builder::new()
-        .name("model-loader".into())
-        .spawn(move || {
-            for args in load_rx {
-                if loaded_tx.send(Loaded::load(&args)).is_err() {
-                    break;
-                }
-            }
-        })?;
-    let mut loading = false;
-    announce_ready(
-        "evgest-classifier",
-        &format!(
-            "{}, {} → {}",
-            model.describe(),
-            names.frames(),
-            names.classifications()
-        ),
-    );
-    let mut watchdog = Watchdog::from_env();
-    while !shutdown.requested() {
-        watchdog.tick();
-        // A SIGHUP during a load waits for it to finish.
-        if !loading && reload.swap(false, Ordering::Relaxed) {
-            loading = load_tx.send(args.clone()).is_ok();
-        }
-        let loaded = if loading {
-            match loaded_rx.try_recv() {
-                Ok(result) => Some(result),
-                Err(std::sync::mpsc::TryRecvError::Empty) => None,
-                Err(std::sync::mpsc::TryRecvError::Disconnected) => {
-                    Some(Err(anyhow::anyhow!("the model loader thread ended")))
-                }
-            }
-        } else {
-            None
-        };
-        if let Some(loaded) = loaded {
-            loading = false;
-            let fits = |new: &Loaded| match last_header.as_ref().and_then(|h| misfit(&new.net, h)) {
-                Some(m) => Err(anyhow::anyhow!(
-                    "it does not fit the frames being received: {}",
-                    m.why
-                )),
-                None => Ok(()),
-            };
-            match loaded.and_then(|new| fits(&new).map(|()| new)) {
-                Ok(new) => {
-                    eprintln!("evgest-classifier: reloaded {}", new.describe());
-                    if new.spec != model.spec {
-                        window = SlidingWindow::new(new.spec);
+/// The model loader: one thread for the classifier's life. With a new thread for each
+/// load, the allocator kept an arena per thread (a classifier grew by 32 MB over its reloads
+/// in the chaos soak; with one thread, 15 reloads plateau at +12 MB).
+struct Loader {
+    /// SIGHUP: load the model file again; the running model stays if the new one fails.
+    requested: Arc<AtomicBool>,
+    load: std::sync::mpsc::Sender<LiveArgs>,
+    loaded: std::sync::mpsc::Receiver<Result<Loaded>>,
+    loading: bool,
+}
+
+impl Loader {
+    fn start() -> Result<Loader> {
+        let requested = Arc::new(AtomicBool::new(false));
+        signal_hook::flag::register(signal_hook::consts::SIGHUP, Arc::clone(&requested))
+            .context("installing the SIGHUP (reload) handler")?;
+        let (load, load_rx) = std::sync::mpsc::channel::<LiveArgs>();
+        let (loaded_tx, loaded) = std::sync::mpsc::channel::<Result<Loaded>>();
+        std::thread::Builder::new()
+            .name("model-loader".into())
+            .spawn(move || {
+                for args in load_rx {
+                    if loaded_tx.send(Loaded::load(&args)).is_err() {
+                        break;
                     }
-                    stats.set_instance(&new.net.card.name);
-                    model = new;
-                    warned = [false; COUNTERS.len()];
-                    stats.add(RELOADS, 1);
                 }
-                Err(e) => {
-                    eprintln!(
-                        "evgest-classifier: reload failed, keeping model '{}': {e:#}",
-                        model.net.card.name
-                    );
-                    stats.add(RELOAD_FAILURES, 1);
+            })
+            .context("starting the model loader thread")?;
+        Ok(Loader {
+            requested,
+            load,
+            loaded,
+            loading: false,
+        })
+    }
+
+    /// Starts a load when a SIGHUP came (one during a load waits for it to finish), and
+    /// returns a finished load.
+    fn poll(&mut self, args: &LiveArgs) -> Option<Result<Loaded>> {
+        if !self.loading && self.requested.swap(false, Ordering::Relaxed) {
+            self.loading = self.load.send(args.clone()).is_ok();
+        }
+        if !self.loading {
+            return None;
+        }
+        let done = match self.loaded.try_recv() {
+            Ok(result) => result,
+            Err(std::sync::mpsc::TryRecvError::Empty) => return None,
+            Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                Err(anyhow::anyhow!("the model loader thread ended"))
+            }
+        };
+        self.loading = false;
+        Some(done)
+    }
+}
+
+struct Classifier {
+    args: LiveArgs,
+    model: Loaded,
+    loader: Loader,
+    window: SlidingWindow<Held>,
+    /// Frame buffers of frames that left the window, for the next ones.
+    spare: Vec<Box<[f32]>>,
+    /// The frames read this cycle, before they enter the window.
+    pending: Vec<Held>,
+    seq: u64,
+    /// When the data of the newest classification arrived (wall clock, ns).
+    last_recv_ns: u64,
+    /// Each kind of misfit is said once per model.
+    warned: [bool; Count::ALL.len()],
+    /// The newest frame seen: a reloaded model must fit it before it replaces the old one.
+    last_header: Option<FrameHeader>,
+    stats: StatsRecorder,
+    out: ipc::Sender<Classification, ()>,
+}
+
+impl Classifier {
+    /// Puts a finished reload in place, if the new model fits the frames being received.
+    fn reload(&mut self, loaded: Result<Loaded>) {
+        let fits = |new: &Loaded| match self.last_header.as_ref().and_then(|h| misfit(&new.net, h))
+        {
+            Some(m) => Err(anyhow::anyhow!(
+                "it does not fit the frames being received: {}",
+                m.why
+            )),
+            None => Ok(()),
+        };
+        match loaded.and_then(|new| fits(&new).map(|()| new)) {
+            Ok(new) => {
+                eprintln!("evgest-classifier: reloaded {}", new.describe());
+                if new.spec != self.model.spec {
+                    self.window = SlidingWindow::new(new.spec);
                 }
+                self.stats.set_instance(&new.net.card.name);
+                self.model = new;
+                self.warned = [false; Count::ALL.len()];
+                self.stats.add(Count::Reloads, 1);
+            }
+            Err(e) => {
+                eprintln!(
+                    "evgest-classifier: reload failed, keeping model '{}': {e:#}",
+                    self.model.net.card.name
+                );
+                self.stats.add(Count::ReloadFailures, 1);
             }
         }
-        let mut woke = false;
-        waitset
-            .wait_and_process_once_with_timeout(
-                |id| {
-                    woke |= id.has_event_from(&on_frames);
-                    CallbackProgression::Continue
-                },
-                watchdog.max_wait(Duration::from_millis(100)),
-            )
-            .map_err(|e| anyhow::anyhow!("waiting for frames: {e:?}"))?;
-        if woke {
-            frames.clear_wakeups();
+    }
+
+    /// Takes a frame that fits the model into `pending`; drops and counts one that does not.
+    fn read(&mut self, f: &Frame) {
+        self.last_header = Some(f.header);
+        if let Some(m) = misfit(&self.model.net, &f.header) {
+            self.stats.add(m.counter, 1);
+            if !std::mem::replace(&mut self.warned[m.counter as usize], true) {
+                eprintln!(
+                    "evgest-classifier: dropping frames: {}; counted as {}",
+                    m.why,
+                    m.counter.name()
+                );
+            }
+            return;
         }
-        let cycle = Instant::now();
+        let mut values = self
+            .spare
+            .pop()
+            .unwrap_or_else(|| vec![0.0; FRAME_VALUES].into_boxed_slice());
+        values.copy_from_slice(&f.values);
+        self.pending.push(Held {
+            header: f.header,
+            values,
+        });
+    }
+
+    /// Classifies the window that is full, and publishes the result.
+    fn classify(&mut self) -> Result<()> {
+        let model = &mut self.model;
+        let swap =
+            ChannelOrder::from_tag(self.window.frames().last().unwrap().header.channel_order)
+                .is_some_and(|o| o != model.net.card.channel_order);
+        let t0 = Instant::now();
+        let probs = model
+            .net
+            .classify(self.window.frames().map(|h| &h.values[..]), swap)
+            .context("classifying a window")?;
+        let inference = t0.elapsed();
+        self.stats.time(Step::Classify, inference);
+        let first = self.window.frames().next().unwrap().header;
+        let last = self.window.frames().last().unwrap().header;
+        // One segment: its frames follow each other in one time base.
+        debug_assert!(first.t_start <= last.t_end);
+        let mut probabilities = [0.0f32; MAX_CLASSES];
+        probabilities[..probs.len()].copy_from_slice(&probs);
+        let now = now_ns();
+        let since = if last.input_recv_ns > 0 {
+            last.input_recv_ns
+        } else {
+            last.produced_ns
+        };
+        self.last_recv_ns = since;
+        let c = Classification {
+            first_frame: first.index,
+            last_frame: last.index,
+            t_start: first.t_start,
+            t_end: last.t_end,
+            n_classes: probs.len() as u32,
+            label: argmax(&probs) as u32,
+            probabilities,
+            class_names: model.class_names,
+            model: model.model_name,
+            inference_us: inference.as_micros() as u32,
+            stride: model.spec.stride as u32,
+            segment: last.segment,
+            _reserved: 0,
+            latency_us: now.saturating_sub(since) / 1000,
+            produced_ns: now,
+            seq: self.seq,
+        };
+        self.seq += 1;
+        self.stats
+            .add(Count::Undelivered, self.out.send_value(c) as u64);
+        self.stats.add(Count::Classified, 1);
+        Ok(())
+    }
+}
+
+impl Stage for Classifier {
+    type Inputs = ipc::Receiver<Frame, ()>;
+    type Error = anyhow::Error;
+    /// Wakes without frames too, to put a reloaded model in place.
+    const INTERVAL: Option<Duration> = Some(Duration::from_millis(100));
+
+    fn wake_on(frames: &Self::Inputs) -> Vec<&ipc::Listener> {
+        vec![&frames.listener]
+    }
+
+    fn cycle(&mut self, frames: &Self::Inputs) -> Result<Cycle> {
+        if let Some(loaded) = self.loader.poll(&self.args) {
+            self.reload(loaded);
+        }
         // Read everything waiting: the backlog tells whether we keep up.
         loop {
             let t0 = Instant::now();
-            let Some(sample) = frames
-                .subscriber
-                .receive()
-                .map_err(|e| anyhow::anyhow!("receiving frames: {e:?}"))?
-            else {
+            let Some(sample) = frames.receive()? else {
                 break;
             };
-            let f: &Frame = sample.payload();
-            last_header = Some(f.header);
-            if let Some(m) = misfit(&model.net, &f.header) {
-                stats.add(m.counter, 1);
-                if !std::mem::replace(&mut warned[m.counter], true) {
-                    eprintln!(
-                        "evgest-classifier: dropping frames: {}; counted as {}",
-                        m.why, COUNTERS[m.counter]
-                    );
-                }
-                continue;
-            }
-            let mut values = spare
-                .pop()
-                .unwrap_or_else(|| vec![0.0; FRAME_VALUES].into_boxed_slice());
-            values.copy_from_slice(&f.values);
-            pending.push(Held {
-                header: f.header,
-                values,
-            });
-            stats.time(T_READ, t0.elapsed());
+            self.read(sample.payload());
+            self.stats.time(Step::Read, t0.elapsed());
         }
-        let backlog = pending.len() as u32;
-        stats.add(FRAMES, pending.len() as u64);
-        let spec = model.spec;
+        let backlog = self.pending.len() as u32;
+        self.stats.add(Count::Frames, self.pending.len() as u64);
         // With `skip`, only the newest window of this batch that is due and full is classified.
-        let last_due = if args.when_behind == WhenBehind::Skip {
-            window.last_due_of(pending.iter().map(|h| (h.header.segment, h.header.index)))
+        let last_due = if self.args.when_behind == WhenBehind::Skip {
+            self.window.last_due_of(
+                self.pending
+                    .iter()
+                    .map(|h| (h.header.segment, h.header.index)),
+            )
         } else {
             None
         };
+        let mut pending = std::mem::take(&mut self.pending);
         for (i, held) in pending.drain(..).enumerate() {
             let (segment, index) = (held.header.segment, held.header.index);
-            let (gaps_before, segments_before) = (window.gaps(), window.segments());
-            let (due, recycled) = window.push_in(segment, index, held);
+            let (gaps_before, segments_before) = (self.window.gaps(), self.window.segments());
+            let (due, recycled) = self.window.push_in(segment, index, held);
             if let Some(v) = recycled {
-                spare.push(v.values);
+                self.spare.push(v.values);
             }
-            stats.add(GAPS, window.gaps() - gaps_before);
-            stats.add(SEGMENT_RESTARTS, window.segments() - segments_before);
+            self.stats
+                .add(Count::Gaps, self.window.gaps() - gaps_before);
+            self.stats.add(
+                Count::SegmentRestarts,
+                self.window.segments() - segments_before,
+            );
             if !due {
                 continue;
             }
             if matches!(last_due, Some(j) if j != i) {
-                stats.add(SKIPPED, 1);
+                self.stats.add(Count::Skipped, 1);
                 continue;
             }
-            let swap = ChannelOrder::from_tag(window.frames().last().unwrap().header.channel_order)
-                .is_some_and(|o| o != model.net.card.channel_order);
-            let t0 = Instant::now();
-            let probs = model
-                .net
-                .classify(window.frames().map(|h| &h.values[..]), swap)
-                .map_err(anyhow::Error::msg)?;
-            let inference = t0.elapsed();
-            stats.time(T_CLASSIFY, inference);
-            let first = window.frames().next().unwrap().header;
-            let last = window.frames().last().unwrap().header;
-            // One segment: its frames follow each other in one time base.
-            debug_assert!(first.t_start <= last.t_end);
-            let mut probabilities = [0.0f32; MAX_CLASSES];
-            probabilities[..probs.len()].copy_from_slice(&probs);
-            let now = now_ns();
-            let since = if last.input_recv_ns > 0 {
-                last.input_recv_ns
-            } else {
-                last.produced_ns
-            };
-            last_recv_ns = since;
-            let c = Classification {
-                first_frame: first.index,
-                last_frame: last.index,
-                t_start: first.t_start,
-                t_end: last.t_end,
-                n_classes: probs.len() as u32,
-                label: argmax(&probs) as u32,
-                probabilities,
-                class_names: model.class_names,
-                model: model.model_name,
-                inference_us: inference.as_micros() as u32,
-                stride: spec.stride as u32,
-                segment: last.segment,
-                _reserved: 0,
-                latency_us: now.saturating_sub(since) / 1000,
-                produced_ns: now,
-                seq,
-            };
-            seq += 1;
-            stats.add(UNDELIVERED, out.send_value(c) as u64);
-            stats.add(CLASSIFIED, 1);
+            self.classify()?;
         }
-        let lag = if last_recv_ns == 0 {
-            0
-        } else {
-            now_ns().saturating_sub(last_recv_ns) as i64 / 1000
-        };
-        if backlog > 0 {
-            stats.time(T_CYCLE, cycle.elapsed());
-            outputs.cycle(&mut stats, backlog, lag);
-        } else {
-            outputs.stats_if_due(&mut stats, backlog, lag);
-        }
+        self.pending = pending;
+        Ok(Cycle {
+            backlog,
+            lag_us: lag_us(self.last_recv_ns),
+        })
     }
-    announce_stopping();
-    eprintln!(
-        "evgest-classifier: stopping: {} frames, {} classifications, {} skipped",
-        stats.get(FRAMES),
-        stats.get(CLASSIFIED),
-        stats.get(SKIPPED)
+
+    fn stats(&mut self) -> Option<&mut StatsRecorder> {
+        Some(&mut self.stats)
+    }
+
+    fn stop(&mut self) -> Result<String> {
+        Ok(format!(
+            "{} frames, {} classifications, {} skipped",
+            self.stats.get(Count::Frames),
+            self.stats.get(Count::Classified),
+            self.stats.get(Count::Skipped)
+        ))
+    }
+}
+
+pub fn run(args: LiveArgs) -> Result<()> {
+    let model = Loaded::load(&args)?;
+    let mut rt = StageRuntime::open("evgest-classifier", &args.ipc)?;
+    let loader = Loader::start()?;
+    let names = rt.names().clone();
+    let frames = ipc::frames_receiver(rt.node(), &names)?;
+    let out = ipc::classifications_sender(rt.node(), &names)?;
+    let stats = StatsRecorder::new::<Count, Step>(
+        StageId::CLASSIFIER,
+        &model.net.card.name,
+        (Count::Frames, Count::Classified),
+        args.ipc.stats_interval(),
     );
-    Ok(())
+    let ready = format!(
+        "{}, {} → {}",
+        model.describe(),
+        names.frames(),
+        names.classifications()
+    );
+    let mut classifier = Classifier {
+        window: SlidingWindow::new(model.spec),
+        model,
+        loader,
+        args,
+        spare: Vec::new(),
+        pending: Vec::new(),
+        seq: 0,
+        last_recv_ns: 0,
+        warned: [false; Count::ALL.len()],
+        last_header: None,
+        stats,
+        out,
+    };
+    rt.run(&mut classifier, &frames, &ready)
 }

@@ -33,5 +33,5 @@ fn main() -> std::process::ExitCode {
         Some(Command::Offline(args)) => offline::run(args),
         None => live::run(cli.live),
     };
-    evgest_pipeline::process::exit_code("evgest-classifier", result)
+    evgest_pipeline::runtime::exit_code("evgest-classifier", result)
 }

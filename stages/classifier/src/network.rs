@@ -5,9 +5,9 @@
 //! PyTorch exports), the batch dimension is pinned to 1, and the output width must equal the
 //! number of classes. Running only fills the input tensor and reads the probabilities.
 
-use evgest_pipeline::model::{OutputKind, Sidecar};
+use evgest_pipeline::model::{OutputKind, Sidecar, SidecarError};
 use evgest_pipeline::wire::{FRAME_CHANNELS, FRAME_SIDE, FRAME_VALUES};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use tract_onnx::prelude::*;
 use tract_onnx::tract_hir::infer::Factoid;
@@ -19,6 +19,34 @@ pub enum Layout {
     Ndhwc,
     /// `[1, channels, frames, height, width]` (PyTorch).
     Ncdhw,
+}
+
+/// Why a model could not be loaded or run; tract's own error is kept as the source.
+#[derive(Debug, thiserror::Error)]
+pub enum NetworkError {
+    #[error(transparent)]
+    Sidecar(#[from] SidecarError),
+    #[error("{}: no such model file", path.display())]
+    Missing { path: PathBuf },
+    #[error("{}: tract could not {step}", path.display())]
+    Tract {
+        path: PathBuf,
+        step: &'static str,
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    #[error("{}: {why}", path.display())]
+    Contract { path: PathBuf, why: String },
+    #[error("{}: the test run failed", path.display())]
+    TestRun {
+        path: PathBuf,
+        source: Box<NetworkError>,
+    },
+    #[error("frame {index} holds {len} values, a model frame {FRAME_VALUES} (64×64×3)")]
+    FrameSize { index: usize, len: usize },
+    #[error("window holds {count} frames, the model needs {needed}")]
+    WindowLength { count: usize, needed: usize },
+    #[error("running the model")]
+    Run(#[source] Box<dyn std::error::Error + Send + Sync>),
 }
 
 /// A loaded, optimised model and its contract.
@@ -53,21 +81,35 @@ fn detect_layout(dims: &[Option<i64>], window: usize) -> Result<Layout, String> 
 
 impl Network {
     /// Loads `path` and its sidecar, checks one against the other and optimises the model.
-    pub fn load(path: &Path) -> Result<Network, String> {
+    pub fn load(path: &Path) -> Result<Network, NetworkError> {
         let card = Sidecar::load_for(path)?;
-        let fail = |e: TractError| format!("{}: {e:#}", path.display());
+        let fail = |step: &'static str| {
+            move |e: TractError| NetworkError::Tract {
+                path: path.to_path_buf(),
+                step,
+                source: e.into(),
+            }
+        };
         if !path.exists() {
-            return Err(format!("{}: no such model file", path.display()));
+            return Err(NetworkError::Missing {
+                path: path.to_path_buf(),
+            });
         }
-        let model = tract_onnx::onnx().model_for_path(path).map_err(fail)?;
-        let fact = model.input_fact(0).map_err(fail)?;
+        let model = tract_onnx::onnx()
+            .model_for_path(path)
+            .map_err(fail("read the ONNX model"))?;
+        let fact = model
+            .input_fact(0)
+            .map_err(fail("find the model's input"))?;
         let dims: Vec<Option<i64>> = fact
             .shape
             .dims()
             .map(|d| d.concretize().and_then(|t| t.to_i64().ok()))
             .collect();
-        let layout =
-            detect_layout(&dims, card.window).map_err(|e| format!("{}: {e}", path.display()))?;
+        let layout = detect_layout(&dims, card.window).map_err(|why| NetworkError::Contract {
+            path: path.to_path_buf(),
+            why,
+        })?;
         let shape = match layout {
             Layout::Ndhwc => [1, card.window, FRAME_SIDE, FRAME_SIDE, FRAME_CHANNELS],
             Layout::Ncdhw => [1, FRAME_CHANNELS, card.window, FRAME_SIDE, FRAME_SIDE],
@@ -76,7 +118,7 @@ impl Network {
             .with_input_fact(0, f32::fact(shape).into())
             .and_then(|m| m.into_optimized())
             .and_then(|m| m.into_runnable())
-            .map_err(fail)?;
+            .map_err(fail("optimise the model for one window"))?;
         let mut net = Network {
             plan,
             layout,
@@ -84,16 +126,19 @@ impl Network {
             card,
         };
         // One dry run proves the output matches the classes before any frame arrives.
-        let out = net
-            .run()
-            .map_err(|e| format!("{}: test run failed: {e}", path.display()))?;
+        let out = net.run().map_err(|e| NetworkError::TestRun {
+            path: path.to_path_buf(),
+            source: Box::new(e),
+        })?;
         if out.len() != net.card.classes.len() {
-            return Err(format!(
-                "{}: the model outputs {} values but the sidecar names {} classes",
-                path.display(),
-                out.len(),
-                net.card.classes.len()
-            ));
+            return Err(NetworkError::Contract {
+                path: path.to_path_buf(),
+                why: format!(
+                    "the model outputs {} values but the sidecar names {} classes",
+                    out.len(),
+                    net.card.classes.len()
+                ),
+            });
         }
         Ok(net)
     }
@@ -104,7 +149,7 @@ impl Network {
         &mut self,
         frames: impl Iterator<Item = &'a [f32]>,
         swap_channels: bool,
-    ) -> Result<Vec<f32>, String> {
+    ) -> Result<Vec<f32>, NetworkError> {
         let n = self.card.window;
         let plane = FRAME_SIDE * FRAME_SIDE;
         let mut count = 0;
@@ -114,10 +159,10 @@ impl Network {
                 continue;
             }
             if frame.len() != FRAME_VALUES {
-                return Err(format!(
-                    "frame {d} holds {} values, a model frame {FRAME_VALUES} (64×64×3)",
-                    frame.len()
-                ));
+                return Err(NetworkError::FrameSize {
+                    index: d,
+                    len: frame.len(),
+                });
             }
             for p in 0..plane {
                 for c in 0..FRAME_CHANNELS {
@@ -136,24 +181,20 @@ impl Network {
             }
         }
         if count != n {
-            return Err(format!("window holds {count} frames, the model needs {n}"));
+            return Err(NetworkError::WindowLength { count, needed: n });
         }
         self.run()
     }
 
-    fn run(&mut self) -> Result<Vec<f32>, String> {
+    fn run(&mut self) -> Result<Vec<f32>, NetworkError> {
         let shape: &[usize] = match self.layout {
             Layout::Ndhwc => &[1, self.card.window, FRAME_SIDE, FRAME_SIDE, FRAME_CHANNELS],
             Layout::Ncdhw => &[1, FRAME_CHANNELS, self.card.window, FRAME_SIDE, FRAME_SIDE],
         };
-        let input = Tensor::from_shape(shape, &self.input).map_err(|e| e.to_string())?;
-        let out = self
-            .plan
-            .run(tvec!(input.into()))
-            .map_err(|e| format!("{e:#}"))?;
-        let view = out[0]
-            .to_plain_array_view::<f32>()
-            .map_err(|e| e.to_string())?;
+        let run_error = |e: TractError| NetworkError::Run(e.into());
+        let input = Tensor::from_shape(shape, &self.input).map_err(run_error)?;
+        let out = self.plan.run(tvec!(input.into())).map_err(run_error)?;
+        let view = out[0].to_plain_array_view::<f32>().map_err(run_error)?;
         let mut values: Vec<f32> = view.iter().copied().collect();
         if self.card.output == OutputKind::Logits {
             softmax(&mut values);
@@ -256,7 +297,8 @@ mod tests {
         for n in [9, 11] {
             let e = net
                 .classify(std::iter::repeat_n(&frame[..], n), false)
-                .unwrap_err();
+                .unwrap_err()
+                .to_string();
             assert!(
                 e.contains(&format!("window holds {n} frames, the model needs 10")),
                 "{e}"
@@ -272,9 +314,15 @@ mod tests {
             card.replace("\"window\": 10", "\"window\": 15"),
         )
         .unwrap();
-        let e = Network::load(&dir.join("m.onnx")).err().unwrap();
+        let e = Network::load(&dir.join("m.onnx"))
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("for the sidecar's window of 15 frames"), "{e}");
-        let e = Network::load(Path::new("/nonexistent.onnx")).err().unwrap();
+        let e = Network::load(Path::new("/nonexistent.onnx"))
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("sidecar"), "{e}");
     }
 }

@@ -148,19 +148,19 @@ pub fn parse_labels(text: &str, classes: &[String], path: &Path) -> Result<Vec<T
 
 pub fn run(args: OfflineArgs) -> Result<()> {
     let started = Instant::now();
-    let mut net = Network::load(&args.model).map_err(anyhow::Error::msg)?;
+    let mut net = Network::load(&args.model)?;
     let classes = net.card.classes.clone();
     let spec = WindowSpec {
         length: net.card.window,
         stride: args.stride,
     };
-    spec.validate().map_err(anyhow::Error::msg)?;
+    spec.validate().context("--stride")?;
     let config = match &args.config {
-        Some(p) => Config::from_path(p).map_err(anyhow::Error::msg)?,
+        Some(p) => Config::from_path(p)?,
         None => Config::default(),
     };
     if let Some(plan) = &config.plan {
-        plan.check_classes(&classes).map_err(anyhow::Error::msg)?;
+        plan.check_classes(&classes)?;
     }
     // Evaluating a config at another stride than it was tuned for is allowed (that is how
     // one compares), but said, and recorded in the summary.
@@ -224,7 +224,7 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         let t0 = Instant::now();
         let probs = net
             .classify(window.frames().map(|&f| frames.frame(f)), false)
-            .map_err(anyhow::Error::msg)?;
+            .context("classifying a window")?;
         inference += t0.elapsed();
         let pred = argmax(&probs);
         let (t_start, t_end) = (

@@ -6,12 +6,14 @@ use crate::FrameArgs;
 use anyhow::Result;
 use evgest_frames::FramePipeline;
 use evgest_frames::accumulate::Accumulation;
+use evgest_frames::colormap::ChannelOrder;
 use evgest_frames::tbr::{GreyFrame, TbrParams};
 use evgest_pipeline::ipc;
-use evgest_pipeline::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
+use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
-use evgest_pipeline::wire::{Frame, FrameHeader, MAX_SENSOR_PIXELS, StageId, now_ns};
-use iceoryx2::prelude::CallbackProgression;
+use evgest_pipeline::wire::{
+    BatchHeader, Event, Frame, FrameHeader, MAX_SENSOR_PIXELS, StageId, now_ns,
+};
 use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Clone, Debug)]
@@ -27,71 +29,80 @@ pub struct LiveArgs {
     pub ipc: IpcArgs,
 }
 
-const BATCHES: usize = 0;
-const EVENTS: usize = 1;
-const FRAMES: usize = 2;
-const EMPTY: usize = 3;
-const LATE: usize = 4;
-const OUTSIDE: usize = 5;
-const BATCH_GAPS: usize = 6;
-const UNDELIVERED: usize = 7;
-const NO_SUBSCRIBER: usize = 8;
-const LOAN_FAILED: usize = 9;
-const EPOCHS: usize = 10;
-const RESIZES: usize = 11;
-const UNFINISHED: usize = 12;
-const STREAMS: usize = 13;
-const SKIPPED_GAP: usize = 14;
-const COUNTERS: [&str; 15] = [
-    "batches",
-    "events",
-    "frames",
-    "empty_frames",
-    "drop_late_events",
-    "drop_outside_sensor",
-    "drop_ipc_batches_lost",
-    "drop_ipc_undelivered",
-    "drop_no_subscriber",
-    "drop_loan_failed",
-    "epochs",
-    "sensor_changes",
-    "unfinished_frames",
-    "stream_changes",
-    "skipped_gap_frames",
-];
-const T_READ: usize = 0;
-const T_CREATE: usize = 1;
-const T_PROCESS: usize = 2;
-const T_PUBLISH: usize = 3;
-const T_CYCLE: usize = 4;
-const TIMINGS: [&str; 5] = [
-    "read_queue",
-    "create_frame",
-    "frame_processing",
-    "publish",
-    "cycle",
-];
+evgest_pipeline::declare_stats! {
+    /// The framer's counters, in wire order.
+    enum Count {
+        Batches = "batches",
+        Events = "events",
+        Frames = "frames",
+        Empty = "empty_frames",
+        Late = "drop_late_events",
+        Outside = "drop_outside_sensor",
+        BatchGaps = "drop_ipc_batches_lost",
+        Undelivered = "drop_ipc_undelivered",
+        NoSubscriber = "drop_no_subscriber",
+        LoanFailed = "drop_loan_failed",
+        Epochs = "epochs",
+        Resizes = "sensor_changes",
+        Unfinished = "unfinished_frames",
+        Streams = "stream_changes",
+        SkippedGap = "skipped_gap_frames",
+    }
+}
 
-struct Framer {
+evgest_pipeline::declare_stats! {
+    /// The framer's timed steps (and `cycle`).
+    enum Step {
+        Read = "read_queue",
+        Create = "create_frame",
+        Process = "frame_processing",
+        Publish = "publish",
+    }
+}
+
+/// How every frame of the current stream is made and labelled: what a frame's header
+/// says besides the frame's own times and counts.
+#[derive(Clone, Copy, Debug)]
+struct FrameMaking {
+    epoch: u32,
+    /// When the newest batch's data arrived at acquire (wall clock, ns).
+    input_recv_ns: u64,
     tbr: TbrParams,
     accumulation: Accumulation,
-    order: evgest_frames::colormap::ChannelOrder,
-    pipeline: Option<(u16, u16, FramePipeline)>,
-    epoch: u32,
+    channel_order: ChannelOrder,
+}
+
+/// The frame path of one sensor size.
+struct SensorPipeline {
+    width: u16,
+    height: u16,
+    frames: FramePipeline,
+}
+
+/// What the TBR framer had counted when the stats last took it in.
+#[derive(Default)]
+struct Reported {
+    late: u64,
+    skipped: u64,
+    outside: u64,
+    unfinished: u64,
+}
+
+struct Framer {
+    making: FrameMaking,
+    pipeline: Option<SensorPipeline>,
     /// The acquire run whose batches are being framed.
     stream_id: Option<u64>,
     next_batch: Option<u64>,
-    last_recv_ns: u64,
     last_batch_at: Instant,
     last_event_t: i64,
     /// Sensor time per wall-clock time of the stream (1 at real time, 0.1 for a replay at
     /// `--speed 0.1`), measured over about a second, and where that measurement started.
     sensor_rate: Option<f64>,
     rate_from: Option<(Instant, i64)>,
-    reported_late: u64,
-    reported_skipped: u64,
-    reported_outside: u64,
-    reported_unfinished: u64,
+    /// How long past a frame's end the idle beat waits for late events.
+    grace: Duration,
+    reported: Reported,
     stats: StatsRecorder,
     frames: ipc::Sender<Frame, ()>,
 }
@@ -102,21 +113,20 @@ impl Framer {
         stats: &mut StatsRecorder,
         g: &GreyFrame,
         values: &[f32],
-        meta: (u32, u64, TbrParams, Accumulation, u8),
+        making: &FrameMaking,
     ) {
-        let (epoch, recv_ns, tbr, accumulation, order) = meta;
-        let (acc_tag, acc_area_px, acc_events) = accumulation.to_wire();
+        let (acc_tag, acc_area_px, acc_events) = making.accumulation.to_wire();
         let t0 = Instant::now();
-        stats.add(FRAMES, 1);
+        stats.add(Count::Frames, 1);
         if g.event_count == 0 {
-            stats.add(EMPTY, 1);
+            stats.add(Count::Empty, 1);
         }
         if frames.subscribers() == 0 {
-            stats.add(NO_SUBSCRIBER, 1);
+            stats.add(Count::NoSubscriber, 1);
             // Still publish: the history keeps the last window for a classifier that starts later.
         }
         let Ok(mut sample) = frames.publisher.loan_uninit() else {
-            stats.add(LOAN_FAILED, 1);
+            stats.add(Count::LoanFailed, 1);
             return;
         };
         let p = sample.payload_mut().as_mut_ptr();
@@ -128,12 +138,12 @@ impl Framer {
                 t_start: g.t_start,
                 t_end: g.t_end,
                 event_count: g.event_count,
-                epoch,
-                input_recv_ns: recv_ns,
+                epoch: making.epoch,
+                input_recv_ns: making.input_recv_ns,
                 produced_ns: now_ns(),
-                tbr_period_us: tbr.period_us,
-                tbr_bins: tbr.bins,
-                channel_order: order,
+                tbr_period_us: making.tbr.period_us,
+                tbr_bins: making.tbr.bins,
+                channel_order: making.channel_order.tag(),
                 accumulation: acc_tag,
                 accumulation_area_px: acc_area_px,
                 tbr_width: g.width,
@@ -150,11 +160,11 @@ impl Framer {
         }
         let sample = unsafe { sample.assume_init() };
         match sample.send() {
-            Ok(delivered) => stats.add(UNDELIVERED, frames.undelivered(delivered) as u64),
-            Err(_) => stats.add(UNDELIVERED, 1),
+            Ok(delivered) => stats.add(Count::Undelivered, frames.undelivered(delivered) as u64),
+            Err(_) => stats.add(Count::Undelivered, 1),
         }
         frames.notify();
-        stats.time(T_PUBLISH, t0.elapsed());
+        stats.time(Step::Publish, t0.elapsed());
     }
 
     /// Runs one pipeline step and publishes what it emits.
@@ -162,41 +172,33 @@ impl Framer {
         &mut self,
         f: impl FnOnce(&mut FramePipeline, &mut dyn FnMut(&GreyFrame, &[f32], Duration)),
     ) {
-        let Some((_, _, pipe)) = self.pipeline.as_mut() else {
+        let Some(pipe) = self.pipeline.as_mut() else {
             return;
         };
-        let (frames, stats) = (&self.frames, &mut self.stats);
-        let meta = (
-            self.epoch,
-            self.last_recv_ns,
-            self.tbr,
-            self.accumulation,
-            self.order.tag(),
-        );
-        f(pipe, &mut |g, values, processing| {
-            stats.time(T_PROCESS, processing);
-            Framer::publish(frames, stats, g, values, meta);
+        let (frames, stats, making) = (&self.frames, &mut self.stats, &self.making);
+        f(&mut pipe.frames, &mut |g, values, processing| {
+            stats.time(Step::Process, processing);
+            Framer::publish(frames, stats, g, values, making);
         });
-        let (late, outside) = (pipe.tbr().late_events(), pipe.tbr().outside_events());
-        let unfinished = pipe.tbr().unfinished_frames();
-        let skipped = pipe.tbr().skipped_frames();
-        self.stats.add(SKIPPED_GAP, skipped - self.reported_skipped);
-        self.reported_skipped = skipped;
-        self.stats.add(LATE, late - self.reported_late);
-        self.stats.add(OUTSIDE, outside - self.reported_outside);
+        let tbr = pipe.frames.tbr();
+        let now = Reported {
+            late: tbr.late_events(),
+            skipped: tbr.skipped_frames(),
+            outside: tbr.outside_events(),
+            unfinished: tbr.unfinished_frames(),
+        };
+        let was = std::mem::replace(&mut self.reported, now);
+        let now = &self.reported;
+        self.stats.add(Count::SkippedGap, now.skipped - was.skipped);
+        self.stats.add(Count::Late, now.late - was.late);
+        self.stats.add(Count::Outside, now.outside - was.outside);
         self.stats
-            .add(UNFINISHED, unfinished - self.reported_unfinished);
-        (self.reported_late, self.reported_outside) = (late, outside);
-        self.reported_unfinished = unfinished;
+            .add(Count::Unfinished, now.unfinished - was.unfinished);
     }
 
-    fn batch(
-        &mut self,
-        h: &evgest_pipeline::wire::BatchHeader,
-        events: &[evgest_pipeline::wire::Event],
-    ) {
-        self.stats.add(BATCHES, 1);
-        self.stats.add(EVENTS, events.len() as u64);
+    fn batch(&mut self, h: &BatchHeader, events: &[Event]) {
+        self.stats.add(Count::Batches, 1);
+        self.stats.add(Count::Events, events.len() as u64);
         let new_stream = self.stream_id != Some(h.stream_id);
         if new_stream {
             // Another acquire run: its batch numbers, time and epochs start anew.
@@ -205,46 +207,49 @@ impl Framer {
         if let Some(next) = self.next_batch
             && h.batch_seq > next
         {
-            self.stats.add(BATCH_GAPS, h.batch_seq - next);
+            self.stats.add(Count::BatchGaps, h.batch_seq - next);
         }
         self.next_batch = Some(h.batch_seq + 1);
         let size_changed = self
             .pipeline
             .as_ref()
-            .is_some_and(|(w, hh, _)| (*w, *hh) != (h.sensor_width, h.sensor_height));
-        if size_changed || new_stream || h.epoch != self.epoch {
+            .is_some_and(|p| (p.width, p.height) != (h.sensor_width, h.sensor_height));
+        if size_changed || new_stream || h.epoch != self.making.epoch {
             // A new camera, a restarted acquire or a camera reset: finish the old stream,
             // start anew (the first batch of all finds nothing to finish).
             self.step(|p, e| p.finish(&mut |g, v, d| e(g, v, d)));
             if size_changed {
-                self.stats.add(RESIZES, 1);
+                self.stats.add(Count::Resizes, 1);
                 self.pipeline = None;
             } else if new_stream {
                 if self.stream_id.is_some() {
-                    self.stats.add(STREAMS, 1);
+                    self.stats.add(Count::Streams, 1);
                 }
             } else {
-                self.stats.add(EPOCHS, 1);
+                self.stats.add(Count::Epochs, 1);
             }
-            self.epoch = h.epoch;
+            self.making.epoch = h.epoch;
             self.stream_id = Some(h.stream_id);
             // Sensor time starts over: the idle clock must follow the new stream.
             self.last_event_t = i64::MIN;
             (self.rate_from, self.sensor_rate) = (None, None);
         }
         if self.pipeline.is_none() {
-            let pipe = FramePipeline::with_accumulation(
-                self.tbr,
-                self.accumulation,
-                h.sensor_width,
-                h.sensor_height,
-                self.order,
-            );
-            self.pipeline = Some((h.sensor_width, h.sensor_height, pipe));
-            (self.reported_late, self.reported_outside) = (0, 0);
-            (self.reported_unfinished, self.reported_skipped) = (0, 0);
+            let m = &self.making;
+            self.pipeline = Some(SensorPipeline {
+                width: h.sensor_width,
+                height: h.sensor_height,
+                frames: FramePipeline::with_accumulation(
+                    m.tbr,
+                    m.accumulation,
+                    h.sensor_width,
+                    h.sensor_height,
+                    m.channel_order,
+                ),
+            });
+            self.reported = Reported::default();
         }
-        self.last_recv_ns = h.recv_ns;
+        self.making.input_recv_ns = h.recv_ns;
         self.last_batch_at = Instant::now();
         if let Some(last) = events.last() {
             self.last_event_t = self.last_event_t.max(last.t);
@@ -259,7 +264,7 @@ impl Framer {
             })
         });
         self.stats
-            .time(T_CREATE, t0.elapsed().saturating_sub(processing));
+            .time(Step::Create, t0.elapsed().saturating_sub(processing));
     }
 
     /// Follows how fast sensor time passes on the wall clock: from the stream's first batch
@@ -284,11 +289,11 @@ impl Framer {
     /// tenth of real time closes frames ten times later), less the grace for late events.
     /// Count and area frames have no end in time (`current_end` is `None`): none is closed
     /// or invented.
-    fn idle(&mut self, grace: Duration) {
-        let Some((_, _, pipe)) = self.pipeline.as_ref() else {
+    fn idle(&mut self) {
+        let Some(pipe) = self.pipeline.as_ref() else {
             return;
         };
-        let Some(end) = pipe.tbr().current_end() else {
+        let Some(end) = pipe.frames.tbr().current_end() else {
             return;
         };
         let waited_us = self.last_batch_at.elapsed().as_micros() as f64;
@@ -298,7 +303,7 @@ impl Framer {
             None if waited_us >= 1e6 => 1.0,
             None => return,
         };
-        let passed = (waited_us * rate) as i64 - grace.as_micros() as i64;
+        let passed = (waited_us * rate) as i64 - self.grace.as_micros() as i64;
         let sensor_now = self.last_event_t.saturating_add(passed);
         if passed > 0 && sensor_now >= end {
             self.step(|p, e| p.close_until(sensor_now, e));
@@ -309,116 +314,97 @@ impl Framer {
 /// The slowest stream pace the idle beat follows (a thousandth of real time).
 const MIN_SENSOR_RATE: f64 = 1e-3;
 
+impl Stage for Framer {
+    type Inputs = ipc::Receiver<[Event], BatchHeader>;
+    type Error = anyhow::Error;
+    /// The idle beat: frames close on the wall clock when no events come.
+    const INTERVAL: Option<Duration> = Some(Duration::from_millis(10));
+
+    fn wake_on(events: &Self::Inputs) -> Vec<&ipc::Listener> {
+        vec![&events.listener]
+    }
+
+    fn cycle(&mut self, events: &Self::Inputs) -> Result<Cycle> {
+        let mut backlog = 0u32;
+        loop {
+            let t0 = Instant::now();
+            let Some(sample) = events.receive()? else {
+                break;
+            };
+            self.stats.time(Step::Read, t0.elapsed());
+            backlog += 1;
+            let header = *sample.user_header();
+            self.batch(&header, sample.payload());
+        }
+        self.idle();
+        Ok(Cycle {
+            backlog,
+            lag_us: lag_us(self.making.input_recv_ns),
+        })
+    }
+
+    fn stats(&mut self) -> Option<&mut StatsRecorder> {
+        Some(&mut self.stats)
+    }
+
+    fn max_wait(&self) -> Duration {
+        Duration::from_millis(50)
+    }
+
+    fn stop(&mut self) -> Result<String> {
+        Ok(format!(
+            "{} batches, {} events, {} frames",
+            self.stats.get(Count::Batches),
+            self.stats.get(Count::Events),
+            self.stats.get(Count::Frames)
+        ))
+    }
+}
+
 pub fn run(args: LiveArgs) -> Result<()> {
     let tbr = args.frame.tbr()?;
     let accumulation = args.frame.accumulation()?;
-    let shutdown = Shutdown::install()?;
-    let names = args.ipc.names();
-    let node = ipc::node("evgest-framer").map_err(anyhow::Error::msg)?;
-    let events = ipc::events_receiver(&node, &names).map_err(anyhow::Error::msg)?;
-    let frames = ipc::frames_sender(&node, &names).map_err(anyhow::Error::msg)?;
-    let outputs = ipc::StageOutputs::open(&node, &names).map_err(anyhow::Error::msg)?;
+    let mut rt = StageRuntime::open("evgest-framer", &args.ipc)?;
+    let names = rt.names().clone();
+    let events = ipc::events_receiver(rt.node(), &names)?;
+    let frames = ipc::frames_sender(rt.node(), &names)?;
     let mut framer = Framer {
-        tbr,
-        accumulation,
-        order: args.frame.channel_order,
+        making: FrameMaking {
+            epoch: 0,
+            input_recv_ns: 0,
+            tbr,
+            accumulation,
+            channel_order: args.frame.channel_order,
+        },
         pipeline: None,
-        epoch: 0,
         stream_id: None,
         next_batch: None,
-        last_recv_ns: 0,
         last_batch_at: Instant::now(),
         last_event_t: i64::MIN,
         sensor_rate: None,
         rate_from: None,
-        reported_late: 0,
-        reported_skipped: 0,
-        reported_outside: 0,
-        reported_unfinished: 0,
-        stats: StatsRecorder::new(
+        grace: Duration::from_millis(args.late_grace_ms),
+        reported: Reported::default(),
+        stats: StatsRecorder::new::<Count, Step>(
             StageId::FRAMER,
             "framer",
-            &COUNTERS,
-            &TIMINGS,
-            (EVENTS, FRAMES),
+            (Count::Events, Count::Frames),
             args.ipc.stats_interval(),
         ),
         frames,
     };
-    let waitset = ipc::waitset().map_err(anyhow::Error::msg)?;
-    let on_events = waitset
-        .attach_notification(&events.listener)
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let _tick = waitset
-        .attach_interval(Duration::from_millis(10))
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let grace = Duration::from_millis(args.late_grace_ms);
-    announce_ready(
-        "evgest-framer",
-        &format!(
-            "{} → {}, {}",
-            names.events(),
-            names.frames(),
-            match accumulation {
-                Accumulation::Time => format!("T = {} µs, N = {}", tbr.period_us, tbr.bins),
-                a => format!(
-                    "accumulation {}, N = {} (no idle beat)",
-                    a.describe(),
-                    tbr.bins
-                ),
-            }
-        ),
+    let ready = format!(
+        "{} → {}, {}",
+        names.events(),
+        names.frames(),
+        match accumulation {
+            Accumulation::Time => format!("T = {} µs, N = {}", tbr.period_us, tbr.bins),
+            a => format!(
+                "accumulation {}, N = {} (no idle beat)",
+                a.describe(),
+                tbr.bins
+            ),
+        }
     );
-    let mut watchdog = Watchdog::from_env();
-    while !shutdown.requested() {
-        watchdog.tick();
-        let mut woke_for_events = false;
-        let r = waitset.wait_and_process_once_with_timeout(
-            |id| {
-                woke_for_events |= id.has_event_from(&on_events);
-                CallbackProgression::Continue
-            },
-            watchdog.max_wait(Duration::from_millis(50)),
-        );
-        if let Err(e) = r {
-            anyhow::bail!("waiting for events: {e:?}");
-        }
-        let cycle = Instant::now();
-        if woke_for_events {
-            events.clear_wakeups();
-        }
-        let mut backlog = 0u32;
-        loop {
-            let t0 = Instant::now();
-            let sample = match events.subscriber.receive() {
-                Ok(Some(s)) => s,
-                Ok(None) => break,
-                Err(e) => anyhow::bail!("receiving event batches: {e:?}"),
-            };
-            framer.stats.time(T_READ, t0.elapsed());
-            backlog += 1;
-            let header = *sample.user_header();
-            framer.batch(&header, sample.payload());
-        }
-        framer.idle(grace);
-        let lag = if framer.last_recv_ns == 0 {
-            0
-        } else {
-            now_ns().saturating_sub(framer.last_recv_ns) as i64 / 1000
-        };
-        if backlog > 0 {
-            framer.stats.time(T_CYCLE, cycle.elapsed());
-            outputs.cycle(&mut framer.stats, backlog, lag);
-        } else {
-            outputs.stats_if_due(&mut framer.stats, backlog, lag);
-        }
-    }
-    announce_stopping();
-    eprintln!(
-        "evgest-framer: stopping: {} batches, {} events, {} frames",
-        framer.stats.get(BATCHES),
-        framer.stats.get(EVENTS),
-        framer.stats.get(FRAMES)
-    );
-    Ok(())
+    rt.run(&mut framer, &events, &ready)
 }

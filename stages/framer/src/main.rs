@@ -5,6 +5,7 @@ mod dataset;
 mod live;
 mod offline;
 
+use anyhow::Context;
 use clap::{Parser, Subcommand};
 use evgest_frames::accumulate::{Accumulation, Mode};
 use evgest_frames::colormap::ChannelOrder;
@@ -66,7 +67,7 @@ impl FrameArgs {
             period_us: self.period_us.unwrap_or(TbrParams::default().period_us),
             bins: self.bins,
         };
-        p.validate().map_err(anyhow::Error::msg)?;
+        p.validate()?;
         Ok(p)
     }
 
@@ -84,10 +85,9 @@ impl FrameArgs {
             self.events_per_frame,
             self.area_px,
             self.area_events,
-        )
-        .map_err(anyhow::Error::msg)?;
+        )?;
         a.validate(self.bins)
-            .map_err(|e| anyhow::anyhow!("--accumulate {}: {e}", self.accumulate))?;
+            .with_context(|| format!("--accumulate {}", self.accumulate))?;
         Ok(a)
     }
 }
@@ -99,7 +99,7 @@ fn main() -> std::process::ExitCode {
         Some(Command::Dataset(args)) => dataset::run(args),
         None => live::run(cli.live),
     };
-    evgest_pipeline::process::exit_code("evgest-framer", result)
+    evgest_pipeline::runtime::exit_code("evgest-framer", result)
 }
 
 #[cfg(test)]

@@ -143,9 +143,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
         )?,
     ];
     let names = ipc::Names::new(&prefix);
-    let node = ipc::node("evgest-bench").map_err(anyhow::Error::msg)?;
-    let classes = ipc::classifications_receiver(&node, &names).map_err(anyhow::Error::msg)?;
-    let stats = ipc::stats_receiver(&node, &names).map_err(anyhow::Error::msg)?;
+    let node = ipc::node("evgest-bench")?;
+    let classes = ipc::classifications_receiver(&node, &names)?;
+    let stats = ipc::stats_receiver(&node, &names)?;
     let cpu0: Vec<f64> = procs.iter().map(|p| cpu_s(p.child.id())).collect();
     let input: Vec<String> = match args.rate {
         Some(rate) => vec![
@@ -194,18 +194,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
     let mut last: BTreeMap<u32, StageStats> = BTreeMap::new();
     let mut first: BTreeMap<u32, StageStats> = BTreeMap::new();
     while started.elapsed().as_secs_f64() < args.duration_s {
-        while let Some(c) = classes
-            .subscriber
-            .receive()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?
-        {
+        while let Some(c) = classes.receive()? {
             latencies.push(c.payload().latency_us);
         }
-        while let Some(s) = stats
-            .subscriber
-            .receive()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?
-        {
+        while let Some(s) = stats.receive()? {
             first.entry(s.payload().stage.0).or_insert(*s.payload());
             last.insert(s.payload().stage.0, *s.payload());
         }

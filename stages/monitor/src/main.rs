@@ -4,16 +4,17 @@
 mod bench;
 mod metrics;
 mod plot;
-mod record;
 mod state;
+mod trace_csv;
 mod tui;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use evgest_pipeline::ipc;
-use evgest_pipeline::process::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
 use evgest_pipeline::report::{classification_json, stats_json};
-use iceoryx2::prelude::CallbackProgression;
+use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime};
+use evgest_pipeline::stats::StatsRecorder;
+use evgest_pipeline::wire::{Classification, Frame, StageStats, TraceRecord};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -76,16 +77,119 @@ fn main() -> std::process::ExitCode {
         Some(Command::Bench(args)) => bench::run(args),
         None => watch(cli.watch),
     };
-    evgest_pipeline::process::exit_code("evgest-monitor", result)
+    evgest_pipeline::runtime::exit_code("evgest-monitor", result)
+}
+
+/// What the monitor reads: stats and classifications always, the trace when something
+/// records or serves it (stages send it only then), frames for the terminal view.
+struct Inputs {
+    stats: ipc::Receiver<StageStats, ()>,
+    classes: ipc::Receiver<Classification, ()>,
+    trace: Option<ipc::Receiver<TraceRecord, ()>>,
+    frames: Option<ipc::Receiver<Frame, ()>>,
+}
+
+struct Monitor {
+    args: WatchArgs,
+    view: View,
+    state: Arc<Mutex<state::State>>,
+    recorder: Option<trace_csv::Recorder>,
+    started: Instant,
+    last_plain: Instant,
+    quit: bool,
+}
+
+impl Stage for Monitor {
+    type Inputs = Inputs;
+    type Error = anyhow::Error;
+    const INTERVAL: Option<Duration> = Some(Duration::from_millis(250));
+
+    fn wake_on(inputs: &Inputs) -> Vec<&ipc::Listener> {
+        vec![&inputs.stats.listener, &inputs.classes.listener]
+    }
+
+    fn cycle(&mut self, inputs: &Inputs) -> Result<Cycle> {
+        let mut st = self.state.lock().unwrap();
+        let stdout = std::io::stdout();
+        let mut out = stdout.lock();
+        let json = matches!(self.view, View::Json);
+        while let Some(s) = inputs.stats.receive()? {
+            if json {
+                writeln!(out, "{}", stats_json(s.payload()))?;
+            }
+            st.stats(*s.payload());
+        }
+        while let Some(c) = inputs.classes.receive()? {
+            if json {
+                writeln!(out, "{}", classification_json(c.payload()))?;
+            }
+            st.classification(*c.payload());
+        }
+        if let Some(trace) = &inputs.trace {
+            while let Some(r) = trace.receive()? {
+                st.trace(r.payload());
+                if let Some(rec) = self.recorder.as_mut() {
+                    rec.record(r.payload())?;
+                }
+            }
+        }
+        if let Some(frames) = &inputs.frames {
+            let mut newest = None;
+            while let Some(f) = frames.receive()? {
+                newest = Some(f);
+            }
+            if let Some(f) = newest {
+                st.frame(f.payload());
+            }
+        }
+        st.prune();
+        out.flush()?;
+        drop(out);
+        match &mut self.view {
+            View::Tui(t) => self.quit = t.draw(&st)?,
+            View::Plain if self.last_plain.elapsed() >= Duration::from_secs(1) => {
+                self.last_plain = Instant::now();
+                println!("{}", st.status_line());
+            }
+            _ => {}
+        }
+        Ok(Cycle::default())
+    }
+
+    fn stats(&mut self) -> Option<&mut StatsRecorder> {
+        None
+    }
+
+    fn finished(&self) -> bool {
+        self.quit
+            || self
+                .args
+                .duration_s
+                .is_some_and(|d| self.started.elapsed().as_secs_f64() >= d)
+    }
+
+    fn stop(&mut self) -> Result<String> {
+        if let View::Tui(t) = std::mem::replace(&mut self.view, View::Quiet) {
+            t.stop()?;
+        }
+        if let Some(rec) = self.recorder.as_mut() {
+            rec.flush()?;
+            eprintln!(
+                "evgest-monitor: recorded {} trace rows to {}",
+                rec.rows,
+                self.args.record.as_ref().unwrap().display()
+            );
+        }
+        let elapsed = self.started.elapsed();
+        eprintln!("{}", self.state.lock().unwrap().summary(elapsed));
+        Ok(format!("watched for {:.1} s", elapsed.as_secs_f64()))
+    }
 }
 
 fn watch(args: WatchArgs) -> Result<()> {
-    let shutdown = Shutdown::install()?;
-    let names = args.ipc.names();
-    let node = ipc::node("evgest-monitor").map_err(anyhow::Error::msg)?;
-    let stats = ipc::stats_receiver(&node, &names).map_err(anyhow::Error::msg)?;
-    let classes = ipc::classifications_receiver(&node, &names).map_err(anyhow::Error::msg)?;
-    let mut view = if args.json {
+    let mut rt = StageRuntime::open_silent("evgest-monitor", &args.ipc)?;
+    let (node, names) = (rt.node(), rt.names());
+    let view = if args.json {
         View::Json
     } else if args.plain {
         View::Plain
@@ -98,136 +202,38 @@ fn watch(args: WatchArgs) -> Result<()> {
     } else {
         View::Tui(Box::new(tui::Tui::start()?))
     };
-    // The trace is only subscribed to when something uses it: stages send it only then.
-    let trace = if args.record.is_some() || args.prometheus.is_some() {
-        Some(ipc::trace_receiver(&node, &names).map_err(anyhow::Error::msg)?)
-    } else {
-        None
+    let inputs = Inputs {
+        stats: ipc::stats_receiver(node, names)?,
+        classes: ipc::classifications_receiver(node, names)?,
+        trace: if args.record.is_some() || args.prometheus.is_some() {
+            Some(ipc::trace_receiver(node, names)?)
+        } else {
+            None
+        },
+        frames: if matches!(view, View::Tui(_)) {
+            Some(ipc::frames_receiver(node, names)?)
+        } else {
+            None
+        },
     };
-    let frames = if matches!(view, View::Tui(_)) {
-        Some(ipc::frames_receiver(&node, &names).map_err(anyhow::Error::msg)?)
-    } else {
-        None
-    };
-    let waitset = ipc::waitset().map_err(anyhow::Error::msg)?;
-    let _on_stats = waitset
-        .attach_notification(&stats.listener)
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let _on_classes = waitset
-        .attach_notification(&classes.listener)
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let _tick = waitset
-        .attach_interval(Duration::from_millis(250))
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let mut recorder = args
+    let recorder = args
         .record
         .as_deref()
-        .map(record::Recorder::create)
+        .map(trace_csv::Recorder::create)
         .transpose()?;
     let state = Arc::new(Mutex::new(state::State::default()));
     if let Some(addr) = args.prometheus {
         metrics::serve(addr, Arc::clone(&state))?;
     }
-    announce_ready(
-        "evgest-monitor",
-        &format!("watching {}/*", args.ipc.ipc_prefix),
-    );
-    let started = Instant::now();
-    let mut last_plain = Instant::now();
-    let stdout = std::io::stdout();
-    let mut watchdog = Watchdog::from_env();
-    while !shutdown.requested() {
-        watchdog.tick();
-        if args
-            .duration_s
-            .is_some_and(|d| started.elapsed().as_secs_f64() >= d)
-        {
-            break;
-        }
-        waitset
-            .wait_and_process_once_with_timeout(
-                |_| CallbackProgression::Continue,
-                watchdog.max_wait(Duration::from_millis(100)),
-            )
-            .map_err(|e| anyhow::anyhow!("waiting: {e:?}"))?;
-        stats.clear_wakeups();
-        classes.clear_wakeups();
-        let mut st = state.lock().unwrap();
-        let mut out = stdout.lock();
-        while let Some(s) = stats
-            .subscriber
-            .receive()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?
-        {
-            if let View::Json = view {
-                writeln!(out, "{}", stats_json(s.payload()))?;
-            }
-            st.stats(*s.payload());
-        }
-        while let Some(c) = classes
-            .subscriber
-            .receive()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?
-        {
-            if let View::Json = view {
-                writeln!(out, "{}", classification_json(c.payload()))?;
-            }
-            st.classification(*c.payload());
-        }
-        if let Some(trace) = &trace {
-            while let Some(r) = trace
-                .subscriber
-                .receive()
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?
-            {
-                st.trace(r.payload());
-                if let Some(rec) = recorder.as_mut() {
-                    rec.record(r.payload())?;
-                }
-            }
-        }
-        if let Some(frames) = &frames {
-            let mut newest = None;
-            while let Some(f) = frames
-                .subscriber
-                .receive()
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?
-            {
-                newest = Some(f);
-            }
-            if let Some(f) = newest {
-                st.frame(f.payload());
-            }
-        }
-        st.prune();
-        out.flush()?;
-        drop(out);
-        match &mut view {
-            View::Tui(t) => {
-                let quit = t.draw(&st)?;
-                if quit {
-                    break;
-                }
-            }
-            View::Plain if last_plain.elapsed() >= Duration::from_secs(1) => {
-                last_plain = Instant::now();
-                println!("{}", st.status_line());
-            }
-            _ => {}
-        }
-    }
-    if let View::Tui(t) = view {
-        t.stop()?;
-    }
-    announce_stopping();
-    if let Some(rec) = recorder.as_mut() {
-        rec.flush()?;
-        eprintln!(
-            "evgest-monitor: recorded {} trace rows to {}",
-            rec.rows,
-            args.record.as_ref().unwrap().display()
-        );
-    }
-    eprintln!("{}", state.lock().unwrap().summary(started.elapsed()));
-    Ok(())
+    let ready = format!("watching {}/*", args.ipc.ipc_prefix);
+    let mut monitor = Monitor {
+        args,
+        view,
+        state,
+        recorder,
+        started: Instant::now(),
+        last_plain: Instant::now(),
+        quit: false,
+    };
+    rt.run(&mut monitor, &inputs, &ready)
 }

@@ -102,9 +102,12 @@ pub fn exposition(state: &State) -> String {
         for c in s
             .counters()
             .iter()
-            .filter(|c| c.name.as_str().starts_with("drop_"))
+            .filter(|c| evgest_pipeline::stats::is_drop(c.name.as_str()))
         {
-            let reason = c.name.as_str().trim_start_matches("drop_");
+            let reason = c
+                .name
+                .as_str()
+                .trim_start_matches(evgest_pipeline::stats::DROP_PREFIX);
             let _ = writeln!(
                 out,
                 "evgest_dropped_total{{{},reason=\"{reason}\"}} {}",
@@ -122,7 +125,7 @@ pub fn exposition(state: &State) -> String {
         for c in s
             .counters()
             .iter()
-            .filter(|c| !c.name.as_str().starts_with("drop_"))
+            .filter(|c| !evgest_pipeline::stats::is_drop(c.name.as_str()))
         {
             let _ = writeln!(
                 out,

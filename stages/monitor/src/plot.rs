@@ -5,7 +5,7 @@
 //!   (record one trace at stride 1 and one at stride 2 to compare overlaps);
 //! - `cycle.png` (Fig. 9, right): the classifier's cycle time against the frame period.
 
-use crate::record::{Row, read};
+use crate::trace_csv::{Row, read};
 use anyhow::{Result, bail};
 use evgest_plot::{bar_chart_png, line_chart_png};
 use std::collections::BTreeMap;

@@ -140,7 +140,7 @@ impl State {
             let drops: Vec<String> = st
                 .counters()
                 .iter()
-                .filter(|c| c.name.as_str().starts_with("drop_") && c.value > 0)
+                .filter(|c| evgest_pipeline::stats::is_drop(c.name.as_str()) && c.value > 0)
                 .map(|c| format!("{} {}", c.name.as_str(), c.value))
                 .collect();
             let _ = write!(

@@ -1,4 +1,5 @@
-//! What every stage binary does the same way: stop on signals, say it is ready, log.
+//! The parts of a stage's life that face the operating system: signals, systemd's readiness,
+//! watchdog and stopping notifications, the common command-line options, the exit status.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -1,0 +1,283 @@
+//! The stage runtime: everything a stage process does the same way, so that a stage's own
+//! code holds only what it does with a sample.
+//!
+//! [`StageRuntime::open`] installs the signal handlers, creates the iceoryx2 node and the
+//! stats and trace outputs. [`StageRuntime::run`] then owns the loop of a stage that wakes on
+//! shared-memory input ([`Stage`]): a WaitSet on the stage's inputs (and an interval, if the
+//! stage asks for one), the systemd watchdog, one [`Stage::cycle`] per wake, the cycle
+//! timing, the trace record and the stats at their interval, dead-node cleanup
+//! ([`ipc::sweep_dead_nodes`], at the stats interval), and on SIGINT/SIGTERM the stopping
+//! notification, [`Stage::stop`], a last stats sample with the final counts and the summary
+//! line. acquire, which waits on a UDP socket instead, drives the same runtime by hand:
+//! [`StageRuntime::running`], [`StageRuntime::end_cycle`], [`StageRuntime::stop`].
+//!
+//! A stage can be driven without a process around it: a test opens its inputs, sends
+//! samples and calls [`Stage::cycle`] itself, or runs the whole loop in a thread
+//! until [`Stage::finished`] says so.
+//!
+//! ```no_run
+//! use evgest_pipeline::ipc::{self, Receiver};
+//! use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime};
+//! use evgest_pipeline::stats::StatsRecorder;
+//! use evgest_pipeline::wire::{Classification, StageId};
+//! use evgest_pipeline::declare_stats;
+//!
+//! declare_stats! { enum Count { Received = "classifications" } }
+//! declare_stats! { enum Step { Read = "read_queue" } }
+//!
+//! struct Printer { stats: StatsRecorder }
+//!
+//! impl Stage for Printer {
+//!     type Inputs = Receiver<Classification, ()>;
+//!     type Error = evgest_pipeline::runtime::RuntimeError;
+//!     fn wake_on(inputs: &Self::Inputs) -> Vec<&ipc::Listener> { vec![&inputs.listener] }
+//!     fn cycle(&mut self, inputs: &Self::Inputs) -> Result<Cycle, Self::Error> {
+//!         let mut cycle = Cycle::default();
+//!         while let Some(c) = inputs.receive()? {
+//!             println!("{}", c.label_name());
+//!             self.stats.add(Count::Received, 1);
+//!             cycle.backlog += 1;
+//!         }
+//!         Ok(cycle)
+//!     }
+//!     fn stats(&mut self) -> Option<&mut StatsRecorder> { Some(&mut self.stats) }
+//!     fn stop(&mut self) -> Result<String, Self::Error> {
+//!         Ok(format!("{} classifications", self.stats.get(Count::Received)))
+//!     }
+//! }
+//!
+//! # fn main() -> Result<(), evgest_pipeline::runtime::RuntimeError> {
+//! let args = IpcArgs { ipc_prefix: "evgest".into(), stats_interval_ms: 1000 };
+//! let mut rt = StageRuntime::open("evgest-printer", &args)?;
+//! let inputs = ipc::classifications_receiver(rt.node(), rt.names())?;
+//! let stats = StatsRecorder::new::<Count, Step>(
+//!     StageId::BRIDGE, "printer", (Count::Received, Count::Received), args.stats_interval(),
+//! );
+//! rt.run(&mut Printer { stats }, &inputs, "printing classifications")
+//! # }
+//! ```
+
+mod lifecycle;
+
+pub use lifecycle::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping, exit_code};
+
+use crate::ipc::{self, IpcError, Names, StageOutputs};
+use crate::stats::StatsRecorder;
+use crate::wire::now_ns;
+use iceoryx2::node::Node;
+use iceoryx2::prelude::CallbackProgression;
+use std::time::{Duration, Instant};
+
+/// What the runtime could not do; every variant keeps its cause.
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    #[error("installing the SIGINT/SIGTERM handlers")]
+    Signals(#[source] std::io::Error),
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+}
+
+/// What one cycle of a stage handled.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Cycle {
+    /// Samples read this cycle (0: the stage woke on its interval or a timeout).
+    pub backlog: u32,
+    /// How far the stage's newest output is behind the data it came from, µs (see [`lag_us`]).
+    pub lag_us: i64,
+}
+
+/// A stage that wakes on shared-memory input: what it does with its samples. The runtime
+/// ([`StageRuntime::run`]) does everything else.
+pub trait Stage {
+    /// The receivers the stage reads; kept apart from the stage so the WaitSet can hold
+    /// them while the stage changes.
+    type Inputs;
+    /// The stage's error; the runtime's own errors convert into it.
+    type Error: From<RuntimeError>;
+    /// How often the loop wakes without input (the framer's idle beat, the classifier's
+    /// reload check); `None`: only on input, or after [`Stage::max_wait`].
+    const INTERVAL: Option<Duration> = None;
+
+    /// The listeners whose notifications wake the stage.
+    fn wake_on(inputs: &Self::Inputs) -> Vec<&ipc::Listener>;
+    /// Reads what is queued and works on it; called once per wake.
+    fn cycle(&mut self, inputs: &Self::Inputs) -> Result<Cycle, Self::Error>;
+    /// The stage's stats; `None` for a stage that publishes none (the monitor).
+    fn stats(&mut self) -> Option<&mut StatsRecorder>;
+    /// The longest the loop waits for input before a cycle runs anyway.
+    fn max_wait(&self) -> Duration {
+        Duration::from_millis(100)
+    }
+    /// Whether the stage is done by itself (a recording's duration, a monitor's quit key).
+    fn finished(&self) -> bool {
+        false
+    }
+    /// Ends the stage's work (a last status, a file closed); returns the summary line.
+    fn stop(&mut self) -> Result<String, Self::Error>;
+}
+
+/// How far behind wall-clock `now` a sample that arrived at `since_ns` is, µs; 0 before
+/// any sample arrived (`since_ns` = 0).
+pub fn lag_us(since_ns: u64) -> i64 {
+    if since_ns == 0 {
+        0
+    } else {
+        now_ns().saturating_sub(since_ns) as i64 / 1000
+    }
+}
+
+/// One stage process's node, outputs, signals and watchdog.
+pub struct StageRuntime {
+    binary: &'static str,
+    shutdown: Shutdown,
+    names: Names,
+    node: Node<ipc::Service>,
+    outputs: Option<StageOutputs>,
+    watchdog: Watchdog,
+}
+
+impl StageRuntime {
+    /// A stage that publishes stats and trace: signals handled, node created (dead nodes
+    /// cleaned first), outputs open. `binary` names the node and prefixes what it says.
+    pub fn open(binary: &'static str, args: &IpcArgs) -> Result<StageRuntime, RuntimeError> {
+        let mut rt = Self::open_silent(binary, args)?;
+        rt.outputs = Some(StageOutputs::open(&rt.node, &rt.names)?);
+        Ok(rt)
+    }
+
+    /// A process that only watches (the monitor): no stats or trace of its own.
+    pub fn open_silent(binary: &'static str, args: &IpcArgs) -> Result<StageRuntime, RuntimeError> {
+        let shutdown = Shutdown::install().map_err(RuntimeError::Signals)?;
+        let names = args.names();
+        let node = ipc::node(binary)?;
+        Ok(StageRuntime {
+            binary,
+            shutdown,
+            names,
+            node,
+            outputs: None,
+            watchdog: Watchdog::from_env(),
+        })
+    }
+
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    pub fn names(&self) -> &Names {
+        &self.names
+    }
+
+    /// The stop flag, for work that runs beside the loop.
+    pub fn shutdown(&self) -> &Shutdown {
+        &self.shutdown
+    }
+
+    /// Says the stage is ready (stderr and systemd).
+    pub fn ready(&self, detail: &str) {
+        announce_ready(self.binary, detail);
+    }
+
+    /// Feeds the watchdog; false once a stop was asked for.
+    #[inline]
+    pub fn running(&mut self) -> bool {
+        self.watchdog.tick();
+        !self.shutdown.requested()
+    }
+
+    /// The longest a loop may wait for input: `wait`, or less under a watchdog.
+    pub fn max_wait(&self, wait: Duration) -> Duration {
+        self.watchdog.max_wait(wait)
+    }
+
+    /// Ends a cycle that did work, started at `started`: its time, its trace record (when
+    /// a recorder listens) and the stats when due.
+    pub fn end_cycle(&self, stats: &mut StatsRecorder, cycle: Cycle, started: Instant) {
+        if let Some(outputs) = &self.outputs {
+            stats.time_cycle(started.elapsed());
+            outputs.cycle(stats, cycle.backlog, cycle.lag_us);
+        }
+    }
+
+    /// The stats when due, after a wake that found nothing to do.
+    pub fn stats_if_due(&self, stats: &mut StatsRecorder, lag_us: i64) {
+        if let Some(outputs) = &self.outputs {
+            outputs.stats_if_due(stats, 0, lag_us);
+        }
+    }
+
+    /// Stops: the stopping notification, a last stats sample with the final counts, and
+    /// `BINARY: stopping: SUMMARY` on stderr.
+    pub fn stop(&self, stats: Option<&mut StatsRecorder>, summary: &str) {
+        if let (Some(outputs), Some(stats)) = (&self.outputs, stats) {
+            outputs.stats.send_value(stats.snapshot(0, 0));
+        }
+        eprintln!("{}: stopping: {summary}", self.binary);
+    }
+
+    /// Runs a stage until SIGINT/SIGTERM or until it is [finished](Stage::finished): ready,
+    /// then one cycle per wake, then stop. A cycle's error ends the loop; the stage is
+    /// stopped all the same and the first error is returned.
+    pub fn run<S: Stage>(
+        &mut self,
+        stage: &mut S,
+        inputs: &S::Inputs,
+        ready: &str,
+    ) -> Result<(), S::Error> {
+        let waitset = ipc::waitset().map_err(RuntimeError::from)?;
+        let mut guards = Vec::new();
+        for listener in S::wake_on(inputs) {
+            guards.push(
+                waitset
+                    .attach_notification(listener)
+                    .map_err(|e| RuntimeError::from(IpcError::Attach(e)))?,
+            );
+        }
+        let _interval = match S::INTERVAL {
+            Some(every) => Some(
+                waitset
+                    .attach_interval(every)
+                    .map_err(|e| RuntimeError::from(IpcError::Attach(e)))?,
+            ),
+            None => None,
+        };
+        self.ready(ready);
+        let result = self.cycles(stage, inputs, &waitset);
+        announce_stopping();
+        let summary = stage.stop();
+        let line = match &summary {
+            Ok(line) => line.as_str(),
+            Err(_) => "could not stop cleanly (see the error)",
+        };
+        self.stop(stage.stats(), line);
+        result.and(summary.map(drop))
+    }
+
+    fn cycles<S: Stage>(
+        &mut self,
+        stage: &mut S,
+        inputs: &S::Inputs,
+        waitset: &iceoryx2::waitset::WaitSet<ipc::Service>,
+    ) -> Result<(), S::Error> {
+        let wake_on = S::wake_on(inputs);
+        while self.running() && !stage.finished() {
+            waitset
+                .wait_and_process_once_with_timeout(
+                    |_| CallbackProgression::Continue,
+                    self.max_wait(stage.max_wait()),
+                )
+                .map_err(|e| RuntimeError::from(IpcError::Wait(e)))?;
+            for listener in &wake_on {
+                ipc::clear_wakeups(listener);
+            }
+            let started = Instant::now();
+            let cycle = stage.cycle(inputs)?;
+            match stage.stats() {
+                Some(stats) if cycle.backlog > 0 => self.end_cycle(stats, cycle, started),
+                Some(stats) => self.stats_if_due(stats, cycle.lag_us),
+                None => {}
+            }
+        }
+        Ok(())
+    }
+}
