@@ -3,27 +3,29 @@
 //! (`tests/data/aestream/`) are stored this way; tests replay them to a live acquire and
 //! the benchmarks decode them.
 
+use crate::recording::Malformed;
+
 /// The datagrams of a capture file, in order, borrowed from `bytes`.
-pub fn datagrams(bytes: &[u8]) -> Result<Vec<&[u8]>, String> {
+pub fn datagrams(bytes: &[u8]) -> Result<Vec<&[u8]>, Malformed> {
     let mut out = Vec::new();
     let mut rest = bytes;
     while !rest.is_empty() {
         let at = bytes.len() - rest.len();
         let Some((len, tail)) = rest.split_first_chunk::<4>() else {
-            return Err(format!(
+            return Err(Malformed(format!(
                 "capture file cut short at byte {at}: {} bytes where a 4-byte datagram \
                  length belongs (datagram {})",
                 rest.len(),
                 out.len()
-            ));
+            )));
         };
         let n = u32::from_le_bytes(*len) as usize;
         if tail.len() < n {
-            return Err(format!(
+            return Err(Malformed(format!(
                 "capture file cut short: datagram {} at byte {at} says {n} bytes, {} remain",
                 out.len(),
                 tail.len()
-            ));
+            )));
         }
         let (datagram, tail) = tail.split_at(n);
         out.push(datagram);
@@ -61,10 +63,11 @@ mod tests {
         push(&mut file, b"gh");
         let err = datagrams(&file[..file.len() - 1]).unwrap_err();
         assert!(
-            err.contains("datagram 1 at byte 10 says 2 bytes, 1 remain"),
+            err.0
+                .contains("datagram 1 at byte 10 says 2 bytes, 1 remain"),
             "{err}"
         );
         let err = datagrams(&file[..12]).unwrap_err();
-        assert!(err.contains("at byte 10: 2 bytes"), "{err}");
+        assert!(err.0.contains("at byte 10: 2 bytes"), "{err}");
     }
 }

@@ -1,5 +1,43 @@
-//! Event-camera formats: everything between bytes from a camera (or a file) and
-//! [`event::Event`]s with 64-bit time. Nothing here knows about processes or shared memory.
+//! Event-camera formats: everything between the bytes a camera, jAER, AEStream or a file
+//! delivers and [`event::Event`]s with 64-bit time. Nothing here knows about processes,
+//! shared memory or the command line, so a parser, a fuzz target or another tool uses this
+//! crate alone.
+//!
+//! How the parts connect:
+//! - [`sensor`] is the one place where raw address fields become image coordinates
+//!   (jAER shows `x = 239 − raw_x` on a DAVIS240C; EDAT24 `.npy` files hold raw x).
+//! - Live input: [`jaer`] splits a UDP datagram into (address, timestamp) pairs, [`spif`]
+//!   reads AEStream's words; [`sequence`] judges jAER's sequence numbers (losses,
+//!   duplicates, restarts, numbers no single datagram may make it believe); [`time`]
+//!   unwraps 32-bit µs timestamps into a clock no single datagram can move; [`decode`]
+//!   runs a datagram through all of them into events.
+//! - Files: [`recording`] opens `.npy` ([`npy`]), AEDAT 2.0 ([`aedat`], which also writes
+//!   what jAER reads) and AEDAT 4.0 ([`aedat4`]) recordings as raw events; [`pacing`] cuts a
+//!   recording into datagrams and paces them as jAER would stream them; [`capture`] reads
+//!   recorded datagrams back.
+//!
+//! ```
+//! use evgest_formats::decode::decode_events;
+//! use evgest_formats::jaer::DatagramFormat;
+//! use evgest_formats::sensor::{RawDvs, Sensor};
+//! use evgest_formats::time::StreamClock;
+//!
+//! // One jAER datagram (sequence number 1) of two DAVIS240C events 500 µs apart.
+//! let sensor = Sensor::Davis240c;
+//! let address = sensor.encode_address(RawDvs { raw_x: 10, raw_y: 20, on: true });
+//! let mut bytes = Vec::new();
+//! DatagramFormat::default().encode(1, &[(address, 1_000), (address, 1_500)], &mut bytes);
+//!
+//! let datagram = DatagramFormat::default().decode(&bytes).unwrap();
+//! assert_eq!(datagram.sequence, Some(1));
+//! let (mut events, mut epoch_starts) = (Vec::new(), Vec::new());
+//! let mut clock = StreamClock::default();
+//! decode_events(&datagram, sensor, &mut clock, &mut events, &mut epoch_starts);
+//! assert_eq!(events.len(), 2);
+//! assert_eq!(events[0].x, 239 - 10); // the image as jAER shows it
+//! assert_eq!(events[1].t - events[0].t, 500);
+//! ```
+
 pub mod aedat;
 pub mod aedat4;
 pub mod capture;

@@ -10,7 +10,7 @@
 //! see [`crate::sensor::Sensor::camera_image`].
 //!
 //! SPIF datagrams carry no sequence number, so losses on the way cannot be counted from the
-//! stream itself (jAER's format can); see the README.
+//! stream itself (jAER's format can); see docs/STAGES.md, "AEStream / SPIF input".
 
 use thiserror::Error;
 

@@ -1,7 +1,7 @@
 //! Micro-benchmarks of the per-event and per-frame work of acquire and framer, and of the
 //! classifier's window bookkeeping, on the bundled real recording.
 //!
-//! `cargo bench -p evgest --bench pipeline`; `EVGEST_BENCH_QUICK=1` for a short run (CI).
+//! `cargo bench -p evgest-pipeline --bench pipeline`; `EVGEST_BENCH_QUICK=1` for a short run (CI).
 //! Results and how to read them: docs/PERFORMANCE.md.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};

@@ -1,6 +1,6 @@
 //! Per-stage statistics: named counters and step timings, summarised once per interval.
 //!
-//! A stage declares its counters and its timed steps once each, with [`declare_stats!`]:
+//! A stage declares its counters and its timed steps once each, with [`declare_stats!`](crate::declare_stats):
 //! one declaration gives the index (the enum), the name other processes see, and whether
 //! the counter is a drop ([`is_drop`], the one rule the monitor, the JSON report, the
 //! Prometheus metrics and the tests share). Every stage also has the `cycle` timing, added
@@ -50,7 +50,7 @@ pub fn is_drop(counter: &str) -> bool {
 /// The timing every stage has: one processing cycle, from waking to the end of its work.
 pub const CYCLE_TIMING: &str = "cycle";
 
-/// A list of counters or timed steps declared with [`declare_stats!`]: the enum's value is
+/// A list of counters or timed steps declared with [`declare_stats!`](crate::declare_stats): the enum's value is
 /// the index, `NAMES` holds the names in the same order.
 pub trait StatList: Copy + Into<usize> + 'static {
     const NAMES: &'static [&'static str];

@@ -10,6 +10,17 @@
 //! The chart functions ([`timeline_png`], [`line_chart_png`], [`bar_chart_png`]) have fixed
 //! layouts sized for reading at 100 % on a screen or in a PDF; callers choose data and
 //! labels, not pixels. For anything else, draw on a [`Canvas`] directly.
+//!
+//! ```
+//! use evgest_plot::{Canvas, palette_colour};
+//!
+//! let mut canvas = Canvas::new(40, 20, [255, 255, 255]);
+//! canvas.fill_rect(5, 5, 10, 10, palette_colour(0));
+//! assert_eq!(canvas.pixel(6, 6), Some(palette_colour(0)));
+//! let mut png = Vec::new();
+//! canvas.encode_png(&mut png).unwrap();
+//! assert!(png.starts_with(b"\x89PNG"));
+//! ```
 
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
@@ -1629,7 +1640,7 @@ mod tests {
     }
 
     /// Renders one of each chart into `$TMPDIR/plot-examples` for a person to look at:
-    /// `cargo test --release -p evgest plot::tests::render_examples -- --ignored`.
+    /// `cargo test --release -p evgest-plot tests::render_examples -- --ignored`.
     #[test]
     #[ignore = "writes example images for inspection"]
     fn render_examples() {

@@ -1,4 +1,36 @@
-//! What a robot acts on.
+//! What a robot acts on: the logic between raw classifications and a decision, the same in
+//! the live bridge and in offline evaluation.
+//!
+//! How the parts connect: [`validate::Validator`] smooths the class probabilities, gates
+//! them on confidence and a minimum dwell time, and says `uncertain` when no action is
+//! trustworthy; [`plan::PlanTracker`] follows the validated actions through an assembly plan
+//! and says what comes next; [`config::Config`] reads both from one TOML file; [`evaluate`]
+//! scores a stream of decisions against ground truth as a robot lives it.
+//!
+//! ```
+//! use evgest_robot::config::Config;
+//! use evgest_robot::plan::PlanTracker;
+//! use evgest_robot::validate::{State, Validator};
+//!
+//! let config = Config::parse(
+//!     "[validation]\nmin_dwell_ms = 300\n[plan]\nsteps = [\"pick\", \"place\"]\n",
+//!     std::path::Path::new("."),
+//! )
+//! .unwrap();
+//! let mut validator = Validator::new(config.validation.unwrap());
+//! let mut plan = PlanTracker::new(config.plan.unwrap());
+//! // Classes idle, pick: a confident "pick" every 200 ms of sensor time.
+//! let mut states = Vec::new();
+//! for k in 0..5 {
+//!     states.push(validator.push(k * 200_000, &[0.1, 0.9]).state);
+//! }
+//! // Uncertain until "pick" has held for the dwell time, then "pick".
+//! assert_eq!(states[0], State::Uncertain);
+//! assert_eq!(states[4], State::Action(1));
+//! plan.observe("pick");
+//! assert_eq!(plan.position().expected_next.as_deref(), Some("place"));
+//! ```
+
 pub mod config;
 pub mod evaluate;
 pub mod plan;

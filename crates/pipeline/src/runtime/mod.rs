@@ -281,3 +281,108 @@ impl StageRuntime {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::{StageId, StageStats};
+
+    crate::declare_stats! { enum Count { Received = "samples", Missing = "drop_missing" } }
+    crate::declare_stats! { enum Step { Read = "read_queue" } }
+
+    /// Reads stats samples (any stream would do) until it has seen `until` of them.
+    struct Reader {
+        stats: StatsRecorder,
+        until: u64,
+        stopped: bool,
+    }
+
+    impl Stage for Reader {
+        type Inputs = ipc::Receiver<StageStats, ()>;
+        type Error = RuntimeError;
+
+        fn wake_on(inputs: &Self::Inputs) -> Vec<&ipc::Listener> {
+            vec![&inputs.listener]
+        }
+
+        fn cycle(&mut self, inputs: &Self::Inputs) -> Result<Cycle, RuntimeError> {
+            let mut cycle = Cycle::default();
+            while let Some(sample) = inputs.receive()? {
+                self.stats.time(Step::Read, Duration::from_micros(1));
+                self.stats.add(Count::Received, 1);
+                cycle.backlog += 1;
+                cycle.lag_us = lag_us(sample.payload().produced_ns);
+            }
+            Ok(cycle)
+        }
+
+        fn stats(&mut self) -> Option<&mut StatsRecorder> {
+            Some(&mut self.stats)
+        }
+
+        fn finished(&self) -> bool {
+            self.stats.get(Count::Received) >= self.until
+        }
+
+        fn stop(&mut self) -> Result<String, RuntimeError> {
+            self.stopped = true;
+            Ok(format!("{} samples", self.stats.get(Count::Received)))
+        }
+    }
+
+    fn sample(seq: u64) -> StageStats {
+        let mut s =
+            StatsRecorder::with_names(StageId::FRAMER, "t", &["n"], &[], (0, 0), Duration::ZERO);
+        s.add(0usize, seq);
+        s.snapshot(0, 0)
+    }
+
+    #[test]
+    fn a_stage_runs_in_process_until_finished_and_stops_with_its_final_counts() {
+        let prefix = format!("evgest-runtime-test-{}", std::process::id());
+        let args = IpcArgs {
+            ipc_prefix: prefix.clone(),
+            stats_interval_ms: 10,
+        };
+        let mut rt = StageRuntime::open("evgest-runtime-test", &args).unwrap();
+        // The stage's input comes from another prefix than its own stats.
+        let upstream = Names::new(&format!("{prefix}-upstream"));
+        let inputs = ipc::stats_receiver(rt.node(), &upstream).unwrap();
+        let send = ipc::stats_sender(rt.node(), &upstream).unwrap();
+        let own_stats = ipc::stats_receiver(rt.node(), rt.names()).unwrap();
+        let mut reader = Reader {
+            stats: StatsRecorder::new::<Count, Step>(
+                StageId::FRAMER,
+                "reader",
+                (Count::Received, Count::Received),
+                args.stats_interval(),
+            ),
+            until: 5,
+            stopped: false,
+        };
+
+        // Driven by hand: one cycle reads what is queued.
+        for k in 0..2 {
+            assert_eq!(send.send_value(sample(k)), 0);
+        }
+        let cycle = reader.cycle(&inputs).unwrap();
+        assert_eq!(cycle.backlog, 2);
+
+        // Driven by the runtime: it wakes on the input and stops when the stage is done.
+        for k in 2..5 {
+            send.send_value(sample(k));
+        }
+        rt.run(&mut reader, &inputs, "reading").unwrap();
+        assert!(reader.stopped);
+        let mut last = None;
+        while let Some(s) = own_stats.receive().unwrap() {
+            last = Some(*s.payload());
+        }
+        let last = last.expect("the final stats sample");
+        assert_eq!(last.counter("samples"), Some(5));
+        assert_eq!(last.counter("drop_missing"), Some(0));
+        let names: Vec<&str> = last.timings().iter().map(|t| t.name.as_str()).collect();
+        assert_eq!(names, ["read_queue", "cycle"]);
+        assert!(Count::Missing.is_drop() && !Count::Received.is_drop());
+    }
+}
