@@ -167,11 +167,14 @@ fn classifications_follow_the_stride_cover_the_recording_and_every_stage_reports
         framer_stats["counters"]["events"].as_u64().unwrap() >= 42_177,
         "framer saw every event: {framer_stats}"
     );
+    // Frame processing was timed (the last sample, sent as the framer stops, may cover an
+    // interval with no frames).
     assert!(
-        framer_stats["timings"]["frame_processing"]["count"]
-            .as_u64()
-            .unwrap()
-            > 0
+        stats
+            .iter()
+            .filter(|s| s["stage"] == "framer")
+            .any(|s| s["timings"]["frame_processing"]["count"].as_u64().unwrap() > 0),
+        "no framer stats sample timed frame processing"
     );
 }
 
