@@ -400,12 +400,15 @@ pub fn counter(r: &Received, stage: u32, name: &str) -> u64 {
     latest_counter(&r.stats, stage, name)
 }
 
+/// The newest stats sample of `stage` (a [`StageId`](evgest_pipeline::wire::StageId)'s
+/// number) among samples in the order they came.
+pub fn latest_stats(stats: &[StageStats], stage: u32) -> Option<&StageStats> {
+    stats.iter().rev().find(|s| s.stage.0 == stage)
+}
+
 /// [`counter`] over stats samples in the order they came.
 pub fn latest_counter(stats: &[StageStats], stage: u32, name: &str) -> u64 {
-    stats
-        .iter()
-        .rev()
-        .find(|s| s.stage.0 == stage)
+    latest_stats(stats, stage)
         .and_then(|s| s.counter(name))
         .unwrap_or(0)
 }

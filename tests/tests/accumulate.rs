@@ -71,11 +71,7 @@ fn live_frames(
 }
 
 fn framer_counter(live: &Received, name: &str) -> Option<u64> {
-    live.stats
-        .iter()
-        .rev()
-        .find(|s| s.stage.0 == 2)
-        .and_then(|s| s.counter(name))
+    latest_stats(&live.stats, 2).and_then(|s| s.counter(name))
 }
 
 #[test]
@@ -234,12 +230,7 @@ fn a_time_model_drops_count_frames_and_says_so_once() {
             .iter()
             .any(|s| s.stage.0 == 3 && s.counter("drop_accumulation_mismatch") == Some(n))
     });
-    let last = seen
-        .stats
-        .iter()
-        .rev()
-        .find(|s| s.stage.0 == 3)
-        .expect("classifier stats");
+    let last = latest_stats(&seen.stats, 3).expect("classifier stats");
     assert_eq!(last.counter("drop_accumulation_mismatch"), Some(n));
     assert_eq!(last.counter("classifications"), Some(0));
     assert_eq!(last.counter("frames"), Some(0));

@@ -72,12 +72,7 @@ fn replayed_dv_recording_equals_offline_frames() {
     // DV's absolute µs go over jAER's wrapping int32 timestamps, so the live frames start
     // at other sensor times; their contents are the same.
     assert_same_frames(&live, &offline, false);
-    let acq = live
-        .stats
-        .iter()
-        .rev()
-        .find(|s| s.stage.0 == 1)
-        .expect("acquire stats");
+    let acq = latest_stats(&live.stats, 1).expect("acquire stats");
     assert_eq!(acq.counter("drop_udp_lost"), Some(0));
     assert_eq!(acq.counter("drop_outside_sensor"), Some(0));
     front.stop();

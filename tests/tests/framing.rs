@@ -48,12 +48,7 @@ fn replayed_frames_equal_offline_frames_bit_for_bit() {
     let live = collect(&prefix, |r| r.headers.len() >= n + 3);
     replay.join().unwrap();
     assert_same_frames(&live, &offline, true);
-    let acq = live
-        .stats
-        .iter()
-        .rev()
-        .find(|s| s.stage.0 == 1)
-        .expect("acquire stats");
+    let acq = latest_stats(&live.stats, 1).expect("acquire stats");
     assert_eq!(acq.counter("drop_udp_lost"), Some(0));
     assert_eq!(acq.pid, acquire.pid());
     acquire.stop();
@@ -112,7 +107,7 @@ fn hostile_datagrams_are_counted_and_change_no_frame() {
     });
     replay.join().unwrap();
     assert_same_frames(&live, &offline, true);
-    let acq = live.stats.iter().rev().find(|s| s.stage.0 == 1).unwrap();
+    let acq = latest_stats(&live.stats, 1).unwrap();
     assert_eq!(
         acq.counter("drop_malformed"),
         Some(3),

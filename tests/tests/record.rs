@@ -26,7 +26,7 @@ fn start_recorder(front: &Front, out: &Path) -> Stage {
 }
 
 fn latest(stats: &[StageStats], stage: StageId) -> Option<&StageStats> {
-    stats.iter().rev().find(|s| s.stage == stage)
+    latest_stats(stats, stage.0)
 }
 
 fn counter(stats: &[StageStats], stage: StageId, name: &str) -> u64 {

@@ -46,11 +46,7 @@ fn receive(p: &Front, events: u64, send: impl FnOnce() + Send + 'static) -> Rece
         &p.prefix,
         || sender = Some(std::thread::spawn(send)),
         |r| {
-            let counted = r
-                .stats
-                .iter()
-                .rev()
-                .find(|s| s.stage.0 == 1)
+            let counted = latest_stats(&r.stats, 1)
                 .and_then(|s| s.counter("events"))
                 .unwrap_or(0);
             framed(r) >= events && counted >= events && r.headers.len() > 3
@@ -79,12 +75,7 @@ fn burst_timed(
 }
 
 fn acquire_stats(live: &Received) -> evgest_pipeline::wire::StageStats {
-    *live
-        .stats
-        .iter()
-        .rev()
-        .find(|s| s.stage.0 == 1)
-        .expect("acquire stats")
+    *latest_stats(&live.stats, 1).expect("acquire stats")
 }
 
 /// Pixels (column, row) where the recording has events, as the AEDAT 4.0 reader sees them.

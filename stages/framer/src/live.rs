@@ -79,6 +79,14 @@ struct SensorPipeline {
     frames: FramePipeline,
 }
 
+/// Where the measurement of the stream's pace started: a batch's arrival and the sensor
+/// time of its newest event.
+#[derive(Clone, Copy, Debug)]
+struct RateFrom {
+    since: Instant,
+    t: i64,
+}
+
 /// What the TBR framer had counted when the stats last took it in.
 #[derive(Default)]
 struct Reported {
@@ -99,7 +107,7 @@ struct Framer {
     /// Sensor time per wall-clock time of the stream (1 at real time, 0.1 for a replay at
     /// `--speed 0.1`), measured over about a second, and where that measurement started.
     sensor_rate: Option<f64>,
-    rate_from: Option<(Instant, i64)>,
+    rate_from: Option<RateFrom>,
     /// How long past a frame's end the idle beat waits for late events.
     grace: Duration,
     reported: Reported,
@@ -270,8 +278,11 @@ impl Framer {
     /// Follows how fast sensor time passes on the wall clock: from the stream's first batch
     /// at first, then over the last one to two seconds.
     fn measure_rate(&mut self) {
-        let Some((since, t)) = self.rate_from else {
-            self.rate_from = Some((self.last_batch_at, self.last_event_t));
+        let Some(RateFrom { since, t }) = self.rate_from else {
+            self.rate_from = Some(RateFrom {
+                since: self.last_batch_at,
+                t: self.last_event_t,
+            });
             return;
         };
         let wall_us = since.elapsed().as_micros() as f64;
@@ -280,7 +291,10 @@ impl Framer {
             self.sensor_rate = Some(rate.clamp(MIN_SENSOR_RATE, 1.0));
         }
         if wall_us >= 2e6 {
-            self.rate_from = Some((self.last_batch_at, self.last_event_t));
+            self.rate_from = Some(RateFrom {
+                since: self.last_batch_at,
+                t: self.last_event_t,
+            });
         }
     }
 
