@@ -90,16 +90,16 @@ pub enum IpcError {
 fn port_error(
     port: &'static str,
     service: &str,
-) -> impl FnOnce(Box<dyn Error + Send + Sync>) -> IpcError {
-    let service = service.to_string();
-    move |source| IpcError::Port {
+    source: impl Error + Send + Sync + 'static,
+) -> IpcError {
+    IpcError::Port {
         port,
-        service,
-        source,
+        service: service.to_string(),
+        source: Box::new(source),
     }
 }
 
-/// The names of the four streams under one prefix; a prefix separates pipelines on one host.
+/// The names of the five streams under one prefix; a prefix separates pipelines on one host.
 #[derive(Clone, Debug)]
 pub struct Names {
     prefix: String,
@@ -345,11 +345,11 @@ macro_rules! stream {
                 .publisher_builder()
                 .backpressure_strategy(BackpressureStrategy::DiscardData);
             let publisher = $publisher
-                .map_err(|e| port_error("publisher", &name)(Box::new(e)))?;
+                .map_err(|e| port_error("publisher", &name, e))?;
             let notifier = open_event(node, &name)?
                 .notifier_builder()
                 .create()
-                .map_err(|e| port_error("notifier", &name)(Box::new(e)))?;
+                .map_err(|e| port_error("notifier", &name, e))?;
             Ok(Sender {
                 publisher,
                 service,
@@ -368,11 +368,11 @@ macro_rules! stream {
                 .subscriber_builder()
                 .buffer_size($qos.buffer.max($qos.history))
                 .create()
-                .map_err(|e| port_error("subscriber", &name)(Box::new(e)))?;
+                .map_err(|e| port_error("subscriber", &name, e))?;
             let listener = open_event(node, &name)?
                 .listener_builder()
                 .create()
-                .map_err(|e| port_error("listener", &name)(Box::new(e)))?;
+                .map_err(|e| port_error("listener", &name, e))?;
             Ok(Receiver {
                 subscriber,
                 listener,

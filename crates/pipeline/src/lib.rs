@@ -20,14 +20,18 @@
 //! use evgest_pipeline::wire::StageId;
 //! use std::time::Duration;
 //!
+//! evgest_pipeline::declare_stats! { enum Count { Frames = "frames" } }
+//! evgest_pipeline::declare_stats! { enum Step { Process = "frame_processing" } }
+//!
 //! // Both ends of the stats stream in one process, under a prefix of their own.
 //! let node = ipc::node("evgest-doc-example")?;
 //! let names = Names::new(&format!("evgest-doc-{}", std::process::id()));
 //! let out = ipc::stats_sender(&node, &names)?;
 //! let input = ipc::stats_receiver(&node, &names)?;
-//! let mut stats =
-//!     StatsRecorder::with_names(StageId::FRAMER, "doc", &["frames"], &[], (0, 0), Duration::ZERO);
-//! stats.add(0usize, 3);
+//! let mut stats = StatsRecorder::new::<Count, Step>(
+//!     StageId::FRAMER, "doc", (Count::Frames, Count::Frames), Duration::ZERO,
+//! );
+//! stats.add(Count::Frames, 3);
 //! assert_eq!(out.send_value(stats.snapshot(0, 0)), 0); // no subscriber missed it
 //! let got = input.receive()?.expect("the sample just sent");
 //! assert_eq!(got.payload().counter("frames"), Some(3));

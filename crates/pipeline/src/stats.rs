@@ -144,8 +144,9 @@ impl StatsRecorder {
         )
     }
 
-    /// A recorder of counters and timings named at run time (a tool that is no stage).
-    pub fn with_names(
+    /// A recorder of counters and timings by name; `timings` ends with [`CYCLE_TIMING`]
+    /// ([`StatsRecorder::time_cycle`] records into the last one).
+    fn with_names(
         stage: StageId,
         instance: &str,
         counters: &[&'static str],

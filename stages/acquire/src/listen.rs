@@ -8,7 +8,7 @@ use evgest_formats::sensor::Sensor;
 use evgest_formats::sequence::{SequenceTracker, Verdict};
 use evgest_formats::time::StreamClock;
 use evgest_pipeline::ipc;
-use evgest_pipeline::runtime::{Cycle, IpcArgs, StageRuntime, announce_stopping};
+use evgest_pipeline::runtime::{Cycle, IpcArgs, StageRuntime};
 use evgest_pipeline::stats::StatsRecorder;
 use evgest_pipeline::wire::{BatchHeader, Event, StageId, now_ns};
 use std::net::{IpAddr, SocketAddr, UdpSocket};
@@ -91,7 +91,8 @@ impl ListenArgs {
             && (j.no_sequence_number || j.timestamp_first || j.swap_bytes)
         {
             bail!(
-                "--no-sequence-number, --timestamp-first and --swap-bytes describe jAER                  datagrams; SPIF (--format spif) has no such options: remove them"
+                "--no-sequence-number, --timestamp-first and --swap-bytes describe jAER \
+                 datagrams; SPIF (--format spif) has no such options: remove them"
             );
         }
         Ok(())
@@ -372,8 +373,9 @@ impl Acquire {
 
 impl Acquire {
     /// Waits up to [`RECV_TIMEOUT`] for a datagram and handles it (for SPIF, with those
-    /// that arrive within [`SPIF_LINGER`] of it); false when none came.
-    fn receive(&mut self, socket: &UdpSocket, buf: &mut [u8]) -> std::io::Result<bool> {
+    /// that arrive within [`SPIF_LINGER`] of it); returns when it arrived, `None` when none
+    /// came.
+    fn receive(&mut self, socket: &UdpSocket, buf: &mut [u8]) -> std::io::Result<Option<Instant>> {
         let (n, from) = match socket.recv_from(buf) {
             Ok(got) => got,
             Err(e)
@@ -384,7 +386,7 @@ impl Acquire {
                         | std::io::ErrorKind::Interrupted
                 ) =>
             {
-                return Ok(false);
+                return Ok(None);
             }
             Err(e) => return Err(e),
         };
@@ -408,7 +410,7 @@ impl Acquire {
             socket.set_read_timeout(Some(RECV_TIMEOUT))?;
             self.flush_spif();
         }
-        Ok(true)
+        Ok(Some(t0))
     }
 }
 
@@ -484,11 +486,10 @@ pub fn run(args: ListenArgs) -> Result<()> {
                 acq.stats.catch_up(Count::SocketOverflow, n);
             }
         }
-        let t0 = Instant::now();
-        if acq
+        let arrived = acq
             .receive(&socket, &mut buf)
-            .with_context(|| format!("receiving from UDP {bind}"))?
-        {
+            .with_context(|| format!("receiving from UDP {bind}"))?;
+        if let Some(t0) = arrived {
             // acquire's lag is its own processing time: data is "now" when it arrives.
             let lag_us = t0.elapsed().as_micros() as i64;
             rt.end_cycle(&mut acq.stats, Cycle { backlog: 0, lag_us }, t0);
@@ -496,7 +497,6 @@ pub fn run(args: ListenArgs) -> Result<()> {
             rt.stats_if_due(&mut acq.stats, 0);
         }
     }
-    announce_stopping();
     let summary = format!(
         "{} datagrams, {} events, {} lost, {} malformed",
         acq.stats.get(Count::Datagrams),

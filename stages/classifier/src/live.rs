@@ -288,8 +288,9 @@ impl Classifier {
         }
     }
 
-    /// Takes a frame that fits the model into `pending`; drops and counts one that does not.
-    fn read(&mut self, f: &Frame) {
+    /// Takes a frame that fits the model into `pending` (true); drops and counts one that
+    /// does not (false).
+    fn read(&mut self, f: &Frame) -> bool {
         self.last_header = Some(f.header);
         if let Some(m) = misfit(&self.model.net, &f.header) {
             self.stats.add(m.counter, 1);
@@ -300,7 +301,7 @@ impl Classifier {
                     m.counter.name()
                 );
             }
-            return;
+            return false;
         }
         let mut values = self
             .spare
@@ -311,6 +312,7 @@ impl Classifier {
             header: f.header,
             values,
         });
+        true
     }
 
     /// Classifies the window that is full, and publishes the result.
@@ -385,8 +387,9 @@ impl Stage for Classifier {
             let Some(sample) = frames.receive()? else {
                 break;
             };
-            self.read(sample.payload());
-            self.stats.time(Step::Read, t0.elapsed());
+            if self.read(sample.payload()) {
+                self.stats.time(Step::Read, t0.elapsed());
+            }
         }
         let backlog = self.pending.len() as u32;
         self.stats.add(Count::Frames, self.pending.len() as u64);

@@ -9,7 +9,8 @@
 //! ([`ipc::sweep_dead_nodes`], at the stats interval), and on SIGINT/SIGTERM the stopping
 //! notification, [`Stage::stop`], a last stats sample with the final counts and the summary
 //! line. acquire, which waits on a UDP socket instead, drives the same runtime by hand:
-//! [`StageRuntime::running`], [`StageRuntime::end_cycle`], [`StageRuntime::stop`].
+//! [`StageRuntime::running`], [`StageRuntime::end_cycle`], [`StageRuntime::stats_if_due`],
+//! [`StageRuntime::stop`].
 //!
 //! A stage can be driven without a process around it: a test opens its inputs, sends
 //! samples and calls [`Stage::cycle`] itself, or runs the whole loop in a thread
@@ -168,11 +169,6 @@ impl StageRuntime {
         &self.names
     }
 
-    /// The stop flag, for work that runs beside the loop.
-    pub fn shutdown(&self) -> &Shutdown {
-        &self.shutdown
-    }
-
     /// Says the stage is ready (stderr and systemd).
     pub fn ready(&self, detail: &str) {
         announce_ready(self.binary, detail);
@@ -206,9 +202,15 @@ impl StageRuntime {
         }
     }
 
-    /// Stops: the stopping notification, a last stats sample with the final counts, and
-    /// `BINARY: stopping: SUMMARY` on stderr.
+    /// Stops a stage that runs its own loop: the stopping notification, then a last stats
+    /// sample with the final counts and `BINARY: stopping: SUMMARY` on stderr.
     pub fn stop(&self, stats: Option<&mut StatsRecorder>, summary: &str) {
+        announce_stopping();
+        self.finish(stats, summary);
+    }
+
+    /// A last stats sample with the final counts, and `BINARY: stopping: SUMMARY` on stderr.
+    fn finish(&self, stats: Option<&mut StatsRecorder>, summary: &str) {
         if let (Some(outputs), Some(stats)) = (&self.outputs, stats) {
             outputs.stats.send_value(stats.snapshot(0, 0));
         }
@@ -225,8 +227,9 @@ impl StageRuntime {
         ready: &str,
     ) -> Result<(), S::Error> {
         let waitset = ipc::waitset().map_err(RuntimeError::from)?;
+        let wake_on = S::wake_on(inputs);
         let mut guards = Vec::new();
-        for listener in S::wake_on(inputs) {
+        for &listener in &wake_on {
             guards.push(
                 waitset
                     .attach_notification(listener)
@@ -242,14 +245,15 @@ impl StageRuntime {
             None => None,
         };
         self.ready(ready);
-        let result = self.cycles(stage, inputs, &waitset);
+        let result = self.cycles(stage, inputs, &waitset, &wake_on);
+        // STOPPING goes out before the stage's own last words (the bridge's last status).
         announce_stopping();
         let summary = stage.stop();
         let line = match &summary {
             Ok(line) => line.as_str(),
             Err(_) => "could not stop cleanly (see the error)",
         };
-        self.stop(stage.stats(), line);
+        self.finish(stage.stats(), line);
         result.and(summary.map(drop))
     }
 
@@ -258,8 +262,8 @@ impl StageRuntime {
         stage: &mut S,
         inputs: &S::Inputs,
         waitset: &iceoryx2::waitset::WaitSet<ipc::Service>,
+        wake_on: &[&ipc::Listener],
     ) -> Result<(), S::Error> {
-        let wake_on = S::wake_on(inputs);
         while self.running() && !stage.finished() {
             waitset
                 .wait_and_process_once_with_timeout(
@@ -267,7 +271,7 @@ impl StageRuntime {
                     self.max_wait(stage.max_wait()),
                 )
                 .map_err(|e| RuntimeError::from(IpcError::Wait(e)))?;
-            for listener in &wake_on {
+            for listener in wake_on {
                 ipc::clear_wakeups(listener);
             }
             let started = Instant::now();
@@ -331,9 +335,13 @@ mod tests {
     }
 
     fn sample(seq: u64) -> StageStats {
-        let mut s =
-            StatsRecorder::with_names(StageId::FRAMER, "t", &["n"], &[], (0, 0), Duration::ZERO);
-        s.add(0usize, seq);
+        let mut s = StatsRecorder::new::<Count, Step>(
+            StageId::FRAMER,
+            "upstream",
+            (Count::Received, Count::Received),
+            Duration::ZERO,
+        );
+        s.add(Count::Received, seq);
         s.snapshot(0, 0)
     }
 
