@@ -1,6 +1,6 @@
 //! The robot-facing bridge: acquire → framer → classifier (default model) → evgest-bridge →
 //! Zenoh over TCP on loopback → the `robot_subscriber` example in another process, on a
-//! real recording. Every payload must match its JSON Schema (`stages/bridge/schema/`).
+//! real recording. Every payload must match its JSON Schema (`crates/robot/schema/`).
 
 use evgest_pipeline::wire::StageId;
 use evgest_tests::*;
@@ -9,8 +9,7 @@ use std::collections::HashMap;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-#[path = "../../stages/bridge/src/schema_check.rs"]
-mod schema_check;
+use evgest_robot::schema_check;
 
 /// The example's path relative to the binaries (`cargo test` builds examples).
 const SUBSCRIBER: &str = "examples/robot_subscriber";
@@ -161,7 +160,7 @@ fn classifications_reach_a_zenoh_subscriber_in_another_process() {
     }
 
     // Every sample: a known key, a payload that matches its schema, the right cell.
-    let schemas = repo().join("stages/bridge/schema");
+    let schemas = repo().join("crates/robot/schema");
     let classes = ["idle", "pick", "place", "screw"];
     let s = samples(&sub);
     let mut last_seq: HashMap<(String, String), u64> = HashMap::new();

@@ -32,8 +32,13 @@
 //! ```
 
 pub mod config;
+pub mod derive;
 pub mod evaluate;
+pub mod payload;
 pub mod plan;
+/// The JSON Schema subset checker the payload tests (and the integration tests) use.
+#[doc(hidden)]
+pub mod schema_check;
 pub mod validate;
 
 /// An error and its causes on one line, as a binary prints them (`{:#}`).

@@ -3,7 +3,7 @@
 //! (`received_ns`: when it arrived, wall clock UNIX ns, to measure the latency).
 //!
 //! It uses only the `zenoh` crate and `serde_json` (and `signal-hook` to stop cleanly on
-//! SIGTERM), no evgest code: a controller written from the schemas in `stages/bridge/schema/`
+//! SIGTERM), no evgest code: a controller written from the schemas in `crates/robot/schema/`
 //! looks like this.
 //!
 //! ```sh

@@ -1,17 +1,17 @@
 //! The bridge's loop: classifications from iceoryx2 → JSON samples on Zenoh, a status
 //! sample once a second, stats like every stage.
 
-use crate::derive::{Derive, RawOnly, Validating};
 use crate::keys::Keys;
-use crate::payload::{
-    ClassificationMsg, Drops, LastSeen, Published, STATUS_SCHEMA, StatusMsg, ValidationCounts,
-};
 use crate::session::{self, ZenohArgs, zenoh_error};
 use anyhow::{Context, Result};
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
 use evgest_pipeline::wire::{Classification, StageId, now_ns};
+use evgest_robot::derive::{Derive, RawOnly, Validating};
+use evgest_robot::payload::{
+    ClassificationMsg, Drops, LastSeen, Published, STATUS_SCHEMA, StatusMsg, ValidationCounts,
+};
 use serde::Serialize;
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -409,7 +409,7 @@ pub fn run(args: Args) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::payload::tests::classification;
+    use evgest_robot::payload::fixture::classification;
 
     #[test]
     fn gaps_are_counted_per_model_and_restarts_are_no_loss() {

@@ -1,12 +1,8 @@
 //! `evgest-bridge`: the classifier's classifications (iceoryx2) → JSON samples on Zenoh,
 //! for robot controllers (directly, or ROS 2 through rmw_zenoh).
 
-mod derive;
 mod keys;
 mod live;
-mod payload;
-#[cfg(test)]
-mod schema_check;
 mod session;
 
 use clap::Parser;

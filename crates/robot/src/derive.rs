@@ -1,12 +1,12 @@
 //! What the bridge derives from the raw stream, besides passing it on: the validated action
-//! (`action`, from [`evgest_robot::validate::Validator`]) and the assembly plan's expected next step
-//! (`next`, from [`evgest_robot::plan::PlanTracker`]). Both are off unless configured
+//! (`action`, from [`crate::validate::Validator`]) and the assembly plan's expected next step
+//! (`next`, from [`crate::plan::PlanTracker`]). Both are off unless configured
 //! (`--config FILE` with a `[validation]` section and a plan, or `--validate` / `--plan`).
 
 use crate::payload::{ACTION_SCHEMA, ActionMsg, NEXT_SCHEMA, NextMsg, Source};
+use crate::plan::{Plan, PlanTracker, Progress};
+use crate::validate::{ValidationConfig, Validator};
 use evgest_pipeline::wire::Classification;
-use evgest_robot::plan::{Plan, PlanTracker, Progress};
-use evgest_robot::validate::{ValidationConfig, Validator};
 
 /// The payloads one classification gives, besides the raw one.
 #[derive(Debug, Default)]

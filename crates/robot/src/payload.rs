@@ -1,10 +1,10 @@
 //! What the bridge publishes: one JSON object per Zenoh sample. Every payload names its
 //! schema and version in `schema` (`evgest-<kind>/<major>`); the JSON Schema files in
-//! `stages/bridge/schema/` describe them, and a test checks every payload against its schema.
+//! `crates/robot/schema/` describe them, and a test checks every payload against its schema.
 //! A new optional field keeps the major version; removing or changing a field bumps it.
 
+use crate::plan::Progress;
 use evgest_pipeline::wire::Classification;
-use evgest_robot::plan::Progress;
 use serde::Serialize;
 use serde::ser::SerializeMap;
 
@@ -248,10 +248,11 @@ pub struct StatusMsg {
     pub published_ns: u64,
 }
 
-#[cfg(test)]
-pub mod tests {
-    use super::*;
-    use evgest_pipeline::wire::{MAX_CLASSES, Name};
+/// A made-up classification for tests of code built on these payloads (here, the
+/// bridge's and the monitor's).
+#[doc(hidden)]
+pub mod fixture {
+    use evgest_pipeline::wire::{Classification, MAX_CLASSES, Name};
 
     /// A classification as the classifier makes it.
     pub fn classification(seq: u64, label: usize, p: f32) -> Classification {
@@ -281,6 +282,12 @@ pub mod tests {
             seq,
         }
     }
+}
+
+#[cfg(test)]
+pub mod tests {
+    pub use super::fixture::classification;
+    use super::*;
 
     #[test]
     fn classification_payload_keeps_the_class_order() {
@@ -350,7 +357,7 @@ pub mod tests {
             "classification",
             &ClassificationMsg::new("cell1", &classification(7, 3, 0.91), 5),
         );
-        let plan = evgest_robot::plan::Plan {
+        let plan = crate::plan::Plan {
             name: "bracket".into(),
             steps: vec!["pick".into(), "place".into(), "screw".into()],
             cyclic: true,
@@ -360,7 +367,7 @@ pub mod tests {
         };
         let mut d = Validating::new(
             "cell1",
-            evgest_robot::validate::ValidationConfig::default(),
+            crate::validate::ValidationConfig::default(),
             Some(plan),
         );
         // Uncertain at first, then pick, place, screw, pick again: every kind of progress.

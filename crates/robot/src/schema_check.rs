@@ -1,4 +1,4 @@
-//! A checker for the subset of JSON Schema (draft 2020-12) that `stages/bridge/schema/*.json` use,
+//! A checker for the subset of JSON Schema (draft 2020-12) that `crates/robot/schema/*.json` use,
 //! for the tests: `type`, `const`, `enum`, `required`, `properties`, `additionalProperties`,
 //! `items`, `minimum`, `maximum`, `minLength` and local `$ref`s to `#/$defs/...`. A keyword
 //! outside the subset is an error, so a schema never says more than the tests check.
