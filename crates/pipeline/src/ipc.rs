@@ -99,7 +99,7 @@ fn port_error(
     }
 }
 
-/// The names of the five streams under one prefix; a prefix separates pipelines on one host.
+/// The names of the six streams under one prefix; a prefix separates pipelines on one host.
 #[derive(Clone, Debug)]
 pub struct Names {
     prefix: String,
@@ -125,6 +125,9 @@ impl Names {
     }
     pub fn trace(&self) -> String {
         format!("{}/trace", self.prefix)
+    }
+    pub fn robot(&self) -> String {
+        format!("{}/robot", self.prefix)
     }
 }
 
@@ -163,6 +166,14 @@ pub const TRACE_QOS: Qos = Qos {
     history: 0,
     buffer: 4096,
     max_publishers: 16,
+    max_subscribers: 4,
+};
+/// Robot messages: what bridges told robots (validated actions, next steps, status), for
+/// recorders; a few bridges (one per cell), few listeners.
+pub const ROBOT_QOS: Qos = Qos {
+    history: 0,
+    buffer: 64,
+    max_publishers: 8,
     max_subscribers: 4,
 };
 /// Stats: every stage publishes.
@@ -430,6 +441,42 @@ stream!(
     TRACE_QOS,
     |b| b.create()
 );
+
+stream!(
+    robot_sender,
+    robot_receiver,
+    robot,
+    [u8],
+    RobotHeader,
+    ROBOT_QOS,
+    |b| b
+        .initial_max_slice_len(4096)
+        .allocation_strategy(AllocationStrategy::PowerOfTwo)
+        .create()
+);
+
+impl Sender<[u8], RobotHeader> {
+    /// Sends one robot message when someone listens; returns the subscribers that missed it
+    /// (full queue, or no shared memory for it) so the caller can count them.
+    pub fn send_bytes(&self, header: RobotHeader, bytes: &[u8]) -> usize {
+        let subscribers = self.subscribers();
+        if subscribers == 0 {
+            return 0;
+        }
+        let Ok(sample) = self.publisher.loan_slice_uninit(bytes.len()) else {
+            return subscribers;
+        };
+        let mut sample = sample;
+        *sample.user_header_mut() = header;
+        let sample = sample.write_from_slice(bytes);
+        let missed = match sample.send() {
+            Ok(delivered) => self.undelivered(delivered),
+            Err(_) => subscribers,
+        };
+        self.notify();
+        missed
+    }
+}
 
 /// How often a stage looks for dead nodes to remove.
 pub const SWEEP_EVERY: std::time::Duration = std::time::Duration::from_secs(1);

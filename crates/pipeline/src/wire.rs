@@ -178,6 +178,42 @@ impl Classification {
     }
 }
 
+/// What a robot message is (`RobotHeader::kind`): the bridge's Zenoh key it went out on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct RobotKind(pub u32);
+
+impl RobotKind {
+    pub const ACTION: RobotKind = RobotKind(1);
+    pub const NEXT: RobotKind = RobotKind(2);
+    pub const STATUS: RobotKind = RobotKind(3);
+
+    /// The key's last chunk and the payload's schema file (`action`, `next`, `status`).
+    pub fn name(self) -> &'static str {
+        match self {
+            RobotKind::ACTION => "action",
+            RobotKind::NEXT => "next",
+            RobotKind::STATUS => "status",
+            _ => "unknown",
+        }
+    }
+}
+
+/// Header of a robot message (`evgest/robot`): a bridge's derived JSON sample exactly as it
+/// went out on Zenoh, so a recorder keeps what robots were told. The payload is the JSON.
+#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct RobotHeader {
+    pub kind: RobotKind,
+    pub _reserved: u32,
+    /// The bridge's cell.
+    pub cell: Name,
+    /// Sensor time (µs) of the classification it was derived from; 0 for status.
+    pub t_us: i64,
+    /// When the bridge published it (wall ns).
+    pub published_ns: u64,
+}
+
 /// Which stage a stats sample comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]

@@ -1,0 +1,271 @@
+//! The message types evgest publishes, described field by field, and their type hashes.
+//!
+//! rmw_zenoh (Jazzy and later) puts the type's hash in every data key expression and
+//! liveliness token, and a subscriber only matches a publisher whose hash equals its own,
+//! so the hash must be exactly what ROS computes: REP 2011's `RIHS01_` + the SHA-256 of the
+//! type description as `rosidl_generator_type_description` writes it (Python's
+//! `json.dumps` with `", "` and `": "` separators, keys in a fixed order, default values
+//! left out), with every type it refers to, sorted by name. The tests check the hashes
+//! against the values ROS's own generator gives.
+
+use sha2::Digest;
+
+/// A field's type (the subset of ROS IDL these messages use).
+#[derive(Clone, Copy, Debug)]
+pub enum FieldType {
+    Int32,
+    Uint32,
+    Float64,
+    String,
+    Nested(&'static MessageType),
+    /// An unbounded sequence of a nested type (`Type[]`).
+    NestedSequence(&'static MessageType),
+}
+
+impl FieldType {
+    /// rosidl's `FieldType` id.
+    fn type_id(self) -> u32 {
+        match self {
+            FieldType::Int32 => 6,
+            FieldType::Uint32 => 7,
+            FieldType::Float64 => 11,
+            FieldType::String => 17,
+            FieldType::Nested(_) => 1,
+            FieldType::NestedSequence(_) => 1 + 144,
+        }
+    }
+
+    fn nested(self) -> Option<&'static MessageType> {
+        match self {
+            FieldType::Nested(t) | FieldType::NestedSequence(t) => Some(t),
+            _ => None,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct Field {
+    pub name: &'static str,
+    pub ty: FieldType,
+}
+
+/// A ROS 2 message type: `package/msg/Name` and its fields in declaration order.
+#[derive(Debug)]
+pub struct MessageType {
+    pub name: &'static str,
+    pub fields: &'static [Field],
+}
+
+impl MessageType {
+    /// The DDS-style name rmw_zenoh uses in keys: `vision_msgs::msg::dds_::Classification_`.
+    pub fn dds_name(&self) -> String {
+        let (package_and_kind, short) = self.name.rsplit_once('/').expect("pkg/msg/Name");
+        format!("{}::dds_::{short}_", package_and_kind.replace('/', "::"))
+    }
+
+    /// The type hash, `RIHS01_` and 64 lowercase hex digits.
+    pub fn hash(&self) -> String {
+        let digest = sha2::Sha256::digest(self.description_json().as_bytes());
+        let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
+        format!("RIHS01_{hex}")
+    }
+
+    /// Every type this one refers to, directly or not, sorted by name, each once.
+    pub fn referenced(&self) -> Vec<&'static MessageType> {
+        let mut out: Vec<&'static MessageType> = Vec::new();
+        let mut todo: Vec<&'static MessageType> =
+            self.fields.iter().filter_map(|f| f.ty.nested()).collect();
+        while let Some(t) = todo.pop() {
+            if out.iter().any(|o| o.name == t.name) {
+                continue;
+            }
+            out.push(t);
+            todo.extend(t.fields.iter().filter_map(|f| f.ty.nested()));
+        }
+        out.sort_by_key(|t| t.name);
+        out
+    }
+
+    /// The JSON that is hashed (exactly, byte for byte).
+    pub fn description_json(&self) -> String {
+        let referenced: Vec<String> = self.referenced().iter().map(|t| t.type_json()).collect();
+        format!(
+            "{{\"type_description\": {}, \"referenced_type_descriptions\": [{}]}}",
+            self.type_json(),
+            referenced.join(", ")
+        )
+    }
+
+    fn type_json(&self) -> String {
+        let fields: Vec<String> = self
+            .fields
+            .iter()
+            .map(|f| {
+                format!(
+                    "{{\"name\": \"{}\", \"type\": {{\"type_id\": {}, \"capacity\": 0, \
+                     \"string_capacity\": 0, \"nested_type_name\": \"{}\"}}}}",
+                    f.name,
+                    f.ty.type_id(),
+                    f.ty.nested().map_or("", |t| t.name)
+                )
+            })
+            .collect();
+        format!(
+            "{{\"type_name\": \"{}\", \"fields\": [{}]}}",
+            self.name,
+            fields.join(", ")
+        )
+    }
+
+    /// The `.msg` text with its dependencies, as MCAP's `ros2msg` schema encoding wants it
+    /// (each referenced type after a line of 80 `=` and `MSG: package/Name`).
+    pub fn ros2msg_definition(&self) -> String {
+        let mut text = msg_text(self);
+        for t in self.referenced() {
+            text.push_str(&"=".repeat(80));
+            text.push_str(&format!("\nMSG: {}\n", t.name.replace("/msg/", "/")));
+            text.push_str(&msg_text(t));
+        }
+        text
+    }
+}
+
+fn msg_text(t: &MessageType) -> String {
+    t.fields
+        .iter()
+        .map(|f| {
+            let ty = match f.ty {
+                FieldType::Int32 => "int32".to_string(),
+                FieldType::Uint32 => "uint32".to_string(),
+                FieldType::Float64 => "float64".to_string(),
+                FieldType::String => "string".to_string(),
+                FieldType::Nested(n) => n.name.replace("/msg/", "/"),
+                FieldType::NestedSequence(n) => format!("{}[]", n.name.replace("/msg/", "/")),
+            };
+            format!("{ty} {}\n", f.name)
+        })
+        .collect()
+}
+
+pub static TIME: MessageType = MessageType {
+    name: "builtin_interfaces/msg/Time",
+    fields: &[
+        Field {
+            name: "sec",
+            ty: FieldType::Int32,
+        },
+        Field {
+            name: "nanosec",
+            ty: FieldType::Uint32,
+        },
+    ],
+};
+
+pub static HEADER: MessageType = MessageType {
+    name: "std_msgs/msg/Header",
+    fields: &[
+        Field {
+            name: "stamp",
+            ty: FieldType::Nested(&TIME),
+        },
+        Field {
+            name: "frame_id",
+            ty: FieldType::String,
+        },
+    ],
+};
+
+pub static STRING: MessageType = MessageType {
+    name: "std_msgs/msg/String",
+    fields: &[Field {
+        name: "data",
+        ty: FieldType::String,
+    }],
+};
+
+pub static OBJECT_HYPOTHESIS: MessageType = MessageType {
+    name: "vision_msgs/msg/ObjectHypothesis",
+    fields: &[
+        Field {
+            name: "class_id",
+            ty: FieldType::String,
+        },
+        Field {
+            name: "score",
+            ty: FieldType::Float64,
+        },
+    ],
+};
+
+pub static CLASSIFICATION: MessageType = MessageType {
+    name: "vision_msgs/msg/Classification",
+    fields: &[
+        Field {
+            name: "header",
+            ty: FieldType::Nested(&HEADER),
+        },
+        Field {
+            name: "results",
+            ty: FieldType::NestedSequence(&OBJECT_HYPOTHESIS),
+        },
+    ],
+};
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The hashes ROS's generator gives (std_msgs, builtin_interfaces and vision_msgs as
+    /// installed with Jazzy; the same values are in hiroz's hash regression tests).
+    #[test]
+    fn hashes_are_the_ones_ros_computes() {
+        assert_eq!(
+            STRING.hash(),
+            "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"
+        );
+        assert_eq!(
+            TIME.hash(),
+            "RIHS01_b106235e25a4c5ed35098aa0a61a3ee9c9b18d197f398b0e4206cea9acf9c197"
+        );
+        assert_eq!(
+            HEADER.hash(),
+            "RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01"
+        );
+        assert_eq!(
+            CLASSIFICATION.hash(),
+            "RIHS01_f74db28d0eaef3afb78f48bf2161cd709a1383a0309d3454383b25be11345143"
+        );
+    }
+
+    #[test]
+    fn the_hashed_text_is_pythons_json_dumps() {
+        assert_eq!(
+            STRING.description_json(),
+            "{\"type_description\": {\"type_name\": \"std_msgs/msg/String\", \"fields\": \
+             [{\"name\": \"data\", \"type\": {\"type_id\": 17, \"capacity\": 0, \
+             \"string_capacity\": 0, \"nested_type_name\": \"\"}}]}, \
+             \"referenced_type_descriptions\": []}"
+        );
+        let names: Vec<_> = CLASSIFICATION.referenced().iter().map(|t| t.name).collect();
+        assert_eq!(
+            names,
+            [
+                "builtin_interfaces/msg/Time",
+                "std_msgs/msg/Header",
+                "vision_msgs/msg/ObjectHypothesis"
+            ]
+        );
+    }
+
+    #[test]
+    fn dds_names_and_definitions() {
+        assert_eq!(
+            CLASSIFICATION.dds_name(),
+            "vision_msgs::msg::dds_::Classification_"
+        );
+        assert_eq!(STRING.dds_name(), "std_msgs::msg::dds_::String_");
+        let d = CLASSIFICATION.ros2msg_definition();
+        assert!(d.starts_with("std_msgs/Header header\nvision_msgs/ObjectHypothesis[] results\n"));
+        assert!(d.contains("\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"));
+    }
+}
