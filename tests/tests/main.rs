@@ -17,6 +17,7 @@ mod offline;
 mod overload;
 mod pipeline;
 mod record;
+mod ros2;
 mod security;
 mod spif;
 mod swap;

@@ -6,7 +6,9 @@
 //! no safe overflow and `DiscardData`, so a full or dead subscriber never blocks a publisher;
 //! what was not delivered is counted by the sender (iceoryx2 keeps no drop counters).
 
-use crate::wire::{BatchHeader, Classification, Event, Frame, StageStats, TraceRecord};
+use crate::wire::{
+    BatchHeader, Classification, Event, Frame, RobotHeader, StageStats, TraceRecord,
+};
 use iceoryx2::port::listener::Listener as IceoryxListener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;

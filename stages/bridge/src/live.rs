@@ -2,12 +2,13 @@
 //! sample once a second, stats like every stage.
 
 use crate::keys::Keys;
+use crate::ros2::{self, Ros, RosArgs};
 use crate::session::{self, ZenohArgs, zenoh_error};
 use anyhow::{Context, Result};
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
-use evgest_pipeline::wire::{Classification, StageId, now_ns};
+use evgest_pipeline::wire::{Classification, RobotHeader, RobotKind, StageId, now_ns};
 use evgest_robot::derive::{Derive, RawOnly, Validating};
 use evgest_robot::payload::{
     ClassificationMsg, Drops, LastSeen, Published, STATUS_SCHEMA, StatusMsg, ValidationCounts,
@@ -48,6 +49,8 @@ pub struct Args {
     #[command(flatten)]
     pub zenoh: ZenohArgs,
     #[command(flatten)]
+    pub ros: RosArgs,
+    #[command(flatten)]
     pub ipc: IpcArgs,
 }
 
@@ -61,6 +64,13 @@ evgest_pipeline::declare_stats! {
         PubNext = "published_next",
         PubStatus = "published_status",
         DropPut = "drop_zenoh_put",
+        /// ROS 2 samples put (`--ros2`), all topics.
+        PubRos2 = "published_ros2",
+        DropRos2 = "drop_ros2_put",
+        /// ROS 2 topics whose last subscriber went away (not a loss: no one listens).
+        Ros2Lost = "ros2_subscribers_lost",
+        /// Derived samples a recorder (the monitor's `--record`/`--foxglove`) did not get.
+        DropRecorder = "drop_recorder_queue",
         DropGaps = "drop_ipc_gaps",
         /// Published raw but not validated: another model than the one followed (A/B).
         OtherModel = "not_validated_other_model",
@@ -88,13 +98,14 @@ struct Out<'a> {
     status: Publisher<'a>,
 }
 
-/// Serialises and puts one payload; counts it as published or as a drop.
+/// Serialises and puts one payload; counts it as published or as a drop. Returns the
+/// JSON (for the ROS 2 and recorder copies), `None` when it could not be encoded.
 fn put(
     publisher: &Publisher<'_>,
     payload: &impl Serialize,
     stats: &mut StatsRecorder,
     counter: Count,
-) {
+) -> Option<Vec<u8>> {
     let t0 = Instant::now();
     let json = match serde_json::to_vec(payload) {
         Ok(j) => j,
@@ -102,12 +113,12 @@ fn put(
             // Cannot happen for these types (no maps with non-string keys); counted anyway.
             eprintln!("evgest-bridge: encoding a payload failed: {e}");
             stats.add(Count::DropPut, 1);
-            return;
+            return None;
         }
     };
     stats.time(Step::Encode, t0.elapsed());
     let t0 = Instant::now();
-    match publisher.put(json).wait() {
+    match publisher.put(json.clone()).wait() {
         Ok(()) => {
             stats.add(counter, 1);
             stats.add(Count::Published, 1);
@@ -123,6 +134,7 @@ fn put(
         }
     }
     stats.time(Step::Put, t0.elapsed());
+    Some(json)
 }
 
 /// Counts classifications missing from each classifier's sequence (per model).
@@ -143,6 +155,11 @@ impl Gaps {
         self.last.insert(model.to_string(), c.seq);
         missing
     }
+}
+
+/// The counter a ROS 2 put goes to.
+fn ros_count(ok: bool) -> Count {
+    if ok { Count::PubRos2 } else { Count::DropRos2 }
 }
 
 /// Validation and plan from `--config`, `--validate` and `--plan` (the flags add to the file).
@@ -176,6 +193,8 @@ struct Bridge<'s> {
     identity: Identity,
     session: &'s zenoh::Session,
     out: Out<'s>,
+    ros: Option<Ros<'s>>,
+    recorder: ipc::Sender<[u8], RobotHeader>,
     derive: Box<dyn Derive>,
     status_every: Duration,
     last_status: Instant,
@@ -229,7 +248,26 @@ impl Bridge<'_> {
     fn put_status(&mut self, state: &'static str) {
         let s = self.status(state);
         self.status_seq += 1;
-        put(&self.out.status, &s, &mut self.stats, Count::PubStatus);
+        let json = put(&self.out.status, &s, &mut self.stats, Count::PubStatus);
+        self.copies(RobotKind::STATUS, 0, json);
+    }
+
+    /// The ROS 2 and recorder copies of a derived payload (action, next, status).
+    fn copies(&mut self, kind: RobotKind, t_us: i64, json: Option<Vec<u8>>) {
+        let Some(json) = json else { return };
+        let now = now_ns();
+        if let Some(ros) = &mut self.ros {
+            self.stats.add(ros_count(ros.json(kind, &json, now)), 1);
+        }
+        let header = RobotHeader {
+            kind,
+            _reserved: 0,
+            cell: evgest_pipeline::wire::Name::new(&self.identity.cell),
+            t_us,
+            published_ns: now,
+        };
+        let missed = self.recorder.send_bytes(header, &json);
+        self.stats.add(Count::DropRecorder, missed as u64);
     }
 
     fn classification(&mut self, c: Classification) {
@@ -242,6 +280,10 @@ impl Bridge<'_> {
             &mut self.stats,
             Count::PubClassification,
         );
+        if let Some(ros) = &mut self.ros {
+            self.stats
+                .add(ros_count(ros.classification(&c, now_ns())), 1);
+        }
         let derived = self.derive.push(&c, now_ns());
         self.stats
             .add(Count::OtherModel, derived.other_model as u64);
@@ -249,10 +291,12 @@ impl Bridge<'_> {
             .add(Count::OtherStride, derived.other_stride as u64);
         self.stats.add(Count::Restarts, derived.restarted as u64);
         if let Some(a) = derived.action {
-            put(&self.out.action, &a, &mut self.stats, Count::PubAction);
+            let json = put(&self.out.action, &a, &mut self.stats, Count::PubAction);
+            self.copies(RobotKind::ACTION, c.t_end, json);
         }
         if let Some(n) = derived.next {
-            put(&self.out.next, &n, &mut self.stats, Count::PubNext);
+            let json = put(&self.out.next, &n, &mut self.stats, Count::PubNext);
+            self.copies(RobotKind::NEXT, c.t_end, json);
         }
         self.last_seen = Some(c);
     }
@@ -282,6 +326,9 @@ impl Stage for Bridge<'_> {
         if self.last_status.elapsed() >= self.status_every {
             self.last_status = Instant::now();
             self.put_status("running");
+            if let Some(ros) = &mut self.ros {
+                self.stats.add(Count::Ros2Lost, ros.lost_subscribers());
+            }
         }
         let lag = self.last_seen.as_ref().map_or(0, |c| lag_us(c.produced_ns));
         Ok(Cycle {
@@ -312,9 +359,15 @@ pub fn run(args: Args) -> Result<()> {
     let keys = Keys::new(&args.key_prefix, &args.cell)?;
     let built = session::build(&args.zenoh)?;
     let derive = derive(&args, &keys)?;
+    let ros_node = args
+        .ros
+        .ros2
+        .then(|| ros2::node(&args.ros, &args.key_prefix, &keys.cell))
+        .transpose()?;
     let mut rt = StageRuntime::open("evgest-bridge", &args.ipc)?;
     let names = rt.names().clone();
     let input = ipc::classifications_receiver(rt.node(), &names)?;
+    let recorder = ipc::robot_sender(rt.node(), &names)?;
     for ep in &built.exposed {
         eprintln!(
             "evgest-bridge: warning: listening on {ep}, not only loopback: anyone who reaches \
@@ -352,12 +405,15 @@ pub fn run(args: Args) -> Result<()> {
         .wait()
         .map_err(zenoh_error)
         .with_context(|| format!("declaring the liveliness token '{}'", keys.alive))?;
+    let ros = ros_node
+        .map(|node| Ros::declare(&session, node, &args.ros.ros_frame_id))
+        .transpose()?;
     let zid = session.zid().to_string();
     let (action_on, next_on) = derive.publishes();
     let status_every = Duration::from_millis(args.status_interval_ms.max(10));
     let ready = format!(
         "{} → zenoh {}/{}/{{classification,action,next,status}}, {} mode, listen {:?}, \
-         connect {:?}, multicast scouting {}, action {}, next {}, zid {zid}",
+         connect {:?}, multicast scouting {}, action {}, next {}, zid {zid}{}",
         names.classifications(),
         args.key_prefix,
         keys.cell,
@@ -371,6 +427,8 @@ pub fn run(args: Args) -> Result<()> {
         },
         if action_on { "on" } else { "off" },
         if next_on { "on" } else { "off" },
+        ros.as_ref()
+            .map_or(String::new(), |r| format!("; {}", r.describe())),
     );
     let mut bridge = Bridge {
         identity: Identity {
@@ -383,6 +441,8 @@ pub fn run(args: Args) -> Result<()> {
         },
         session: &session,
         out,
+        ros,
+        recorder,
         derive,
         status_every,
         last_status: Instant::now() - status_every,

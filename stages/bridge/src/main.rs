@@ -3,6 +3,7 @@
 
 mod keys;
 mod live;
+mod ros2;
 mod session;
 
 use clap::Parser;

@@ -1,0 +1,309 @@
+//! The bridge's ROS 2 side (`--ros2`): the same samples as typed ROS 2 topics, published the
+//! way rmw_zenoh (ROS 2 Jazzy) publishes, on the bridge's Zenoh session, so a ROS 2 node
+//! with `RMW_IMPLEMENTATION=rmw_zenoh_cpp` on the same router or peers lists them with
+//! `ros2 topic list` and reads them with `ros2 topic echo`, with no code of ours beside it.
+//!
+//! Topics, under `--ros-namespace` (default `/<key prefix>/<cell>`, every character ROS
+//! refuses as `_`): `classification` as `vision_msgs/msg/Classification` (one hypothesis per
+//! class, in the model's order; `header.stamp` is the wall-clock time the window's newest
+//! events arrived, `header.frame_id` is `--ros-frame-id`), and `action`, `next`, `status` as
+//! `std_msgs/msg/String` whose `data` is the same JSON as on the Zenoh keys (there are no
+//! standard ROS types for a validated action or a plan position). Each sample carries
+//! rmw_zenoh's attachment; the node and each publisher declare their liveliness tokens.
+//! Puts never wait (congestion control drop): a slow or vanished ROS subscriber costs only
+//! its own samples, counted as `drop_ros2_put` when Zenoh refuses one.
+
+use anyhow::{Context, Result, bail};
+use evgest_pipeline::wire::{Classification, RobotKind};
+use evgest_ros2::attachment::{Attachment, gid};
+use evgest_ros2::messages::{self, Header, ObjectHypothesis, StringMsg, Time};
+use evgest_ros2::names::{self, Node, Qos};
+use evgest_ros2::types::{CLASSIFICATION, MessageType, STRING};
+use zenoh::Wait;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::Publisher;
+use zenoh::qos::{CongestionControl, Priority};
+
+/// The largest ROS domain id (ROS 2's documented range is 0–232).
+const MAX_DOMAIN_ID: u32 = 232;
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct RosArgs {
+    /// Also publish typed ROS 2 topics (rmw_zenoh, ROS 2 Jazzy and later) on the Zenoh session.
+    #[arg(long)]
+    pub ros2: bool,
+    /// The ROS namespace of the topics [default: /<key prefix>/<cell>].
+    #[arg(long, value_name = "NS", requires = "ros2")]
+    pub ros_namespace: Option<String>,
+    /// The ROS node name the topics belong to (`ros2 node list`).
+    #[arg(
+        long,
+        default_value = "evgest_bridge",
+        value_name = "NAME",
+        requires = "ros2"
+    )]
+    pub ros_node_name: String,
+    /// The ROS domain id (0-232), as ROS_DOMAIN_ID sets it for ROS 2 nodes.
+    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0, value_name = "ID")]
+    pub ros_domain_id: u32,
+    /// `header.frame_id` of the classifications.
+    #[arg(
+        long,
+        default_value = "event_camera",
+        value_name = "FRAME",
+        requires = "ros2"
+    )]
+    pub ros_frame_id: String,
+}
+
+/// The namespace the flags give: `--ros-namespace`, or one made from the Zenoh keys.
+pub fn namespace(args: &RosArgs, key_prefix: &str, cell: &str) -> String {
+    match &args.ros_namespace {
+        Some(ns) => ns.clone(),
+        None => key_prefix
+            .split('/')
+            .chain([cell])
+            .map(|p| format!("/{}", names::sanitize(p)))
+            .collect(),
+    }
+}
+
+/// Checks the ROS options; the node they describe.
+pub fn node(args: &RosArgs, key_prefix: &str, cell: &str) -> Result<Node> {
+    if args.ros_domain_id > MAX_DOMAIN_ID {
+        bail!(
+            "--ros-domain-id {} (or ROS_DOMAIN_ID): ROS 2 domain ids go from 0 to {MAX_DOMAIN_ID}",
+            args.ros_domain_id
+        );
+    }
+    let ns = namespace(args, key_prefix, cell);
+    Node::new(args.ros_domain_id, &ns, &args.ros_node_name).with_context(|| {
+        format!(
+            "the ROS 2 node (--ros-namespace '{ns}', --ros-node-name '{}'); ROS names are \
+             letters, digits and '_' between '/', e.g. --ros-namespace /evgest/cell1",
+            args.ros_node_name
+        )
+    })
+}
+
+/// One ROS 2 publisher: its data key, token, GID and sequence.
+struct RosPublisher<'s> {
+    publisher: Publisher<'s>,
+    gid: [u8; 16],
+    seq: i64,
+    /// Some subscriber matched at the last look.
+    matched: bool,
+    _token: LivelinessToken,
+}
+
+impl RosPublisher<'_> {
+    /// Looks whether any subscriber matches now; true when the last one just went away.
+    fn lost_subscribers(&mut self) -> bool {
+        let now = self
+            .publisher
+            .matching_status()
+            .wait()
+            .is_ok_and(|m| m.matching());
+        let lost = self.matched && !now;
+        self.matched = now;
+        lost
+    }
+
+    /// Puts one encoded message with its attachment; false when Zenoh refused it.
+    fn put(&mut self, bytes: Vec<u8>, now_ns: u64) -> bool {
+        self.seq += 1;
+        let attachment = Attachment {
+            sequence_number: self.seq,
+            source_timestamp_ns: now_ns as i64,
+            gid: self.gid,
+        };
+        self.publisher
+            .put(bytes)
+            .attachment(attachment.to_bytes().to_vec())
+            .wait()
+            .is_ok()
+    }
+}
+
+/// The node's token and its four publishers, alive as long as this value.
+pub struct Ros<'s> {
+    node: Node,
+    frame_id: String,
+    classification: RosPublisher<'s>,
+    action: RosPublisher<'s>,
+    next: RosPublisher<'s>,
+    status: RosPublisher<'s>,
+    _node_token: LivelinessToken,
+}
+
+fn zenoh_error(e: zenoh::Error) -> anyhow::Error {
+    crate::session::zenoh_error(e)
+}
+
+impl<'s> Ros<'s> {
+    pub fn declare(session: &'s zenoh::Session, node: Node, frame_id: &str) -> Result<Ros<'s>> {
+        let zid = session.zid().to_string();
+        let token = |key: String| -> Result<LivelinessToken> {
+            session
+                .liveliness()
+                .declare_token(key.clone())
+                .wait()
+                .map_err(zenoh_error)
+                .with_context(|| format!("declaring the ROS 2 liveliness token '{key}'"))
+        };
+        let node_token = token(node.node_token(&zid))?;
+        let mut entity = 0;
+        let mut publisher = |name: &str, ty: &MessageType, priority: Priority| {
+            entity += 1;
+            let topic = node.topic(name)?;
+            let key = node.data_key(&topic, ty);
+            let liveliness = node.publisher_token(&zid, entity, &topic, ty, Qos::default());
+            let publisher = session
+                .declare_publisher(key.clone())
+                .congestion_control(CongestionControl::Drop)
+                .priority(priority)
+                .express(true)
+                .wait()
+                .map_err(zenoh_error)
+                .with_context(|| format!("declaring the ROS 2 publisher on '{key}'"))?;
+            Ok::<_, anyhow::Error>(RosPublisher {
+                publisher,
+                gid: gid(&liveliness),
+                seq: 0,
+                matched: false,
+                _token: token(liveliness)?,
+            })
+        };
+        Ok(Ros {
+            classification: publisher("classification", &CLASSIFICATION, Priority::Data)?,
+            action: publisher("action", &STRING, Priority::InteractiveHigh)?,
+            next: publisher("next", &STRING, Priority::InteractiveHigh)?,
+            status: publisher("status", &STRING, Priority::DataLow)?,
+            frame_id: frame_id.to_string(),
+            node,
+            _node_token: node_token,
+        })
+    }
+
+    /// The topics and types, for the ready line.
+    pub fn describe(&self) -> String {
+        format!(
+            "ROS 2 domain {} node {}/{}: classification (vision_msgs/msg/Classification), \
+             action, next, status (std_msgs/msg/String)",
+            self.node.domain_id,
+            self.node.namespace.trim_end_matches('/'),
+            self.node.name
+        )
+    }
+
+    /// How many topics lost their last subscriber since the last call (a ROS controller
+    /// that disconnected or died); the bridge looks once per status interval.
+    pub fn lost_subscribers(&mut self) -> u64 {
+        [
+            &mut self.classification,
+            &mut self.action,
+            &mut self.next,
+            &mut self.status,
+        ]
+        .into_iter()
+        .map(|p| p.lost_subscribers() as u64)
+        .sum()
+    }
+
+    /// Publishes a raw classification; false when it could not be put.
+    pub fn classification(&mut self, c: &Classification, now_ns: u64) -> bool {
+        match messages::encode(&classification(c, &self.frame_id)) {
+            Ok(bytes) => self.classification.put(bytes, now_ns),
+            Err(_) => false,
+        }
+    }
+
+    /// Publishes one derived JSON payload as `std_msgs/msg/String` on the topic of its
+    /// kind; false when it could not be put.
+    pub fn json(&mut self, kind: RobotKind, json: &[u8], now_ns: u64) -> bool {
+        let msg = StringMsg {
+            data: String::from_utf8_lossy(json).into_owned(),
+        };
+        let Ok(bytes) = messages::encode(&msg) else {
+            return false;
+        };
+        let publisher = match kind {
+            RobotKind::ACTION => &mut self.action,
+            RobotKind::NEXT => &mut self.next,
+            _ => &mut self.status,
+        };
+        publisher.put(bytes, now_ns)
+    }
+}
+
+/// The ROS message of a classification: every class's probability, in the model's order,
+/// stamped with the wall-clock arrival of the window's newest events.
+pub fn classification(c: &Classification, frame_id: &str) -> messages::Classification {
+    let names = &c.class_names;
+    let window_end_ns = c
+        .produced_ns
+        .saturating_sub(c.latency_us.saturating_mul(1000));
+    messages::Classification {
+        header: Header {
+            stamp: Time::from_ns(window_end_ns as i64),
+            frame_id: frame_id.to_string(),
+        },
+        results: c
+            .probabilities()
+            .iter()
+            .zip(names.iter())
+            .map(|(p, n)| ObjectHypothesis {
+                class_id: n.as_str().to_string(),
+                score: *p as f64,
+            })
+            .collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use evgest_robot::payload::fixture::classification as sample;
+
+    fn args(ns: Option<&str>, domain: u32) -> RosArgs {
+        RosArgs {
+            ros2: true,
+            ros_namespace: ns.map(str::to_string),
+            ros_node_name: "evgest_bridge".into(),
+            ros_domain_id: domain,
+            ros_frame_id: "event_camera".into(),
+        }
+    }
+
+    #[test]
+    fn the_namespace_comes_from_the_keys_unless_given() {
+        assert_eq!(
+            namespace(&args(None, 0), "evgest", "cell1"),
+            "/evgest/cell1"
+        );
+        assert_eq!(
+            namespace(&args(None, 0), "site-a/evgest", "line-2.cell3"),
+            "/site_a/evgest/line_2_cell3"
+        );
+        assert_eq!(
+            namespace(&args(Some("/robots/r1"), 0), "evgest", "c"),
+            "/robots/r1"
+        );
+        let e = node(&args(Some("robots"), 0), "evgest", "c").unwrap_err();
+        assert!(format!("{e:#}").contains("starts with '/'"), "{e:#}");
+        let e = node(&args(None, 233), "evgest", "c").unwrap_err();
+        assert!(e.to_string().contains("0 to 232"), "{e}");
+    }
+
+    #[test]
+    fn a_classification_has_one_hypothesis_per_class_in_the_models_order() {
+        let c = sample(3, 2, 0.7);
+        let m = classification(&c, "cam");
+        let ids: Vec<_> = m.results.iter().map(|r| r.class_id.as_str()).collect();
+        assert_eq!(ids, ["idle", "pick", "place", "screw"]);
+        assert!((m.results[2].score - 0.7).abs() < 1e-6);
+        let end = c.produced_ns - c.latency_us * 1000;
+        assert_eq!(m.header.stamp, Time::from_ns(end as i64));
+        assert_eq!(m.header.frame_id, "cam");
+    }
+}
