@@ -91,7 +91,16 @@ pub struct Stage {
 impl Stage {
     /// Starts `binary` with `args` and waits for its "ready" line (panics after 30 s).
     pub fn start(binary: &str, args: &[&str]) -> Stage {
-        let mut child = Command::new(bin(binary))
+        Stage::start_program(binary, &bin(binary), args)
+    }
+
+    /// [`Stage::start`] for a program that is not ours (found on PATH, e.g. `node`).
+    pub fn start_tool(program: &str, args: &[&str]) -> Stage {
+        Stage::start_program(program, Path::new(program), args)
+    }
+
+    fn start_program(binary: &str, path: &Path, args: &[&str]) -> Stage {
+        let mut child = Command::new(path)
             .args(args)
             .current_dir(repo())
             .stdin(Stdio::null())

@@ -10,6 +10,7 @@ mod bridge;
 mod crash;
 mod dataset;
 mod faults;
+mod foxglove;
 mod framing;
 mod hostile;
 mod observability;

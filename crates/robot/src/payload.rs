@@ -13,6 +13,18 @@ pub const ACTION_SCHEMA: &str = "evgest-action/1";
 pub const NEXT_SCHEMA: &str = "evgest-next/1";
 pub const STATUS_SCHEMA: &str = "evgest-status/1";
 
+/// The JSON Schema file of a payload kind (`classification`, `action`, `next`, `status`),
+/// for recorders and viewers that want the schema with the data (MCAP, Foxglove).
+pub fn schema_file(kind: &str) -> Option<&'static str> {
+    Some(match kind {
+        "classification" => include_str!("../schema/classification.schema.json"),
+        "action" => include_str!("../schema/action.schema.json"),
+        "next" => include_str!("../schema/next.schema.json"),
+        "status" => include_str!("../schema/status.schema.json"),
+        _ => return None,
+    })
+}
+
 /// Class name → probability, serialised as a JSON object in the model's class order.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Probabilities(pub Vec<(String, f32)>);

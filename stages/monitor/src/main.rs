@@ -2,8 +2,10 @@
 //! trace, Prometheus metrics and a summary; `evgest-monitor plot` draws recorded traces.
 
 mod bench;
+mod channels;
 mod metrics;
 mod plot;
+mod sinks;
 mod state;
 mod trace_csv;
 mod tui;
@@ -14,7 +16,7 @@ use evgest_pipeline::ipc;
 use evgest_pipeline::report::{classification_json, stats_json};
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime};
 use evgest_pipeline::stats::StatsRecorder;
-use evgest_pipeline::wire::{Classification, Frame, StageStats, TraceRecord};
+use evgest_pipeline::wire::{Classification, Frame, RobotHeader, StageId, StageStats, TraceRecord};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -50,9 +52,14 @@ struct WatchArgs {
     /// Print a plain text status line per second instead of the terminal view.
     #[arg(long)]
     plain: bool,
-    /// Record every processing cycle of every stage to this CSV file (for `plot`).
-    #[arg(long, value_name = "TRACE.csv")]
+    /// Record to this file: `*.mcap` records the session for Foxglove (TBR images, model
+    /// frames, classifications, robot messages, stats); any other name records every
+    /// processing cycle of every stage as CSV (for `plot`).
+    #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
+    /// Serve the session live over the Foxglove WebSocket protocol (e.g. 127.0.0.1:8765).
+    #[arg(long, value_name = "ADDR")]
+    foxglove: Option<std::net::SocketAddr>,
     /// Serve Prometheus metrics at http://ADDR/metrics (e.g. 127.0.0.1:9898).
     #[arg(long, value_name = "ADDR")]
     prometheus: Option<std::net::SocketAddr>,
@@ -87,6 +94,29 @@ struct Inputs {
     classes: ipc::Receiver<Classification, ()>,
     trace: Option<ipc::Receiver<TraceRecord, ()>>,
     frames: Option<ipc::Receiver<Frame, ()>>,
+    robot: Option<ipc::Receiver<[u8], RobotHeader>>,
+}
+
+evgest_pipeline::declare_stats! {
+    /// The monitor's counters (sent only while it records MCAP or serves Foxglove).
+    enum Count {
+        Frames = "frames",
+        Classifications = "classifications",
+        Recorded = "recorded",
+        /// Messages not recorded because writing the MCAP file failed.
+        DropRecordWrite = "drop_record_write",
+        /// Frames the monitor's queue lost (it fell behind the framer); frames only.
+        DropFrames = "drop_frames_queue",
+        ClientsConnected = "foxglove_clients_connected",
+        ClientsDisconnected = "foxglove_clients_disconnected",
+    }
+}
+
+evgest_pipeline::declare_stats! {
+    /// The monitor's timed steps.
+    enum Step {
+        Log = "log",
+    }
 }
 
 struct Monitor {
@@ -94,9 +124,48 @@ struct Monitor {
     view: View,
     state: Arc<Mutex<state::State>>,
     recorder: Option<trace_csv::Recorder>,
+    mcap: Option<sinks::Recording>,
+    live: Option<sinks::LiveView>,
+    counts: Option<StatsRecorder>,
+    last_frame: Option<u64>,
     started: Instant,
     last_plain: Instant,
     quit: bool,
+}
+
+impl Monitor {
+    fn count(&mut self, c: Count, n: u64) {
+        if let Some(counts) = &mut self.counts {
+            counts.add(c, n);
+        }
+    }
+
+    /// Logs one message to every sink; counts what the recording kept or lost.
+    fn each_sink(&mut self, log: impl Fn(&mut channels::Channels)) {
+        let t0 = Instant::now();
+        let mut any = false;
+        if let Some(rec) = &mut self.mcap {
+            match &mut rec.channels {
+                Some(c) => {
+                    log(c);
+                    self.counts.as_mut().map(|s| s.add(Count::Recorded, 1));
+                }
+                None => {
+                    self.counts
+                        .as_mut()
+                        .map(|s| s.add(Count::DropRecordWrite, 1));
+                }
+            }
+            any = true;
+        }
+        if let Some(live) = &mut self.live {
+            log(&mut live.channels);
+            any = true;
+        }
+        if any && let Some(s) = &mut self.counts {
+            s.time(Step::Log, t0.elapsed());
+        }
+    }
 }
 
 impl Stage for Monitor {
@@ -109,7 +178,8 @@ impl Stage for Monitor {
     }
 
     fn cycle(&mut self, inputs: &Inputs) -> Result<Cycle> {
-        let mut st = self.state.lock().unwrap();
+        let state = Arc::clone(&self.state);
+        let mut st = state.lock().unwrap();
         let stdout = std::io::stdout();
         let mut out = stdout.lock();
         let json = matches!(self.view, View::Json);
@@ -117,13 +187,21 @@ impl Stage for Monitor {
             if json {
                 writeln!(out, "{}", stats_json(s.payload()))?;
             }
+            self.each_sink(|c| c.stats(s.payload()));
             st.stats(*s.payload());
         }
         while let Some(c) = inputs.classes.receive()? {
             if json {
                 writeln!(out, "{}", classification_json(c.payload()))?;
             }
+            self.count(Count::Classifications, 1);
+            self.each_sink(|ch| ch.classification(c.payload()));
             st.classification(*c.payload());
+        }
+        if let Some(robot) = &inputs.robot {
+            while let Some(m) = robot.receive()? {
+                self.each_sink(|c| c.robot(m.user_header(), m.payload()));
+            }
         }
         if let Some(trace) = &inputs.trace {
             while let Some(r) = trace.receive()? {
@@ -136,11 +214,32 @@ impl Stage for Monitor {
         if let Some(frames) = &inputs.frames {
             let mut newest = None;
             while let Some(f) = frames.receive()? {
+                let index = f.payload().header.index;
+                let missed = match self.last_frame {
+                    Some(last) if index > last => index - last - 1,
+                    _ => 0,
+                };
+                self.last_frame = Some(index);
+                self.count(Count::DropFrames, missed);
+                self.count(Count::Frames, 1);
+                self.each_sink(|c| c.frame(f.payload()));
                 newest = Some(f);
             }
             if let Some(f) = newest {
                 st.frame(f.payload());
             }
+        }
+        if let Some(msg) = self.mcap.as_mut().and_then(sinks::Recording::failed) {
+            eprintln!("evgest-monitor: {msg}");
+        }
+        if let (Some(live), Some(counts)) = (&self.live, &mut self.counts) {
+            let (c, d) = (&live.clients.connected, &live.clients.disconnected);
+            let load =
+                |a: &std::sync::atomic::AtomicU64| a.load(std::sync::atomic::Ordering::Relaxed);
+            let new_c = load(c) - counts.get(Count::ClientsConnected);
+            let new_d = load(d) - counts.get(Count::ClientsDisconnected);
+            counts.add(Count::ClientsConnected, new_c);
+            counts.add(Count::ClientsDisconnected, new_d);
         }
         st.prune();
         out.flush()?;
@@ -157,7 +256,7 @@ impl Stage for Monitor {
     }
 
     fn stats(&mut self) -> Option<&mut StatsRecorder> {
-        None
+        self.counts.as_mut()
     }
 
     fn finished(&self) -> bool {
@@ -171,6 +270,19 @@ impl Stage for Monitor {
     fn stop(&mut self) -> Result<String> {
         if let View::Tui(t) = std::mem::replace(&mut self.view, View::Quiet) {
             t.stop()?;
+        }
+        if let Some(live) = self.live.as_mut() {
+            live.stop();
+        }
+        if let Some(rec) = self.mcap.as_mut() {
+            rec.close()?;
+            let counts = self.counts.as_ref();
+            eprintln!(
+                "evgest-monitor: recorded {} messages to {} ({} not recorded: writing failed)",
+                counts.map_or(0, |c| c.get(Count::Recorded)),
+                rec.path.display(),
+                counts.map_or(0, |c| c.get(Count::DropRecordWrite)),
+            );
         }
         if let Some(rec) = self.recorder.as_mut() {
             rec.flush()?;
@@ -186,15 +298,28 @@ impl Stage for Monitor {
     }
 }
 
+/// `--record FILE.mcap` records MCAP; any other name, the CSV trace.
+fn is_mcap(path: &std::path::Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
+}
+
 fn watch(args: WatchArgs) -> Result<()> {
-    let mut rt = StageRuntime::open_silent("evgest-monitor", &args.ipc)?;
+    // Recording or serving, the monitor is a stage of its own: its counts (what it recorded,
+    // what it lost, its viewers) go out as stats like every stage's.
+    let sinks_on = args.foxglove.is_some() || args.record.as_ref().is_some_and(|p| is_mcap(p));
+    let mut rt = if sinks_on {
+        StageRuntime::open("evgest-monitor", &args.ipc)?
+    } else {
+        StageRuntime::open_silent("evgest-monitor", &args.ipc)?
+    };
     let (node, names) = (rt.node(), rt.names());
     let view = if args.json {
         View::Json
     } else if args.plain {
         View::Plain
     } else if !std::io::stdout().is_terminal() {
-        if args.record.is_some() || args.prometheus.is_some() {
+        if args.record.is_some() || args.prometheus.is_some() || args.foxglove.is_some() {
             View::Quiet
         } else {
             View::Plain
@@ -202,35 +327,76 @@ fn watch(args: WatchArgs) -> Result<()> {
     } else {
         View::Tui(Box::new(tui::Tui::start()?))
     };
+    let mcap_path = args.record.clone().filter(|p| {
+        p.extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
+    });
+    let csv_path = args.record.clone().filter(|_| mcap_path.is_none());
+    let sinks_on = mcap_path.is_some() || args.foxglove.is_some();
     let inputs = Inputs {
         stats: ipc::stats_receiver(node, names)?,
         classes: ipc::classifications_receiver(node, names)?,
-        trace: if args.record.is_some() || args.prometheus.is_some() {
+        trace: if csv_path.is_some() || args.prometheus.is_some() {
             Some(ipc::trace_receiver(node, names)?)
         } else {
             None
         },
-        frames: if matches!(view, View::Tui(_)) {
+        frames: if matches!(view, View::Tui(_)) || sinks_on {
             Some(ipc::frames_receiver(node, names)?)
         } else {
             None
         },
+        robot: if sinks_on {
+            Some(ipc::robot_receiver(node, names)?)
+        } else {
+            None
+        },
     };
-    let recorder = args
-        .record
+    let recorder = csv_path
         .as_deref()
         .map(trace_csv::Recorder::create)
         .transpose()?;
+    let cell = args.ipc.ipc_prefix.clone();
+    let mcap = mcap_path
+        .as_deref()
+        .map(|p| sinks::Recording::create(p, &cell))
+        .transpose()?;
+    let live = args
+        .foxglove
+        .map(|addr| sinks::LiveView::start(addr, &cell))
+        .transpose()?;
+    let counts = sinks_on.then(|| {
+        StatsRecorder::new::<Count, Step>(
+            StageId::MONITOR,
+            &cell,
+            (Count::Frames, Count::Recorded),
+            args.ipc.stats_interval(),
+        )
+    });
     let state = Arc::new(Mutex::new(state::State::default()));
     if let Some(addr) = args.prometheus {
         metrics::serve(addr, Arc::clone(&state))?;
     }
-    let ready = format!("watching {}/*", args.ipc.ipc_prefix);
+    let mut ready = format!("watching {}/*", args.ipc.ipc_prefix);
+    if let Some(p) = &mcap_path {
+        ready.push_str(&format!(", recording MCAP to {}", p.display()));
+    }
+    if let (Some(addr), Some(live)) = (args.foxglove, &live) {
+        ready.push_str(&format!(
+            ", Foxglove live view on ws://{}:{}",
+            addr.ip(),
+            live.port
+        ));
+    }
     let mut monitor = Monitor {
         args,
         view,
         state,
         recorder,
+        mcap,
+        live,
+        counts,
+        last_frame: None,
         started: Instant::now(),
         last_plain: Instant::now(),
         quit: false,

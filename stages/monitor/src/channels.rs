@@ -1,0 +1,161 @@
+//! The pipeline as Foxglove channels, logged to an MCAP file (`--record FILE.mcap`) and
+//! served live over the Foxglove WebSocket protocol (`--foxglove ADDR`), the same channels
+//! in both:
+//!
+//! | topic | schema | what |
+//! |---|---|---|
+//! | `/evgest/tbr` | `foxglove.RawImage` (protobuf), `mono8` | the grey TBR image, sensor size |
+//! | `/evgest/frame` | `foxglove.RawImage`, `rgb8`/`bgr8` | the 64×64 Jet frame the model sees |
+//! | `/evgest/classification` | `evgest-classification/1` (JSON) | every classification, probabilities by class |
+//! | `/evgest/action`, `/evgest/next`, `/evgest/status` | `evgest-<kind>/1` (JSON) | what the bridges told robots |
+//! | `/evgest/stats/<stage>` | `evgest-stats` (JSON) | each stage's stats samples (lag, rates, counters) |
+//!
+//! Times: a message's log time is the wall clock (UNIX ns) when its stage produced it; the
+//! images' `timestamp` and the JSON's `window`/`t_us` fields are sensor time.
+//!
+//! The two outputs have separate Foxglove contexts, so a recording that fails (a full disk)
+//! stops alone, counted, while the live view goes on, and a slow viewer costs only its own
+//! messages (the server keeps a bounded queue per client and drops the oldest).
+
+use evgest_pipeline::report::stats_json;
+use evgest_pipeline::wire::{Classification, Frame, RobotHeader, StageStats};
+use evgest_robot::payload::{ClassificationMsg, schema_file};
+use foxglove::messages::{RawImage, Timestamp};
+use foxglove::{Channel, Context, PartialMetadata, RawChannel, Schema};
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// The JSON Schema of the stats channels (the fields a plot reads; open to the rest).
+const STATS_SCHEMA: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"evgest-stats","type":"object","properties":{"stage":{"type":"string"},"instance":{"type":"string"},"lag_us":{"type":"integer"},"backlog":{"type":"integer"},"rate_in":{"type":"number"},"rate_out":{"type":"number"},"drops":{"type":"integer"},"counters":{"type":"object"},"timings":{"type":"object"}}}"#;
+
+/// One context's channels.
+pub struct Channels {
+    ctx: Arc<Context>,
+    tbr: Channel<RawImage>,
+    frame: Channel<RawImage>,
+    classification: Arc<RawChannel>,
+    robot: HashMap<&'static str, Arc<RawChannel>>,
+    stats: HashMap<String, Arc<RawChannel>>,
+    /// The pipeline's IPC prefix, as the classifications' `cell`.
+    cell: String,
+}
+
+fn json_channel(
+    ctx: &Arc<Context>,
+    topic: &str,
+    name: &str,
+    schema: &'static str,
+) -> Arc<RawChannel> {
+    ctx.channel_builder(topic)
+        .message_encoding("json")
+        .schema(Schema::new(name, "jsonschema", schema.as_bytes()))
+        .build_raw()
+        .expect("a JSON channel with a schema is always valid")
+}
+
+fn meta(ns: u64) -> PartialMetadata {
+    PartialMetadata { log_time: Some(ns) }
+}
+
+/// Sensor µs as a Foxglove timestamp (times before 0 as 0).
+fn sensor_time(us: i64) -> Timestamp {
+    let us = us.max(0) as u64;
+    Timestamp::new((us / 1_000_000) as u32, ((us % 1_000_000) * 1000) as u32)
+}
+
+impl Channels {
+    pub fn new(ctx: Arc<Context>, cell: &str) -> Channels {
+        let robot = ["action", "next", "status"]
+            .into_iter()
+            .map(|kind| {
+                let schema = schema_file(kind).expect("a payload kind");
+                let c = json_channel(
+                    &ctx,
+                    &format!("/evgest/{kind}"),
+                    &format!("evgest-{kind}"),
+                    schema,
+                );
+                (kind, c)
+            })
+            .collect();
+        Channels {
+            tbr: ctx.channel_builder("/evgest/tbr").build(),
+            frame: ctx.channel_builder("/evgest/frame").build(),
+            classification: json_channel(
+                &ctx,
+                "/evgest/classification",
+                "evgest-classification",
+                schema_file("classification").expect("a payload kind"),
+            ),
+            robot,
+            stats: HashMap::new(),
+            cell: cell.to_string(),
+            ctx,
+        }
+    }
+
+    pub fn frame(&self, f: &Frame) {
+        let h = &f.header;
+        let at = meta(h.produced_ns);
+        if h.tbr_width > 0 && h.tbr_height > 0 {
+            self.tbr.log_with_meta(
+                &RawImage {
+                    timestamp: Some(sensor_time(h.t_end)),
+                    frame_id: "event_camera".into(),
+                    width: h.tbr_width as u32,
+                    height: h.tbr_height as u32,
+                    encoding: "mono8".into(),
+                    step: h.tbr_width as u32,
+                    data: f.tbr_pixels().to_vec().into(),
+                },
+                at,
+            );
+        }
+        let side = evgest_pipeline::wire::FRAME_SIDE as u32;
+        let rgb: Vec<u8> = f
+            .values
+            .iter()
+            .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+            .collect();
+        self.frame.log_with_meta(
+            &RawImage {
+                timestamp: Some(sensor_time(h.t_end)),
+                frame_id: "model_input".into(),
+                width: side,
+                height: side,
+                encoding: if h.channel_order == 1 { "bgr8" } else { "rgb8" }.into(),
+                step: side * 3,
+                data: rgb.into(),
+            },
+            at,
+        );
+    }
+
+    pub fn classification(&self, c: &Classification) {
+        let msg = ClassificationMsg::new(&self.cell, c, c.produced_ns);
+        if let Ok(json) = serde_json::to_vec(&msg) {
+            self.classification
+                .log_with_meta(&json, meta(c.produced_ns));
+        }
+    }
+
+    pub fn robot(&self, header: &RobotHeader, json: &[u8]) {
+        if let Some(c) = self.robot.get(header.kind.name()) {
+            c.log_with_meta(json, meta(header.published_ns));
+        }
+    }
+
+    pub fn stats(&mut self, s: &StageStats) {
+        let stage = s.stage.name().to_string();
+        let ctx = &self.ctx;
+        let channel = self.stats.entry(stage).or_insert_with_key(|stage| {
+            json_channel(
+                ctx,
+                &format!("/evgest/stats/{stage}"),
+                "evgest-stats",
+                STATS_SCHEMA,
+            )
+        });
+        channel.log_with_meta(stats_json(s).to_string().as_bytes(), meta(s.produced_ns));
+    }
+}

@@ -1,0 +1,190 @@
+//! Where the monitor's Foxglove channels go: an MCAP file and a Foxglove WebSocket server,
+//! each with its own context, and what each costs when it fails.
+//!
+//! The MCAP file is written through [`WatchedFile`], which keeps the first write error:
+//! the Foxglove SDK only logs sink errors, and a full disk must not go unnoticed. On the
+//! first error the recording stops (its messages from then on are counted as
+//! `drop_record_write`), the monitor says once what failed and what to do, and everything
+//! else (the pipeline, the live view) goes on. The WebSocket server keeps at most
+//! [`CLIENT_BACKLOG`] messages per client and drops a slow client's oldest, so a viewer
+//! never holds memory or the monitor; clients are counted as they come and go.
+
+use crate::channels::Channels;
+use anyhow::{Context as _, Result, bail};
+use foxglove::McapWriteOptions;
+use foxglove::McapWriterHandle;
+use std::fs::File;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+
+/// Messages a WebSocket client may have queued before its oldest are dropped.
+pub const CLIENT_BACKLOG: usize = 64;
+
+/// A file that remembers its first write error.
+pub struct WatchedFile {
+    file: File,
+    error: Arc<Mutex<Option<std::io::Error>>>,
+}
+
+impl WatchedFile {
+    fn keep<T>(&self, r: std::io::Result<T>) -> std::io::Result<T> {
+        if let Err(e) = &r {
+            let mut slot = self.error.lock().unwrap();
+            if slot.is_none() {
+                *slot = Some(std::io::Error::new(e.kind(), e.to_string()));
+            }
+        }
+        r
+    }
+}
+
+impl Write for WatchedFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let r = self.file.write(buf);
+        self.keep(r)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        let r = self.file.flush();
+        self.keep(r)
+    }
+}
+
+impl Seek for WatchedFile {
+    fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+        let r = self.file.seek(pos);
+        self.keep(r)
+    }
+}
+
+/// An MCAP recording in progress.
+pub struct Recording {
+    pub path: PathBuf,
+    pub channels: Option<Channels>,
+    handle: Option<McapWriterHandle<BufWriter<WatchedFile>>>,
+    error: Arc<Mutex<Option<std::io::Error>>>,
+}
+
+impl Recording {
+    /// Creates the file (refusing to overwrite one) and its channels.
+    pub fn create(path: &Path, cell: &str) -> Result<Recording> {
+        let file = File::create_new(path).with_context(|| {
+            format!(
+                "creating the MCAP recording {} (an existing file is never overwritten: \
+                 name a new one)",
+                path.display()
+            )
+        })?;
+        let error = Arc::new(Mutex::new(None));
+        let writer = BufWriter::new(WatchedFile {
+            file,
+            error: Arc::clone(&error),
+        });
+        let ctx = foxglove::Context::new();
+        // No compression: the zstd and lz4 features would build C libraries.
+        let options = McapWriteOptions::new().compression(None);
+        let handle = ctx
+            .mcap_writer_with_options(options)
+            .create(writer)
+            .with_context(|| format!("starting the MCAP recording {}", path.display()))?;
+        Ok(Recording {
+            path: path.to_path_buf(),
+            channels: Some(Channels::new(ctx, cell)),
+            handle: Some(handle),
+            error,
+        })
+    }
+
+    /// The write error, once: the recording stops (its channels are dropped).
+    pub fn failed(&mut self) -> Option<String> {
+        let e = self.error.lock().unwrap().take()?;
+        self.channels = None;
+        Some(format!(
+            "writing the MCAP recording {} failed ({e}); the recording stopped here (later \
+             messages are counted as drop_record_write), the pipeline and the live view go \
+             on: free disk space or record elsewhere, and start a new recording",
+            self.path.display()
+        ))
+    }
+
+    /// Finishes the file (its summary and index).
+    pub fn close(&mut self) -> Result<()> {
+        self.channels = None;
+        if let Some(h) = self.handle.take() {
+            let mut w = h
+                .close()
+                .with_context(|| format!("finishing the MCAP recording {}", self.path.display()))?;
+            w.flush()
+                .with_context(|| format!("finishing the MCAP recording {}", self.path.display()))?;
+        }
+        if let Some(e) = self.error.lock().unwrap().take() {
+            bail!("finishing the MCAP recording {}: {e}", self.path.display());
+        }
+        Ok(())
+    }
+}
+
+/// Counts WebSocket clients as they come and go.
+#[derive(Default)]
+pub struct ClientCounter {
+    pub connected: AtomicU64,
+    pub disconnected: AtomicU64,
+}
+
+impl foxglove::websocket::ServerListener for ClientCounter {
+    fn on_client_connect(&self) {
+        self.connected.fetch_add(1, Ordering::Relaxed);
+    }
+    fn on_client_disconnect(&self) {
+        self.disconnected.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// A Foxglove WebSocket server and its channels.
+pub struct LiveView {
+    pub channels: Channels,
+    pub clients: Arc<ClientCounter>,
+    pub port: u16,
+    handle: Option<foxglove::WebSocketServerHandle>,
+}
+
+impl LiveView {
+    pub fn start(addr: SocketAddr, cell: &str) -> Result<LiveView> {
+        if !addr.ip().is_loopback() {
+            eprintln!(
+                "evgest-monitor: warning: serving the Foxglove live view on {addr}, not only \
+                 loopback: anyone who reaches this host sees the camera's frames; on an \
+                 untrusted network bind 127.0.0.1 and tunnel (ssh -L 8765:127.0.0.1:8765)"
+            );
+        }
+        let ctx = foxglove::Context::new();
+        let clients = Arc::new(ClientCounter::default());
+        let handle = ctx
+            .websocket_server()
+            .name("evgest")
+            .bind(addr.ip().to_string(), addr.port())
+            .message_backlog_size(CLIENT_BACKLOG)
+            .listener(Arc::clone(&clients) as Arc<dyn foxglove::websocket::ServerListener>)
+            .start_blocking()
+            .map_err(|e| {
+                anyhow::anyhow!(
+                    "cannot serve the Foxglove live view on {addr}: {e}; pass another \
+                     --foxglove address"
+                )
+            })?;
+        Ok(LiveView {
+            channels: Channels::new(ctx, cell),
+            clients,
+            port: handle.port(),
+            handle: Some(handle),
+        })
+    }
+
+    pub fn stop(&mut self) {
+        if let Some(h) = self.handle.take() {
+            h.stop().wait_blocking();
+        }
+    }
+}
