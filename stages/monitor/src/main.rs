@@ -145,16 +145,15 @@ impl Monitor {
         let t0 = Instant::now();
         let mut any = false;
         if let Some(rec) = &mut self.mcap {
-            match &mut rec.channels {
+            let kept = match &mut rec.channels {
                 Some(c) => {
                     log(c);
-                    self.counts.as_mut().map(|s| s.add(Count::Recorded, 1));
+                    Count::Recorded
                 }
-                None => {
-                    self.counts
-                        .as_mut()
-                        .map(|s| s.add(Count::DropRecordWrite, 1));
-                }
+                None => Count::DropRecordWrite,
+            };
+            if let Some(s) = &mut self.counts {
+                s.add(kept, 1);
             }
             any = true;
         }
