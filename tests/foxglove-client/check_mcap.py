@@ -1,4 +1,4 @@
-"""Reads an MCAP file with the official `mcap` package and its protobuf decoder, decodes
+"""Reads an MCAP file with the official `mcap` package and its protobuf and ROS 2 decoders, decodes
 every message of every channel from the schema the file carries, and prints a summary as
 JSON: per topic the schema, the message count and the decoded first and last messages.
 Exit 1 if any message fails to decode.
@@ -11,6 +11,7 @@ import sys
 from mcap.decoder import DecoderFactory
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
 
 class JsonDecoderFactory(DecoderFactory):
@@ -24,6 +25,14 @@ class JsonDecoderFactory(DecoderFactory):
 def plain(decoded):
     if isinstance(decoded, dict):
         return decoded
+    if hasattr(decoded, "events"):  # dvs_msgs/msg/EventArray (ROS 2 CDR)
+        e = decoded.events
+        return {
+            "width": decoded.width,
+            "height": decoded.height,
+            "events": len(e),
+            "first_event": [e[0].x, e[0].y, e[0].ts.sec * 10**6 + e[0].ts.nanosec // 1000, e[0].polarity] if e else None,
+        }
     return {
         "width": decoded.width,
         "height": decoded.height,
@@ -38,7 +47,7 @@ def plain(decoded):
 def main(path):
     topics = {}
     with open(path, "rb") as f:
-        reader = make_reader(f, decoder_factories=[ProtobufDecoderFactory(), JsonDecoderFactory()])
+        reader = make_reader(f, decoder_factories=[ProtobufDecoderFactory(), JsonDecoderFactory(), Ros2DecoderFactory()])
         summary = reader.get_summary()
         for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
             t = topics.setdefault(channel.topic, {
@@ -46,6 +55,8 @@ def main(path):
                 "message_encoding": channel.message_encoding, "count": 0, "log_times": [],
             })
             t["count"] += 1
+            if hasattr(decoded, "events"):
+                t["events"] = t.get("events", 0) + len(decoded.events)
             t["log_times"].append(message.log_time)
             t.setdefault("first", plain(decoded))
             t["last"] = plain(decoded)

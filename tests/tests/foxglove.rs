@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 const CLIENT_DIR: &str = "tests/foxglove-client";
 const INSTALL_CLIENT: &str = "npm ci --prefix tests/foxglove-client";
-const INSTALL_MCAP: &str = "python3 -m venv V && V/bin/pip install mcap==1.6.0 mcap-protobuf-support==0.6.0; EVGEST_MCAP_PYTHON=V/bin/python";
+const INSTALL_MCAP: &str = "python3 -m venv V && V/bin/pip install mcap==1.6.0 mcap-protobuf-support==0.6.0 mcap-ros2-support==0.6.0; EVGEST_MCAP_PYTHON=V/bin/python";
 
 /// The Python with the `mcap` packages, and node with the client installed; None (after
 /// saying so, or failing under CI) when either is missing.
@@ -362,4 +362,92 @@ fn a_recording_that_runs_out_of_disk_stops_alone_and_says_so() {
     assert!(m.alive(), "the monitor must outlive a full disk");
     m.signal("TERM");
     std::thread::sleep(Duration::from_secs(1));
+}
+
+/// `windows.csv` of `evgest-classifier offline` on recordings back to back, in `out`.
+fn offline_windows(recordings: &[String], out: &Path) -> String {
+    let out_arg = out.display().to_string();
+    let mut args = vec!["offline", "--out", &out_arg];
+    args.extend(recordings.iter().map(String::as_str));
+    run("evgest-classifier", &args);
+    std::fs::read_to_string(out.join("windows.csv")).unwrap()
+}
+
+#[test]
+fn a_recording_with_events_plays_back_like_the_original() {
+    let Some(python) = tools() else { return };
+    let prefix = unique_prefix("mcap-events");
+    let udp = format!("127.0.0.1:{}", free_port());
+    let ipc = ["--ipc-prefix", prefix.as_str()];
+    let dir = temp_dir("mcap-events");
+    // In a folder named after a class, as the offline evaluator reads ground truth.
+    std::fs::create_dir_all(dir.join("idle")).unwrap();
+    let file = dir.join("idle/session.mcap");
+    let recordings: Vec<String> = ["idle", "pick", "place", "screw"]
+        .map(|c| recording(c).display().to_string())
+        .to_vec();
+    let acquire = Stage::start(
+        "evgest-acquire",
+        &[&["--bind", udp.as_str()][..], &ipc].concat(),
+    );
+    let framer = Stage::start("evgest-framer", &ipc);
+    let monitor = Stage::start(
+        "evgest-monitor",
+        &[
+            &["--record", &file.display().to_string(), "--record-events"][..],
+            &ipc,
+        ]
+        .concat(),
+    );
+    let mut replay = vec!["replay", "--speed", "2", "--to", &udp];
+    replay.extend(recordings.iter().map(String::as_str));
+    run("evgest-acquire", &replay);
+    std::thread::sleep(Duration::from_millis(500));
+    acquire.stop();
+    framer.stop();
+    std::thread::sleep(Duration::from_millis(300));
+    drop(monitor.stop());
+
+    // The mcap package decodes every EventArray (ROS 2 CDR, from the file's ros2msg schema),
+    // and they hold every event acquire said it delivered.
+    let summary = check_mcap(&python, &file);
+    let topics = &summary["topics"];
+    let events = &topics["/evgest/events"];
+    assert_eq!(events["schema"], "dvs_msgs/msg/EventArray", "{events}");
+    assert_eq!(events["schema_encoding"], "ros2msg");
+    assert_eq!(events["message_encoding"], "cdr");
+    assert_eq!(events["first"]["width"], 240);
+    let delivered = &topics["/evgest/stats/acquire"]["last"]["counters"]["events"];
+    assert_eq!(&events["events"], delivered, "{summary}");
+    let in_files: usize = recordings
+        .iter()
+        .map(|r| {
+            let sensor = evgest_formats::sensor::Sensor::Davis240c;
+            evgest_formats::npy::read_events(Path::new(r), sensor)
+                .unwrap()
+                .events
+                .len()
+        })
+        .sum();
+    assert_eq!(events["events"], in_files, "every event of the recordings");
+
+    // Played back offline, the recording classifies exactly as the original files do (all
+    // but the ground truth column, which comes from the folders).
+    let from_mcap = offline_windows(&[file.display().to_string()], &dir.join("out-mcap"));
+    let from_npy = offline_windows(&recordings, &dir.join("out-npy"));
+    let without_truth = |csv: &str| {
+        csv.lines()
+            .map(|l| {
+                let mut f: Vec<&str> = l.split(',').collect();
+                f.remove(5);
+                f.join(",")
+            })
+            .collect::<Vec<_>>()
+    };
+    assert!(without_truth(&from_npy).len() > 20, "{from_npy}");
+    assert_eq!(
+        without_truth(&from_mcap),
+        without_truth(&from_npy),
+        "windows.csv from the MCAP vs the .npy files"
+    );
 }

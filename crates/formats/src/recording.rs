@@ -1,7 +1,8 @@
 //! Recordings: a sensor and its DVS events in raw address fields, read from a file.
 //!
 //! Readers: EDAT24 `.npy` ([`crate::npy`]), jAER AEDAT 2.0 `.aedat` ([`crate::aedat`]) and
-//! iniVation DV AEDAT 4.0 `.aedat4` ([`crate::aedat4`]).
+//! iniVation DV AEDAT 4.0 `.aedat4` ([`crate::aedat4`]), and the event channel of an MCAP
+//! file `.mcap` ([`crate::mcap_events`]).
 //! Events stay in raw fields so the replayer can send them exactly as jAER would; image
 //! coordinates come from [`Sensor::to_image`], the one conversion every path uses.
 
@@ -40,7 +41,7 @@ pub enum RecordingError {
     #[error("{path}: {msg}")]
     Format { path: PathBuf, msg: String },
     #[error(
-        "{path}: unknown recording type; expected a .npy (EDAT24 events), .aedat (jAER AEDAT 2.0) or .aedat4 (iniVation DV AEDAT 4.0) file"
+        "{path}: unknown recording type; expected a .npy (EDAT24 events), .aedat (jAER AEDAT 2.0), .aedat4 (iniVation DV AEDAT 4.0) or .mcap (dvs_msgs/msg/EventArray events) file"
     )]
     UnknownType { path: PathBuf },
 }
@@ -73,7 +74,7 @@ impl From<&str> for Malformed {
 }
 
 impl Recording {
-    /// Reads a `.npy`, `.aedat` or `.aedat4` recording, chosen by the file extension.
+    /// Reads a `.npy`, `.aedat`, `.aedat4` or `.mcap` recording, chosen by the file extension.
     pub fn open(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
         let ext = path
             .extension()
@@ -84,6 +85,7 @@ impl Recording {
             "npy" => crate::npy::read_events(path, sensor)?,
             "aedat" => crate::aedat::read(path, sensor)?,
             "aedat4" => crate::aedat4::read(path, sensor)?,
+            "mcap" => crate::mcap_events::read(path, sensor)?,
             _ => {
                 return Err(RecordingError::UnknownType {
                     path: path.to_path_buf(),

@@ -46,6 +46,24 @@ pub struct Classification {
     pub results: Vec<ObjectHypothesis>,
 }
 
+/// `dvs_msgs/msg/Event`: image coordinates, sensor time, polarity (true = ON).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct DvsEvent {
+    pub x: u16,
+    pub y: u16,
+    pub ts: Time,
+    pub polarity: bool,
+}
+
+/// `dvs_msgs/msg/EventArray`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EventArray {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub events: Vec<DvsEvent>,
+}
+
 /// `std_msgs/msg/String`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StringMsg {
@@ -121,6 +139,37 @@ mod tests {
             decode::<Classification>(&[0, 0, 0, 0]),
             Err(CdrError::Encapsulation(_))
         ));
+    }
+
+    #[test]
+    fn an_event_array_round_trips_with_16_bytes_an_event() {
+        let a = EventArray {
+            header: Header::default(),
+            height: 180,
+            width: 240,
+            events: vec![
+                DvsEvent {
+                    x: 1,
+                    y: 2,
+                    ts: Time::from_ns(5_000),
+                    polarity: true,
+                },
+                DvsEvent {
+                    x: 239,
+                    y: 179,
+                    ts: Time::from_ns(6_000),
+                    polarity: false,
+                },
+            ],
+        };
+        let b = encode(&a).unwrap();
+        assert_eq!(decode::<EventArray>(&b).unwrap(), a);
+        let one = encode(&EventArray {
+            events: vec![a.events[0]],
+            ..a.clone()
+        })
+        .unwrap();
+        assert_eq!(b.len() - one.len(), 16);
     }
 
     #[test]

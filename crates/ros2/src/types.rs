@@ -13,6 +13,8 @@ use sha2::Digest;
 /// A field's type (the subset of ROS IDL these messages use).
 #[derive(Clone, Copy, Debug)]
 pub enum FieldType {
+    Bool,
+    Uint16,
     Int32,
     Uint32,
     Float64,
@@ -26,6 +28,8 @@ impl FieldType {
     /// rosidl's `FieldType` id.
     fn type_id(self) -> u32 {
         match self {
+            FieldType::Bool => 15,
+            FieldType::Uint16 => 5,
             FieldType::Int32 => 6,
             FieldType::Uint32 => 7,
             FieldType::Float64 => 11,
@@ -135,6 +139,8 @@ fn msg_text(t: &MessageType) -> String {
         .iter()
         .map(|f| {
             let ty = match f.ty {
+                FieldType::Bool => "bool".to_string(),
+                FieldType::Uint16 => "uint16".to_string(),
                 FieldType::Int32 => "int32".to_string(),
                 FieldType::Uint32 => "uint32".to_string(),
                 FieldType::Float64 => "float64".to_string(),
@@ -211,6 +217,52 @@ pub static CLASSIFICATION: MessageType = MessageType {
     ],
 };
 
+/// `dvs_msgs/msg/Event` (the event-camera community's ROS message, rpg_dvs_ros).
+pub static DVS_EVENT: MessageType = MessageType {
+    name: "dvs_msgs/msg/Event",
+    fields: &[
+        Field {
+            name: "x",
+            ty: FieldType::Uint16,
+        },
+        Field {
+            name: "y",
+            ty: FieldType::Uint16,
+        },
+        Field {
+            name: "ts",
+            ty: FieldType::Nested(&TIME),
+        },
+        Field {
+            name: "polarity",
+            ty: FieldType::Bool,
+        },
+    ],
+};
+
+/// `dvs_msgs/msg/EventArray`: a batch of events of one sensor.
+pub static DVS_EVENT_ARRAY: MessageType = MessageType {
+    name: "dvs_msgs/msg/EventArray",
+    fields: &[
+        Field {
+            name: "header",
+            ty: FieldType::Nested(&HEADER),
+        },
+        Field {
+            name: "height",
+            ty: FieldType::Uint32,
+        },
+        Field {
+            name: "width",
+            ty: FieldType::Uint32,
+        },
+        Field {
+            name: "events",
+            ty: FieldType::NestedSequence(&DVS_EVENT),
+        },
+    ],
+};
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -255,6 +307,17 @@ mod tests {
                 "vision_msgs/msg/ObjectHypothesis"
             ]
         );
+    }
+
+    #[test]
+    fn the_event_array_definition_is_rpg_dvs_ros() {
+        let d = DVS_EVENT_ARRAY.ros2msg_definition();
+        assert!(d.starts_with(
+            "std_msgs/Header header\nuint32 height\nuint32 width\ndvs_msgs/Event[] events\n"
+        ));
+        assert!(d.contains(
+            "\nMSG: dvs_msgs/Event\nuint16 x\nuint16 y\nbuiltin_interfaces/Time ts\nbool polarity\n"
+        ));
     }
 
     #[test]

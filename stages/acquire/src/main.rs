@@ -26,7 +26,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Play .npy / .aedat / .aedat4 recordings over UDP in jAER's format, paced by their timestamps.
+    /// Play .npy / .aedat / .aedat4 / .mcap recordings over UDP in jAER's format, paced by their timestamps.
     Replay(replay::ReplayArgs),
     /// Send a synthetic jAER stream at a chosen event rate (uniform or bursty).
     Loadgen(loadgen::LoadArgs),

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct ReplayArgs {
-    /// Recordings (.npy EDAT24 events, .aedat AEDAT 2.0 or .aedat4 DV), played back to back as
+    /// Recordings (.npy EDAT24 events, .aedat AEDAT 2.0, .aedat4 DV, .mcap with dvs_msgs events), played back to back as
     /// one stream.
     #[arg(required = true, value_name = "RECORDING")]
     pub recordings: Vec<PathBuf>,

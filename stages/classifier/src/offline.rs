@@ -21,7 +21,7 @@ use std::time::Instant;
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct OfflineArgs {
-    /// Recordings (.npy, .aedat or .aedat4), classified as one stream, back to back.
+    /// Recordings (.npy, .aedat, .aedat4 or .mcap with events), classified as one stream, back to back.
     #[arg(required = true, value_name = "RECORDING")]
     pub recordings: Vec<PathBuf>,
     #[arg(long, default_value = crate::live::DEFAULT_MODEL, value_name = "PATH")]

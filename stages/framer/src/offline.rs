@@ -13,7 +13,7 @@ use std::path::PathBuf;
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct OfflineArgs {
-    /// Recordings (.npy, .aedat or .aedat4), joined back to back as the replayer joins them.
+    /// Recordings (.npy, .aedat, .aedat4 or .mcap with events), joined back to back as the replayer joins them.
     #[arg(required = true, value_name = "RECORDING")]
     pub recordings: Vec<PathBuf>,
     /// Output folder for tbr.npy, frames.npy and frames.json.

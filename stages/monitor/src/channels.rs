@@ -9,6 +9,7 @@
 //! | `/evgest/classification` | `evgest-classification/1` (JSON) | every classification, probabilities by class |
 //! | `/evgest/action`, `/evgest/next`, `/evgest/status` | `evgest-<kind>/1` (JSON) | what the bridges told robots |
 //! | `/evgest/stats/<stage>` | `evgest-stats` (JSON) | each stage's stats samples (lag, rates, counters) |
+//! | `/evgest/events` | `dvs_msgs/msg/EventArray` (ros2msg, CDR) | every event batch (recording with `--record-events` only) |
 //!
 //! Times: a message's log time is the wall clock (UNIX ns) when its stage produced it; the
 //! images' `timestamp` and the JSON's `window`/`t_us` fields are sensor time.
@@ -18,8 +19,10 @@
 //! messages (the server keeps a bounded queue per client and drops the oldest).
 
 use evgest_pipeline::report::stats_json;
-use evgest_pipeline::wire::{Classification, Frame, RobotHeader, StageStats};
+use evgest_pipeline::wire::{BatchHeader, Classification, Event, Frame, RobotHeader, StageStats};
 use evgest_robot::payload::{ClassificationMsg, schema_file};
+use evgest_ros2::messages::{DvsEvent, EventArray, Header, Time};
+use evgest_ros2::types::DVS_EVENT_ARRAY;
 use foxglove::messages::{RawImage, Timestamp};
 use foxglove::{Channel, Context, PartialMetadata, RawChannel, Schema};
 use std::collections::HashMap;
@@ -36,6 +39,7 @@ pub struct Channels {
     classification: Arc<RawChannel>,
     robot: HashMap<&'static str, Arc<RawChannel>>,
     stats: HashMap<String, Arc<RawChannel>>,
+    events: Option<Arc<RawChannel>>,
     /// The pipeline's IPC prefix, as the classifications' `cell`.
     cell: String,
 }
@@ -89,8 +93,53 @@ impl Channels {
             ),
             robot,
             stats: HashMap::new(),
+            events: None,
             cell: cell.to_string(),
             ctx,
+        }
+    }
+
+    /// Adds the event channel (a recording's option: events are too many for a live view).
+    pub fn with_events(mut self) -> Channels {
+        let definition = DVS_EVENT_ARRAY.ros2msg_definition();
+        let channel = self
+            .ctx
+            .channel_builder(evgest_formats::mcap_events::EVENTS_TOPIC)
+            .message_encoding("cdr")
+            .schema(Schema::new(
+                DVS_EVENT_ARRAY.name,
+                "ros2msg",
+                definition.into_bytes(),
+            ))
+            .build_raw()
+            .expect("a CDR channel with a schema is always valid");
+        self.events = Some(channel);
+        self
+    }
+
+    /// One event batch as a `dvs_msgs/msg/EventArray`: image coordinates, sensor time in
+    /// each event, the arrival (wall clock) in the header.
+    pub fn events(&self, h: &BatchHeader, events: &[Event]) {
+        let Some(channel) = &self.events else { return };
+        let array = EventArray {
+            header: Header {
+                stamp: Time::from_ns(h.recv_ns as i64),
+                frame_id: "event_camera".into(),
+            },
+            height: h.sensor_height as u32,
+            width: h.sensor_width as u32,
+            events: events
+                .iter()
+                .map(|e| DvsEvent {
+                    x: e.x,
+                    y: e.y,
+                    ts: Time::from_ns(e.t.saturating_mul(1000)),
+                    polarity: e.on != 0,
+                })
+                .collect(),
+        };
+        if let Ok(bytes) = evgest_ros2::messages::encode(&array) {
+            channel.log_with_meta(&bytes, meta(h.recv_ns));
         }
     }
 

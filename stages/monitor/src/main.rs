@@ -16,7 +16,9 @@ use evgest_pipeline::ipc;
 use evgest_pipeline::report::{classification_json, stats_json};
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime};
 use evgest_pipeline::stats::StatsRecorder;
-use evgest_pipeline::wire::{Classification, Frame, RobotHeader, StageId, StageStats, TraceRecord};
+use evgest_pipeline::wire::{
+    BatchHeader, Classification, Event, Frame, RobotHeader, StageId, StageStats, TraceRecord,
+};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -57,6 +59,10 @@ struct WatchArgs {
     /// processing cycle of every stage as CSV (for `plot`).
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
+    /// With --record FILE.mcap: record every event too (dvs_msgs/msg/EventArray), so the file
+    /// plays back through `evgest-acquire replay` and `evgest-classifier offline`.
+    #[arg(long, requires = "record")]
+    record_events: bool,
     /// Serve the session live over the Foxglove WebSocket protocol (e.g. 127.0.0.1:8765).
     #[arg(long, value_name = "ADDR")]
     foxglove: Option<std::net::SocketAddr>,
@@ -95,6 +101,7 @@ struct Inputs {
     trace: Option<ipc::Receiver<TraceRecord, ()>>,
     frames: Option<ipc::Receiver<Frame, ()>>,
     robot: Option<ipc::Receiver<[u8], RobotHeader>>,
+    events: Option<ipc::Receiver<[Event], BatchHeader>>,
 }
 
 evgest_pipeline::declare_stats! {
@@ -107,6 +114,8 @@ evgest_pipeline::declare_stats! {
         DropRecordWrite = "drop_record_write",
         /// Frames the monitor's queue lost (it fell behind the framer); frames only.
         DropFrames = "drop_frames_queue",
+        /// Event batches the monitor's queue lost (`--record-events`).
+        DropEvents = "drop_events_queue",
         ClientsConnected = "foxglove_clients_connected",
         ClientsDisconnected = "foxglove_clients_disconnected",
     }
@@ -128,6 +137,7 @@ struct Monitor {
     live: Option<sinks::LiveView>,
     counts: Option<StatsRecorder>,
     last_frame: Option<u64>,
+    last_batch: Option<u64>,
     started: Instant,
     last_plain: Instant,
     quit: bool,
@@ -196,6 +206,18 @@ impl Stage for Monitor {
             self.count(Count::Classifications, 1);
             self.each_sink(|ch| ch.classification(c.payload()));
             st.classification(*c.payload());
+        }
+        if let Some(events) = &inputs.events {
+            while let Some(b) = events.receive()? {
+                let seq = b.user_header().batch_seq;
+                let missed = match self.last_batch {
+                    Some(last) if seq > last => seq - last - 1,
+                    _ => 0,
+                };
+                self.last_batch = Some(seq);
+                self.count(Count::DropEvents, missed);
+                self.each_sink(|c| c.events(b.user_header(), b.payload()));
+            }
         }
         if let Some(robot) = &inputs.robot {
             while let Some(m) = robot.receive()? {
@@ -350,6 +372,11 @@ fn watch(args: WatchArgs) -> Result<()> {
         } else {
             None
         },
+        events: if args.record_events {
+            Some(ipc::events_receiver(node, names)?)
+        } else {
+            None
+        },
     };
     let recorder = csv_path
         .as_deref()
@@ -358,7 +385,7 @@ fn watch(args: WatchArgs) -> Result<()> {
     let cell = args.ipc.ipc_prefix.clone();
     let mcap = mcap_path
         .as_deref()
-        .map(|p| sinks::Recording::create(p, &cell))
+        .map(|p| sinks::Recording::create(p, &cell, args.record_events))
         .transpose()?;
     let live = args
         .foxglove
@@ -396,6 +423,7 @@ fn watch(args: WatchArgs) -> Result<()> {
         live,
         counts,
         last_frame: None,
+        last_batch: None,
         started: Instant::now(),
         last_plain: Instant::now(),
         quit: false,

@@ -69,7 +69,7 @@ pub struct Recording {
 
 impl Recording {
     /// Creates the file (refusing to overwrite one) and its channels.
-    pub fn create(path: &Path, cell: &str) -> Result<Recording> {
+    pub fn create(path: &Path, cell: &str, with_events: bool) -> Result<Recording> {
         let file = File::create_new(path).with_context(|| {
             format!(
                 "creating the MCAP recording {} (an existing file is never overwritten: \
@@ -91,7 +91,10 @@ impl Recording {
             .with_context(|| format!("starting the MCAP recording {}", path.display()))?;
         Ok(Recording {
             path: path.to_path_buf(),
-            channels: Some(Channels::new(ctx, cell)),
+            channels: Some(match with_events {
+                true => Channels::new(ctx, cell).with_events(),
+                false => Channels::new(ctx, cell),
+            }),
             handle: Some(handle),
             error,
         })
