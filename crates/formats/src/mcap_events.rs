@@ -3,7 +3,8 @@
 //! writes them (topic `/evgest/events`) and as ROS 2 event-camera drivers (rpg_dvs_ros)
 //! record them with `ros2 bag record -s mcap`. The events are in image coordinates, so each
 //! goes back to raw address fields through [`Sensor::to_raw`]; the sensor the arrays name must
-//! be the one given. Other channels are ignored; with several event channels, `/evgest/events`
+//! be the one given, and a recording holds at most [`crate::aedat4::MAX_EVENTS`] events.
+//! Other channels are ignored; with several event channels, `/evgest/events`
 //! is read, else the only one. Compressed chunks are refused with the way out.
 
 use crate::recording::{RawEvent, Recording, RecordingError};
@@ -92,6 +93,12 @@ pub fn read_bytes(bytes: &[u8], path: &Path, sensor: Sensor) -> Result<Recording
                 sensor,
                 sensor.width(),
                 sensor.height()
+            )));
+        }
+        if events.len() + a.events.len() > crate::aedat4::MAX_EVENTS {
+            return Err(bad(format!(
+                "more than {} events; split the recording (`mcap filter --start/--end`)",
+                crate::aedat4::MAX_EVENTS
             )));
         }
         for e in &a.events {
