@@ -213,6 +213,16 @@ fn a_session_is_recorded_as_mcap_and_served_to_foxglove_clients() {
         .map(|p| p.as_f64().unwrap())
         .sum();
     assert!((sum - 1.0).abs() < 1e-3, "{c}");
+    // The viewer beside the stalled one lost nothing: its classifications are consecutive.
+    let seqs: Vec<u64> = seen
+        .iter()
+        .filter(|l| l["topic"] == "/evgest/classification")
+        .map(|l| l["msg"]["seq"].as_u64().unwrap())
+        .collect();
+    assert!(
+        seqs.windows(2).all(|w| w[1] == w[0] + 1),
+        "the live viewer missed classifications beside a stalled one: {seqs:?}"
+    );
     let mut lag_ms: Vec<f64> = seen
         .iter()
         .filter(|l| l["topic"] == "/evgest/classification")
@@ -350,6 +360,16 @@ fn a_recording_that_runs_out_of_disk_stops_alone_and_says_so() {
     );
     let classifier = latest_stats(&stats.stats, StageId::CLASSIFIER.0).unwrap();
     assert!(classifier.counter("classifications").unwrap() > 0);
+    for c in classifier.counters() {
+        if evgest_pipeline::stats::is_drop(c.name.as_str()) {
+            assert_eq!(
+                c.value,
+                0,
+                "the classifier lost {} to a full disk",
+                c.name.as_str()
+            );
+        }
+    }
     let log = monitor.log();
     assert!(log.contains("No space left on device"), "{log}");
     assert!(log.contains("free disk space or record elsewhere"), "{log}");

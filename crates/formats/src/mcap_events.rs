@@ -38,6 +38,7 @@ pub fn read_bytes(bytes: &[u8], path: &Path, sensor: Sensor) -> Result<Recording
     if !bytes.starts_with(mcap::MAGIC) {
         return Err(bad("not an MCAP file (no MCAP magic at the start)".into()));
     }
+    check_lengths(bytes).map_err(|e| bad(format!("not a valid MCAP file: {e}")))?;
     let stream =
         mcap::MessageStream::new(bytes).map_err(|e| bad(format!("not an MCAP file ({e})")))?;
     let mut topics: Vec<String> = Vec::new();
@@ -126,6 +127,150 @@ pub fn read_bytes(bytes: &[u8], path: &Path, sensor: Sensor) -> Result<Recording
     })
 }
 
+/// A reader of little-endian fields that never reads past its bytes.
+struct Fields<'a>(&'a [u8]);
+
+impl<'a> Fields<'a> {
+    fn take(&mut self, n: u64, what: &str) -> Result<&'a [u8], String> {
+        if n > self.0.len() as u64 {
+            return Err(format!(
+                "{what} claims {n} bytes where {} are left",
+                self.0.len()
+            ));
+        }
+        let (head, rest) = self.0.split_at(n as usize);
+        self.0 = rest;
+        Ok(head)
+    }
+    fn u32(&mut self, what: &str) -> Result<u32, String> {
+        Ok(u32::from_le_bytes(self.take(4, what)?.try_into().unwrap()))
+    }
+    fn u64(&mut self, what: &str) -> Result<u64, String> {
+        Ok(u64::from_le_bytes(self.take(8, what)?.try_into().unwrap()))
+    }
+    fn skip(&mut self, n: u64, what: &str) -> Result<(), String> {
+        self.take(n, what).map(|_| ())
+    }
+    fn string(&mut self, what: &str) -> Result<&'a [u8], String> {
+        let n = self.u32(what)?;
+        self.take(n as u64, what)
+    }
+    /// A map or array of fixed-size entries, read as the `mcap` crate reads it: entries
+    /// until the declared byte length is reached or passed (a length that is not a multiple
+    /// of the entry's size reads one entry more).
+    fn entries(&mut self, entry: u64, what: &str) -> Result<(), String> {
+        let n = self.u32(what)? as u64;
+        self.skip(n.div_ceil(entry) * entry, what)
+    }
+    /// A map of strings, read the same way.
+    fn string_map(&mut self, what: &str) -> Result<(), String> {
+        let n = self.u32(what)? as usize;
+        let start = self.0.len();
+        while start - self.0.len() < n {
+            self.string(what)?;
+            self.string(what)?;
+        }
+        Ok(())
+    }
+}
+
+/// Checks every length an MCAP record declares (strings, maps, data) against the bytes
+/// there are, before the `mcap` crate parses them: it reserves a string's declared length
+/// first, so one hostile length field would ask for up to 4 GiB (found by fuzzing). Walks
+/// the records, and the records inside uncompressed chunks.
+fn check_lengths(bytes: &[u8]) -> Result<(), String> {
+    let body = bytes.get(mcap::MAGIC.len()..).unwrap_or_default();
+    check_records(body, 0)
+}
+
+fn check_records(bytes: &[u8], depth: u32) -> Result<(), String> {
+    let mut r = Fields(bytes);
+    while r.0.len() >= 9 {
+        let op = r.take(1, "a record's opcode")?[0];
+        let len = r.u64("a record")?;
+        let mut f = Fields(r.take(len, &format!("record 0x{op:02x}"))?);
+        let what = &format!("a field of record 0x{op:02x}");
+        match op {
+            0x01 => {
+                f.string(what)?;
+                f.string(what)?;
+            }
+            0x03 => {
+                f.skip(2, what)?;
+                f.string(what)?;
+                f.string(what)?;
+                f.string(what)?;
+            }
+            0x04 => {
+                f.skip(4, what)?;
+                f.string(what)?;
+                f.string(what)?;
+                f.string_map(what)?;
+            }
+            0x06 => {
+                f.skip(16, what)?;
+                let uncompressed = f.u64(what)?;
+                f.skip(4, what)?;
+                let compression = f.string(what)?;
+                let n = f.u64(what)?;
+                let records = f.take(n, what)?;
+                if compression.is_empty() {
+                    // The reader takes an uncompressed chunk's records by its uncompressed
+                    // size; both sizes must agree for this walk to see what it reads.
+                    if uncompressed != n {
+                        return Err(format!(
+                            "an uncompressed chunk holds {n} bytes of records but declares \
+                             {uncompressed}"
+                        ));
+                    }
+                    if depth == 0 {
+                        check_records(records, depth + 1)?;
+                    }
+                }
+            }
+            0x07 => {
+                f.skip(2, what)?;
+                f.entries(16, what)?;
+            }
+            0x08 => {
+                f.skip(32, what)?;
+                f.entries(10, what)?;
+                f.skip(8, what)?;
+                f.string(what)?;
+            }
+            0x09 => {
+                f.skip(16, what)?;
+                f.string(what)?;
+                f.string(what)?;
+                let n = f.u64(what)?;
+                f.skip(n, what)?;
+            }
+            0x0A => {
+                f.skip(40, what)?;
+                f.string(what)?;
+                f.string(what)?;
+            }
+            0x0B => {
+                // Counts (u64, u16, 4 × u32) and the message time range (2 × u64).
+                f.skip(42, what)?;
+                f.entries(10, what)?;
+            }
+            0x0C => {
+                f.string(what)?;
+                f.string_map(what)?;
+            }
+            0x0D => {
+                f.skip(16, what)?;
+                f.string(what)?;
+            }
+            // The rest (footer, message, data end, ...) hold no lengths of their own; a footer
+            // is not trusted to be the end (the reader would go on past a false one).
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -210,6 +355,41 @@ mod tests {
             s.to_image(r.events[1].raw_x, r.events[1].raw_y),
             Some((239, 0))
         );
+    }
+
+    /// Files written by the official `mcap_ros2` Python writer (0.6.0): two arrays of three
+    /// events on `/dvs/events`, uncompressed and zstd-compressed (`tests/fixtures/mcap/`).
+    #[test]
+    fn files_of_the_official_ros2_writer_read_and_compressed_ones_are_refused() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mcap");
+        let s = Sensor::Davis240c;
+        let r = read(&dir.join("mcap-ros2-writer.mcap"), s).unwrap();
+        let image: Vec<_> = r
+            .events
+            .iter()
+            .map(|e| (s.to_image(e.raw_x, e.raw_y).unwrap(), e.t, e.on))
+            .collect();
+        assert_eq!(image.len(), 6);
+        assert_eq!(image[0], ((3, 4), 0, false));
+        assert_eq!(image[1], ((4, 4), 1, true));
+        assert_eq!(image[5], ((5, 4), 5, false));
+        let e = read(&dir.join("mcap-ros2-writer-zstd.mcap"), s)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("mcap convert --compression none"), "{e}");
+    }
+
+    #[test]
+    fn a_length_that_claims_more_than_the_file_is_refused_before_parsing() {
+        let mut bytes = file(&[array(&[(0, 0, 1, true)])]);
+        // The first record after the magic is the header: opcode, u64 length, then the
+        // profile string's u32 length.
+        assert_eq!(bytes[8], 0x01);
+        bytes[17..21].copy_from_slice(&0x7000_0000u32.to_le_bytes());
+        let e = read_bytes(&bytes, Path::new("s.mcap"), Sensor::Davis240c)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("claims 1879048192 bytes"), "{e}");
     }
 
     #[test]
