@@ -33,6 +33,41 @@ fn acquire_listens_on_loopback_unless_told_otherwise() {
     open.stop();
 }
 
+#[test]
+fn the_foxglove_live_view_warns_when_served_beyond_loopback() {
+    let ipc = unique_prefix("foxglove-bind");
+    let open = Stage::start(
+        "evgest-monitor",
+        &["--foxglove", "0.0.0.0:0", "--ipc-prefix", &ipc],
+    );
+    assert!(
+        open.log()
+            .contains("not only loopback: anyone who reaches this host sees the camera's frames"),
+        "{}",
+        open.log()
+    );
+    open.stop();
+    let local = Stage::start(
+        "evgest-monitor",
+        &["--foxglove", "127.0.0.1:0", "--ipc-prefix", &ipc],
+    );
+    assert!(!local.log().contains("warning"), "{}", local.log());
+    local.stop();
+    // --record-events needs an MCAP recording to go into.
+    let (code, err) = run_status(
+        "evgest-monitor",
+        &[
+            "--record",
+            "trace.csv",
+            "--record-events",
+            "--ipc-prefix",
+            &ipc,
+        ],
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("name one ending in .mcap"), "{err}");
+}
+
 fn check_private(dir: &Path) -> usize {
     let mut checked = 0;
     let Ok(entries) = std::fs::read_dir(dir) else {

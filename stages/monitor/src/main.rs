@@ -326,6 +326,11 @@ fn is_mcap(path: &std::path::Path) -> bool {
 }
 
 fn watch(args: WatchArgs) -> Result<()> {
+    if args.record_events && !args.record.as_ref().is_some_and(|p| is_mcap(p)) {
+        anyhow::bail!(
+            "--record-events records into an MCAP file: name one ending in .mcap with --record"
+        );
+    }
     // Recording or serving, the monitor is a stage of its own: its counts (what it recorded,
     // what it lost, its viewers) go out as stats like every stage's.
     let sinks_on = args.foxglove.is_some() || args.record.as_ref().is_some_and(|p| is_mcap(p));
