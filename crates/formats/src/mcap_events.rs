@@ -69,10 +69,11 @@ pub fn read_bytes(bytes: &[u8], path: &Path, sensor: Sensor) -> Result<Recording
     }
     let topic = match topics.as_slice() {
         [] => {
-            return Err(bad(format!(
+            return Err(bad(
                 "no event channel (dvs_msgs/msg/EventArray, CDR); record one with \
                  evgest-monitor --record FILE.mcap --record-events"
-            )));
+                    .to_string(),
+            ));
         }
         [only] => only.clone(),
         several if several.iter().any(|t| t == EVENTS_TOPIC) => EVENTS_TOPIC.to_string(),
