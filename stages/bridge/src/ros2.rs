@@ -43,9 +43,9 @@ pub struct RosArgs {
         requires = "ros2"
     )]
     pub ros_node_name: String,
-    /// The ROS domain id (0-232), as ROS_DOMAIN_ID sets it for ROS 2 nodes.
-    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0, value_name = "ID")]
-    pub ros_domain_id: u32,
+    /// The ROS domain id (0-232) [default: $ROS_DOMAIN_ID, else 0].
+    #[arg(long, value_name = "ID", requires = "ros2")]
+    pub ros_domain_id: Option<u32>,
     /// `header.frame_id` of the classifications.
     #[arg(
         long,
@@ -69,15 +69,32 @@ pub fn namespace(args: &RosArgs, key_prefix: &str, cell: &str) -> String {
 }
 
 /// Checks the ROS options; the node they describe.
-pub fn node(args: &RosArgs, key_prefix: &str, cell: &str) -> Result<Node> {
-    if args.ros_domain_id > MAX_DOMAIN_ID {
+/// The domain: `--ros-domain-id`, else `ROS_DOMAIN_ID` as ROS 2 nodes read it (unset or
+/// empty is 0), else 0.
+pub fn domain_id(flag: Option<u32>, env: Option<&str>) -> Result<u32> {
+    let id = match (flag, env.map(str::trim)) {
+        (Some(id), _) => id,
+        (None, None | Some("")) => 0,
+        (None, Some(v)) => v.parse().map_err(|_| {
+            anyhow::anyhow!(
+                "ROS_DOMAIN_ID='{v}' is not a domain id (0 to {MAX_DOMAIN_ID}); fix the \
+                 variable or pass --ros-domain-id"
+            )
+        })?,
+    };
+    if id > MAX_DOMAIN_ID {
         bail!(
-            "--ros-domain-id {} (or ROS_DOMAIN_ID): ROS 2 domain ids go from 0 to {MAX_DOMAIN_ID}",
-            args.ros_domain_id
+            "ROS 2 domain id {id} (--ros-domain-id or ROS_DOMAIN_ID): ids go from 0 to {MAX_DOMAIN_ID}"
         );
     }
+    Ok(id)
+}
+
+pub fn node(args: &RosArgs, key_prefix: &str, cell: &str) -> Result<Node> {
+    let env = std::env::var("ROS_DOMAIN_ID").ok();
+    let domain = domain_id(args.ros_domain_id, env.as_deref())?;
     let ns = namespace(args, key_prefix, cell);
-    Node::new(args.ros_domain_id, &ns, &args.ros_node_name).with_context(|| {
+    Node::new(domain, &ns, &args.ros_node_name).with_context(|| {
         format!(
             "the ROS 2 node (--ros-namespace '{ns}', --ros-node-name '{}'); ROS names are \
              letters, digits and '_' between '/', e.g. --ros-namespace /evgest/cell1",
@@ -270,7 +287,7 @@ mod tests {
             ros2: true,
             ros_namespace: ns.map(str::to_string),
             ros_node_name: "evgest_bridge".into(),
-            ros_domain_id: domain,
+            ros_domain_id: Some(domain),
             ros_frame_id: "event_camera".into(),
         }
     }
@@ -293,6 +310,20 @@ mod tests {
         assert!(format!("{e:#}").contains("starts with '/'"), "{e:#}");
         let e = node(&args(None, 233), "evgest", "c").unwrap_err();
         assert!(e.to_string().contains("0 to 232"), "{e}");
+    }
+
+    #[test]
+    fn the_domain_comes_from_the_flag_then_ros_domain_id() {
+        assert_eq!(domain_id(Some(7), Some("3")).unwrap(), 7);
+        assert_eq!(domain_id(None, Some("3")).unwrap(), 3);
+        assert_eq!(domain_id(None, Some("")).unwrap(), 0);
+        assert_eq!(domain_id(None, None).unwrap(), 0);
+        let e = domain_id(None, Some("lab")).unwrap_err().to_string();
+        assert!(
+            e.contains("ROS_DOMAIN_ID='lab'") && e.contains("--ros-domain-id"),
+            "{e}"
+        );
+        assert!(domain_id(None, Some("500")).is_err());
     }
 
     #[test]
