@@ -331,6 +331,7 @@ fn a_recording_that_runs_out_of_disk_stops_alone_and_says_so() {
     );
     let stats = collect(&prefix, |r| {
         latest_counter(&r.stats, StageId::MONITOR.0, "drop_record_write") > 0
+            && latest_counter(&r.stats, StageId::CLASSIFIER.0, "classifications") > 0
     });
     // The live view went on after the disk was full.
     let deadline = Instant::now() + Duration::from_secs(30);
