@@ -12,6 +12,7 @@ use anyhow::{Context, Result, bail};
 use evgest_formats::aedat::Writer;
 use evgest_formats::recording::RawEvent;
 use evgest_formats::sensor::Sensor;
+use evgest_pipeline::gaps::SequenceGaps;
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
@@ -91,7 +92,7 @@ struct Recorder {
     args: RecordArgs,
     file: Option<OpenFile>,
     next_file: u32,
-    last_batch: Option<u64>,
+    batches: SequenceGaps,
     /// When the newest batch's data arrived at acquire (wall clock, ns).
     last_recv_ns: u64,
     raw: Vec<RawEvent>,
@@ -164,14 +165,10 @@ impl Recorder {
         // A restarted acquire has another stream identity and numbers its batches anew.
         let restarted = self.file.as_ref().is_some_and(|f| f.stream.id != stream.id);
         if restarted {
-            self.last_batch = None;
+            self.batches.reset();
         }
-        if let Some(last) = self.last_batch
-            && h.batch_seq > last + 1
-        {
-            self.stats.add(Count::Missed, h.batch_seq - last - 1);
-        }
-        self.last_batch = Some(h.batch_seq);
+        self.stats
+            .add(Count::Missed, self.batches.push(h.batch_seq));
         self.last_recv_ns = h.recv_ns;
         if restarted || self.file.as_ref().is_none_or(|f| f.stream != stream) {
             self.open(stream)?;
@@ -297,7 +294,7 @@ pub fn run(args: RecordArgs) -> Result<()> {
         args,
         file: None,
         next_file: 0,
-        last_batch: None,
+        batches: SequenceGaps::default(),
         last_recv_ns: 0,
         raw: Vec::new(),
         started: Instant::now(),

@@ -5,6 +5,7 @@ use crate::keys::Keys;
 use crate::ros2::{self, Ros, RosArgs};
 use crate::session::{self, ZenohArgs, zenoh_error};
 use anyhow::{Context, Result};
+use evgest_pipeline::gaps::SequenceGaps;
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
@@ -140,7 +141,7 @@ fn put(
 /// Counts classifications missing from each classifier's sequence (per model).
 #[derive(Default)]
 struct Gaps {
-    last: HashMap<String, u64>,
+    models: HashMap<String, SequenceGaps>,
 }
 
 impl Gaps {
@@ -148,12 +149,14 @@ impl Gaps {
     /// classifier) is no loss.
     fn push(&mut self, c: &Classification) -> u64 {
         let model = c.model.as_str();
-        let missing = match self.last.get(model) {
-            Some(&last) if c.seq > last => c.seq - last - 1,
-            _ => 0,
-        };
-        self.last.insert(model.to_string(), c.seq);
-        missing
+        match self.models.get_mut(model) {
+            Some(g) => g.push(c.seq),
+            None => self
+                .models
+                .entry(model.to_string())
+                .or_default()
+                .push(c.seq),
+        }
     }
 }
 

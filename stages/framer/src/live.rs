@@ -8,6 +8,7 @@ use evgest_frames::FramePipeline;
 use evgest_frames::accumulate::Accumulation;
 use evgest_frames::colormap::ChannelOrder;
 use evgest_frames::tbr::{GreyFrame, TbrParams};
+use evgest_pipeline::gaps::SequenceGaps;
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
@@ -101,7 +102,7 @@ struct Framer {
     pipeline: Option<SensorPipeline>,
     /// The acquire run whose batches are being framed.
     stream_id: Option<u64>,
-    next_batch: Option<u64>,
+    batches: SequenceGaps,
     last_batch_at: Instant,
     last_event_t: i64,
     /// Sensor time per wall-clock time of the stream (1 at real time, 0.1 for a replay at
@@ -210,14 +211,10 @@ impl Framer {
         let new_stream = self.stream_id != Some(h.stream_id);
         if new_stream {
             // Another acquire run: its batch numbers, time and epochs start anew.
-            self.next_batch = None;
+            self.batches.reset();
         }
-        if let Some(next) = self.next_batch
-            && h.batch_seq > next
-        {
-            self.stats.add(Count::BatchGaps, h.batch_seq - next);
-        }
-        self.next_batch = Some(h.batch_seq + 1);
+        self.stats
+            .add(Count::BatchGaps, self.batches.push(h.batch_seq));
         let size_changed = self
             .pipeline
             .as_ref()
@@ -392,7 +389,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
         },
         pipeline: None,
         stream_id: None,
-        next_batch: None,
+        batches: SequenceGaps::default(),
         last_batch_at: Instant::now(),
         last_event_t: i64::MIN,
         sensor_rate: None,

@@ -12,6 +12,7 @@ mod tui;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
+use evgest_pipeline::gaps::SequenceGaps;
 use evgest_pipeline::ipc;
 use evgest_pipeline::report::{classification_json, stats_json};
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime};
@@ -136,8 +137,8 @@ struct Monitor {
     mcap: Option<sinks::Recording>,
     live: Option<sinks::LiveView>,
     counts: Option<StatsRecorder>,
-    last_frame: Option<u64>,
-    last_batch: Option<u64>,
+    frames: SequenceGaps,
+    batches: SequenceGaps,
     started: Instant,
     last_plain: Instant,
     quit: bool,
@@ -209,12 +210,7 @@ impl Stage for Monitor {
         }
         if let Some(events) = &inputs.events {
             while let Some(b) = events.receive()? {
-                let seq = b.user_header().batch_seq;
-                let missed = match self.last_batch {
-                    Some(last) if seq > last => seq - last - 1,
-                    _ => 0,
-                };
-                self.last_batch = Some(seq);
+                let missed = self.batches.push(b.user_header().batch_seq);
                 self.count(Count::DropEvents, missed);
                 self.each_sink(|c| c.events(b.user_header(), b.payload()));
             }
@@ -235,12 +231,7 @@ impl Stage for Monitor {
         if let Some(frames) = &inputs.frames {
             let mut newest = None;
             while let Some(f) = frames.receive()? {
-                let index = f.payload().header.index;
-                let missed = match self.last_frame {
-                    Some(last) if index > last => index - last - 1,
-                    _ => 0,
-                };
-                self.last_frame = Some(index);
+                let missed = self.frames.push(f.payload().header.index);
                 self.count(Count::DropFrames, missed);
                 self.count(Count::Frames, 1);
                 self.each_sink(|c| c.frame(f.payload()));
@@ -427,8 +418,8 @@ fn watch(args: WatchArgs) -> Result<()> {
         mcap,
         live,
         counts,
-        last_frame: None,
-        last_batch: None,
+        frames: SequenceGaps::default(),
+        batches: SequenceGaps::default(),
         started: Instant::now(),
         last_plain: Instant::now(),
         quit: false,
