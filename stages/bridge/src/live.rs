@@ -19,7 +19,7 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
-use zenoh::bytes::Encoding;
+use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
 
@@ -100,16 +100,17 @@ struct Out<'a> {
 }
 
 /// Serialises and puts one payload; counts it as published or as a drop. Returns the
-/// JSON (for the ROS 2 and recorder copies), `None` when it could not be encoded.
+/// JSON (shared with the put, for the ROS 2 and recorder copies), `None` when it could not
+/// be encoded.
 fn put(
     publisher: &Publisher<'_>,
     payload: &impl Serialize,
     stats: &mut StatsRecorder,
     counter: Count,
-) -> Option<Vec<u8>> {
+) -> Option<ZBytes> {
     let t0 = Instant::now();
     let json = match serde_json::to_vec(payload) {
-        Ok(j) => j,
+        Ok(j) => ZBytes::from(j),
         Err(e) => {
             // Cannot happen for these types (no maps with non-string keys); counted anyway.
             eprintln!("evgest-bridge: encoding a payload failed: {e}");
@@ -119,6 +120,7 @@ fn put(
     };
     stats.time(Step::Encode, t0.elapsed());
     let t0 = Instant::now();
+    // A ZBytes clone shares the buffer.
     match publisher.put(json.clone()).wait() {
         Ok(()) => {
             stats.add(counter, 1);
@@ -256,8 +258,9 @@ impl Bridge<'_> {
     }
 
     /// The ROS 2 and recorder copies of a derived payload (action, next, status).
-    fn copies(&mut self, kind: RobotKind, t_us: i64, json: Option<Vec<u8>>) {
+    fn copies(&mut self, kind: RobotKind, t_us: i64, json: Option<ZBytes>) {
         let Some(json) = json else { return };
+        let json = json.to_bytes();
         let now = now_ns();
         if let Some(ros) = &mut self.ros {
             self.stats.add(ros_count(ros.json(kind, &json, now)), 1);

@@ -13,6 +13,7 @@
 //! Puts never wait (congestion control drop): a slow or vanished ROS subscriber costs only
 //! its own samples, counted as `drop_ros2_put` when Zenoh refuses one.
 
+use crate::session::zenoh_error;
 use anyhow::{Context, Result, bail};
 use evgest_pipeline::wire::{Classification, RobotKind};
 use evgest_ros2::attachment::{Attachment, gid};
@@ -151,10 +152,6 @@ pub struct Ros<'s> {
     next: RosPublisher<'s>,
     status: RosPublisher<'s>,
     _node_token: LivelinessToken,
-}
-
-fn zenoh_error(e: zenoh::Error) -> anyhow::Error {
-    crate::session::zenoh_error(e)
 }
 
 impl<'s> Ros<'s> {

@@ -38,10 +38,8 @@ pub struct Channels {
     frame: Channel<RawImage>,
     classification: Arc<RawChannel>,
     robot: HashMap<&'static str, Arc<RawChannel>>,
-    stats: HashMap<String, Arc<RawChannel>>,
+    stats: HashMap<&'static str, Arc<RawChannel>>,
     events: Option<Arc<RawChannel>>,
-    /// The pipeline's IPC prefix, as the classifications' `cell`.
-    cell: String,
 }
 
 fn json_channel(
@@ -68,7 +66,7 @@ fn sensor_time(us: i64) -> Timestamp {
 }
 
 impl Channels {
-    pub fn new(ctx: Arc<Context>, cell: &str) -> Channels {
+    pub fn new(ctx: Arc<Context>) -> Channels {
         let robot = ["action", "next", "status"]
             .into_iter()
             .map(|kind| {
@@ -94,7 +92,6 @@ impl Channels {
             robot,
             stats: HashMap::new(),
             events: None,
-            cell: cell.to_string(),
             ctx,
         }
     }
@@ -117,94 +114,123 @@ impl Channels {
         self
     }
 
-    /// One event batch as a `dvs_msgs/msg/EventArray`: image coordinates, sensor time in
-    /// each event, the arrival (wall clock) in the header.
-    pub fn events(&self, h: &BatchHeader, events: &[Event]) {
-        let Some(channel) = &self.events else { return };
-        let array = EventArray {
-            header: Header {
-                stamp: Time::from_ns(h.recv_ns as i64),
-                frame_id: "event_camera".into(),
-            },
-            height: h.sensor_height as u32,
-            width: h.sensor_width as u32,
-            events: events
-                .iter()
-                .map(|e| DvsEvent {
-                    x: e.x,
-                    y: e.y,
-                    ts: Time::from_ns(e.t.saturating_mul(1000)),
-                    polarity: e.on != 0,
-                })
-                .collect(),
+    /// Logs one message on its channel (an event batch only where events are recorded).
+    pub fn log(&mut self, m: &Message) {
+        match m {
+            Message::Tbr(image, at) => self.tbr.log_with_meta(image, meta(*at)),
+            Message::Frame(image, at) => self.frame.log_with_meta(image, meta(*at)),
+            Message::Classification(json, at) => self.classification.log_with_meta(json, meta(*at)),
+            Message::Robot(header, json) => {
+                if let Some(c) = self.robot.get(header.kind.name()) {
+                    c.log_with_meta(json, meta(header.published_ns));
+                }
+            }
+            Message::Stats(stage, json, at) => {
+                let ctx = &self.ctx;
+                let channel = self.stats.entry(stage).or_insert_with(|| {
+                    json_channel(
+                        ctx,
+                        &format!("/evgest/stats/{stage}"),
+                        "evgest-stats",
+                        STATS_SCHEMA,
+                    )
+                });
+                channel.log_with_meta(json, meta(*at));
+            }
+            Message::Events(cdr, at) => {
+                if let Some(c) = &self.events {
+                    c.log_with_meta(cdr, meta(*at));
+                }
+            }
+        }
+    }
+}
+
+/// One message for the channels, made once however many sinks log it; each carries its
+/// log time (wall clock, UNIX ns).
+pub enum Message<'a> {
+    Tbr(RawImage, u64),
+    Frame(RawImage, u64),
+    Classification(Vec<u8>, u64),
+    /// A bridge's JSON as it went out (its header has the kind and the time).
+    Robot(&'a RobotHeader, &'a [u8]),
+    Stats(&'static str, Vec<u8>, u64),
+    /// A `dvs_msgs/msg/EventArray`, CDR-encoded.
+    Events(Vec<u8>, u64),
+}
+
+/// The grey TBR image at sensor size (`mono8`); none when the frame has no TBR image.
+pub fn tbr_image(f: &Frame) -> Option<Message<'static>> {
+    let h = &f.header;
+    (h.tbr_width > 0 && h.tbr_height > 0).then(|| {
+        let image = RawImage {
+            timestamp: Some(sensor_time(h.t_end)),
+            frame_id: "event_camera".into(),
+            width: h.tbr_width as u32,
+            height: h.tbr_height as u32,
+            encoding: "mono8".into(),
+            step: h.tbr_width as u32,
+            data: f.tbr_pixels().to_vec().into(),
         };
-        if let Ok(bytes) = evgest_ros2::messages::encode(&array) {
-            channel.log_with_meta(&bytes, meta(h.recv_ns));
-        }
-    }
+        Message::Tbr(image, h.produced_ns)
+    })
+}
 
-    pub fn frame(&self, f: &Frame) {
-        let h = &f.header;
-        let at = meta(h.produced_ns);
-        if h.tbr_width > 0 && h.tbr_height > 0 {
-            self.tbr.log_with_meta(
-                &RawImage {
-                    timestamp: Some(sensor_time(h.t_end)),
-                    frame_id: "event_camera".into(),
-                    width: h.tbr_width as u32,
-                    height: h.tbr_height as u32,
-                    encoding: "mono8".into(),
-                    step: h.tbr_width as u32,
-                    data: f.tbr_pixels().to_vec().into(),
-                },
-                at,
-            );
-        }
-        let side = evgest_pipeline::wire::FRAME_SIDE as u32;
-        let rgb: Vec<u8> = f
-            .values
+/// The 64×64 Jet frame the model sees, in the framer's channel order.
+pub fn model_image(f: &Frame) -> Message<'static> {
+    let h = &f.header;
+    let side = evgest_pipeline::wire::FRAME_SIDE as u32;
+    let rgb: Vec<u8> = f
+        .values
+        .iter()
+        .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+        .collect();
+    let image = RawImage {
+        timestamp: Some(sensor_time(h.t_end)),
+        frame_id: "model_input".into(),
+        width: side,
+        height: side,
+        encoding: if h.channel_order == 1 { "bgr8" } else { "rgb8" }.into(),
+        step: side * 3,
+        data: rgb.into(),
+    };
+    Message::Frame(image, h.produced_ns)
+}
+
+/// A classification as the robots' JSON (`evgest-classification/1`); `cell` names the
+/// pipeline.
+pub fn classification(cell: &str, c: &Classification) -> Option<Message<'static>> {
+    let msg = ClassificationMsg::new(cell, c, c.produced_ns);
+    let json = serde_json::to_vec(&msg).ok()?;
+    Some(Message::Classification(json, c.produced_ns))
+}
+
+/// A stage's stats sample as JSON.
+pub fn stats(s: &StageStats) -> Message<'static> {
+    let json = stats_json(s).to_string().into_bytes();
+    Message::Stats(s.stage.name(), json, s.produced_ns)
+}
+
+/// One event batch as a `dvs_msgs/msg/EventArray`: image coordinates, sensor time in each
+/// event, the arrival (wall clock) in the header.
+pub fn events(h: &BatchHeader, events: &[Event]) -> Option<Message<'static>> {
+    let array = EventArray {
+        header: Header {
+            stamp: Time::from_ns(h.recv_ns as i64),
+            frame_id: "event_camera".into(),
+        },
+        height: h.sensor_height as u32,
+        width: h.sensor_width as u32,
+        events: events
             .iter()
-            .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-            .collect();
-        self.frame.log_with_meta(
-            &RawImage {
-                timestamp: Some(sensor_time(h.t_end)),
-                frame_id: "model_input".into(),
-                width: side,
-                height: side,
-                encoding: if h.channel_order == 1 { "bgr8" } else { "rgb8" }.into(),
-                step: side * 3,
-                data: rgb.into(),
-            },
-            at,
-        );
-    }
-
-    pub fn classification(&self, c: &Classification) {
-        let msg = ClassificationMsg::new(&self.cell, c, c.produced_ns);
-        if let Ok(json) = serde_json::to_vec(&msg) {
-            self.classification
-                .log_with_meta(&json, meta(c.produced_ns));
-        }
-    }
-
-    pub fn robot(&self, header: &RobotHeader, json: &[u8]) {
-        if let Some(c) = self.robot.get(header.kind.name()) {
-            c.log_with_meta(json, meta(header.published_ns));
-        }
-    }
-
-    pub fn stats(&mut self, s: &StageStats) {
-        let stage = s.stage.name().to_string();
-        let ctx = &self.ctx;
-        let channel = self.stats.entry(stage).or_insert_with_key(|stage| {
-            json_channel(
-                ctx,
-                &format!("/evgest/stats/{stage}"),
-                "evgest-stats",
-                STATS_SCHEMA,
-            )
-        });
-        channel.log_with_meta(stats_json(s).to_string().as_bytes(), meta(s.produced_ns));
-    }
+            .map(|e| DvsEvent {
+                x: e.x,
+                y: e.y,
+                ts: Time::from_ns(e.t.saturating_mul(1000)),
+                polarity: e.on != 0,
+            })
+            .collect(),
+    };
+    let cdr = evgest_ros2::messages::encode(&array).ok()?;
+    Some(Message::Events(cdr, h.recv_ns))
 }

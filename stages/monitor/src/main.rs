@@ -134,6 +134,8 @@ struct Monitor {
     view: View,
     state: Arc<Mutex<state::State>>,
     recorder: Option<trace_csv::Recorder>,
+    /// The pipeline's IPC prefix: the recorded classifications' `cell`.
+    cell: String,
     mcap: Option<sinks::Recording>,
     live: Option<sinks::LiveView>,
     counts: Option<StatsRecorder>,
@@ -145,20 +147,27 @@ struct Monitor {
 }
 
 impl Monitor {
+    /// Recording MCAP or serving Foxglove (else no message is made for them).
+    fn sinks_on(&self) -> bool {
+        self.mcap.is_some() || self.live.is_some()
+    }
+
     fn count(&mut self, c: Count, n: u64) {
         if let Some(counts) = &mut self.counts {
             counts.add(c, n);
         }
     }
 
-    /// Logs one message to every sink; counts what the recording kept or lost.
-    fn each_sink(&mut self, log: impl Fn(&mut channels::Channels)) {
+    /// Logs one message to every sink; counts what the recording kept or lost. `None` (a
+    /// message that could not be encoded, or a frame without a TBR image) logs nothing.
+    fn each_sink(&mut self, message: Option<channels::Message>) {
+        let Some(m) = message else { return };
         let t0 = Instant::now();
         let mut any = false;
         if let Some(rec) = &mut self.mcap {
             let kept = match &mut rec.channels {
                 Some(c) => {
-                    log(c);
+                    c.log(&m);
                     Count::Recorded
                 }
                 None => Count::DropRecordWrite,
@@ -169,7 +178,7 @@ impl Monitor {
             any = true;
         }
         if let Some(live) = &mut self.live {
-            log(&mut live.channels);
+            live.channels.log(&m);
             any = true;
         }
         if any && let Some(s) = &mut self.counts {
@@ -197,7 +206,9 @@ impl Stage for Monitor {
             if json {
                 writeln!(out, "{}", stats_json(s.payload()))?;
             }
-            self.each_sink(|c| c.stats(s.payload()));
+            if self.sinks_on() {
+                self.each_sink(Some(channels::stats(s.payload())));
+            }
             st.stats(*s.payload());
         }
         while let Some(c) = inputs.classes.receive()? {
@@ -205,19 +216,22 @@ impl Stage for Monitor {
                 writeln!(out, "{}", classification_json(c.payload()))?;
             }
             self.count(Count::Classifications, 1);
-            self.each_sink(|ch| ch.classification(c.payload()));
+            if self.sinks_on() {
+                self.each_sink(channels::classification(&self.cell, c.payload()));
+            }
             st.classification(*c.payload());
         }
         if let Some(events) = &inputs.events {
             while let Some(b) = events.receive()? {
                 let missed = self.batches.push(b.user_header().batch_seq);
                 self.count(Count::DropEvents, missed);
-                self.each_sink(|c| c.events(b.user_header(), b.payload()));
+                self.each_sink(channels::events(b.user_header(), b.payload()));
             }
         }
         if let Some(robot) = &inputs.robot {
             while let Some(m) = robot.receive()? {
-                self.each_sink(|c| c.robot(m.user_header(), m.payload()));
+                let message = channels::Message::Robot(m.user_header(), m.payload());
+                self.each_sink(Some(message));
             }
         }
         if let Some(trace) = &inputs.trace {
@@ -234,7 +248,10 @@ impl Stage for Monitor {
                 let missed = self.frames.push(f.payload().header.index);
                 self.count(Count::DropFrames, missed);
                 self.count(Count::Frames, 1);
-                self.each_sink(|c| c.frame(f.payload()));
+                if self.sinks_on() {
+                    self.each_sink(channels::tbr_image(f.payload()));
+                    self.each_sink(Some(channels::model_image(f.payload())));
+                }
                 newest = Some(f);
             }
             if let Some(f) = newest {
@@ -245,13 +262,9 @@ impl Stage for Monitor {
             eprintln!("evgest-monitor: {msg}");
         }
         if let (Some(live), Some(counts)) = (&self.live, &mut self.counts) {
-            let (c, d) = (&live.clients.connected, &live.clients.disconnected);
-            let load =
-                |a: &std::sync::atomic::AtomicU64| a.load(std::sync::atomic::Ordering::Relaxed);
-            let new_c = load(c) - counts.get(Count::ClientsConnected);
-            let new_d = load(d) - counts.get(Count::ClientsDisconnected);
-            counts.add(Count::ClientsConnected, new_c);
-            counts.add(Count::ClientsDisconnected, new_d);
+            let (connected, disconnected) = live.clients.take();
+            counts.add(Count::ClientsConnected, connected);
+            counts.add(Count::ClientsDisconnected, disconnected);
         }
         st.prune();
         out.flush()?;
@@ -381,12 +394,9 @@ fn watch(args: WatchArgs) -> Result<()> {
     let cell = args.ipc.ipc_prefix.clone();
     let mcap = mcap_path
         .as_deref()
-        .map(|p| sinks::Recording::create(p, &cell, args.record_events))
+        .map(|p| sinks::Recording::create(p, args.record_events))
         .transpose()?;
-    let live = args
-        .foxglove
-        .map(|addr| sinks::LiveView::start(addr, &cell))
-        .transpose()?;
+    let live = args.foxglove.map(sinks::LiveView::start).transpose()?;
     let counts = sinks_on.then(|| {
         StatsRecorder::new::<Count, Step>(
             StageId::MONITOR,
@@ -415,6 +425,7 @@ fn watch(args: WatchArgs) -> Result<()> {
         view,
         state,
         recorder,
+        cell,
         mcap,
         live,
         counts,

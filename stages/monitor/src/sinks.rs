@@ -69,7 +69,7 @@ pub struct Recording {
 
 impl Recording {
     /// Creates the file (refusing to overwrite one) and its channels.
-    pub fn create(path: &Path, cell: &str, with_events: bool) -> Result<Recording> {
+    pub fn create(path: &Path, with_events: bool) -> Result<Recording> {
         let file = File::create_new(path).with_context(|| {
             format!(
                 "creating the MCAP recording {} (an existing file is never overwritten: \
@@ -92,8 +92,8 @@ impl Recording {
         Ok(Recording {
             path: path.to_path_buf(),
             channels: Some(match with_events {
-                true => Channels::new(ctx, cell).with_events(),
-                false => Channels::new(ctx, cell),
+                true => Channels::new(ctx).with_events(),
+                false => Channels::new(ctx),
             }),
             handle: Some(handle),
             error,
@@ -129,11 +129,21 @@ impl Recording {
     }
 }
 
-/// Counts WebSocket clients as they come and go.
+/// Counts WebSocket clients as they come and go, until the monitor takes the counts.
 #[derive(Default)]
 pub struct ClientCounter {
-    pub connected: AtomicU64,
-    pub disconnected: AtomicU64,
+    connected: AtomicU64,
+    disconnected: AtomicU64,
+}
+
+impl ClientCounter {
+    /// Clients that connected and disconnected since the last call.
+    pub fn take(&self) -> (u64, u64) {
+        (
+            self.connected.swap(0, Ordering::Relaxed),
+            self.disconnected.swap(0, Ordering::Relaxed),
+        )
+    }
 }
 
 impl foxglove::websocket::ServerListener for ClientCounter {
@@ -154,7 +164,7 @@ pub struct LiveView {
 }
 
 impl LiveView {
-    pub fn start(addr: SocketAddr, cell: &str) -> Result<LiveView> {
+    pub fn start(addr: SocketAddr) -> Result<LiveView> {
         if !addr.ip().is_loopback() {
             eprintln!(
                 "evgest-monitor: warning: serving the Foxglove live view on {addr}, not only \
@@ -178,7 +188,7 @@ impl LiveView {
                 )
             })?;
         Ok(LiveView {
-            channels: Channels::new(ctx, cell),
+            channels: Channels::new(ctx),
             clients,
             port: handle.port(),
             handle: Some(handle),
