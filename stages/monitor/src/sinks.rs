@@ -22,6 +22,8 @@ use std::sync::{Arc, Mutex};
 
 /// Messages a WebSocket client may have queued before its oldest are dropped.
 pub const CLIENT_BACKLOG: usize = 64;
+/// How long stopping waits for the WebSocket viewers to close.
+pub const STOP_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// A file that remembers its first write error.
 pub struct WatchedFile {
@@ -195,9 +197,21 @@ impl LiveView {
         })
     }
 
+    /// Stops the server; waits at most [`STOP_WAIT`] for its viewers to close (a viewer that
+    /// stopped reading never finishes the close, and must not keep the monitor running).
     pub fn stop(&mut self) {
-        if let Some(h) = self.handle.take() {
-            h.stop().wait_blocking();
+        let Some(h) = self.handle.take() else { return };
+        let shutdown = h.stop();
+        let (done, closed) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            shutdown.wait_blocking();
+            let _ = done.send(());
+        });
+        if closed.recv_timeout(STOP_WAIT).is_err() {
+            eprintln!(
+                "evgest-monitor: a Foxglove viewer did not close within {STOP_WAIT:?} (it stopped \
+                 reading); stopping without it"
+            );
         }
     }
 }
