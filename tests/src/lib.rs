@@ -219,6 +219,53 @@ impl Stage {
     pub fn stdout_lines(&self) -> Vec<String> {
         self.out.lock().unwrap().clone()
     }
+
+    /// Its stdout so far as JSON lines (a client that prints one object per line).
+    pub fn json_lines(&self) -> Vec<serde_json::Value> {
+        self.stdout_lines()
+            .iter()
+            .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+            .collect()
+    }
+
+    /// Waits until its JSON lines hold `n` whose `topic` is `topic`, and returns them all;
+    /// panics after `within` with `context()` (logs worth reading then).
+    pub fn wait_for_topic(
+        &self,
+        topic: &str,
+        n: usize,
+        within: Duration,
+        context: impl Fn() -> String,
+    ) -> Vec<serde_json::Value> {
+        let deadline = Instant::now() + within;
+        loop {
+            let got = self.json_lines();
+            let seen = got.iter().filter(|l| l["topic"] == topic).count();
+            if seen >= n {
+                return got;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "{}: {seen} of {n} messages on {topic} after {within:?}\n{}\n{}",
+                self.name,
+                self.log(),
+                context()
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+/// Replays bundled recordings (by class name) to acquire at `to`, back to back, and waits
+/// for the replay to end.
+pub fn replay(to: &str, speed: &str, classes: &[&str]) {
+    let files: Vec<String> = classes
+        .iter()
+        .map(|c| recording(c).display().to_string())
+        .collect();
+    let mut args = vec!["replay", "--speed", speed, "--to", to];
+    args.extend(files.iter().map(String::as_str));
+    run("evgest-acquire", &args);
 }
 
 impl Drop for Stage {

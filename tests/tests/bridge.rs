@@ -131,12 +131,7 @@ fn classifications_reach_a_zenoh_subscriber_in_another_process() {
     );
 
     let t0 = Instant::now();
-    let recordings: Vec<String> = ["idle", "pick", "place", "screw"]
-        .map(|c| recording(c).display().to_string())
-        .to_vec();
-    let mut replay: Vec<&str> = vec!["replay", "--speed", "1", "--to", &udp];
-    replay.extend(recordings.iter().map(String::as_str));
-    run("evgest-acquire", &replay);
+    replay(&udp, "1", &["idle", "pick", "place", "screw"]);
     let deadline = Instant::now() + Duration::from_secs(30);
     loop {
         let s = samples(&sub);

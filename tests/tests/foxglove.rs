@@ -45,14 +45,6 @@ fn client(port: u16, extra: &[&str]) -> Stage {
     )
 }
 
-fn lines(stage: &Stage) -> Vec<Value> {
-    stage
-        .stdout_lines()
-        .iter()
-        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
-        .collect()
-}
-
 fn check_mcap(python: &Path, file: &Path) -> Value {
     let out = Command::new(python)
         .arg(repo().join(CLIENT_DIR).join("check_mcap.py"))
@@ -107,18 +99,12 @@ impl Drop for SmallDisk {
 #[test]
 fn a_session_is_recorded_as_mcap_and_served_to_foxglove_clients() {
     let Some(python) = tools() else { return };
-    let prefix = unique_prefix("foxglove");
-    let udp = format!("127.0.0.1:{}", free_port());
-    let ipc = ["--ipc-prefix", prefix.as_str()];
     let dir = temp_dir("foxglove");
     let file = dir.join("session.mcap");
     let file_arg = file.display().to_string();
     let t0 = Instant::now();
-    let acquire = Stage::start(
-        "evgest-acquire",
-        &[&["--bind", udp.as_str()][..], &ipc].concat(),
-    );
-    let framer = Stage::start("evgest-framer", &ipc);
+    let front = Front::start("foxglove", &[], &[]);
+    let ipc = ["--ipc-prefix", front.prefix.as_str()];
     let classifier = Stage::start("evgest-classifier", &ipc);
     let bridge = Stage::start(
         "evgest-bridge",
@@ -143,36 +129,14 @@ fn a_session_is_recorded_as_mcap_and_served_to_foxglove_clients() {
     let port = port(&monitor);
     let viewer = client(port, &["--count", "30", "--timeout-s", "60"]);
     let stalled = client(port, &["--count", "1000000", "--stall"]);
-    run(
-        "evgest-acquire",
-        &[
-            "replay",
-            "--speed",
-            "1",
-            "--to",
-            &udp,
-            &recording("pick").display().to_string(),
-            &recording("screw").display().to_string(),
-        ],
-    );
+    replay(&front.to, "1", &["pick", "screw"]);
     // The live view: the advertised channels and their schemas, then decoded messages.
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let seen = loop {
-        let got = lines(&viewer);
-        let n = got
-            .iter()
-            .filter(|l| l["topic"] == "/evgest/classification")
-            .count();
-        if n >= 30 {
-            break got;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "{n} classifications\n{}",
-            viewer.log()
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let seen = viewer.wait_for_topic(
+        "/evgest/classification",
+        30,
+        Duration::from_secs(60),
+        String::new,
+    );
     let advertised = &seen[0]["advertise"];
     let schema_of = |topic: &str| {
         advertised
@@ -240,9 +204,9 @@ fn a_session_is_recorded_as_mcap_and_served_to_foxglove_clients() {
     // The stages stop first, each sending a last stats sample with its final counts, which
     // the recording keeps; then the monitor.
     eprintln!("foxglove: live view checked after {:?}", t0.elapsed());
-    for stage in [acquire, framer, classifier, bridge] {
-        stage.stop();
-    }
+    front.stop();
+    classifier.stop();
+    bridge.stop();
     std::thread::sleep(Duration::from_millis(500));
     let log = monitor.log();
     drop(monitor.stop());
@@ -303,51 +267,32 @@ fn a_recording_that_runs_out_of_disk_stops_alone_and_says_so() {
     let Some(disk) = SmallDisk::mount(dir.join("small"), "256k") else {
         return skip_or_fail_without("a tmpfs mount (root)", "run the tests as root, as CI does");
     };
-    let prefix = unique_prefix("full-disk");
-    let udp = format!("127.0.0.1:{}", free_port());
-    let ipc = ["--ipc-prefix", prefix.as_str()];
     let file = disk.0.join("session.mcap").display().to_string();
-    let _acquire = Stage::start(
-        "evgest-acquire",
-        &[&["--bind", udp.as_str()][..], &ipc].concat(),
-    );
-    let _framer = Stage::start("evgest-framer", &ipc);
+    let front = Front::start("full-disk", &[], &[]);
+    let ipc = ["--ipc-prefix", front.prefix.as_str()];
     let _classifier = Stage::start("evgest-classifier", &ipc);
     let monitor = Stage::start(
         "evgest-monitor",
         &[&["--record", &file, "--foxglove", "127.0.0.1:0"][..], &ipc].concat(),
     );
     let viewer = client(port(&monitor), &["--count", "20", "--timeout-s", "60"]);
-    run(
-        "evgest-acquire",
-        &[
-            "replay",
-            "--speed",
-            "1",
-            "--to",
-            &udp,
-            &recording("place").display().to_string(),
-        ],
-    );
-    let stats = collect(&prefix, |r| {
+    replay(&front.to, "1", &["place"]);
+    let stats = collect(&front.prefix, |r| {
         latest_counter(&r.stats, StageId::MONITOR.0, "drop_record_write") > 0
             && latest_counter(&r.stats, StageId::CLASSIFIER.0, "classifications") > 0
     });
     // The live view went on after the disk was full.
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while lines(&viewer)
-        .iter()
-        .filter(|l| l["topic"] == "/evgest/classification")
-        .count()
-        < 20
-    {
-        assert!(
-            Instant::now() < deadline,
-            "the live view stopped with the recording\n{}",
-            monitor.log()
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    viewer.wait_for_topic(
+        "/evgest/classification",
+        20,
+        Duration::from_secs(30),
+        || {
+            format!(
+                "the live view stopped with the recording\n{}",
+                monitor.log()
+            )
+        },
+    );
     let m = latest_stats(&stats.stats, StageId::MONITOR.0).map(|m| {
         m.counters()
             .iter()
@@ -397,21 +342,14 @@ fn offline_windows(recordings: &[String], out: &Path) -> String {
 #[test]
 fn a_recording_with_events_plays_back_like_the_original() {
     let Some(python) = tools() else { return };
-    let prefix = unique_prefix("mcap-events");
-    let udp = format!("127.0.0.1:{}", free_port());
-    let ipc = ["--ipc-prefix", prefix.as_str()];
     let dir = temp_dir("mcap-events");
     // In a folder named after a class, as the offline evaluator reads ground truth.
     std::fs::create_dir_all(dir.join("idle")).unwrap();
     let file = dir.join("idle/session.mcap");
-    let recordings: Vec<String> = ["idle", "pick", "place", "screw"]
-        .map(|c| recording(c).display().to_string())
-        .to_vec();
-    let acquire = Stage::start(
-        "evgest-acquire",
-        &[&["--bind", udp.as_str()][..], &ipc].concat(),
-    );
-    let framer = Stage::start("evgest-framer", &ipc);
+    let classes = ["idle", "pick", "place", "screw"];
+    let recordings: Vec<String> = classes.map(|c| recording(c).display().to_string()).to_vec();
+    let front = Front::start("mcap-events", &[], &[]);
+    let ipc = ["--ipc-prefix", front.prefix.as_str()];
     let monitor = Stage::start(
         "evgest-monitor",
         &[
@@ -420,12 +358,9 @@ fn a_recording_with_events_plays_back_like_the_original() {
         ]
         .concat(),
     );
-    let mut replay = vec!["replay", "--speed", "2", "--to", &udp];
-    replay.extend(recordings.iter().map(String::as_str));
-    run("evgest-acquire", &replay);
+    replay(&front.to, "2", &classes);
     std::thread::sleep(Duration::from_millis(500));
-    acquire.stop();
-    framer.stop();
+    front.stop();
     std::thread::sleep(Duration::from_millis(300));
     drop(monitor.stop());
 

@@ -26,28 +26,14 @@ fn listener_built() -> bool {
         .exists()
 }
 
-fn lines(stage: &Stage) -> Vec<Value> {
-    stage
-        .stdout_lines()
-        .iter()
-        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
-        .collect()
-}
-
 #[test]
 fn a_hiroz_subscriber_discovers_and_decodes_the_bridges_ros2_topics() {
     if !listener_built() {
         return skip_or_fail_without(LISTENER, BUILD_LISTENER);
     }
-    let prefix = unique_prefix("ros2");
-    let udp = format!("127.0.0.1:{}", free_port());
     let listen = format!("tcp/127.0.0.1:{}", free_port());
-    let ipc = ["--ipc-prefix", prefix.as_str()];
-    let _acquire = Stage::start(
-        "evgest-acquire",
-        &[&["--bind", udp.as_str()][..], &ipc].concat(),
-    );
-    let _framer = Stage::start("evgest-framer", &ipc);
+    let front = Front::start("ros2", &[], &[]);
+    let ipc = ["--ipc-prefix", front.prefix.as_str()];
     let _classifier = Stage::start("evgest-classifier", &ipc);
     let bridge = Stage::start(
         "evgest-bridge",
@@ -75,7 +61,7 @@ fn a_hiroz_subscriber_discovers_and_decodes_the_bridges_ros2_topics() {
     );
 
     // The graph, as hiroz reads it from the liveliness tokens.
-    let graph = &lines(&ros)[0]["graph"];
+    let graph = &ros.json_lines()[0]["graph"];
     let topics: HashMap<String, String> = graph["topics"]
         .as_array()
         .unwrap()
@@ -105,36 +91,13 @@ fn a_hiroz_subscriber_discovers_and_decodes_the_bridges_ros2_topics() {
         "{graph}"
     );
 
-    run(
-        "evgest-acquire",
-        &[
-            "replay",
-            "--speed",
-            "1",
-            "--to",
-            &udp,
-            &recording("pick").display().to_string(),
-            &recording("screw").display().to_string(),
-        ],
+    replay(&front.to, "1", &["pick", "screw"]);
+    let ros_lines = ros.wait_for_topic(
+        "/evgest/cell1/classification",
+        40,
+        Duration::from_secs(60),
+        || format!("bridge:\n{}", bridge.log()),
     );
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let ros_lines = loop {
-        let got = lines(&ros);
-        let n = got
-            .iter()
-            .filter(|l| l["topic"] == "/evgest/cell1/classification")
-            .count();
-        if n >= 40 {
-            break got;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "{n} ROS classifications\nlistener:\n{}\nbridge:\n{}",
-            ros.log(),
-            bridge.log()
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
 
     // Every JSON classification by its sequence number: the bridge's ROS publisher numbers
     // its samples from 1, the classifier from 0, and the bridge publishes each on both.
@@ -219,18 +182,8 @@ fn a_hiroz_subscriber_discovers_and_decodes_the_bridges_ros2_topics() {
     // The ROS subscriber disconnects; the JSON consumer keeps getting every classification.
     ros.kill9();
     let before = json.stdout_lines().len();
-    run(
-        "evgest-acquire",
-        &[
-            "replay",
-            "--speed",
-            "4",
-            "--to",
-            &udp,
-            &recording("place").display().to_string(),
-        ],
-    );
-    let stats = collect(&prefix, |r| {
+    replay(&front.to, "4", &["place"]);
+    let stats = collect(&front.prefix, |r| {
         latest_counter(&r.stats, StageId::BRIDGE.0, "ros2_subscribers_lost") > 0
     });
     let latest = latest_stats(&stats.stats, StageId::BRIDGE.0).unwrap();
