@@ -15,6 +15,12 @@ Input: a dataset directory written by evgest's Rust dataset builder::
     train_y.npy     int64   [n]                 (class index into "classes")
     test_x.npy      float32 [m, 15, 64, 64, 3]  (m may be 0)
     test_y.npy      int64   [m]
+    train_p.npy     float32 [n, classes]        (optional: target probabilities, e.g. for
+                                                 windows that straddle two actions)
+
+``--init-from MODEL.onnx`` starts from the weights of an evgest model (fine-tuning): the
+network's widths, dense units, first pool and head are read from the ONNX graph, the
+weights loaded into Keras and checked against onnxruntime before training starts.
 
 Output (``--out DIR``, ``--name NAME``)::
 
@@ -121,6 +127,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=0,
                    help="TensorFlow intra/inter-op threads (0 = TensorFlow's default)")
     p.add_argument("--verbose", type=int, default=2, choices=[0, 1, 2], help="Keras fit verbosity")
+    p.add_argument("--init-from", metavar="MODEL.onnx",
+                   help="start from this evgest model's weights (fine-tuning); its architecture "
+                        "replaces --widths/--dense/--pool1/--head, its classes must be the dataset's")
     p.add_argument("--bench-steps", type=int, default=0,
                    help="only time N training steps of one batch on random data and exit")
     return p
@@ -171,6 +180,55 @@ def build_model(keras, n_classes: int, widths, dense: int, dropout: float, pool1
     x = layers.Dropout(dropout, name="dropout")(x)
     out = layers.Dense(n_classes, activation="softmax", name=OUTPUT_NAME)(x)
     return keras.Model(inp, out, name="evgest_c3d")
+
+
+def read_onnx_weights(path: Path):
+    """The architecture and weights of an evgest C3D exported by this trainer.
+
+    Returns (widths, dense, pool1, head, n_classes, weights) where weights maps Keras layer
+    names to [kernel, bias] in Keras's layout (Conv3D kernels DHWIO, Dense kernels [in, out]).
+    """
+    import onnx  # noqa: PLC0415
+    from onnx import numpy_helper  # noqa: PLC0415
+
+    m = onnx.load(str(path))
+    init = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
+    convs, denses, pool1, gap = [], [], None, False
+    for n in m.graph.node:
+        attrs = {a.name: onnx.helper.get_attribute_value(a) for a in n.attribute}
+        if n.op_type == "Conv":
+            w, b = init[n.input[1]], init[n.input[2]]
+            convs.append([np.transpose(w, (2, 3, 4, 1, 0)), b])
+        elif n.op_type == "MaxPool" and pool1 is None:
+            pool1 = list(attrs["kernel_shape"])
+        elif n.op_type == "Gemm":
+            w, b = init[n.input[1]], init[n.input[2]]
+            denses.append([w.T if attrs.get("transB", 0) else w, b])
+        elif n.op_type in ("ReduceMean", "GlobalAveragePool"):
+            gap = True
+    if len(convs) != 3 or len(denses) != 2 or pool1 is None:
+        sys.exit(f"[train] error: --init-from {path}: not a model this trainer exported "
+                 f"(expected 3 Conv, 2 Gemm, MaxPool; found {len(convs)} Conv, {len(denses)} Gemm)")
+    widths = [int(c[0].shape[-1]) for c in convs]
+    weights = {f"conv{i}": c for i, c in enumerate(convs, start=1)}
+    weights["fc"], weights[OUTPUT_NAME] = denses
+    return widths, int(denses[0][0].shape[1]), pool1, "gap" if gap else "flatten", \
+        int(denses[1][0].shape[1]), weights
+
+
+def load_init_weights(model, path: Path, weights):
+    """Sets the weights and checks Keras against onnxruntime on random windows."""
+    for name, w in weights.items():
+        model.get_layer(name).set_weights(w)
+    x = np.random.default_rng(0).random((2, *WINDOW_SHAPE), dtype=np.float32)
+    keras_out = np.asarray(model(x, training=False), np.float32)
+    diff = check_onnxruntime(path, x, keras_out)
+    if diff is not None and diff > 1e-4:
+        sys.exit(f"[train] error: --init-from {path}: the loaded weights give other outputs "
+                 f"than the ONNX file (max abs diff {diff:.3g}); it was not exported by this trainer")
+    print(f"[train] initialised from {path}" + (f" (matches onnxruntime, max abs diff {diff:.2g})"
+                                                if diff is not None else ""))
+    return diff
 
 
 def count_macs(model) -> tuple[int, list[tuple[str, str, int, int]]]:
@@ -239,6 +297,16 @@ def load_dataset(path: Path):
         arrays[split] = (x, y)
     if arrays["train"][0].shape[0] == 0:
         sys.exit("[train] error: the train split is empty")
+    soft = None
+    pp = path / "train_p.npy"
+    if pp.is_file():
+        soft = np.load(pp).astype(np.float32)
+        n = arrays["train"][0].shape[0]
+        if soft.shape != (n, len(classes)):
+            sys.exit(f"[train] error: {pp} has shape {soft.shape}, expected [{n},{len(classes)}]")
+        if np.any(soft < 0) or np.any(np.abs(soft.sum(axis=1) - 1) > 1e-4):
+            sys.exit(f"[train] error: {pp}: every row must be probabilities (>= 0, summing to 1)")
+    arrays["train_p"] = soft
     window = manifest.get("window", WINDOW_SHAPE[0])
     if window != WINDOW_SHAPE[0]:
         sys.exit(f"[train] error: manifest window {window} != {WINDOW_SHAPE[0]}")
@@ -257,7 +325,7 @@ def shift_windows(x: np.ndarray, rng: np.random.Generator, max_shift: int) -> np
     return out
 
 
-def make_sequence(keras, x, y, n_classes, batch, shuffle, augment, max_shift, seed):
+def make_sequence(keras, x, y, n_classes, batch, shuffle, augment, max_shift, seed, soft=None):
     class WindowSequence(keras.utils.PyDataset):
         """Batches from (memory-mapped) arrays; reshuffles per epoch with a seeded RNG."""
 
@@ -280,6 +348,8 @@ def make_sequence(keras, x, y, n_classes, batch, shuffle, augment, max_shift, se
             yb = y[np.sort(ids)]
             if augment and max_shift > 0:
                 xb = shift_windows(xb, np.random.default_rng([seed, self.epoch, idx, 1]), max_shift)
+            if soft is not None:
+                return xb, soft[np.sort(ids)]
             return xb, np.eye(n_classes, dtype=np.float32)[yb]
 
         def on_epoch_end(self):
@@ -497,14 +567,36 @@ def main(argv=None):
     tf, keras, device, deterministic = setup_tensorflow(args.seed, args.threads)
     import tf2onnx  # noqa: PLC0415 - imported after TF so its logging is quiet
 
+    init = None
+    if args.init_from:
+        init_path = Path(args.init_from)
+        widths, dense, pool1, head, init_classes, weights = read_onnx_weights(init_path)
+        sidecar_path = init_path.with_suffix(".json")
+        if sidecar_path.is_file():
+            init_names = json.loads(sidecar_path.read_text()).get("classes")
+            if init_names and list(init_names) != list(classes):
+                sys.exit(f"[train] error: --init-from {init_path} has classes {init_names}, "
+                         f"the dataset {classes}; fine-tuning keeps the classes and their order")
+        if init_classes != n_classes:
+            sys.exit(f"[train] error: --init-from {init_path} has {init_classes} outputs, "
+                     f"the dataset {n_classes} classes")
+        args.widths, args.dense, args.pool1, args.head = widths, dense, pool1, head
     model = build_model(keras, n_classes, args.widths, args.dense, args.dropout, args.pool1, args.head)
+    if args.init_from:
+        init = {"model": str(init_path),
+                "onnxruntime_max_abs_diff": load_init_weights(model, init_path, weights)}
     macs, rows = count_macs(model)
     print_model_table(model, macs, rows)
     model.compile(optimizer=keras.optimizers.Adam(learning_rate=args.lr),
                   loss="categorical_crossentropy", metrics=["accuracy"])
 
     augment = not args.no_augment
-    train_seq = make_sequence(keras, x_train, y_train, n_classes, args.batch, True, augment, args.shift, args.seed)
+    soft = arrays.get("train_p")
+    if soft is not None:
+        mixed = int(np.sum(soft.max(axis=1) < 1.0))
+        print(f"[train] targets from train_p.npy: {mixed} windows straddle two actions")
+    train_seq = make_sequence(keras, x_train, y_train, n_classes, args.batch, True, augment, args.shift,
+                              args.seed, soft)
     val_seq = None
     if x_test.shape[0] and not args.no_val:
         val_seq = make_sequence(keras, x_test, y_test, n_classes, args.batch, False, False, 0, args.seed)
@@ -598,6 +690,7 @@ def main(argv=None):
             "loss": "categorical_crossentropy", "dropout": args.dropout, "widths": args.widths,
             "dense": args.dense, "pool1": args.pool1, "head": args.head, "seed": args.seed,
             "augment": augment, "shift": args.shift if augment else 0, "balanced": args.balanced,
+            "init_from": init, "soft_targets": soft is not None,
         },
         "model": {"macs_per_window": macs, "parameters": int(model.count_params()),
                   "layers": [{"layer": n, "output_shape": s, "params": p, "macs": m} for n, s, p, m in rows]},

@@ -1,4 +1,6 @@
-//! EDAT24 `.npy` events: an integer array of shape (4, N) with rows x, y, ts, pol.
+//! EDAT24 `.npy` events: an integer array of shape (4, N) with rows x, y, ts, pol, read and
+//! written; and [`F32Writer`], a float32 array streamed to disk one row at a time (training
+//! windows too many to hold in memory).
 //!
 //! The rows hold jAER's raw address fields: x is *not* flipped and y counts from the bottom,
 //! so the reader keeps them raw and [`crate::sensor::Sensor::to_image`] does the rest.
@@ -178,8 +180,116 @@ fn bad(path: &Path, e: ReadNpyError) -> RecordingError {
     RecordingError::format(path, format!("{EXPECTED}; {why}"))
 }
 
+/// Writes events as EDAT24 does: int32 `(4, N)`, rows raw x, y, ts (µs), pol (1 = ON).
+pub fn write_events(path: &Path, events: &[RawEvent]) -> std::io::Result<()> {
+    let n = events.len();
+    let mut a = Array2::<i32>::zeros((4, n));
+    for (i, e) in events.iter().enumerate() {
+        a[(0, i)] = e.raw_x as i32;
+        a[(1, i)] = e.raw_y as i32;
+        a[(2, i)] = e.t.clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+        a[(3, i)] = e.on as i32;
+    }
+    ndarray_npy::write_npy(path, &a).map_err(std::io::Error::other)
+}
+
+/// A little-endian float32 `.npy` array of a fixed shape, written row by row (a row is
+/// everything after the first axis), so its size is bounded by the disk, not by memory.
+/// [`F32Writer::finish`] checks that exactly `shape[0]` rows were written.
+pub struct F32Writer<W: std::io::Write> {
+    out: W,
+    row: usize,
+    rows_left: usize,
+}
+
+impl<W: std::io::Write> F32Writer<W> {
+    /// Writes the header of an array of `shape`.
+    pub fn new(mut out: W, shape: &[usize]) -> std::io::Result<F32Writer<W>> {
+        let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+        let tuple = match dims.len() {
+            1 => format!("({},)", dims[0]),
+            _ => format!("({})", dims.join(", ")),
+        };
+        let mut header =
+            format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {tuple}, }}");
+        // Magic (6) + version (2) + length (2) + header + newline, padded to 64 bytes.
+        while (10 + header.len() + 1) % 64 != 0 {
+            header.push(' ');
+        }
+        header.push('\n');
+        out.write_all(b"\x93NUMPY\x01\x00")?;
+        out.write_all(&(header.len() as u16).to_le_bytes())?;
+        out.write_all(header.as_bytes())?;
+        Ok(F32Writer {
+            out,
+            row: shape.iter().skip(1).product(),
+            rows_left: shape.first().copied().unwrap_or(0),
+        })
+    }
+
+    /// Appends values; a row may come in several pieces.
+    pub fn write(&mut self, values: &[f32]) -> std::io::Result<()> {
+        let mut bytes = Vec::with_capacity(values.len() * 4);
+        for v in values {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        self.out.write_all(&bytes)?;
+        Ok(())
+    }
+
+    /// Marks one row as complete.
+    pub fn end_row(&mut self) {
+        self.rows_left = self.rows_left.saturating_sub(1);
+    }
+
+    /// Flushes; an array with rows missing is an error (its header would lie).
+    pub fn finish(mut self) -> std::io::Result<W> {
+        if self.rows_left != 0 {
+            return Err(std::io::Error::other(format!(
+                "{} rows of {} values missing",
+                self.rows_left, self.row
+            )));
+        }
+        self.out.flush()?;
+        Ok(self.out)
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn f32_writer_makes_a_file_ndarray_npy_reads() {
+        let mut w = super::F32Writer::new(Vec::new(), &[2, 3]).unwrap();
+        w.write(&[1.0, 2.0]).unwrap();
+        w.write(&[3.0]).unwrap();
+        w.end_row();
+        w.write(&[4.0, 5.0, 6.0]).unwrap();
+        w.end_row();
+        let bytes = w.finish().unwrap();
+        assert_eq!((bytes.len() - 24) % 64, 0);
+        let a = ndarray::Array2::<f32>::read_npy(std::io::Cursor::new(bytes)).unwrap();
+        assert_eq!(a, ndarray::arr2(&[[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]));
+        let mut w = super::F32Writer::new(Vec::new(), &[2, 1]).unwrap();
+        w.write(&[1.0]).unwrap();
+        w.end_row();
+        assert!(w.finish().unwrap_err().to_string().contains("1 rows of 1 values missing"));
+        let empty = super::F32Writer::new(Vec::new(), &[0, 15]).unwrap().finish().unwrap();
+        assert_eq!(ndarray::Array2::<f32>::read_npy(std::io::Cursor::new(empty)).unwrap().dim(), (0, 15));
+    }
+
+    #[test]
+    fn written_events_read_back() {
+        use super::*;
+        let p = std::env::temp_dir().join(format!("evgest-npy-{}_events.npy", std::process::id()));
+        let ev = vec![
+            RawEvent { t: 0, raw_x: 3, raw_y: 170, on: true },
+            RawEvent { t: 250, raw_x: 239, raw_y: 0, on: false },
+        ];
+        write_events(&p, &ev).unwrap();
+        assert_eq!(read_events(&p, Sensor::Davis240c).unwrap().events, ev);
+        std::fs::remove_file(p).unwrap();
+    }
+
     use super::*;
     use ndarray::array;
     use ndarray_npy::write_npy;

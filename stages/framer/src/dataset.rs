@@ -8,16 +8,20 @@ use evgest_formats::sensor::Sensor;
 use evgest_frames::frame_events_with;
 use evgest_frames::model_input::FrameProcessor;
 use evgest_pipeline::training::augment::{Augment, AugmentRanges};
+use evgest_pipeline::training::corpus::Corpus;
 use evgest_pipeline::training::{
     Short, Split, WindowAt, subset, test_count, time_cut, window_frames, windows,
 };
 use evgest_pipeline::wire::{FRAME_SIDE, FRAME_VALUES};
 use indicatif::{ProgressBar, ProgressStyle};
-use ndarray::{Array1, Array5};
+use evgest_formats::npy::F32Writer;
+use ndarray::Array1;
 use ndarray_npy::write_npy;
+use rand::RngExt;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use std::path::{Path, PathBuf};
+use std::io::BufWriter;
+use std::path::PathBuf;
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct DatasetArgs {
@@ -34,6 +38,10 @@ pub struct DatasetArgs {
     pub classes: Vec<String>,
     #[arg(long, value_enum, default_value_t = Split::Time)]
     pub split: Split,
+    /// `--split recording`: the recordings held out as test, whole (a file name, or a
+    /// part of the path; repeat for more). One fold of leave-one-recording-out.
+    #[arg(long, value_name = "NAME")]
+    pub hold_out: Vec<String>,
     /// Share of each recording (split time) or of each class's windows (split windows) for test.
     #[arg(long, default_value_t = 0.3)]
     pub test_fraction: f64,
@@ -49,9 +57,20 @@ pub struct DatasetArgs {
     /// Augmented copies of every training recording (0 = none); test data is never augmented.
     #[arg(long, default_value_t = 0)]
     pub augment: usize,
-    /// Largest spatial shift of an augmented copy, pixels.
-    #[arg(long, default_value_t = 12)]
-    pub max_shift_px: i32,
+    /// What augmented copies vary: `cell` (what changes between robot cells: shift ±20 px,
+    /// mirror, scale ±20 %, roll ±10°, speed 0.7–1.4×, drop-out, noise, hot pixels) or
+    /// `legacy` (shift ±12 px, time 0.8–1.25×, drop-out, noise: the first default model's).
+    #[arg(long, value_enum, default_value_t = Ranges::Cell)]
+    pub augment_ranges: Ranges,
+    /// Largest spatial shift of an augmented copy, pixels [default: the ranges' own].
+    #[arg(long)]
+    pub max_shift_px: Option<i32>,
+    /// Training windows that straddle two actions (the end of one training sequence, then
+    /// the start of one of another class), labelled by the share of frames of each: the
+    /// model learns to be unsure at a change instead of calling a third action. Written as
+    /// `train_p.npy` (the target probabilities of every training window).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub transitions: usize,
     /// Keep the same number of windows of every class (a seeded random subset).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub balance: bool,
@@ -61,6 +80,13 @@ pub struct DatasetArgs {
     pub sensor: Sensor,
     #[command(flatten)]
     pub frame: FrameArgs,
+}
+
+/// The augmentation ranges to draw copies from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Ranges {
+    Cell,
+    Legacy,
 }
 
 /// The frames of one sequence and the windows taken from it.
@@ -74,63 +100,66 @@ struct Part {
     windows: Vec<WindowAt>,
 }
 
-fn find_recordings(dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut found: Vec<PathBuf> = Vec::new();
-    for entry in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
-        let p = entry?.path();
-        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-        if name.ends_with("_events.npy") || name.ends_with(".aedat4") {
-            found.push(p);
-        } else if name.ends_with(".aedat") {
-            // EDAT24 ships both forms of a recording; use the .npy when it is there.
-            let stem = name.trim_end_matches(".aedat");
-            if !dir.join(format!("{stem}_events.npy")).exists() {
-                found.push(p);
-            }
-        }
+impl Part {
+    fn frame(&self, i: usize) -> &[f32] {
+        &self.frames[i * FRAME_VALUES..(i + 1) * FRAME_VALUES]
     }
-    found.sort();
-    Ok(found)
+}
+
+/// Where a window's frames come from.
+#[derive(Clone, Copy)]
+enum Take {
+    /// A window of one part.
+    Window { part: usize, at: WindowAt },
+    /// The last `from_a` frames of part `a`, then the first frames of part `b`.
+    Transition { a: usize, b: usize, from_a: usize },
+}
+
+/// A chosen window: its label (the majority class), and where its frames come from.
+struct Chosen {
+    class: usize,
+    take: Take,
+}
+
+fn is_held_out(source: &str, hold_out: &[String]) -> bool {
+    hold_out.iter().any(|h| source.contains(h.as_str()))
 }
 
 pub fn run(args: DatasetArgs) -> Result<()> {
     let tbr = args.frame.tbr()?;
     let accumulation = args.frame.accumulation()?;
     let order = args.frame.channel_order;
-    let mut classes = args.classes.clone();
-    if classes.is_empty() {
-        for e in std::fs::read_dir(&args.root)
-            .with_context(|| format!("reading {}", args.root.display()))?
-        {
-            let p = e?.path();
-            if p.is_dir() {
-                classes.push(p.file_name().unwrap().to_string_lossy().into_owned());
-            }
+    let corpus = Corpus::find(&args.root, &args.classes)?;
+    let classes = corpus.classes.clone();
+    match (args.split, args.hold_out.is_empty()) {
+        (Split::Recording, true) => bail!(
+            "--split recording needs --hold-out NAME: the recording(s) to keep out of training"
+        ),
+        (Split::Time | Split::Windows, false) => {
+            bail!("--hold-out works with --split recording only")
         }
-        classes.sort();
+        _ => {}
     }
-    if classes.is_empty() {
-        bail!(
-            "{}: no class folders; expected ROOT/<class>/<name>_events.npy",
-            args.root.display()
-        );
-    }
-    let mut sources = Vec::new();
-    for (k, c) in classes.iter().enumerate() {
-        let recs = find_recordings(&args.root.join(c))?;
-        if recs.is_empty() {
+    for h in &args.hold_out {
+        if !corpus
+            .sources
+            .iter()
+            .any(|s| is_held_out(&s.path.display().to_string(), std::slice::from_ref(h)))
+        {
             bail!(
-                "{}: no recordings for class '{c}'",
-                args.root.join(c).display()
+                "--hold-out {h}: no recording under {} has that in its path",
+                args.root.display()
             );
         }
-        sources.extend(recs.into_iter().map(|p| (k, p)));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let ranges = AugmentRanges {
-        max_shift_px: args.max_shift_px,
-        ..Default::default()
+    let mut ranges = match args.augment_ranges {
+        Ranges::Cell => AugmentRanges::default(),
+        Ranges::Legacy => AugmentRanges::legacy(),
     };
+    if let Some(px) = args.max_shift_px {
+        ranges.max_shift_px = px;
+    }
     let empty = {
         let mut p = FrameProcessor::new(args.sensor.width(), args.sensor.height(), order);
         let mut v = vec![0.0; FRAME_VALUES];
@@ -140,7 +169,7 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         );
         v
     };
-    let bar = ProgressBar::new(sources.len() as u64);
+    let bar = ProgressBar::new(corpus.sources.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{prefix:>8} [{bar:30}] {pos}/{len} recordings {msg}")?
             .progress_chars("=> "),
@@ -148,7 +177,8 @@ pub fn run(args: DatasetArgs) -> Result<()> {
     bar.set_prefix("framing");
     let mut parts: Vec<Part> = Vec::new();
     let mut skipped_short = 0;
-    for (class, path) in &sources {
+    for src in &corpus.sources {
+        let (class, path) = (&src.class, &src.path);
         bar.set_message(path.file_name().unwrap().to_string_lossy().into_owned());
         let rec = Recording::open(path, args.sensor)?;
         let events = rec.events;
@@ -158,6 +188,9 @@ pub fn run(args: DatasetArgs) -> Result<()> {
                 (Split::Time, Some(a), Some(b)) => {
                     let cut = time_cut(a.t, b.t, args.test_fraction);
                     events.iter().partition(|e| e.t < cut)
+                }
+                (Split::Recording, _, _) if is_held_out(&source, &args.hold_out) => {
+                    (vec![], events)
                 }
                 _ => (events, vec![]),
             };
@@ -178,14 +211,18 @@ pub fn run(args: DatasetArgs) -> Result<()> {
                     windows: ws,
                 });
             };
-        add(&train_ev, false, None, &mut parts);
+        if !train_ev.is_empty() {
+            add(&train_ev, false, None, &mut parts);
+        }
         if !test_ev.is_empty() {
             add(&test_ev, true, None, &mut parts);
         }
-        for _ in 0..args.augment {
-            let a = Augment::draw(&ranges, &mut rng);
-            let augmented = a.apply(&train_ev, args.sensor, &mut rng);
-            add(&augmented, false, Some(a), &mut parts);
+        if !train_ev.is_empty() {
+            for _ in 0..args.augment {
+                let a = Augment::draw(&ranges, &mut rng);
+                let augmented = a.apply(&train_ev, args.sensor, &mut rng);
+                add(&augmented, false, Some(a), &mut parts);
+            }
         }
         bar.inc(1);
     }
@@ -200,16 +237,24 @@ pub fn run(args: DatasetArgs) -> Result<()> {
             pools[p.class][p.test as usize].push((i, w));
         }
     }
-    let mut chosen: [Vec<(usize, usize, WindowAt)>; 2] = [vec![], vec![]];
+    let mut chosen: [Vec<Chosen>; 2] = [vec![], vec![]];
+    let window_of = |class, (part, at): (usize, WindowAt)| Chosen {
+        class,
+        take: Take::Window { part, at },
+    };
     match args.split {
-        Split::Time => {
+        Split::Time | Split::Recording => {
             for side in 0..2 {
                 let min = pools.iter().map(|p| p[side].len()).min().unwrap_or(0);
                 for (class, pool) in pools.iter().enumerate() {
-                    let k = if args.balance { min } else { pool[side].len() };
+                    // A held-out fold may hold some classes only: its test side is not balanced.
+                    let k = if args.balance && (side == 0 || args.split == Split::Time) {
+                        min
+                    } else {
+                        pool[side].len()
+                    };
                     for j in subset(pool[side].len(), k, &mut rng) {
-                        let (part, start) = pool[side][j];
-                        chosen[side].push((class, part, start));
+                        chosen[side].push(window_of(class, pool[side][j]));
                     }
                 }
             }
@@ -223,36 +268,102 @@ pub fn run(args: DatasetArgs) -> Result<()> {
                 let test: Vec<usize> = subset(picked.len(), n_test, &mut rng);
                 for (j, &w) in picked.iter().enumerate() {
                     let side = test.binary_search(&j).is_ok() as usize;
-                    let (part, start) = pool[0][w];
-                    chosen[side].push((class, part, start));
+                    chosen[side].push(window_of(class, pool[0][w]));
                 }
             }
+        }
+    }
+    // Transition windows from training parts (clean and augmented) of two classes.
+    let train_parts: Vec<Vec<usize>> = (0..n_classes)
+        .map(|c| {
+            (0..parts.len())
+                .filter(|&i| parts[i].class == c && !parts[i].test && parts[i].n_frames > 0)
+                .collect()
+        })
+        .collect();
+    let mut soft: Vec<Vec<f32>> = chosen[0]
+        .iter()
+        .map(|w| (0..n_classes).map(|c| (c == w.class) as u8 as f32).collect())
+        .collect();
+    if args.transitions > 0 {
+        let usable: Vec<usize> = (0..n_classes)
+            .filter(|&c| !train_parts[c].is_empty())
+            .collect();
+        if usable.len() < 2 {
+            bail!("--transitions needs training data of at least two classes");
+        }
+        for _ in 0..args.transitions {
+            let ca = usable[rng.random_range(0..usable.len())];
+            let cb = loop {
+                let c = usable[rng.random_range(0..usable.len())];
+                if c != ca {
+                    break c;
+                }
+            };
+            let a = train_parts[ca][rng.random_range(0..train_parts[ca].len())];
+            let b = train_parts[cb][rng.random_range(0..train_parts[cb].len())];
+            let from_a = rng.random_range(1..args.window);
+            let share = from_a as f32 / args.window as f32;
+            let mut p = vec![0.0f32; n_classes];
+            p[ca] = share;
+            p[cb] = 1.0 - share;
+            chosen[0].push(Chosen {
+                class: if share > 0.5 { ca } else { cb },
+                take: Take::Transition { a, b, from_a },
+            });
+            soft.push(p);
         }
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
+    let window = args.window;
     for (side, name) in [(0, "train"), (1, "test")] {
         let ws = &chosen[side];
-        let mut x = Vec::with_capacity(ws.len() * args.window * FRAME_VALUES);
+        let path = args.out.join(format!("{name}_x.npy"));
+        let file = std::fs::File::create(&path)
+            .with_context(|| format!("creating {}", path.display()))?;
+        let mut x = F32Writer::new(
+            BufWriter::with_capacity(1 << 20, file),
+            &[ws.len(), window, FRAME_SIDE, FRAME_SIDE, 3],
+        )?;
         let mut y = Vec::with_capacity(ws.len());
-        for &(class, part, at) in ws {
-            let p = &parts[part];
-            for f in window_frames(at, p.n_frames, args.window) {
-                match f {
-                    Some(i) => {
-                        x.extend_from_slice(&p.frames[i * FRAME_VALUES..(i + 1) * FRAME_VALUES])
+        for w in ws {
+            match w.take {
+                Take::Window { part, at } => {
+                    let p = &parts[part];
+                    for f in window_frames(at, p.n_frames, window) {
+                        x.write(f.map_or(&empty[..], |i| p.frame(i)))?;
                     }
-                    None => x.extend_from_slice(&empty),
+                }
+                Take::Transition { a, b, from_a } => {
+                    let (a, b) = (&parts[a], &parts[b]);
+                    // Empty frames before A when A is shorter than its share, after B likewise.
+                    for i in 0..from_a {
+                        let back = from_a - i;
+                        let f = (back <= a.n_frames).then(|| a.frame(a.n_frames - back));
+                        x.write(f.unwrap_or(&empty))?;
+                    }
+                    for i in 0..window - from_a {
+                        let f = (i < b.n_frames).then(|| b.frame(i));
+                        x.write(f.unwrap_or(&empty))?;
+                    }
                 }
             }
-            y.push(class as i64);
+            x.end_row();
+            y.push(w.class as i64);
         }
-        let x = Array5::from_shape_vec((ws.len(), args.window, FRAME_SIDE, FRAME_SIDE, 3), x)?;
-        write_npy(args.out.join(format!("{name}_x.npy")), &x)
-            .with_context(|| format!("writing {name}_x.npy"))?;
+        x.finish()
+            .with_context(|| format!("writing {}", path.display()))?;
         write_npy(args.out.join(format!("{name}_y.npy")), &Array1::from_vec(y))?;
     }
-    let count = |side: usize, c: usize| chosen[side].iter().filter(|w| w.0 == c).count();
+    if args.transitions > 0 {
+        let p = ndarray::Array2::from_shape_vec(
+            (soft.len(), n_classes),
+            soft.into_iter().flatten().collect(),
+        )?;
+        write_npy(args.out.join("train_p.npy"), &p)?;
+    }
+    let count = |side: usize, c: usize| chosen[side].iter().filter(|w| w.class == c).count();
     let manifest = serde_json::json!({
         "schema": "evgest-dataset/1",
         "classes": classes,
@@ -265,10 +376,12 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         "sensor": args.sensor.name(),
         "seed": args.seed,
         "split": args.split,
+        "hold_out": args.hold_out,
         "test_fraction": args.test_fraction,
         "short": args.short,
         "balance": args.balance,
         "augment": {"copies": args.augment, "ranges": ranges},
+        "transitions": args.transitions,
         "counts": classes.iter().enumerate().map(|(c, name)| (name.clone(), serde_json::json!({"train": count(0, c), "test": count(1, c)}))).collect::<serde_json::Map<_, _>>(),
         "sources": parts.iter().map(|p| serde_json::json!({
             "source": p.source, "class": classes[p.class], "test": p.test, "augment": p.variant,
@@ -281,7 +394,7 @@ pub fn run(args: DatasetArgs) -> Result<()> {
     )?;
     eprintln!(
         "evgest-framer dataset: {} recordings of {n_classes} classes → {}",
-        sources.len(),
+        corpus.sources.len(),
         args.out.display()
     );
     for (c, name) in classes.iter().enumerate() {
@@ -289,6 +402,12 @@ pub fn run(args: DatasetArgs) -> Result<()> {
             "  {name:>8}: {} train, {} test windows",
             count(0, c),
             count(1, c)
+        );
+    }
+    if args.transitions > 0 {
+        eprintln!(
+            "  {} of the training windows straddle two actions (train_p.npy)",
+            args.transitions
         );
     }
     if skipped_short > 0 {

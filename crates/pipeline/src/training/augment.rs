@@ -1,70 +1,233 @@
-//! Event-level augmentation for training on few recordings of one operator.
+//! Event-level augmentation and perturbation: what changes between one robot cell and
+//! another, applied to events before they are framed.
 //!
-//! Each transform works on events, before framing, so an augmented recording goes through
-//! exactly the pipeline a live one does: a spatial shift of the whole scene (the operator a
-//! little further left or right), time scaling (the same motion faster or slower), event
-//! drop-out (a less sensitive bias setting) and uniform background noise (a noisier sensor).
+//! Each transform works on events, so an augmented recording goes through exactly the
+//! pipeline a live one does. The geometric part models the camera and the operator: the
+//! scene mirrored (a left-handed operator), shifted (the operator further left or right, the
+//! camera panned), scaled about the sensor centre (the camera nearer or further) and rotated
+//! about it (the camera rolled). The temporal part scales time (the same gesture faster or
+//! slower). The sensor part drops events (a less sensitive bias), adds uniform background
+//! noise (a noisier sensor) and hot pixels (pixels that fire on their own at a steady rate).
+//!
+//! The same [`Augment`] serves training ([`Augment::draw`] from [`AugmentRanges`]) and the
+//! robustness evaluation (parsed from a spec such as `mirror+scale=0.8`, [`Augment::from_str`]),
+//! so a model is tested against exactly the transforms it may have been trained with.
 
 use evgest_formats::recording::RawEvent;
 use evgest_formats::sensor::Sensor;
 use rand::{Rng, RngExt};
+use std::str::FromStr;
+
+/// Firing rate of a hot pixel, Hz: enough to light every bin of a 100 ms / 8-bin TBR frame.
+pub const HOT_PIXEL_RATE_HZ: f64 = 200.0;
 
 /// The ranges random augmentations are drawn from.
 #[derive(Clone, Copy, Debug, serde::Serialize)]
 pub struct AugmentRanges {
     /// Largest shift in pixels, each axis.
     pub max_shift_px: i32,
-    /// Time scale drawn from [1/max, max].
+    /// Time scale drawn log-uniformly from [min, max] (a gesture at 0.7–1.4× speed is a
+    /// time scale of 1/1.4–1/0.7).
+    pub min_time_scale: f64,
     pub max_time_scale: f64,
     /// Drop-out probability drawn from [0, max].
     pub max_dropout: f64,
     /// Noise events per pixel per second drawn from [0, max].
     pub max_noise_rate: f64,
+    /// Probability that a copy is mirrored left-right.
+    pub mirror_probability: f64,
+    /// Scale about the sensor centre drawn log-uniformly from [1/max, max].
+    pub max_scale: f64,
+    /// Rotation about the sensor centre drawn from [-max, max] degrees.
+    pub max_rotate_deg: f64,
+    /// Hot pixels drawn from 0..=max.
+    pub max_hot_pixels: u32,
 }
 
-impl Default for AugmentRanges {
-    fn default() -> Self {
+impl AugmentRanges {
+    /// The ranges the first default model was trained with: shift, time, drop-out, noise.
+    pub fn legacy() -> AugmentRanges {
         AugmentRanges {
             max_shift_px: 12,
+            min_time_scale: 0.8,
             max_time_scale: 1.25,
             max_dropout: 0.3,
             max_noise_rate: 0.05,
+            mirror_probability: 0.0,
+            max_scale: 1.0,
+            max_rotate_deg: 0.0,
+            max_hot_pixels: 0,
         }
     }
 }
 
-/// One drawn augmentation.
+impl Default for AugmentRanges {
+    /// What changes between cells: ±20 px, 0.7–1.4× speed, mirrored half the time, ±20 %
+    /// distance, ±10° roll, up to 30 % of events lost, noise, up to 20 hot pixels.
+    fn default() -> Self {
+        AugmentRanges {
+            max_shift_px: 20,
+            min_time_scale: 1.0 / 1.4,
+            max_time_scale: 1.0 / 0.7,
+            max_dropout: 0.3,
+            max_noise_rate: 0.1,
+            mirror_probability: 0.5,
+            max_scale: 1.2,
+            max_rotate_deg: 10.0,
+            max_hot_pixels: 20,
+        }
+    }
+}
+
+/// One drawn augmentation, or one named perturbation of a test.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Augment {
+    /// Mirrored left-right (before the other geometric transforms).
+    pub mirror: bool,
     pub shift_x: i32,
     pub shift_y: i32,
+    /// Scale about the sensor centre (> 1: the camera nearer).
+    pub scale: f64,
+    /// Rotation about the sensor centre, degrees.
+    pub rotate_deg: f64,
+    /// Time scale (> 1: the gesture slower).
     pub time_scale: f64,
     pub dropout: f64,
     pub noise_rate: f64,
+    /// Pixels that fire by themselves at [`HOT_PIXEL_RATE_HZ`].
+    pub hot_pixels: u32,
 }
+
+impl Default for Augment {
+    /// The identity: the recording as it is.
+    fn default() -> Self {
+        Augment {
+            mirror: false,
+            shift_x: 0,
+            shift_y: 0,
+            scale: 1.0,
+            rotate_deg: 0.0,
+            time_scale: 1.0,
+            dropout: 0.0,
+            noise_rate: 0.0,
+            hot_pixels: 0,
+        }
+    }
+}
+
+/// A perturbation spec that cannot be read.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "perturbation '{spec}': {why}; write terms joined by '+', from: clean, mirror, \
+     shift=PX, shift-y=PX, scale=F (0.25..4), rotate=DEG, speed=F (0.25..4, 1.4 = faster), \
+     dropout=P (0..1), noise=RATE (events/pixel/s), hot=N (hot pixels), e.g. mirror+scale=0.8"
+)]
+pub struct SpecError {
+    spec: String,
+    why: String,
+}
+
+impl FromStr for Augment {
+    type Err = SpecError;
+
+    /// Reads `clean`, or terms joined by `+`: `mirror`, `shift=PX`, `shift-y=PX`,
+    /// `scale=F`, `rotate=DEG`, `speed=F` (the gesture F times as fast: time scale 1/F),
+    /// `dropout=P`, `noise=RATE`, `hot=N`.
+    fn from_str(spec: &str) -> Result<Augment, SpecError> {
+        let err = |why: String| SpecError {
+            spec: spec.to_string(),
+            why,
+        };
+        let mut a = Augment::default();
+        for term in spec.split('+').map(str::trim) {
+            let (key, value) = match term.split_once('=') {
+                Some((k, v)) => (k.trim(), Some(v.trim())),
+                None => (term, None),
+            };
+            let number = |lo: f64, hi: f64| -> Result<f64, SpecError> {
+                let v = value.ok_or_else(|| err(format!("'{key}' needs a value ({key}=...)")))?;
+                let f: f64 = v
+                    .parse()
+                    .map_err(|_| err(format!("'{v}' is not a number")))?;
+                if !(lo..=hi).contains(&f) {
+                    return Err(err(format!("{key}={v} is outside {lo}..{hi}")));
+                }
+                Ok(f)
+            };
+            match key {
+                "clean" | "none" if value.is_none() => {}
+                "mirror" if value.is_none() => a.mirror = true,
+                "shift" | "shift-x" => a.shift_x = number(-1000.0, 1000.0)?.round() as i32,
+                "shift-y" => a.shift_y = number(-1000.0, 1000.0)?.round() as i32,
+                "scale" => a.scale = number(0.25, 4.0)?,
+                "rotate" => a.rotate_deg = number(-180.0, 180.0)?,
+                "speed" => a.time_scale = 1.0 / number(0.25, 4.0)?,
+                "dropout" => a.dropout = number(0.0, 1.0)?,
+                "noise" => a.noise_rate = number(0.0, 100.0)?,
+                "hot" => a.hot_pixels = number(0.0, 10_000.0)?.round() as u32,
+                "" => return Err(err("an empty term".into())),
+                _ => return Err(err(format!("unknown term '{term}'"))),
+            }
+        }
+        Ok(a)
+    }
+}
+
+/// The perturbations `evgest-classifier robustness` tests by default: each change between
+/// cells alone, at the edge of (or beyond) the training ranges, then all of them at once.
+pub const DEFAULT_PERTURBATIONS: &[&str] = &[
+    "clean",
+    "mirror",
+    "shift=-20",
+    "shift=20",
+    "shift-y=15",
+    "scale=0.8",
+    "scale=1.2",
+    "rotate=-10",
+    "rotate=10",
+    "speed=0.7",
+    "speed=1.4",
+    "dropout=0.5",
+    "noise=0.2",
+    "hot=20",
+    "mirror+shift=15+scale=0.85+rotate=8+speed=1.2+dropout=0.2+noise=0.1+hot=10",
+];
 
 impl Augment {
     /// Draws one augmentation from `ranges`.
     pub fn draw(ranges: &AugmentRanges, rng: &mut impl Rng) -> Augment {
         let s = ranges.max_shift_px.max(0);
-        let log_max = ranges.max_time_scale.max(1.0).ln();
+        let log_uniform = |lo: f64, hi: f64, rng: &mut dyn FnMut(f64, f64) -> f64| {
+            let (lo, hi) = (lo.max(1e-3).ln(), hi.max(lo).max(1e-3).ln());
+            if hi > lo { rng(lo, hi).exp() } else { lo.exp() }
+        };
+        let mut uniform = |lo: f64, hi: f64| rng.random_range(lo..=hi);
+        let time_scale = log_uniform(ranges.min_time_scale, ranges.max_time_scale, &mut uniform);
+        let max_scale = ranges.max_scale.max(1.0);
+        let scale = log_uniform(1.0 / max_scale, max_scale, &mut uniform);
+        let r = ranges.max_rotate_deg.abs();
+        let rotate_deg = if r > 0.0 { uniform(-r, r) } else { 0.0 };
+        let dropout = uniform(0.0, ranges.max_dropout.clamp(0.0, 1.0));
+        let noise_rate = uniform(0.0, ranges.max_noise_rate.max(0.0));
         Augment {
+            mirror: rng.random::<f64>() < ranges.mirror_probability,
             shift_x: rng.random_range(-s..=s),
             shift_y: rng.random_range(-s..=s),
-            time_scale: (rng.random_range(-log_max..=log_max)).exp(),
-            dropout: rng.random_range(0.0..=ranges.max_dropout.clamp(0.0, 1.0)),
-            noise_rate: rng.random_range(0.0..=ranges.max_noise_rate.max(0.0)),
+            scale,
+            rotate_deg,
+            time_scale,
+            dropout,
+            noise_rate,
+            hot_pixels: rng.random_range(0..=ranges.max_hot_pixels),
         }
     }
 
     /// Drop-out and noise only: a harder test of a recording, not a training variation.
     pub fn degradation(dropout: f64, noise_rate: f64) -> Augment {
         Augment {
-            shift_x: 0,
-            shift_y: 0,
-            time_scale: 1.0,
             dropout,
             noise_rate,
+            ..Augment::default()
         }
     }
 
@@ -78,19 +241,34 @@ impl Augment {
         )
     }
 
-    /// Applies the augmentation; the result is sorted in time and stays inside the sensor.
+    /// Applies the augmentation; the result is sorted in time and stays inside the sensor
+    /// (events moved outside it are dropped, as a camera would not see them).
     pub fn apply(&self, events: &[RawEvent], sensor: Sensor, rng: &mut impl Rng) -> Vec<RawEvent> {
         let Some(first) = events.first() else {
             return vec![];
         };
         let t0 = first.t;
         let (w, h) = (sensor.width() as i32, sensor.height() as i32);
+        let (cx, cy) = ((w - 1) as f64 / 2.0, (h - 1) as f64 / 2.0);
+        let (sin, cos) = self.rotate_deg.to_radians().sin_cos();
+        let (a, b) = (self.scale * cos, self.scale * sin);
+        let affine = self.scale != 1.0 || self.rotate_deg != 0.0;
         let mut out: Vec<RawEvent> = Vec::with_capacity(events.len());
         for e in events {
             if self.dropout > 0.0 && rng.random::<f64>() < self.dropout {
                 continue;
             }
-            let (x, y) = (e.raw_x as i32 + self.shift_x, e.raw_y as i32 + self.shift_y);
+            let mut x = e.raw_x as i32;
+            if self.mirror {
+                x = w - 1 - x;
+            }
+            let mut y = e.raw_y as i32;
+            if affine {
+                let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+                x = (cx + a * dx - b * dy).round() as i32;
+                y = (cy + b * dx + a * dy).round() as i32;
+            }
+            let (x, y) = (x + self.shift_x, y + self.shift_y);
             if x < 0 || y < 0 || x >= w || y >= h {
                 continue;
             }
@@ -112,11 +290,24 @@ impl Augment {
                 on: rng.random(),
             });
         }
+        let period_us = (1e6 / HOT_PIXEL_RATE_HZ) as i64;
+        for _ in 0..self.hot_pixels {
+            let (x, y) = (rng.random_range(0..w) as u16, rng.random_range(0..h) as u16);
+            let mut t = t0 + rng.random_range(0..period_us);
+            while t <= t0 + duration {
+                out.push(RawEvent {
+                    t,
+                    raw_x: x,
+                    raw_y: y,
+                    on: true,
+                });
+                t += period_us;
+            }
+        }
         out.sort_by_key(|e| e.t);
         out
     }
 }
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -138,8 +329,7 @@ mod tests {
             shift_x: 2,
             shift_y: -1,
             time_scale: 2.0,
-            dropout: 0.0,
-            noise_rate: 0.0,
+            ..Augment::default()
         };
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let out = a.apply(
@@ -157,11 +347,8 @@ mod tests {
     fn dropout_and_noise_change_the_count_deterministically() {
         let events: Vec<RawEvent> = (0..10_000).map(|i| ev(i * 100, 5, 5)).collect();
         let a = Augment {
-            shift_x: 0,
-            shift_y: 0,
-            time_scale: 1.0,
             dropout: 0.5,
-            noise_rate: 0.0,
+            ..Augment::default()
         };
         let n = a
             .apply(
@@ -199,11 +386,64 @@ mod tests {
     fn draws_stay_in_range() {
         let r = AugmentRanges::default();
         let mut rng = ChaCha8Rng::seed_from_u64(9);
-        for _ in 0..100 {
+        let mut mirrored = 0;
+        for _ in 0..200 {
             let a = Augment::draw(&r, &mut rng);
-            assert!(a.shift_x.abs() <= 12 && a.shift_y.abs() <= 12);
-            assert!((0.8 - 1e-9..=1.25 + 1e-9).contains(&a.time_scale));
+            assert!(a.shift_x.abs() <= 20 && a.shift_y.abs() <= 20);
+            assert!((1.0 / 1.4 - 1e-9..=1.0 / 0.7 + 1e-9).contains(&a.time_scale));
+            assert!((1.0 / 1.2 - 1e-9..=1.2 + 1e-9).contains(&a.scale));
+            assert!(a.rotate_deg.abs() <= 10.0 && a.hot_pixels <= 20);
             assert!((0.0..=0.3).contains(&a.dropout));
+            mirrored += a.mirror as u32;
+        }
+        assert!((60..140).contains(&mirrored), "{mirrored}");
+        // The first default's ranges draw no mirror, scale, rotation or hot pixel.
+        let a = Augment::draw(&AugmentRanges::legacy(), &mut rng);
+        assert!(!a.mirror && a.scale == 1.0 && a.rotate_deg == 0.0 && a.hot_pixels == 0);
+    }
+
+    #[test]
+    fn mirror_scale_and_rotation_move_events_about_the_centre() {
+        let s = Sensor::Davis240c;
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let apply = |spec: &str, e: RawEvent, rng: &mut ChaCha8Rng| {
+            spec.parse::<Augment>().unwrap().apply(&[e], s, rng)
+        };
+        assert_eq!(apply("mirror", ev(0, 0, 7), &mut rng), vec![ev(0, 239, 7)]);
+        assert_eq!(apply("mirror", ev(0, 200, 7), &mut rng), vec![ev(0, 39, 7)]);
+        // The centre (119.5, 89.5) stays; a point 40 px right of it comes 20 px near at 0.5×.
+        assert_eq!(apply("scale=0.5", ev(0, 160, 90), &mut rng), vec![ev(0, 140, 90)]);
+        // A quarter turn takes +x to +y.
+        assert_eq!(apply("rotate=90", ev(0, 160, 90), &mut rng), vec![ev(0, 119, 130)]);
+        // Pushed off the sensor: gone.
+        assert!(apply("scale=2", ev(0, 230, 90), &mut rng).is_empty());
+        // Mirror first, then shift.
+        assert_eq!(apply("mirror+shift=-9", ev(0, 0, 7), &mut rng), vec![ev(0, 230, 7)]);
+    }
+
+    #[test]
+    fn speed_and_hot_pixels() {
+        let events: Vec<RawEvent> = (0..=100).map(|i| ev(i * 10_000, 5, 5)).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let fast = "speed=2".parse::<Augment>().unwrap().apply(&events, Sensor::Davis240c, &mut rng);
+        assert_eq!(fast.last().unwrap().t, 500_000);
+        let hot = "hot=3".parse::<Augment>().unwrap().apply(&events, Sensor::Davis240c, &mut rng);
+        // 3 pixels at 200 Hz over 1 s: 200 events each, on top of the 101.
+        assert_eq!(hot.len(), 101 + 3 * 200);
+        assert!(hot.windows(2).all(|w| w[0].t <= w[1].t));
+    }
+
+    #[test]
+    fn specs_parse_or_say_what_is_allowed() {
+        assert_eq!("clean".parse::<Augment>().unwrap(), Augment::default());
+        let a: Augment = "mirror + scale=0.8+speed=1.25+hot=4".parse().unwrap();
+        assert!(a.mirror && a.scale == 0.8 && a.time_scale == 0.8 && a.hot_pixels == 4);
+        for bad in ["mirrors", "scale", "scale=x", "scale=9", "dropout=2", "mirror+", "clean=1"] {
+            let e = bad.parse::<Augment>().unwrap_err().to_string();
+            assert!(e.contains(bad) && e.contains("from: clean, mirror"), "{e}");
+        }
+        for spec in DEFAULT_PERTURBATIONS {
+            spec.parse::<Augment>().unwrap();
         }
     }
 }

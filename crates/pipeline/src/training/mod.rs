@@ -2,9 +2,10 @@
 //! recordings are padded, how train and test are split and classes balanced.
 //!
 //! Pure index arithmetic; `evgest-framer dataset` does the I/O. [`augment`] varies the
-//! events of a recording before they are framed.
+//! events of a recording before they are framed; [`corpus`] finds a folder's recordings.
 
 pub mod augment;
+pub mod corpus;
 
 use rand::Rng;
 use rand::seq::SliceRandom;
@@ -20,6 +21,9 @@ pub enum Split {
     /// The paper's split: all windows of all recordings, balanced, then a seeded random
     /// `test_fraction` of each class is test (windows of one recording can land on both sides).
     Windows,
+    /// Whole recordings: those named by `--hold-out` are test, every other one is training
+    /// (one fold of leave-one-recording-out).
+    Recording,
 }
 
 /// What to do with a sequence shorter than one window.
