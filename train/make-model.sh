@@ -1,37 +1,111 @@
 #!/usr/bin/env bash
-# One command from raw recordings to an installed model:
+# One command from recordings to an installed model:
 #   train/make-model.sh RECORDINGS_DIR NAME [dataset options...]
 # RECORDINGS_DIR has one sub-folder per class with <name>_events.npy, <name>.aedat or
-# <name>.aedat4 files
-# (EDAT24's layout). Writes models/NAME/NAME.onnx + NAME.json (the sidecar the classifier
-# reads) + metrics.json + parity fixtures. Extra options go to `evgest-framer dataset`
-# (e.g. --split windows --test-fraction 0.1 --augment 0 for the paper's split of the full
-# EDAT24). EPOCHS, SEED, DESCRIPTION and TRAIN_ARGS (extra train.py options) come from the
-# environment.
+# <name>.aedat4 recordings (EDAT24's layout; what `evgest-acquire record` and `label` write).
+# Installs models/NAME/: NAME.onnx + NAME.json (the sidecar the classifier reads),
+# MODEL_CARD.md, metrics.json, dataset-manifest.json, parity fixtures (and loro.json).
+# The files are moved in one by one when training is done, so a classifier running
+# --model models/NAME/NAME.onnx swaps to the new model on SIGHUP without stopping.
+# Extra options go to `evgest-framer dataset` (e.g. --augment 20, --transitions 100, or
+# --split windows --test-fraction 0.1 for the paper's split of the full EDAT24).
+# Environment:
+#   EPOCHS (25), SEED (7), DESCRIPTION, TRAIN_ARGS (more train.py options)
+#   INIT_FROM=models/evgest-default/evgest-default.onnx  fine-tune that model (learning
+#            rate 3e-4 unless TRAIN_ARGS sets --lr)
+#   LORO=1   first evaluate leave-one-recording-out: every recording once held out, a model
+#            trained on the others (LORO_EPOCHS, default EPOCHS); needs 2+ recordings a class
+#   MODELS_DIR (models): where NAME/ is installed; EVGEST_BIN: built binaries (skips cargo)
 set -euo pipefail
-[ $# -ge 2 ] || { sed -n '2,9p' "$0" >&2; exit 2; }
+[ $# -ge 2 ] || { sed -n '2,19p' "$0" >&2; exit 2; }
+given_root=$1; root=$(realpath "$1"); name=$2; shift 2
+models=$(realpath -m "${MODELS_DIR:-$(dirname "$0")/../models}")
+[ -z "${INIT_FROM:-}" ] || INIT_FROM=$(realpath "$INIT_FROM")
 cd "$(dirname "$0")/.."
-root=$1; name=$2; shift 2
-bash train/setup.sh
-cargo build --release -p evgest-framer --quiet
-bin="${CARGO_TARGET_DIR:-target}/release"
-dataset=$(mktemp -d "${TMPDIR:-/tmp}/evgest-dataset.XXXXXX")
-trap 'rm -rf "$dataset"' EXIT
-"$bin/evgest-framer" dataset "$root" --out "$dataset" --seed "${SEED:-7}" "$@"
-# shellcheck disable=SC2086
-train/.venv/bin/python train/train.py "$dataset" --out "models/$name" --name "$name" \
-    --epochs "${EPOCHS:-25}" --seed "${SEED:-7}" --parity 4 \
-    --description "${DESCRIPTION:-trained by train/make-model.sh on $root}" ${TRAIN_ARGS:-}
-cp "$dataset/manifest.json" "models/$name/dataset-manifest.json"
+
+case "$name" in
+    */*|.*|"") echo "make-model.sh: NAME '$name': a plain name (models/NAME/ is written)" >&2; exit 2 ;;
+esac
+[ -d "$root" ] || { echo "make-model.sh: $root is not a folder of class folders" >&2; exit 2; }
+bash train/setup.sh >/dev/null
+if [ -n "${EVGEST_BIN:-}" ]; then
+    bin=$EVGEST_BIN
+else
+    cargo build --release -p evgest-framer --quiet
+    bin="${CARGO_TARGET_DIR:-target}/release"
+fi
+py=train/.venv/bin/python
+work=$(mktemp -d "${TMPDIR:-/tmp}/evgest-make-model.XXXXXX")
+# Kept when something fails, so a long training is not lost with it.
+trap 'rc=$?; if [ $rc = 0 ]; then rm -rf "$work"; else echo "make-model.sh: failed; its files are in $work" >&2; fi' EXIT
+seed=${SEED:-7}
+epochs=${EPOCHS:-25}
+init_args=()
+if [ -n "${INIT_FROM:-}" ]; then
+    [ -f "$INIT_FROM" ] || { echo "make-model.sh: INIT_FROM=$INIT_FROM: no such model" >&2; exit 2; }
+    init_args=(--init-from "$INIT_FROM")
+    case " ${TRAIN_ARGS:-} " in *" --lr "*) ;; *) init_args+=(--lr 3e-4) ;; esac
+fi
+train() {  # DATASET OUT EPOCHS [more train.py options]
+    local dataset=$1 out=$2 n=$3; shift 3
+    # shellcheck disable=SC2086
+    "$py" train/train.py "$dataset" --out "$out" --name "$name" --epochs "$n" --seed "$seed" \
+        --parity 4 --verbose 0 "${init_args[@]}" ${TRAIN_ARGS:-} "$@"
+}
+
+if [ "${LORO:-0}" = 1 ]; then
+    "$bin/evgest-framer" dataset "$root" --list > "$work/recordings.tsv"
+    cut -f1 "$work/recordings.tsv" | sort | uniq -c | while read -r n class; do
+        if [ "$n" -lt 2 ]; then
+            echo "make-model.sh: LORO needs at least 2 recordings of every class; '$class' has $n" \
+                 "(holding it out would leave the class untrained). Record more takes, or run without LORO=1." >&2
+            exit 2
+        fi
+    done
+    k=0
+    while IFS=$'\t' read -r class path; do
+        k=$((k + 1))
+        echo "[make-model] LORO fold $k: holding out $path ($class)"
+        "$bin/evgest-framer" dataset "$root" --out "$work/fold$k" --seed "$seed" "$@" \
+            --split recording --hold-out "$path" 2>/dev/null
+        train "$work/fold$k" "$work/fold$k/model" "${LORO_EPOCHS:-$epochs}" --no-val > "$work/fold$k.log" 2>&1 \
+            || { cat "$work/fold$k.log" >&2; exit 1; }
+        grep "test: accuracy" "$work/fold$k.log" | sed "s|^|[make-model]   |"
+        printf '%s\t%s\t%s\n' "$path" "$class" "$work/fold$k/model/metrics.json" >> "$work/folds.tsv"
+        rm -f "$work/fold$k"/*_x.npy
+    done < "$work/recordings.tsv"
+    "$py" train/card.py loro "$work/folds.tsv" "${LORO_EPOCHS:-$epochs}" > "$work/loro.json"
+fi
+
+"$bin/evgest-framer" dataset "$root" --out "$work/dataset" --seed "$seed" "$@"
+train "$work/dataset" "$work/model" "$epochs" \
+    --description "${DESCRIPTION:-trained by train/make-model.sh on $root}"
+cp "$work/dataset/manifest.json" "$work/model/dataset-manifest.json"
+[ -f "$work/loro.json" ] && cp "$work/loro.json" "$work/model/loro.json"
 # Frames made with --accumulate count|area: the sidecar says so, so the classifier frames
 # recordings that way offline and drops other frames live. Time frames leave it untouched.
-train/.venv/bin/python - "$dataset/manifest.json" "models/$name/$name.json" <<'EOF'
+"$py" - "$work/dataset/manifest.json" "$work/model/$name.json" <<'PY'
 import json, sys
 acc = json.load(open(sys.argv[1])).get("accumulation", {"mode": "time"})
 if acc.get("mode", "time") != "time":
     sidecar = json.load(open(sys.argv[2]))
     sidecar["accumulation"] = acc
     open(sys.argv[2], "w").write(json.dumps(sidecar, indent=2) + "\n")
-EOF
-rm -f "models/$name/$name.keras"
-echo "installed models/$name/$name.onnx; run it with: evgest-classifier --model models/$name/$name.onnx"
+PY
+command="train/make-model.sh $given_root $name $*"
+env_used=""
+for v in EPOCHS SEED INIT_FROM LORO LORO_EPOCHS TRAIN_ARGS; do
+    if [ -n "${!v:-}" ]; then env_used+="$v=${!v} "; fi
+done
+"$py" train/card.py card "$work/model" "$name" "${env_used}${command}" > "$work/model/MODEL_CARD.md"
+rm -f "$work/model/$name.keras"
+# Install: file by file (rename is atomic), the ONNX last, so a reload sees a whole model.
+mkdir -p "$models/$name"
+for f in "$work/model"/*; do
+    [ "$(basename "$f")" = "$name.onnx" ] && continue
+    cp "$f" "$models/$name/.$(basename "$f").new" && mv "$models/$name/.$(basename "$f").new" "$models/$name/$(basename "$f")"
+done
+cp "$work/model/$name.onnx" "$models/$name/.$name.onnx.new" && mv "$models/$name/.$name.onnx.new" "$models/$name/$name.onnx"
+echo "installed $models/$name/$name.onnx (card: $models/$name/MODEL_CARD.md)"
+echo "run it:  evgest-classifier --model $models/$name/$name.onnx"
+echo "swap a running classifier started with that --model to it:  pkill -HUP -x evgest-classifier"

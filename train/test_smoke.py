@@ -55,13 +55,16 @@ def make_dataset(root: Path, n_train: int = 16, n_test: int = 8) -> Path:
     return root
 
 
-def run_train(dataset: Path, out: Path, name: str) -> str:
+def run_train(dataset: Path, out: Path, name: str, *extra: str, expect_fail: bool = False) -> str:
     cmd = [sys.executable, str(TRAIN), str(dataset), "--out", str(out), "--name", name,
            "--epochs", "1", "--batch", "4", "--widths", "2,2,4", "--dense", "8", "--seed", "7",
-           "--threads", "1", "--verbose", "0"]
+           "--threads", "1", "--verbose", "0", *extra]
     env = dict(os.environ, TF_CPP_MIN_LOG_LEVEL="2")
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     print(proc.stdout)
+    if expect_fail:
+        assert proc.returncode != 0, "train.py should have refused"
+        return proc.stdout + proc.stderr
     if proc.returncode != 0:
         print(proc.stderr[-5000:], file=sys.stderr)
         raise AssertionError(f"train.py exited {proc.returncode}")
@@ -129,6 +132,31 @@ def smoke():
         run_train(ds_empty, tmp / "out_notest", "smoke_notest")
         check_outputs(tmp / "out_notest", "smoke_notest", expect_test=False)
 
+        # Soft targets (windows across a change) and fine-tuning from the first model.
+        import numpy as np  # noqa: PLC0415
+        y = np.load(ds / "train_y.npy")
+        p = np.eye(4, dtype=np.float32)[y]
+        p[0] = [0.6, 0.4, 0.0, 0.0]
+        np.save(ds / "train_p.npy", p)
+        text = run_train(ds, tmp / "out_ft", "smoke_ft", "--init-from", str(tmp / "out" / "smoke.onnx"),
+                         "--widths", "8,8,8")
+        assert "1 windows straddle two actions" in text, text
+        assert "initialised from" in text and "matches onnxruntime" in text, text
+        m = json.loads((tmp / "out_ft" / "metrics.json").read_text())
+        assert m["hyperparameters"]["widths"] == [2, 2, 4], "the architecture comes from the ONNX file"
+        assert m["hyperparameters"]["init_from"]["onnxruntime_max_abs_diff"] <= 1e-4
+        assert m["hyperparameters"]["soft_targets"] is True
+        check_outputs(tmp / "out_ft", "smoke_ft", expect_test=True)
+        np.save(ds / "train_p.npy", p[:3])
+        err = run_train(ds, tmp / "out_bad", "bad", expect_fail=True)
+        assert "train_p.npy has shape" in err, err
+        (ds / "train_p.npy").unlink()
+        other = json.loads((tmp / "out" / "smoke.json").read_text())
+        other["classes"] = ["a", "b", "c", "d"]
+        (tmp / "out" / "smoke.json").write_text(json.dumps(other))
+        err = run_train(ds, tmp / "out_bad", "bad", "--init-from", str(tmp / "out" / "smoke.onnx"), expect_fail=True)
+        assert "fine-tuning keeps the classes" in err, err
+
 
 def test_smoke():
     if not have_tensorflow():
@@ -140,6 +168,8 @@ def test_smoke():
 
 if __name__ == "__main__":
     if not have_tensorflow():
+        if os.environ.get("CI"):
+            sys.exit(f"{SKIP_LINE}, but CI is set: CI must install the trainer (bash train/setup.sh)")
         print(SKIP_LINE)
         sys.exit(0)
     smoke()

@@ -220,7 +220,10 @@ def load_init_weights(model, path: Path, weights):
     """Sets the weights and checks Keras against onnxruntime on random windows."""
     for name, w in weights.items():
         model.get_layer(name).set_weights(w)
-    x = np.random.default_rng(0).random((2, *WINDOW_SHAPE), dtype=np.float32)
+    # Sparse frames like real TBR ones (dense random input saturates the softmax).
+    rng = np.random.default_rng(0)
+    x = (rng.random((4, *WINDOW_SHAPE), dtype=np.float32)
+         * (rng.random((4, *WINDOW_SHAPE)) < 0.02)).astype(np.float32)
     keras_out = np.asarray(model(x, training=False), np.float32)
     diff = check_onnxruntime(path, x, keras_out)
     if diff is not None and diff > 1e-4:

@@ -16,6 +16,7 @@ mod hostile;
 mod observability;
 mod offline;
 mod overload;
+mod own_model;
 mod pipeline;
 mod record;
 mod ros2;

@@ -44,6 +44,7 @@ pub mod capture;
 pub mod decode;
 pub mod event;
 pub mod jaer;
+pub mod labels;
 pub mod mcap_events;
 pub mod npy;
 pub mod pacing;

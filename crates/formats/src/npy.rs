@@ -210,8 +210,7 @@ impl<W: std::io::Write> F32Writer<W> {
             1 => format!("({},)", dims[0]),
             _ => format!("({})", dims.join(", ")),
         };
-        let mut header =
-            format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {tuple}, }}");
+        let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {tuple}, }}");
         // Magic (6) + version (2) + length (2) + header + newline, padded to 64 bytes.
         while (10 + header.len() + 1) % 64 != 0 {
             header.push(' ');
@@ -272,9 +271,22 @@ mod tests {
         let mut w = super::F32Writer::new(Vec::new(), &[2, 1]).unwrap();
         w.write(&[1.0]).unwrap();
         w.end_row();
-        assert!(w.finish().unwrap_err().to_string().contains("1 rows of 1 values missing"));
-        let empty = super::F32Writer::new(Vec::new(), &[0, 15]).unwrap().finish().unwrap();
-        assert_eq!(ndarray::Array2::<f32>::read_npy(std::io::Cursor::new(empty)).unwrap().dim(), (0, 15));
+        assert!(
+            w.finish()
+                .unwrap_err()
+                .to_string()
+                .contains("1 rows of 1 values missing")
+        );
+        let empty = super::F32Writer::new(Vec::new(), &[0, 15])
+            .unwrap()
+            .finish()
+            .unwrap();
+        assert_eq!(
+            ndarray::Array2::<f32>::read_npy(std::io::Cursor::new(empty))
+                .unwrap()
+                .dim(),
+            (0, 15)
+        );
     }
 
     #[test]
@@ -282,8 +294,18 @@ mod tests {
         use super::*;
         let p = std::env::temp_dir().join(format!("evgest-npy-{}_events.npy", std::process::id()));
         let ev = vec![
-            RawEvent { t: 0, raw_x: 3, raw_y: 170, on: true },
-            RawEvent { t: 250, raw_x: 239, raw_y: 0, on: false },
+            RawEvent {
+                t: 0,
+                raw_x: 3,
+                raw_y: 170,
+                on: true,
+            },
+            RawEvent {
+                t: 250,
+                raw_x: 239,
+                raw_y: 0,
+                on: false,
+            },
         ];
         write_events(&p, &ev).unwrap();
         assert_eq!(read_events(&p, Sensor::Davis240c).unwrap().events, ev);

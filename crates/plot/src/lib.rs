@@ -944,6 +944,59 @@ fn class_runs(spans: &[Span]) -> Vec<Span> {
     runs
 }
 
+/// The labels of a recording under its event rate, to check them by eye: a line chart of
+/// `rate` (events per second over time, seconds) above a timeline row of `labels`, both
+/// 1200 pixels wide over the same time range. A label that starts before the burst of
+/// events it names, or ends long after it, shows as a band beside the rate's hump.
+pub fn labels_over_rate_png(
+    path: &Path,
+    title: &str,
+    classes: &[String],
+    labels: &[Span],
+    rate: &[(f64, f64)],
+) -> io::Result<()> {
+    let t_max = rate
+        .iter()
+        .map(|p| p.0)
+        .chain(labels.iter().map(|s| s.t_end))
+        .fold(0.0f64, f64::max)
+        .ceil();
+    let t_min = rate
+        .iter()
+        .map(|p| p.0)
+        .chain(labels.iter().map(|s| s.t_start))
+        .fold(f64::INFINITY, f64::min)
+        .min(0.0);
+    let top = draw_line_chart(
+        title,
+        "time (s)",
+        "events/s",
+        &[("event rate", rate.to_vec())],
+        &[],
+    );
+    let bottom = draw_timeline(
+        "",
+        classes,
+        &[("labels", labels.to_vec())],
+        t_min,
+        t_max.max(t_min + 1e-3),
+    )?;
+    let mut out = Canvas::new(
+        top.width().max(bottom.width()),
+        top.height() + bottom.height(),
+        [255, 255, 255],
+    );
+    for (canvas, y0) in [(&top, 0), (&bottom, top.height())] {
+        for y in 0..canvas.height() {
+            for x in 0..canvas.width() {
+                let c = canvas.pixels[(y * canvas.width() + x) as usize];
+                out.set_pixel(x as i32, (y0 + y) as i32, c);
+            }
+        }
+    }
+    out.save_png(path)
+}
+
 // ---------------------------------------------------------------------------------------
 // Line chart
 // ---------------------------------------------------------------------------------------

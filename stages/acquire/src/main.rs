@@ -1,8 +1,10 @@
 //! `evgest-acquire`: jAER or AEStream (SPIF) UDP datagrams → event batches on `evgest/events`;
 //! `evgest-acquire replay`: plays recordings over UDP exactly as jAER would send them;
-//! `evgest-acquire record`: writes the live event stream to AEDAT 2.0 files.
+//! `evgest-acquire record`: writes the live event stream to AEDAT 2.0 files;
+//! `evgest-acquire takes` / `session` / `labels`: labelled recording at the bench.
 
 mod kernel_drops;
+mod labelled;
 mod listen;
 mod loadgen;
 mod record;
@@ -32,6 +34,12 @@ enum Command {
     Loadgen(loadgen::LoadArgs),
     /// Write the live event stream (any input) to AEDAT 2.0 files, while the pipeline runs.
     Record(record::RecordArgs),
+    /// Record takes of one gesture (key press or UDP command, countdown) into DIR/<class>/ (EDAT24's layout).
+    Takes(labelled::TakesArgs),
+    /// Record a continuous session, labelled live with a key per class; writes events, labels and clips.
+    Session(labelled::SessionArgs),
+    /// Check a session's labels (a picture over the event rate) and cut its clips again after correcting them.
+    Labels(labelled::LabelsArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -40,6 +48,9 @@ fn main() -> std::process::ExitCode {
         Some(Command::Replay(args)) => replay::run(args),
         Some(Command::Loadgen(args)) => loadgen::run(args),
         Some(Command::Record(args)) => record::run(args),
+        Some(Command::Takes(args)) => labelled::run_takes(args),
+        Some(Command::Session(args)) => labelled::run_session(args),
+        Some(Command::Labels(args)) => labelled::run_labels(args),
         None => listen::run(cli.listen),
     };
     evgest_pipeline::runtime::exit_code("evgest-acquire", result)

@@ -173,20 +173,8 @@ impl Recorder {
         if restarted || self.file.as_ref().is_none_or(|f| f.stream != stream) {
             self.open(stream)?;
         }
-        self.raw.clear();
-        for e in events {
-            if e.x >= sensor.width() || e.y >= sensor.height() {
-                self.stats.add(Count::Outside, 1);
-                continue;
-            }
-            let (raw_x, raw_y) = sensor.to_raw(e.x, e.y);
-            self.raw.push(RawEvent {
-                t: e.t,
-                raw_x,
-                raw_y,
-                on: e.on != 0,
-            });
-        }
+        let outside = to_raw_events(sensor, events, &mut self.raw);
+        self.stats.add(Count::Outside, outside);
         let file = self.file.as_mut().expect("opened above");
         let t0 = Instant::now();
         file.writer.events(&self.raw).with_context(|| {
@@ -201,6 +189,27 @@ impl Recorder {
         self.stats.add(Count::Events, self.raw.len() as u64);
         Ok(())
     }
+}
+
+/// A batch's events as jAER's raw addresses into `raw` (cleared first); returns how many
+/// lay outside the sensor (left out: they have no address).
+pub fn to_raw_events(sensor: Sensor, events: &[Event], raw: &mut Vec<RawEvent>) -> u64 {
+    raw.clear();
+    let mut outside = 0;
+    for e in events {
+        if e.x >= sensor.width() || e.y >= sensor.height() {
+            outside += 1;
+            continue;
+        }
+        let (raw_x, raw_y) = sensor.to_raw(e.x, e.y);
+        raw.push(RawEvent {
+            t: e.t,
+            raw_x,
+            raw_y,
+            on: e.on != 0,
+        });
+    }
+    outside
 }
 
 /// Refuses to replace a file unless told to.

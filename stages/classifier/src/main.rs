@@ -4,6 +4,7 @@
 mod live;
 mod network;
 mod offline;
+mod robustness;
 
 use clap::{Parser, Subcommand};
 
@@ -25,12 +26,16 @@ struct Cli {
 enum Command {
     /// Classify recordings offline (stride 1 by default) against ground truth.
     Offline(offline::OfflineArgs),
+    /// Accuracy of models (side by side) on held-out recordings under perturbations:
+    /// the scene mirrored, shifted, scaled, rolled; faster, slower; events lost, noise, hot pixels.
+    Robustness(robustness::RobustnessArgs),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Some(Command::Offline(args)) => offline::run(args),
+        Some(Command::Robustness(args)) => robustness::run(args),
         None => live::run(cli.live),
     };
     evgest_pipeline::runtime::exit_code("evgest-classifier", result)

@@ -45,6 +45,68 @@ pub struct OfflineArgs {
     pub config: Option<PathBuf>,
     #[command(flatten)]
     pub degrade: DegradeArgs,
+    /// A window whose top probability is below this is counted as uncertain in the
+    /// boundary figures (windows that straddle two labelled stretches).
+    #[arg(long, default_value_t = 0.6, value_name = "P")]
+    pub uncertain_below: f32,
+}
+
+/// Windows inside one labelled stretch against windows across a boundary between two:
+/// the paper's main failure is a boundary window called as a third action.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Boundaries {
+    pub inside_windows: u64,
+    pub inside_correct: u64,
+    pub boundary_windows: u64,
+    /// Boundary windows called (top probability ≥ the threshold) as a class none of the
+    /// stretches it overlaps has.
+    pub boundary_wrong: u64,
+    /// Boundary windows below the threshold.
+    pub boundary_uncertain: u64,
+    pub threshold: f32,
+}
+
+impl Boundaries {
+    /// Counts one window spanning `[t0, t1)`.
+    pub fn push(&mut self, truth: &[Truth], t0: i64, t1: i64, probs: &[f32]) {
+        let pred = argmax(probs);
+        let overlapped: Vec<&Truth> = truth
+            .iter()
+            .filter(|s| s.t_end.min(t1) > s.t_start.max(t0))
+            .collect();
+        match overlapped.as_slice() {
+            [] => {}
+            [s] if s.t_start <= t0 && t1 <= s.t_end => {
+                self.inside_windows += 1;
+                self.inside_correct += (s.class == pred) as u64;
+            }
+            _ => {
+                self.boundary_windows += 1;
+                if probs[pred] < self.threshold {
+                    self.boundary_uncertain += 1;
+                } else if overlapped.iter().all(|s| s.class != pred) {
+                    self.boundary_wrong += 1;
+                }
+            }
+        }
+    }
+
+    fn share(a: u64, b: u64) -> f64 {
+        a as f64 / b.max(1) as f64
+    }
+
+    pub fn text(&self) -> String {
+        format!(
+            "inside one action: {:.1} % of {} windows right; across a boundary: {} windows, {:.1} % \
+             called as a third action, {:.1} % uncertain (top probability < {})",
+            Self::share(self.inside_correct, self.inside_windows) * 100.0,
+            self.inside_windows,
+            self.boundary_windows,
+            Self::share(self.boundary_wrong, self.boundary_windows) * 100.0,
+            Self::share(self.boundary_uncertain, self.boundary_windows) * 100.0,
+            self.threshold
+        )
+    }
 }
 
 /// A harder test than the clean recordings: events dropped and noise added (a less
@@ -116,34 +178,20 @@ fn truth_from_segments(segments: &[Segment], classes: &[String]) -> Result<Vec<T
         .collect()
 }
 
-/// Parses `label, start_us, end_us` lines (blank lines and `#` comments skipped).
+/// Parses `label, start_us, end_us` lines ([`evgest_formats::labels`]) into classes of the model.
 pub fn parse_labels(text: &str, classes: &[String], path: &Path) -> Result<Vec<Truth>> {
-    let mut out = Vec::new();
-    for (n, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let f: Vec<&str> = line.split(',').map(str::trim).collect();
-        let at = || format!("{}:{}", path.display(), n + 1);
-        if f.len() != 3 {
-            bail!("{}: expected 'label, start_us, end_us', got '{line}'", at());
-        }
-        let num = |s: &str| {
-            s.parse::<i64>()
-                .with_context(|| format!("{}: '{s}' is not a time in µs", at()))
-        };
-        let (t_start, t_end) = (num(f[1])?, num(f[2])?);
-        if t_end <= t_start {
-            bail!("{}: the end {t_end} is not after the start {t_start}", at());
-        }
-        out.push(Truth {
-            class: class_index(classes, f[0], &at())?,
-            t_start,
-            t_end,
-        });
-    }
-    Ok(out)
+    let labelled = evgest_formats::labels::parse(text)
+        .map_err(|e| anyhow::anyhow!("{}:{}: {}", path.display(), e.line, e.why))?;
+    labelled
+        .into_iter()
+        .map(|l| {
+            Ok(Truth {
+                class: class_index(classes, &l.label, &path.display().to_string())?,
+                t_start: l.t_start,
+                t_end: l.t_end,
+            })
+        })
+        .collect()
 }
 
 pub fn run(args: OfflineArgs) -> Result<()> {
@@ -192,6 +240,16 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         net.card.accumulation,
         net.card.channel_order,
     );
+    if !(0.0..=1.0).contains(&args.uncertain_below) {
+        bail!(
+            "--uncertain-below {}: give a probability 0..1",
+            args.uncertain_below
+        );
+    }
+    let mut boundaries = Boundaries {
+        threshold: args.uncertain_below,
+        ..Boundaries::default()
+    };
     let mut window: SlidingWindow<usize> = SlidingWindow::new(spec);
     let n = classes.len();
     let mut confusion = vec![vec![0u64; n]; n];
@@ -232,6 +290,7 @@ pub fn run(args: OfflineArgs) -> Result<()> {
             frames.spans[last as usize].1,
         );
         let gt = truth_of(&truth, t_start, t_end);
+        boundaries.push(&truth, t_start, t_end, &probs);
         raw_stream.push(Decision {
             t: t_end,
             label: Some(pred),
@@ -339,6 +398,7 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         sensor_s / wall,
         inference.as_secs_f64() * 1e3 / windows_n.max(1) as f64
     );
+    println!("{}", boundaries.text());
     if !net.card.trained {
         println!(
             "note: model '{}' is UNTRAINED; these numbers mean nothing",
@@ -364,7 +424,9 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         "model": net.card.name, "trained": net.card.trained, "stride": spec.stride, "classes": classes,
         "confusion": confusion, "accuracy": summary.accuracy, "per_class_recall": summary.recall,
         "frames": frames.len(), "windows": windows_n, "recording_s": sensor_s, "wall_s": wall,
-        "realtime_factor": sensor_s / wall,
+        "realtime_factor": sensor_s / wall, "boundaries": boundaries,
+        "inside_accuracy": Boundaries::share(boundaries.inside_correct, boundaries.inside_windows),
+        "boundary_wrong_share": Boundaries::share(boundaries.boundary_wrong, boundaries.boundary_windows),
         "recordings": args.recordings, "validation": validation,
         "degrade": {"dropout": args.degrade.degrade_dropout, "noise": args.degrade.degrade_noise,
                     "seed": args.degrade.degrade_seed},
@@ -483,6 +545,42 @@ mod tests {
 
     fn classes() -> Vec<String> {
         ["idle", "pick"].iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn boundary_windows_are_counted_apart_from_inside_ones() {
+        let truth = vec![
+            Truth {
+                class: 0,
+                t_start: 0,
+                t_end: 100,
+            },
+            Truth {
+                class: 1,
+                t_start: 100,
+                t_end: 200,
+            },
+        ];
+        let mut b = Boundaries {
+            threshold: 0.6,
+            ..Boundaries::default()
+        };
+        b.push(&truth, 0, 90, &[0.9, 0.1, 0.0]); // inside, right
+        b.push(&truth, 110, 200, &[0.9, 0.1, 0.0]); // inside, wrong
+        b.push(&truth, 50, 150, &[0.1, 0.2, 0.7]); // across, a third action
+        b.push(&truth, 50, 150, &[0.3, 0.7, 0.0]); // across, one of the two
+        b.push(&truth, 50, 150, &[0.2, 0.3, 0.5]); // across, unsure
+        b.push(&truth, 300, 400, &[1.0, 0.0, 0.0]); // unlabelled: not counted
+        assert_eq!((b.inside_windows, b.inside_correct), (2, 1));
+        assert_eq!(
+            (b.boundary_windows, b.boundary_wrong, b.boundary_uncertain),
+            (3, 1, 1)
+        );
+        assert!(
+            b.text().contains("33.3 % called as a third action"),
+            "{}",
+            b.text()
+        );
     }
 
     #[test]

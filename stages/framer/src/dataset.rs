@@ -3,6 +3,7 @@
 
 use crate::FrameArgs;
 use anyhow::{Context, Result, bail};
+use evgest_formats::npy::F32Writer;
 use evgest_formats::recording::{RawEvent, Recording};
 use evgest_formats::sensor::Sensor;
 use evgest_frames::frame_events_with;
@@ -14,7 +15,6 @@ use evgest_pipeline::training::{
 };
 use evgest_pipeline::wire::{FRAME_SIDE, FRAME_VALUES};
 use indicatif::{ProgressBar, ProgressStyle};
-use evgest_formats::npy::F32Writer;
 use ndarray::Array1;
 use ndarray_npy::write_npy;
 use rand::RngExt;
@@ -31,8 +31,12 @@ pub struct DatasetArgs {
     #[arg(value_name = "ROOT")]
     pub root: PathBuf,
     /// Output folder: train_x.npy, train_y.npy, test_x.npy, test_y.npy, manifest.json.
-    #[arg(long, value_name = "DIR")]
-    pub out: PathBuf,
+    #[arg(long, value_name = "DIR", required_unless_present = "list")]
+    pub out: Option<PathBuf>,
+    /// Print the recordings found (one `class<TAB>path` line each, in the order they are
+    /// used) and exit: what a leave-one-recording-out loop iterates over.
+    #[arg(long)]
+    pub list: bool,
     /// Classes in label order (default: the sub-folders, sorted).
     #[arg(long, value_delimiter = ',')]
     pub classes: Vec<String>,
@@ -71,6 +75,11 @@ pub struct DatasetArgs {
     /// `train_p.npy` (the target probabilities of every training window).
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub transitions: usize,
+    /// Share of the augmented copies cut to a random 0.5–1.4 s stretch (then padded like a
+    /// short recording): every class is then seen in windows partly empty, so empty frames
+    /// do not mean "the class whose recording is short".
+    #[arg(long, default_value_t = 0.0, value_name = "SHARE")]
+    pub crop_share: f64,
     /// Keep the same number of windows of every class (a seeded random subset).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub balance: bool,
@@ -121,6 +130,20 @@ struct Chosen {
     take: Take,
 }
 
+/// Cuts events to a random stretch of 0.5–1.4 s (all of them when shorter).
+fn crop(events: &mut Vec<RawEvent>, rng: &mut ChaCha8Rng) {
+    let (Some(a), Some(b)) = (events.first(), events.last()) else {
+        return;
+    };
+    let (t0, span) = (a.t, b.t - a.t);
+    let length = rng.random_range(500_000..=1_400_000i64);
+    if span <= length {
+        return;
+    }
+    let start = t0 + rng.random_range(0..=span - length);
+    events.retain(|e| e.t >= start && e.t < start + length);
+}
+
 fn is_held_out(source: &str, hold_out: &[String]) -> bool {
     hold_out.iter().any(|h| source.contains(h.as_str()))
 }
@@ -129,8 +152,21 @@ pub fn run(args: DatasetArgs) -> Result<()> {
     let tbr = args.frame.tbr()?;
     let accumulation = args.frame.accumulation()?;
     let order = args.frame.channel_order;
+    if !(0.0..=1.0).contains(&args.crop_share) {
+        bail!("--crop-share {}: give a share from 0 to 1", args.crop_share);
+    }
     let corpus = Corpus::find(&args.root, &args.classes)?;
     let classes = corpus.classes.clone();
+    if args.list {
+        for s in &corpus.sources {
+            println!("{}\t{}", classes[s.class], s.path.display());
+        }
+        return Ok(());
+    }
+    let out = args
+        .out
+        .clone()
+        .expect("clap requires --out without --list");
     match (args.split, args.hold_out.is_empty()) {
         (Split::Recording, true) => bail!(
             "--split recording needs --hold-out NAME: the recording(s) to keep out of training"
@@ -220,7 +256,10 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         if !train_ev.is_empty() {
             for _ in 0..args.augment {
                 let a = Augment::draw(&ranges, &mut rng);
-                let augmented = a.apply(&train_ev, args.sensor, &mut rng);
+                let mut augmented = a.apply(&train_ev, args.sensor, &mut rng);
+                if rng.random::<f64>() < args.crop_share {
+                    crop(&mut augmented, &mut rng);
+                }
                 add(&augmented, false, Some(a), &mut parts);
             }
         }
@@ -283,7 +322,11 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         .collect();
     let mut soft: Vec<Vec<f32>> = chosen[0]
         .iter()
-        .map(|w| (0..n_classes).map(|c| (c == w.class) as u8 as f32).collect())
+        .map(|w| {
+            (0..n_classes)
+                .map(|c| (c == w.class) as u8 as f32)
+                .collect()
+        })
         .collect();
     if args.transitions > 0 {
         let usable: Vec<usize> = (0..n_classes)
@@ -314,14 +357,13 @@ pub fn run(args: DatasetArgs) -> Result<()> {
             soft.push(p);
         }
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let window = args.window;
     for (side, name) in [(0, "train"), (1, "test")] {
         let ws = &chosen[side];
-        let path = args.out.join(format!("{name}_x.npy"));
-        let file = std::fs::File::create(&path)
-            .with_context(|| format!("creating {}", path.display()))?;
+        let path = out.join(format!("{name}_x.npy"));
+        let file =
+            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
         let mut x = F32Writer::new(
             BufWriter::with_capacity(1 << 20, file),
             &[ws.len(), window, FRAME_SIDE, FRAME_SIDE, 3],
@@ -354,14 +396,14 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         }
         x.finish()
             .with_context(|| format!("writing {}", path.display()))?;
-        write_npy(args.out.join(format!("{name}_y.npy")), &Array1::from_vec(y))?;
+        write_npy(out.join(format!("{name}_y.npy")), &Array1::from_vec(y))?;
     }
     if args.transitions > 0 {
         let p = ndarray::Array2::from_shape_vec(
             (soft.len(), n_classes),
             soft.into_iter().flatten().collect(),
         )?;
-        write_npy(args.out.join("train_p.npy"), &p)?;
+        write_npy(out.join("train_p.npy"), &p)?;
     }
     let count = |side: usize, c: usize| chosen[side].iter().filter(|w| w.class == c).count();
     let manifest = serde_json::json!({
@@ -382,6 +424,7 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         "balance": args.balance,
         "augment": {"copies": args.augment, "ranges": ranges},
         "transitions": args.transitions,
+        "crop_share": args.crop_share,
         "counts": classes.iter().enumerate().map(|(c, name)| (name.clone(), serde_json::json!({"train": count(0, c), "test": count(1, c)}))).collect::<serde_json::Map<_, _>>(),
         "sources": parts.iter().map(|p| serde_json::json!({
             "source": p.source, "class": classes[p.class], "test": p.test, "augment": p.variant,
@@ -389,13 +432,13 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         })).collect::<Vec<_>>(),
     });
     std::fs::write(
-        args.out.join("manifest.json"),
+        out.join("manifest.json"),
         serde_json::to_string_pretty(&manifest)?,
     )?;
     eprintln!(
         "evgest-framer dataset: {} recordings of {n_classes} classes → {}",
         corpus.sources.len(),
-        args.out.display()
+        out.display()
     );
     for (c, name) in classes.iter().enumerate() {
         eprintln!(

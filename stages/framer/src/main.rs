@@ -4,6 +4,7 @@
 mod dataset;
 mod live;
 mod offline;
+mod synthesize;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
@@ -31,6 +32,8 @@ enum Command {
     Offline(offline::OfflineArgs),
     /// Build training windows (.npy + manifest) from a folder of recordings, one sub-folder per class.
     Dataset(dataset::DatasetArgs),
+    /// Write a SYNTHETIC corpus of augmented copies of real recordings (scale tests, a staged other cell).
+    Synthesize(synthesize::SynthesizeArgs),
 }
 
 /// How frames are made; shared by the live framer, `offline` and `dataset`.
@@ -97,6 +100,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Some(Command::Offline(args)) => offline::run(args),
         Some(Command::Dataset(args)) => dataset::run(args),
+        Some(Command::Synthesize(args)) => synthesize::run(args),
         None => live::run(cli.live),
     };
     evgest_pipeline::runtime::exit_code("evgest-framer", result)
@@ -127,6 +131,7 @@ mod tests {
             let frame = match cli.command {
                 Some(Command::Offline(a)) => a.frame,
                 Some(Command::Dataset(a)) => a.frame,
+                Some(Command::Synthesize(_)) => unreachable!("not parsed above"),
                 None => cli.live.frame,
             };
             assert_eq!(

@@ -412,22 +412,38 @@ mod tests {
         assert_eq!(apply("mirror", ev(0, 0, 7), &mut rng), vec![ev(0, 239, 7)]);
         assert_eq!(apply("mirror", ev(0, 200, 7), &mut rng), vec![ev(0, 39, 7)]);
         // The centre (119.5, 89.5) stays; a point 40 px right of it comes 20 px near at 0.5×.
-        assert_eq!(apply("scale=0.5", ev(0, 160, 90), &mut rng), vec![ev(0, 140, 90)]);
+        assert_eq!(
+            apply("scale=0.5", ev(0, 160, 90), &mut rng),
+            vec![ev(0, 140, 90)]
+        );
         // A quarter turn takes +x to +y.
-        assert_eq!(apply("rotate=90", ev(0, 160, 90), &mut rng), vec![ev(0, 119, 130)]);
+        assert_eq!(
+            apply("rotate=90", ev(0, 160, 90), &mut rng),
+            vec![ev(0, 119, 130)]
+        );
         // Pushed off the sensor: gone.
         assert!(apply("scale=2", ev(0, 230, 90), &mut rng).is_empty());
         // Mirror first, then shift.
-        assert_eq!(apply("mirror+shift=-9", ev(0, 0, 7), &mut rng), vec![ev(0, 230, 7)]);
+        assert_eq!(
+            apply("mirror+shift=-9", ev(0, 0, 7), &mut rng),
+            vec![ev(0, 230, 7)]
+        );
     }
 
     #[test]
     fn speed_and_hot_pixels() {
         let events: Vec<RawEvent> = (0..=100).map(|i| ev(i * 10_000, 5, 5)).collect();
         let mut rng = ChaCha8Rng::seed_from_u64(2);
-        let fast = "speed=2".parse::<Augment>().unwrap().apply(&events, Sensor::Davis240c, &mut rng);
+        let fast =
+            "speed=2"
+                .parse::<Augment>()
+                .unwrap()
+                .apply(&events, Sensor::Davis240c, &mut rng);
         assert_eq!(fast.last().unwrap().t, 500_000);
-        let hot = "hot=3".parse::<Augment>().unwrap().apply(&events, Sensor::Davis240c, &mut rng);
+        let hot = "hot=3"
+            .parse::<Augment>()
+            .unwrap()
+            .apply(&events, Sensor::Davis240c, &mut rng);
         // 3 pixels at 200 Hz over 1 s: 200 events each, on top of the 101.
         assert_eq!(hot.len(), 101 + 3 * 200);
         assert!(hot.windows(2).all(|w| w[0].t <= w[1].t));
@@ -438,7 +454,15 @@ mod tests {
         assert_eq!("clean".parse::<Augment>().unwrap(), Augment::default());
         let a: Augment = "mirror + scale=0.8+speed=1.25+hot=4".parse().unwrap();
         assert!(a.mirror && a.scale == 0.8 && a.time_scale == 0.8 && a.hot_pixels == 4);
-        for bad in ["mirrors", "scale", "scale=x", "scale=9", "dropout=2", "mirror+", "clean=1"] {
+        for bad in [
+            "mirrors",
+            "scale",
+            "scale=x",
+            "scale=9",
+            "dropout=2",
+            "mirror+",
+            "clean=1",
+        ] {
             let e = bad.parse::<Augment>().unwrap_err().to_string();
             assert!(e.contains(bad) && e.contains("from: clean, mirror"), "{e}");
         }

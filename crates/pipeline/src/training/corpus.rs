@@ -115,7 +115,10 @@ mod tests {
         let root = std::env::temp_dir().join(format!("evgest-corpus-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
         for (class, files) in [
-            ("pick", &["b_events.npy", "b.aedat", "a.aedat", "notes.txt"][..]),
+            (
+                "pick",
+                &["b_events.npy", "b.aedat", "a.aedat", "notes.txt"][..],
+            ),
             ("idle", &["x.aedat4"][..]),
         ] {
             std::fs::create_dir_all(root.join(class)).unwrap();
@@ -130,7 +133,10 @@ mod tests {
             .iter()
             .map(|s| (s.class, s.path.file_name().unwrap().to_str().unwrap()))
             .collect();
-        assert_eq!(names, vec![(0, "x.aedat4"), (1, "a.aedat"), (1, "b_events.npy")]);
+        assert_eq!(
+            names,
+            vec![(0, "x.aedat4"), (1, "a.aedat"), (1, "b_events.npy")]
+        );
         assert_eq!(c.per_class(), vec![1, 2]);
         std::fs::create_dir_all(root.join("place")).unwrap();
         let e = Corpus::find(&root, &[]).unwrap_err().to_string();

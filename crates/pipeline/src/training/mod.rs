@@ -5,6 +5,7 @@
 //! events of a recording before they are framed; [`corpus`] finds a folder's recordings.
 
 pub mod augment;
+pub mod bench;
 pub mod corpus;
 
 use rand::Rng;

@@ -1,0 +1,129 @@
+//! `evgest-framer synthesize`: a synthetic corpus made of augmented copies of real
+//! recordings, in EDAT24's layout: to prove the dataset builder and the trainer at the full
+//! EDAT24's size (400 recordings) where only four real ones are at hand, and to stage
+//! "another cell" (a base perturbation such as a mirrored, moved camera, plus a small
+//! variation per take) for the fine-tuning measurements.
+//!
+//! It is never data: every file is named `synthetic_<n>_events.npy`, and the folder gets a
+//! `SYNTHETIC.md` that says what it was made from and how.
+
+use anyhow::{Context, Result, bail};
+use evgest_formats::npy;
+use evgest_formats::recording::{RawEvent, Recording};
+use evgest_formats::sensor::Sensor;
+use evgest_pipeline::training::augment::{Augment, AugmentRanges};
+use evgest_pipeline::training::bench::take_paths;
+use evgest_pipeline::training::corpus::Corpus;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::path::PathBuf;
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct SynthesizeArgs {
+    /// The real recordings, one sub-folder per class.
+    #[arg(value_name = "ROOT")]
+    pub root: PathBuf,
+    /// The synthetic corpus to write (must not exist).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Recordings to make per class (the full EDAT24 has 100).
+    #[arg(long, default_value_t = 100)]
+    pub per_class: usize,
+    /// Applied to every copy first (e.g. `mirror+shift=15+scale=0.85`: another cell).
+    #[arg(long, default_value = "clean", value_name = "SPEC")]
+    pub base: String,
+    /// Then a random variation per copy: `cell` (the training ranges), `legacy` (smaller),
+    /// or `none`.
+    #[arg(long, default_value = "cell", value_parser = ["cell", "legacy", "none"])]
+    pub vary: String,
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    #[arg(long, default_value = "davis240c")]
+    pub sensor: Sensor,
+}
+
+fn from_zero(events: &[RawEvent]) -> Vec<RawEvent> {
+    let t0 = events.first().map_or(0, |e| e.t);
+    events
+        .iter()
+        .map(|e| RawEvent { t: e.t - t0, ..*e })
+        .collect()
+}
+
+pub fn run(args: SynthesizeArgs) -> Result<()> {
+    if args.out.exists() {
+        bail!(
+            "{} exists: a synthetic corpus is written into a new folder",
+            args.out.display()
+        );
+    }
+    let base: Augment = args.base.parse()?;
+    let ranges = match args.vary.as_str() {
+        "cell" => Some(AugmentRanges::default()),
+        "legacy" => Some(AugmentRanges::legacy()),
+        _ => None,
+    };
+    let corpus = Corpus::find(&args.root, &[])?;
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let recordings: Vec<(usize, Vec<RawEvent>)> = corpus
+        .sources
+        .iter()
+        .map(|s| Ok((s.class, Recording::open(&s.path, args.sensor)?.events)))
+        .collect::<Result<_>>()?;
+    let mut written = 0usize;
+    for (class, name) in corpus.classes.iter().enumerate() {
+        let dir = args.out.join(name);
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let own: Vec<&Vec<RawEvent>> = recordings
+            .iter()
+            .filter(|(c, _)| *c == class)
+            .map(|(_, e)| e)
+            .collect();
+        for n in 0..args.per_class {
+            let events = base.apply(own[n % own.len()], args.sensor, &mut rng);
+            let events = match &ranges {
+                Some(r) => Augment::draw(r, &mut rng).apply(&events, args.sensor, &mut rng),
+                None => events,
+            };
+            let (npy_path, labels_path) = take_paths(&dir, "synthetic", n as u32 + 1);
+            npy::write_events(&npy_path, &from_zero(&events))
+                .with_context(|| format!("writing {}", npy_path.display()))?;
+            let span = events
+                .first()
+                .zip(events.last())
+                .map_or((0, 0), |(a, b)| (a.t, b.t));
+            std::fs::write(
+                &labels_path,
+                evgest_formats::labels::edat24_line(span.0, span.1),
+            )?;
+            written += 1;
+        }
+    }
+    std::fs::write(
+        args.out.join("SYNTHETIC.md"),
+        format!(
+            "# SYNTHETIC: not data\n\nEvery recording here is an augmented copy of a real \
+             recording under {}, made by `evgest-framer synthesize` (base perturbation `{}`, \
+             variation `{}`, seed {}, {} per class). It exists to test the tools at scale or to \
+             stage another cell; never ship or publish it as data. The real recordings' licence \
+             and attribution apply to it (SOURCE-README.md).\n",
+            args.root.display(),
+            args.base,
+            args.vary,
+            args.seed,
+            args.per_class
+        ),
+    )?;
+    // The real recordings' licence travels with anything made from them.
+    let readme = args.root.join("README.md");
+    if readme.exists() {
+        std::fs::copy(&readme, args.out.join("SOURCE-README.md"))
+            .with_context(|| format!("copying {}", readme.display()))?;
+    }
+    eprintln!(
+        "evgest-framer synthesize: {written} SYNTHETIC recordings ({} classes) → {}",
+        corpus.classes.len(),
+        args.out.display()
+    );
+    Ok(())
+}
