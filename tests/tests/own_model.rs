@@ -183,3 +183,165 @@ fn from_an_empty_folder_to_a_swapped_in_model_of_ones_own() {
     classifier.stop();
     front.stop();
 }
+
+#[test]
+fn a_session_labelled_live_writes_events_labels_and_clips_that_offline_reads() {
+    let front = Front::start("session", &[], &[]);
+    let data = temp_dir("session-data");
+    let control = format!("127.0.0.1:{}", free_port());
+    let session = Stage::start(
+        "evgest-acquire",
+        &[
+            "session",
+            data.to_str().unwrap(),
+            "--name",
+            "s1",
+            "--control",
+            &control,
+            "--ipc-prefix",
+            &front.prefix,
+        ],
+    );
+    // Label each recording as it is replayed, from another thread, as an operator would.
+    let to = front.to.clone();
+    let replaying = std::thread::spawn(move || replay(&to, "1", &CLASSES));
+    for (class, secs) in [("idle", 2.5), ("none", 0.3), ("pick", 1.2), ("place", 2.0)] {
+        assert_eq!(command(&control, class), "ok");
+        std::thread::sleep(Duration::from_secs_f64(secs));
+    }
+    assert_eq!(command(&control, "label screw"), "ok");
+    replaying.join().unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(command(&control, "quit"), "ok");
+    let log = session.wait_exit(Duration::from_secs(10));
+    let total: usize = CLASSES
+        .iter()
+        .map(|c| {
+            Recording::open(&recording(c), Sensor::Davis240c)
+                .unwrap()
+                .events
+                .len()
+        })
+        .sum();
+    let events = data.join("s1_events.npy");
+    let got = Recording::open(&events, Sensor::Davis240c).unwrap().events;
+    assert_eq!(got.len(), total, "{log}");
+    let labels_path = data.join("s1.labels.csv");
+    let labelled =
+        evgest_formats::labels::parse(&std::fs::read_to_string(&labels_path).unwrap()).unwrap();
+    let order: Vec<&str> = labelled.iter().map(|l| l.label.as_str()).collect();
+    assert_eq!(order, CLASSES, "the 'none' stretch is left out");
+    assert!(
+        labelled[0].t_end < labelled[1].t_start,
+        "a gap where 'none' was given"
+    );
+    assert!(labelled.windows(2).all(|w| w[0].t_end <= w[1].t_start));
+    let mut clip_events = 0;
+    for class in CLASSES {
+        let clip = data.join(class).join("s1_1_events.npy");
+        clip_events += Recording::open(&clip, Sensor::Davis240c)
+            .unwrap()
+            .events
+            .len();
+        assert!(data.join(class).join("s1_1_labels.csv").exists());
+    }
+    assert!(
+        clip_events > total / 2 && clip_events < total,
+        "{clip_events} of {total}"
+    );
+
+    // Checked by eye and by a model, then cut again after a correction.
+    let png = data.join("s1.png");
+    run(
+        "evgest-acquire",
+        &[
+            "labels",
+            events.to_str().unwrap(),
+            "--plot",
+            png.to_str().unwrap(),
+        ],
+    );
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
+    let out = run(
+        "evgest-classifier",
+        &[
+            "offline",
+            events.to_str().unwrap(),
+            "--labels",
+            labels_path.to_str().unwrap(),
+            "--out",
+            data.join("eval").to_str().unwrap(),
+        ],
+    );
+    assert!(
+        out.contains("inside one action:") && out.contains("across a boundary:"),
+        "{out}"
+    );
+    let corrected = evgest_formats::labels::write(&labelled[..2], "corrected by hand");
+    std::fs::write(&labels_path, corrected).unwrap();
+    let again = temp_dir("session-again");
+    run(
+        "evgest-acquire",
+        &[
+            "labels",
+            events.to_str().unwrap(),
+            "--split-into",
+            again.to_str().unwrap(),
+        ],
+    );
+    assert!(again.join("pick/s1_1_events.npy").exists());
+    assert!(!again.join("place").exists());
+    front.stop();
+}
+
+#[test]
+fn a_recording_that_outgrows_its_bound_is_written_and_ended_and_an_empty_take_is_not_written() {
+    let front = Front::start("bench-bounds", &[], &[]);
+    let data = temp_dir("bench-bounds");
+    let control = format!("127.0.0.1:{}", free_port());
+    let takes = Stage::start(
+        "evgest-acquire",
+        &[
+            "takes",
+            data.to_str().unwrap(),
+            "--class",
+            "pick",
+            "--countdown-s",
+            "0",
+            "--control",
+            &control,
+            "--ipc-prefix",
+            &front.prefix,
+        ],
+    );
+    // Nothing streams: the take is refused, said, and the recorder goes on.
+    assert_eq!(command(&control, "toggle"), "ok");
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(command(&control, "toggle"), "ok");
+    assert_eq!(command(&control, "quit"), "ok");
+    let log = takes.wait_exit(Duration::from_secs(10));
+    assert!(log.contains("take had no events"), "{log}");
+    assert!(!data.join("pick").exists());
+
+    let session = Stage::start(
+        "evgest-acquire",
+        &[
+            "session",
+            data.to_str().unwrap(),
+            "--name",
+            "big",
+            "--max-events",
+            "20000",
+            "--ipc-prefix",
+            &front.prefix,
+        ],
+    );
+    replay(&front.to, "4", &["place"]);
+    let log = session.wait_exit(Duration::from_secs(20));
+    assert!(log.contains("(--max-events): writing and ending"), "{log}");
+    let got = Recording::open(&data.join("big_events.npy"), Sensor::Davis240c)
+        .unwrap()
+        .events;
+    assert!((20_000..30_000).contains(&got.len()), "{}", got.len());
+    front.stop();
+}

@@ -180,14 +180,16 @@ fn bad(path: &Path, e: ReadNpyError) -> RecordingError {
     RecordingError::format(path, format!("{EXPECTED}; {why}"))
 }
 
-/// Writes events as EDAT24 does: int32 `(4, N)`, rows raw x, y, ts (µs), pol (1 = ON).
+/// Writes events as EDAT24 does: int32 `(4, N)`, rows raw x, y, ts (µs from the first
+/// event, which is 0), pol (1 = ON).
 pub fn write_events(path: &Path, events: &[RawEvent]) -> std::io::Result<()> {
     let n = events.len();
+    let t0 = events.first().map_or(0, |e| e.t);
     let mut a = Array2::<i32>::zeros((4, n));
     for (i, e) in events.iter().enumerate() {
         a[(0, i)] = e.raw_x as i32;
         a[(1, i)] = e.raw_y as i32;
-        a[(2, i)] = e.t.clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+        a[(2, i)] = (e.t - t0).clamp(i32::MIN as i64, i32::MAX as i64) as i32;
         a[(3, i)] = e.on as i32;
     }
     ndarray_npy::write_npy(path, &a).map_err(std::io::Error::other)

@@ -178,22 +178,13 @@ impl Drop for RawTerminal {
     }
 }
 
-/// Events with their times from the first one on (EDAT24's `.npy` starts at 0).
-fn from_zero(events: &[RawEvent]) -> Vec<RawEvent> {
-    let t0 = events.first().map_or(0, |e| e.t);
-    events
-        .iter()
-        .map(|e| RawEvent { t: e.t - t0, ..*e })
-        .collect()
-}
-
 /// Writes one EDAT24 clip (events from 0, labels in absolute µs) as the next take of `name`.
 fn write_clip(dir: &Path, name: &str, events: &[RawEvent]) -> Result<PathBuf> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let n = next_take(dir, name);
     let (npy_path, labels_path) = take_paths(dir, name, n);
     let (t0, t1) = (events[0].t, events[events.len() - 1].t);
-    npy::write_events(&npy_path, &from_zero(events))
+    npy::write_events(&npy_path, events)
         .with_context(|| format!("writing {} (disk full?)", npy_path.display()))?;
     std::fs::write(&labels_path, labels::edat24_line(t0, t1))
         .with_context(|| format!("writing {}", labels_path.display()))?;
@@ -264,7 +255,7 @@ impl Bench {
                 self.line(&format!("takes of '{name}' from now on"));
             }
             (Mode::Session { track }, Command::Label(k)) => {
-                let t = self.last_t.unwrap_or(0);
+                let t = self.last_t.unwrap_or(i64::MIN / 2);
                 track.set(k, t);
                 let name = self.class_name(k).to_string();
                 self.line(&format!("label: {name} from {:.2} s", self.secs(t)));
@@ -318,25 +309,27 @@ impl Bench {
                 "the session had no events: is the camera streaming (is evgest-acquire running)? Nothing written."
             );
         }
-        let events = from_zero(&self.events);
         let t_origin = self.events[0].t;
+        // In the stream's time (the clips cut the stream); the labels file counts from 0 as
+        // the session's `.npy` does.
         let stretches: Vec<Stretch> = track
             .finish(self.last_t.unwrap_or(t_origin) + 1)
             .into_iter()
-            .map(|(c, a, b)| (c, a - t_origin, b - t_origin))
+            .filter(|&(_, _, t_end)| t_end > t_origin)
             .collect();
         let dir = &self.args.dir;
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let name = &self.args.name;
         let npy_path = dir.join(format!("{name}_events.npy"));
-        npy::write_events(&npy_path, &events)
+        npy::write_events(&npy_path, &self.events)
             .with_context(|| format!("writing {} (disk full?)", npy_path.display()))?;
         let labelled: Vec<Labelled> = stretches
             .iter()
             .map(|&(c, t_start, t_end)| Labelled {
                 label: self.args.classes[c].clone(),
-                t_start,
-                t_end,
+                // A label given before the first event starts with it.
+                t_start: t_start.max(t_origin) - t_origin,
+                t_end: t_end - t_origin,
             })
             .collect();
         let labels_path = dir.join(format!("{name}.labels.csv"));
@@ -347,30 +340,16 @@ impl Bench {
                 &format!("labels of {name}_events.npy, given live by evgest-acquire session"),
             ),
         )?;
-        let clips = write_clips(
-            dir,
-            name,
-            &self.events,
-            &self.shifted(&stretches, t_origin),
-            &self.args.classes,
-        )?;
+        let clips = write_clips(dir, name, &self.events, &stretches, &self.args.classes)?;
         self.line(&format!(
             "wrote {} ({} events), {} ({} labelled stretches) and {} clips in the class folders",
             npy_path.display(),
-            events.len(),
+            self.events.len(),
             labels_path.display(),
             labelled.len(),
             clips.len()
         ));
         Ok(())
-    }
-
-    /// Stretches back in the stream's own time.
-    fn shifted(&self, stretches: &[Stretch], t_origin: i64) -> Vec<Stretch> {
-        stretches
-            .iter()
-            .map(|&(c, a, b)| (c, a + t_origin, b + t_origin))
-            .collect()
     }
 
     fn status(&mut self) {
@@ -508,13 +487,12 @@ impl Stage for Bench {
             self.batch(sample.user_header(), sample.payload())?;
         }
         self.poll_commands()?;
-        if let (Mode::Takes { duration, .. }, State::Countdown(at)) = (&self.mode, &self.state) {
-            let _ = duration;
-            if Instant::now() >= *at {
-                self.events.clear();
-                self.state = State::Recording(Instant::now());
-                self.line("● recording");
-            }
+        if let State::Countdown(at) = self.state
+            && Instant::now() >= at
+        {
+            self.events.clear();
+            self.state = State::Recording(Instant::now());
+            self.line("● recording");
         }
         if let (
             Mode::Takes {
@@ -735,7 +713,13 @@ pub fn run_labels(args: LabelsArgs) -> Result<()> {
             .collect();
         evgest_plot::labels_over_rate_png(
             png,
-            &format!("{}: labels over the event rate", args.recording.display()),
+            &format!(
+                "{}: labels over the event rate",
+                args.recording
+                    .file_name()
+                    .unwrap_or_default()
+                    .to_string_lossy()
+            ),
             &args.classes,
             &spans,
             &event_rate(&events),

@@ -212,7 +212,10 @@ pub fn run(args: RobustnessArgs) -> Result<()> {
         .zip(&args.models)
         .map(|(n, path)| {
             let same = nets.iter().filter(|m| m.card.name == n.card.name).count();
-            let folder = path.parent().and_then(|p| p.file_name()).unwrap_or_default();
+            let folder = path
+                .parent()
+                .and_then(|p| p.file_name())
+                .unwrap_or_default();
             match same {
                 1 => n.card.name.clone(),
                 _ => format!("{} ({})", n.card.name, folder.to_string_lossy()),

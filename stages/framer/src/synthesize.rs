@@ -42,14 +42,6 @@ pub struct SynthesizeArgs {
     pub sensor: Sensor,
 }
 
-fn from_zero(events: &[RawEvent]) -> Vec<RawEvent> {
-    let t0 = events.first().map_or(0, |e| e.t);
-    events
-        .iter()
-        .map(|e| RawEvent { t: e.t - t0, ..*e })
-        .collect()
-}
-
 pub fn run(args: SynthesizeArgs) -> Result<()> {
     if args.out.exists() {
         bail!(
@@ -86,7 +78,7 @@ pub fn run(args: SynthesizeArgs) -> Result<()> {
                 None => events,
             };
             let (npy_path, labels_path) = take_paths(&dir, "synthetic", n as u32 + 1);
-            npy::write_events(&npy_path, &from_zero(&events))
+            npy::write_events(&npy_path, &events)
                 .with_context(|| format!("writing {}", npy_path.display()))?;
             let span = events
                 .first()
