@@ -345,3 +345,54 @@ fn a_recording_that_outgrows_its_bound_is_written_and_ended_and_an_empty_take_is
     assert!((20_000..30_000).contains(&got.len()), "{}", got.len());
     front.stop();
 }
+
+#[test]
+fn takes_are_started_and_stopped_by_keys_in_a_terminal() {
+    let front = Front::start("bench-keys", &[], &[]);
+    let data = temp_dir("bench-keys");
+    let acquire = bin("evgest-acquire");
+    let out = Command::new("python3")
+        .arg(repo().join("tests/data/keys_in_a_terminal.py"))
+        .arg(&acquire)
+        .args([
+            "takes",
+            data.to_str().unwrap(),
+            "--class",
+            "idle",
+            "--countdown-s",
+            "0.2",
+        ])
+        .args([
+            "--ipc-prefix",
+            &front.prefix,
+            "--",
+            acquire.to_str().unwrap(),
+        ])
+        .args(["replay", "--speed", "4", "--to", &front.to])
+        .arg(recording("screw"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("starting in"),
+        "the countdown is shown:\n{text}"
+    );
+    let expected = Recording::open(&recording("screw"), Sensor::Davis240c)
+        .unwrap()
+        .events
+        .len();
+    for class in ["idle", "pick"] {
+        let take = data.join(class).join("take_1_events.npy");
+        let got = Recording::open(&take, Sensor::Davis240c)
+            .unwrap()
+            .events
+            .len();
+        assert_eq!(got, expected, "{}:\n{text}", take.display());
+    }
+    front.stop();
+}
