@@ -92,3 +92,131 @@ fn dv_recordings_in_class_folders_make_windows_too() {
     let _ = std::fs::remove_dir_all(root);
     let _ = std::fs::remove_dir_all(out);
 }
+
+#[test]
+fn a_synthetic_corpus_says_so_and_holds_out_whole_recordings_and_transitions() {
+    let dir = temp_dir("synthetic");
+    let corpus = dir.join("corpus");
+    run(
+        "evgest-framer",
+        &[
+            "synthesize",
+            repo().join("data/edat24").to_str().unwrap(),
+            "--out",
+            corpus.to_str().unwrap(),
+            "--per-class",
+            "2",
+            "--base",
+            "mirror",
+            "--vary",
+            "none",
+            "--train-part-only",
+        ],
+    );
+    let note = std::fs::read_to_string(corpus.join("SYNTHETIC.md")).unwrap();
+    assert!(
+        note.contains("SYNTHETIC: not data") && note.contains("first 70 %"),
+        "{note}"
+    );
+    assert!(
+        std::fs::read_to_string(corpus.join("SOURCE-README.md"))
+            .unwrap()
+            .contains("CC BY-SA")
+    );
+    // A copy of the training part only: shorter than the recording, EDAT24's layout.
+    let real = evgest_formats::recording::Recording::open(
+        &recording("screw"),
+        evgest_formats::sensor::Sensor::Davis240c,
+    )
+    .unwrap();
+    let copy = evgest_formats::recording::Recording::open(
+        &corpus.join("screw/synthetic_1_events.npy"),
+        evgest_formats::sensor::Sensor::Davis240c,
+    )
+    .unwrap();
+    let span =
+        |r: &evgest_formats::recording::Recording| r.events.last().unwrap().t - r.events[0].t;
+    assert!(
+        span(&copy) < span(&real) * 8 / 10,
+        "{} vs {}",
+        span(&copy),
+        span(&real)
+    );
+    assert!(corpus.join("screw/synthetic_2_labels.csv").exists());
+
+    // --list names every recording; one is held out whole.
+    let list = run(
+        "evgest-framer",
+        &["dataset", corpus.to_str().unwrap(), "--list"],
+    );
+    assert_eq!(
+        list.lines().filter(|l| l.contains("synthetic_")).count(),
+        8,
+        "{list}"
+    );
+    let out = dir.join("fold");
+    let held = corpus.join("pick/synthetic_2_events.npy");
+    let (x, y, manifest) = build(
+        &corpus,
+        &out,
+        &[
+            "--split",
+            "recording",
+            "--hold-out",
+            held.to_str().unwrap(),
+            "--transitions",
+            "10",
+        ],
+    );
+    let test_y: Array1<i64> = read_npy(out.join("test_y.npy")).unwrap();
+    assert!(
+        !test_y.is_empty() && test_y.iter().all(|&c| c == 1),
+        "only the held-out pick is test"
+    );
+    let sources = manifest["sources"].as_array().unwrap();
+    let test_sources: Vec<&str> = sources
+        .iter()
+        .filter(|s| s["test"] == true)
+        .map(|s| s["source"].as_str().unwrap())
+        .collect();
+    assert_eq!(test_sources, vec![held.to_str().unwrap()]);
+    // Transition windows: soft targets that sum to one, two classes each.
+    let p: ndarray::Array2<f32> = read_npy(out.join("train_p.npy")).unwrap();
+    assert_eq!(p.nrows(), x.len_of(Axis(0)));
+    assert_eq!(p.nrows(), y.len());
+    let mixed: Vec<_> = p
+        .rows()
+        .into_iter()
+        .filter(|r| r.iter().all(|&v| v < 1.0))
+        .collect();
+    assert_eq!(mixed.len(), 10);
+    for r in mixed {
+        assert!((r.sum() - 1.0).abs() < 1e-6 && r.iter().filter(|&&v| v > 0.0).count() == 2);
+    }
+    let (code, text) = run_status(
+        "evgest-framer",
+        &[
+            "dataset",
+            corpus.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--split",
+            "recording",
+        ],
+    );
+    assert!(code != 0 && text.contains("needs --hold-out"), "{text}");
+    let (code, text) = run_status(
+        "evgest-framer",
+        &[
+            "dataset",
+            corpus.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--split",
+            "recording",
+            "--hold-out",
+            "nothing-like-this",
+        ],
+    );
+    assert!(code != 0 && text.contains("no recording under"), "{text}");
+}

@@ -105,3 +105,67 @@ fn offline_evaluation_reads_a_continuous_labels_file() {
     assert_eq!(code, 2);
     assert!(text.contains("/nonexistent.csv"), "{text}");
 }
+
+#[test]
+fn robustness_compares_models_on_the_same_perturbed_held_out_windows() {
+    let out = temp_dir("robustness");
+    let root = repo().join("data/edat24");
+    let text = run(
+        "evgest-classifier",
+        &[
+            "robustness",
+            root.to_str().unwrap(),
+            "--model",
+            "models/evgest-default/evgest-default.onnx",
+            "--model",
+            "models/test/untrained-ndhwc.onnx",
+            "--perturb",
+            "clean",
+            "--perturb",
+            "mirror+speed=1.4",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(text.contains("| `mirror+speed=1.4` |"), "{text}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("robustness.json")).unwrap())
+            .unwrap();
+    let rows = json["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    let windows =
+        |row: usize, model: usize| rows[row]["models"][model]["windows"].as_u64().unwrap();
+    // Both models see the same windows; a faster gesture fits more padded windows.
+    assert_eq!(windows(0, 0), windows(0, 1));
+    assert_eq!(windows(1, 0), windows(1, 1));
+    assert!(windows(1, 0) > windows(0, 0));
+    // The clean row is the held-out parts: the last 30 % of each recording, step 1.
+    let confusion = &rows[0]["models"][0]["confusion"];
+    let per_class: Vec<u64> = (0..4)
+        .map(|c| {
+            confusion[c]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_u64().unwrap())
+                .sum()
+        })
+        .collect();
+    assert_eq!(per_class.iter().sum::<u64>(), windows(0, 0));
+    assert!(per_class.iter().all(|&n| n > 0), "{per_class:?}");
+    let (code, text) = run_status(
+        "evgest-classifier",
+        &[
+            "robustness",
+            root.to_str().unwrap(),
+            "--perturb",
+            "mirrors",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(
+        code != 0 && text.contains("unknown term 'mirrors'"),
+        "{text}"
+    );
+}

@@ -14,6 +14,7 @@ use evgest_formats::sensor::Sensor;
 use evgest_pipeline::training::augment::{Augment, AugmentRanges};
 use evgest_pipeline::training::bench::take_paths;
 use evgest_pipeline::training::corpus::Corpus;
+use evgest_pipeline::training::time_cut;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
@@ -36,6 +37,13 @@ pub struct SynthesizeArgs {
     /// or `none`.
     #[arg(long, default_value = "cell", value_parser = ["cell", "legacy", "none"])]
     pub vary: String,
+    /// Copy only the training part of each recording (the first 1 − --test-fraction, as
+    /// `dataset --split time` cuts it), so that the held-out parts stay unseen: takes of
+    /// another cell to fine-tune on, tested on the held-out parts under the same base.
+    #[arg(long)]
+    pub train_part_only: bool,
+    #[arg(long, default_value_t = 0.3)]
+    pub test_fraction: f64,
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
     #[arg(long, default_value = "davis240c")]
@@ -60,7 +68,16 @@ pub fn run(args: SynthesizeArgs) -> Result<()> {
     let recordings: Vec<(usize, Vec<RawEvent>)> = corpus
         .sources
         .iter()
-        .map(|s| Ok((s.class, Recording::open(&s.path, args.sensor)?.events)))
+        .map(|s| {
+            let mut events = Recording::open(&s.path, args.sensor)?.events;
+            if args.train_part_only
+                && let (Some(a), Some(b)) = (events.first(), events.last())
+            {
+                let cut = time_cut(a.t, b.t, args.test_fraction);
+                events.retain(|e| e.t < cut);
+            }
+            Ok((s.class, events))
+        })
         .collect::<Result<_>>()?;
     let mut written = 0usize;
     for (class, name) in corpus.classes.iter().enumerate() {
@@ -96,14 +113,22 @@ pub fn run(args: SynthesizeArgs) -> Result<()> {
         format!(
             "# SYNTHETIC: not data\n\nEvery recording here is an augmented copy of a real \
              recording under {}, made by `evgest-framer synthesize` (base perturbation `{}`, \
-             variation `{}`, seed {}, {} per class). It exists to test the tools at scale or to \
+             variation `{}`, seed {}, {} per class{}). It exists to test the tools at scale or to \
              stage another cell; never ship or publish it as data. The real recordings' licence \
              and attribution apply to it (SOURCE-README.md).\n",
             args.root.display(),
             args.base,
             args.vary,
             args.seed,
-            args.per_class
+            args.per_class,
+            if args.train_part_only {
+                format!(
+                    ", from the first {:.0} % of each recording only",
+                    100.0 * (1.0 - args.test_fraction)
+                )
+            } else {
+                String::new()
+            }
         ),
     )?;
     // The real recordings' licence travels with anything made from them.
