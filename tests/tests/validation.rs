@@ -1,5 +1,9 @@
 //! Validation and next-action prediction, evaluated with `evgest-classifier offline
-//! --config` on the bundled real recordings back to back and the default trained model.
+//! --config` on the bundled real recordings back to back.
+//!
+//! The validator and plan tracker are tested against the stream of a frozen model, the
+//! first default (`models/test/evgest-v1`), so that retraining the default does not move
+//! these tests; the last test checks the shipped default's own stream.
 
 use evgest_tests::*;
 use std::path::PathBuf;
@@ -29,6 +33,9 @@ fn evaluate_with(
     let mut args: Vec<&str> = vec!["offline"];
     args.extend(recs.iter().map(|s| s.as_str()));
     args.extend(["--config", &config, "--out", out.to_str().unwrap()]);
+    if !extra.contains(&"--model") {
+        args.extend(["--model", FROZEN_MODEL]);
+    }
     args.extend(extra);
     let text = run("evgest-classifier", &args);
     assert!(text.contains("judged at each window's end"), "{text}");
@@ -46,6 +53,9 @@ fn progress(csv: &str) -> Vec<String> {
         .filter(|p| !p.is_empty() && p != "ignored")
         .collect()
 }
+
+/// The first default model, kept as a fixture.
+const FROZEN_MODEL: &str = "models/test/evgest-v1/evgest-v1.onnx";
 
 const SEQUENCE: [&str; 10] = [
     "idle", "pick", "place", "screw", "idle", "pick", "place", "screw", "screw", "place",
@@ -226,4 +236,40 @@ fn a_plan_naming_an_unknown_class_is_refused() {
         text.contains("'weld' is not one of the model's classes"),
         "{text}"
     );
+}
+
+#[test]
+fn the_shipped_default_is_validated_with_most_flicker_removed_and_no_wrong_decision_added() {
+    // 70 % of the events dropped: the default's raw stream flickers (11 wrong episodes when
+    // measured); the validator removes at least four in five of them (to 1), turns wrong
+    // decisions into `uncertain` and follows every change the raw stream follows.
+    let (summary, _) = evaluate(
+        "validation-default",
+        &SEQUENCE,
+        &[
+            "--model",
+            "models/evgest-default/evgest-default.onnx",
+            "--degrade-dropout",
+            "0.7",
+            "--degrade-seed",
+            "1",
+        ],
+    );
+    let v = &summary["validation"];
+    let (raw, val) = (&v["raw"], &v["validated"]);
+    let get = |s: &serde_json::Value, k: &str| s[k].as_f64().unwrap();
+    assert_eq!(summary["model"], "evgest-default");
+    assert!(get(raw, "wrong_episodes") >= 4.0, "{raw}");
+    assert!(
+        get(val, "wrong_episodes") * 5.0 <= get(raw, "wrong_episodes"),
+        "raw {raw} validated {val}"
+    );
+    let wrong = |s| get(s, "decided") - get(s, "correct");
+    assert!(wrong(val) < wrong(raw), "raw {raw} validated {val}");
+    assert_eq!(
+        get(val, "transitions_followed"),
+        get(raw, "transitions_followed")
+    );
+    let added = v["added_delay_ms_mean"].as_f64().unwrap();
+    assert!((0.0..=500.0).contains(&added), "{added} ms (measured 350)");
 }

@@ -70,7 +70,7 @@ impl Default for AugmentRanges {
             min_time_scale: 1.0 / 1.4,
             max_time_scale: 1.0 / 0.7,
             max_dropout: 0.3,
-            max_noise_rate: 0.1,
+            max_noise_rate: 2.0,
             mirror_probability: 0.5,
             max_scale: 1.2,
             max_rotate_deg: 10.0,
@@ -189,6 +189,7 @@ pub const DEFAULT_PERTURBATIONS: &[&str] = &[
     "speed=1.4",
     "dropout=0.5",
     "noise=0.2",
+    "noise=3",
     "hot=20",
     "mirror+shift=15+scale=0.85+rotate=8+speed=1.2+dropout=0.2+noise=0.1+hot=10",
 ];
