@@ -16,7 +16,6 @@ pub struct FrameProcessor {
     lut: [[u8; 3]; 256],
     order: ChannelOrder,
     resizer: Resizer,
-    coloured: Vec<u8>,
     small: Vec<u8>,
 }
 
@@ -32,7 +31,6 @@ impl FrameProcessor {
                 FRAME_SIDE,
                 FRAME_CHANNELS,
             ),
-            coloured: vec![0; width as usize * height as usize * FRAME_CHANNELS],
             small: vec![0; FRAME_VALUES],
         }
     }
@@ -43,8 +41,8 @@ impl FrameProcessor {
 
     /// Colours, resizes and normalises `grey` into `out` (64×64×3 values).
     pub fn process(&mut self, grey: &[u8], out: &mut [f32]) {
-        colormap::apply(&self.lut, grey, &mut self.coloured);
-        self.resizer.resize(&self.coloured, &mut self.small);
+        // Jet of only the pixels the resize samples (bit for bit Jet, then resize).
+        self.resizer.resize_lut(grey, &self.lut, &mut self.small);
         normalize_by_max(&self.small, out);
     }
 
@@ -61,9 +59,14 @@ pub fn normalize_by_max(src: &[u8], out: &mut [f32]) {
         out.fill(0.0);
         return;
     }
+    // One division per value that occurs rather than per pixel: the same quotients.
     let m = max as f32;
+    let mut quotient = [0f32; 256];
+    for (v, q) in quotient.iter_mut().enumerate().take(max as usize + 1) {
+        *q = v as f32 / m;
+    }
     for (o, &v) in out.iter_mut().zip(src) {
-        *o = v as f32 / m;
+        *o = quotient[v as usize];
     }
 }
 

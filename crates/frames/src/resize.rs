@@ -135,9 +135,86 @@ impl Resizer {
     }
 }
 
+impl Resizer {
+    /// The resize of `lut` applied to `grey` (a three-channel result), without colouring
+    /// the whole image first: only the source pixels the resize samples (two rows and two
+    /// columns per output pixel) are looked up. Bit for bit what [`crate::colormap::apply`]
+    /// then [`Resizer::resize`] give; a TBR frame is 240×180 but the resize reads 128 of its
+    /// rows and 128 of its columns.
+    pub fn resize_lut(&mut self, grey: &[u8], lut: &[[u8; 3]; 256], dst: &mut [u8]) {
+        assert_eq!(self.channels, 3, "a colour table gives three channels");
+        assert_eq!(grey.len(), self.src_w * self.src_h, "source size");
+        assert_eq!(dst.len(), self.dst_w * self.dst_h * 3, "destination size");
+        self.row_of = [usize::MAX; 2];
+        let n = self.dst_w * 3;
+        let last = self.src_h as i64 - 1;
+        for d in 0..self.dst_h {
+            let r0 = self.y.src[d].clamp(0, last) as usize;
+            let r1 = (self.y.src[d] + 1).clamp(0, last) as usize;
+            let (slot0, slot1) = if self.row_of[1] == r0 { (1, 0) } else { (0, 1) };
+            self.hpass_lut(grey, lut, r0, slot0);
+            self.hpass_lut(grey, lut, r1, slot1);
+            let (b0, b1) = (self.y.w0[d], self.y.w1[d]);
+            let (h0, h1) = (&self.rows[slot0][..n], &self.rows[slot1][..n]);
+            // Zipped slices: no bounds checks, so the compiler vectorises the row.
+            for ((out, &v0), &v1) in dst[d * n..(d + 1) * n].iter_mut().zip(h0).zip(h1) {
+                let v = (((v0 >> 4) * b0) >> 16) + (((v1 >> 4) * b1) >> 16) + 2;
+                *out = (v >> 2).clamp(0, 255) as u8;
+            }
+        }
+    }
+
+    fn hpass_lut(&mut self, grey: &[u8], lut: &[[u8; 3]; 256], r: usize, slot: usize) {
+        if self.row_of[slot] == r {
+            return;
+        }
+        let row = &grey[r * self.src_w..(r + 1) * self.src_w];
+        let out = &mut self.rows[slot];
+        let columns = self.x.src.iter().zip(&self.x.w0).zip(&self.x.w1);
+        for (px, ((&s, &a0), &a1)) in out.chunks_exact_mut(3).zip(columns) {
+            let s = s as usize;
+            let g0 = row[s];
+            let g1 = row.get(s + 1).copied().unwrap_or(g0);
+            let (p0, p1) = (&lut[g0 as usize], &lut[g1 as usize]);
+            px[0] = p0[0] as i32 * a0 + p1[0] as i32 * a1;
+            px[1] = p0[1] as i32 * a0 + p1[1] as i32 * a1;
+            px[2] = p0[2] as i32 * a0 + p1[2] as i32 * a1;
+        }
+        self.row_of[slot] = r;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn resizing_through_the_table_equals_colouring_then_resizing() {
+        use crate::colormap::{ChannelOrder, apply, jet};
+        let lut = jet(ChannelOrder::Bgr);
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        for (w, h, density) in [(240, 180, 4), (240, 180, 64), (346, 260, 16), (64, 64, 2)] {
+            let grey: Vec<u8> = (0..w * h)
+                .map(|_| {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    if state.is_multiple_of(density) {
+                        (state >> 32) as u8
+                    } else {
+                        0
+                    }
+                })
+                .collect();
+            let mut coloured = vec![0u8; w * h * 3];
+            apply(&lut, &grey, &mut coloured);
+            let mut r = Resizer::new(w, h, 64, 64, 3);
+            let (mut want, mut got) = (vec![0u8; 64 * 64 * 3], vec![1u8; 64 * 64 * 3]);
+            r.resize(&coloured, &mut want);
+            r.resize_lut(&grey, &lut, &mut got);
+            assert_eq!(got, want, "{w}x{h}, 1 in {density}");
+        }
+    }
 
     #[test]
     fn identity_size_keeps_the_image() {
