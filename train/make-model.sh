@@ -66,11 +66,12 @@ if [ "${LORO:-0}" = 1 ]; then
     while IFS=$'\t' read -r class path; do
         k=$((k + 1))
         echo "[make-model] LORO fold $k: holding out $path ($class)"
-        "$bin/evgest-framer" dataset "$root" --out "$work/fold$k" --seed "$seed" "$@" \
-            --split recording --hold-out "$path" 2>/dev/null
-        train "$work/fold$k" "$work/fold$k/model" "${LORO_EPOCHS:-$epochs}" --no-val > "$work/fold$k.log" 2>&1 \
-            || { cat "$work/fold$k.log" >&2; exit 1; }
-        grep "test: accuracy" "$work/fold$k.log" | sed "s|^|[make-model]   |"
+        log="$work/fold$k.log"
+        { "$bin/evgest-framer" dataset "$root" --out "$work/fold$k" --seed "$seed" "$@" \
+              --split recording --hold-out "$path" \
+          && train "$work/fold$k" "$work/fold$k/model" "${LORO_EPOCHS:-$epochs}" --no-val; } > "$log" 2>&1 \
+            || { cat "$log" >&2; echo "make-model.sh: LORO fold $k failed (above)" >&2; exit 1; }
+        grep "test: accuracy" "$log" | sed "s|^|[make-model]   |"
         printf '%s\t%s\t%s\n' "$path" "$class" "$work/fold$k/model/metrics.json" >> "$work/folds.tsv"
         rm -f "$work/fold$k"/*_x.npy
     done < "$work/recordings.tsv"

@@ -225,7 +225,7 @@ def load_init_weights(model, path: Path, weights):
     x = (rng.random((4, *WINDOW_SHAPE), dtype=np.float32)
          * (rng.random((4, *WINDOW_SHAPE)) < 0.02)).astype(np.float32)
     keras_out = np.asarray(model(x, training=False), np.float32)
-    diff = check_onnxruntime(path, x, keras_out)
+    diff = check_onnxruntime(path, x, keras_out, "sparse random windows")
     if diff is not None and diff > 1e-4:
         sys.exit(f"[train] error: --init-from {path}: the loaded weights give other outputs "
                  f"than the ONNX file (max abs diff {diff:.3g}); it was not exported by this trainer")
@@ -488,7 +488,7 @@ def export_onnx(tf, tf2onnx, model, path: Path, opset: int):
             "output": {"name": graph.output[0].name, "shape": out_dims}, "nodes": len(graph.node)}
 
 
-def check_onnxruntime(path: Path, windows: np.ndarray, keras_out: np.ndarray):
+def check_onnxruntime(path: Path, windows: np.ndarray, keras_out: np.ndarray, what: str = "parity windows"):
     try:
         import onnxruntime as ort  # noqa: PLC0415
     except ImportError:
@@ -500,7 +500,7 @@ def check_onnxruntime(path: Path, windows: np.ndarray, keras_out: np.ndarray):
     outs = np.concatenate([sess.run([OUTPUT_NAME], {INPUT_NAME: windows[i:i + 1]})[0]
                            for i in range(windows.shape[0])])
     diff = float(np.max(np.abs(outs - keras_out)))
-    print(f"[train] onnxruntime {ort.__version__} vs Keras on {windows.shape[0]} parity windows: "
+    print(f"[train] onnxruntime {ort.__version__} vs Keras on {windows.shape[0]} {what}: "
           f"max abs diff {diff:.3g}")
     return diff
 

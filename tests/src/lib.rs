@@ -341,12 +341,16 @@ pub fn run_status(binary: &str, args: &[&str]) -> (i32, String) {
         .current_dir(repo())
         .output()
         .unwrap();
-    let text = format!(
+    (out.status.code().unwrap_or(-1), output_text(&out))
+}
+
+/// A finished process's stdout then stderr, as text.
+pub fn output_text(out: &std::process::Output) -> String {
+    format!(
         "{}{}",
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
-    );
-    (out.status.code().unwrap_or(-1), text)
+    )
 }
 
 /// `evgest-acquire replay --loop` of the four bundled recordings to `to` at `speed`× real

@@ -193,30 +193,20 @@ fn a_synthetic_corpus_says_so_and_holds_out_whole_recordings_and_transitions() {
     for r in mixed {
         assert!((r.sum() - 1.0).abs() < 1e-6 && r.iter().filter(|&&v| v > 0.0).count() == 2);
     }
-    let (code, text) = run_status(
-        "evgest-framer",
-        &[
+    // A fold without its held-out recording, or naming one that is not there: refused.
+    let fold = |extra: &[&str]| {
+        let mut args = vec![
             "dataset",
             corpus.to_str().unwrap(),
             "--out",
             out.to_str().unwrap(),
-            "--split",
-            "recording",
-        ],
-    );
+        ];
+        args.extend(["--split", "recording"]);
+        args.extend(extra);
+        run_status("evgest-framer", &args)
+    };
+    let (code, text) = fold(&[]);
     assert!(code != 0 && text.contains("needs --hold-out"), "{text}");
-    let (code, text) = run_status(
-        "evgest-framer",
-        &[
-            "dataset",
-            corpus.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--split",
-            "recording",
-            "--hold-out",
-            "nothing-like-this",
-        ],
-    );
+    let (code, text) = fold(&["--hold-out", "nothing-like-this"]);
     assert!(code != 0 && text.contains("no recording under"), "{text}");
 }

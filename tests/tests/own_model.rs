@@ -26,6 +26,25 @@ fn command(control: &str, text: &str) -> String {
     String::from_utf8_lossy(&buf[..n]).trim().to_string()
 }
 
+/// `evgest-acquire takes` into `data` for `class`, no countdown, commanded on `control`.
+fn start_takes(data: &std::path::Path, class: &str, control: &str, prefix: &str) -> Stage {
+    Stage::start(
+        "evgest-acquire",
+        &[
+            "takes",
+            data.to_str().unwrap(),
+            "--class",
+            class,
+            "--countdown-s",
+            "0",
+            "--control",
+            control,
+            "--ipc-prefix",
+            prefix,
+        ],
+    )
+}
+
 #[test]
 fn from_an_empty_folder_to_a_swapped_in_model_of_ones_own() {
     let python = repo().join("train/.venv/bin/python");
@@ -55,21 +74,7 @@ fn from_an_empty_folder_to_a_swapped_in_model_of_ones_own() {
     // Two takes of every class, each one bundled recording replayed while the take runs.
     for class in CLASSES {
         let control = format!("127.0.0.1:{}", free_port());
-        let takes = Stage::start(
-            "evgest-acquire",
-            &[
-                "takes",
-                data.to_str().unwrap(),
-                "--class",
-                class,
-                "--countdown-s",
-                "0",
-                "--control",
-                &control,
-                "--ipc-prefix",
-                p,
-            ],
-        );
+        let takes = start_takes(&data, class, &control, p);
         for _ in 0..2 {
             assert_eq!(command(&control, "start"), "ok");
             std::thread::sleep(Duration::from_millis(150));
@@ -122,11 +127,7 @@ fn from_an_empty_folder_to_a_swapped_in_model_of_ones_own() {
         .env("LORO", "1")
         .output()
         .unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = output_text(&out);
     assert!(out.status.success(), "make-model.sh failed:\n{text}");
     assert_eq!(text.matches("LORO fold").count(), 8, "{text}");
     let sidecar: serde_json::Value =
@@ -299,21 +300,7 @@ fn a_recording_that_outgrows_its_bound_is_written_and_ended_and_an_empty_take_is
     let front = Front::start("bench-bounds", &[], &[]);
     let data = temp_dir("bench-bounds");
     let control = format!("127.0.0.1:{}", free_port());
-    let takes = Stage::start(
-        "evgest-acquire",
-        &[
-            "takes",
-            data.to_str().unwrap(),
-            "--class",
-            "pick",
-            "--countdown-s",
-            "0",
-            "--control",
-            &control,
-            "--ipc-prefix",
-            &front.prefix,
-        ],
-    );
+    let takes = start_takes(&data, "pick", &control, &front.prefix);
     // Nothing streams: the take is refused, said, and the recorder goes on.
     assert_eq!(command(&control, "toggle"), "ok");
     std::thread::sleep(Duration::from_millis(300));

@@ -53,6 +53,16 @@ impl FrameProcessor {
 }
 
 /// Divides by the image's maximum; an all-zero image stays zero.
+/// The model frame of a TBR image without a single event: what a window is padded with
+/// where a sequence is shorter than the window (the dataset builder, the robustness
+/// evaluation).
+pub fn empty_frame(width: u16, height: u16, order: ChannelOrder) -> Vec<f32> {
+    let mut out = vec![0.0; FRAME_VALUES];
+    FrameProcessor::new(width, height, order)
+        .process(&vec![0; width as usize * height as usize], &mut out);
+    out
+}
+
 pub fn normalize_by_max(src: &[u8], out: &mut [f32]) {
     let max = src.iter().copied().max().unwrap_or(0);
     if max == 0 {
@@ -81,6 +91,15 @@ mod tests {
         assert_eq!(out, [0.0, 0.25, 1.0]);
         normalize_by_max(&[0, 0, 0], &mut out);
         assert_eq!(out, [0.0; 3]);
+    }
+
+    #[test]
+    fn the_empty_frame_is_the_frame_of_an_empty_image() {
+        let mut p = FrameProcessor::new(240, 180, ChannelOrder::Rgb);
+        let mut out = vec![0.0; FRAME_VALUES];
+        p.process(&vec![0; 240 * 180], &mut out);
+        assert_eq!(empty_frame(240, 180, ChannelOrder::Rgb), out);
+        assert!(out.chunks(3).all(|c| c == [0.0, 0.0, 1.0]));
     }
 
     #[test]

@@ -242,8 +242,9 @@ impl Bench {
         let recording = matches!(self.state, State::Recording(_));
         match (&mut self.mode, c) {
             (_, Command::Quit) => self.quit = true,
-            (Mode::Takes { .. }, Command::Toggle) if recording => self.end_take()?,
-            (Mode::Takes { .. }, Command::Stop) if recording => self.end_take()?,
+            (Mode::Takes { .. }, Command::Toggle | Command::Stop) if recording => {
+                self.end_take()?
+            }
             (Mode::Takes { countdown, .. }, Command::Toggle | Command::Start)
                 if matches!(self.state, State::Idle) =>
             {
@@ -394,8 +395,8 @@ impl Bench {
             return Ok(());
         };
         let stream = (h.stream_id, sensor, h.epoch);
-        let recording =
-            matches!(self.state, State::Recording(_)) || matches!(self.mode, Mode::Session { .. });
+        // A session records from its start to its end (its state is always Recording).
+        let recording = matches!(self.state, State::Recording(_));
         if recording && !self.events.is_empty() && self.stream.is_some_and(|s| s != stream) {
             self.line("the camera stream restarted (acquire restart, camera reset or another sensor): ending the recording here");
             match self.mode {

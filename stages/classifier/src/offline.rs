@@ -493,6 +493,18 @@ pub struct Summary {
     pub text: String,
 }
 
+/// Recall of each class (rows: truth); `None` for a class with no window.
+pub fn per_class_recall(confusion: &[Vec<u64>]) -> Vec<Option<f64>> {
+    confusion
+        .iter()
+        .enumerate()
+        .map(|(i, row)| {
+            let n: u64 = row.iter().sum();
+            (n > 0).then(|| row[i] as f64 / n as f64)
+        })
+        .collect()
+}
+
 pub fn summarise(classes: &[String], confusion: &[Vec<u64>]) -> Summary {
     let total: u64 = confusion.iter().flatten().sum();
     let correct: u64 = (0..classes.len()).map(|i| confusion[i][i]).sum();
@@ -501,14 +513,7 @@ pub fn summarise(classes: &[String], confusion: &[Vec<u64>]) -> Summary {
     } else {
         correct as f64 / total as f64
     };
-    let recall: Vec<Option<f64>> = confusion
-        .iter()
-        .enumerate()
-        .map(|(i, row)| {
-            let n: u64 = row.iter().sum();
-            (n > 0).then(|| row[i] as f64 / n as f64)
-        })
-        .collect();
+    let recall = per_class_recall(confusion);
     let mut text = format!(
         "accuracy {:.1} % ({correct}/{total} windows)\n",
         accuracy * 100.0

@@ -14,11 +14,10 @@ use anyhow::{Context, Result, bail};
 use evgest_formats::recording::{RawEvent, Recording};
 use evgest_formats::sensor::Sensor;
 use evgest_frames::frame_events_with;
-use evgest_frames::model_input::FrameProcessor;
+use evgest_frames::model_input::empty_frame;
 use evgest_pipeline::training::augment::{Augment, DEFAULT_PERTURBATIONS};
 use evgest_pipeline::training::corpus::Corpus;
 use evgest_pipeline::training::{Short, time_cut, window_frames, windows};
-use evgest_pipeline::wire::FRAME_VALUES;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -73,14 +72,7 @@ impl Cell {
     fn from_confusion(confusion: Vec<Vec<u64>>) -> Cell {
         let windows: u64 = confusion.iter().flatten().sum();
         let correct: u64 = (0..confusion.len()).map(|i| confusion[i][i]).sum();
-        let recall: Vec<Option<f64>> = confusion
-            .iter()
-            .enumerate()
-            .map(|(i, row)| {
-                let n: u64 = row.iter().sum();
-                (n > 0).then(|| row[i] as f64 / n as f64)
-            })
-            .collect();
+        let recall = crate::offline::per_class_recall(&confusion);
         let known: Vec<f64> = recall.iter().flatten().copied().collect();
         Cell {
             windows,
@@ -199,13 +191,12 @@ pub fn run(args: RobustnessArgs) -> Result<()> {
         };
         parts.push((s.class, events));
     }
-    let empty = {
-        let (w, h) = (args.sensor.width(), args.sensor.height());
-        let mut v = vec![0.0; FRAME_VALUES];
-        let mut p = FrameProcessor::new(w, h, nets[0].card.channel_order);
-        p.process(&vec![0; w as usize * h as usize], &mut v);
-        v
-    };
+    // Padding in each model's own channel order.
+    let (w, h) = (args.sensor.width(), args.sensor.height());
+    let empties: Vec<Vec<f32>> = nets
+        .iter()
+        .map(|n| empty_frame(w, h, n.card.channel_order))
+        .collect();
     // Two models of one name (an old and a new default) are told apart by their folder.
     let names: Vec<String> = nets
         .iter()
@@ -235,10 +226,10 @@ pub fn run(args: RobustnessArgs) -> Result<()> {
             })
             .collect();
         let mut row = Vec::new();
-        for net in nets.iter_mut() {
+        for (net, empty) in nets.iter_mut().zip(&empties) {
             let mut confusion = vec![vec![0u64; classes.len()]; classes.len()];
             for (class, ev) in &perturbed {
-                classify_part(net, ev, args.sensor, &empty, &mut confusion, *class)?;
+                classify_part(net, ev, args.sensor, empty, &mut confusion, *class)?;
             }
             row.push(Cell::from_confusion(confusion));
         }

@@ -7,7 +7,7 @@ use evgest_formats::npy::F32Writer;
 use evgest_formats::recording::{RawEvent, Recording};
 use evgest_formats::sensor::Sensor;
 use evgest_frames::frame_events_with;
-use evgest_frames::model_input::FrameProcessor;
+use evgest_frames::model_input::empty_frame;
 use evgest_pipeline::training::augment::{Augment, AugmentRanges};
 use evgest_pipeline::training::corpus::Corpus;
 use evgest_pipeline::training::{
@@ -96,6 +96,15 @@ pub struct DatasetArgs {
 pub enum Ranges {
     Cell,
     Legacy,
+}
+
+impl Ranges {
+    pub fn ranges(self) -> AugmentRanges {
+        match self {
+            Ranges::Cell => AugmentRanges::default(),
+            Ranges::Legacy => AugmentRanges::legacy(),
+        }
+    }
 }
 
 /// The frames of one sequence and the windows taken from it.
@@ -189,22 +198,11 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         }
     }
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let mut ranges = match args.augment_ranges {
-        Ranges::Cell => AugmentRanges::default(),
-        Ranges::Legacy => AugmentRanges::legacy(),
-    };
+    let mut ranges = args.augment_ranges.ranges();
     if let Some(px) = args.max_shift_px {
         ranges.max_shift_px = px;
     }
-    let empty = {
-        let mut p = FrameProcessor::new(args.sensor.width(), args.sensor.height(), order);
-        let mut v = vec![0.0; FRAME_VALUES];
-        p.process(
-            &vec![0; args.sensor.width() as usize * args.sensor.height() as usize],
-            &mut v,
-        );
-        v
-    };
+    let empty = empty_frame(args.sensor.width(), args.sensor.height(), order);
     let bar = ProgressBar::new(corpus.sources.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{prefix:>8} [{bar:30}] {pos}/{len} recordings {msg}")?

@@ -7,11 +7,12 @@
 //! It is never data: every file is named `synthetic_<n>_events.npy`, and the folder gets a
 //! `SYNTHETIC.md` that says what it was made from and how.
 
+use crate::dataset::Ranges;
 use anyhow::{Context, Result, bail};
 use evgest_formats::npy;
 use evgest_formats::recording::{RawEvent, Recording};
 use evgest_formats::sensor::Sensor;
-use evgest_pipeline::training::augment::{Augment, AugmentRanges};
+use evgest_pipeline::training::augment::Augment;
 use evgest_pipeline::training::bench::take_paths;
 use evgest_pipeline::training::corpus::Corpus;
 use evgest_pipeline::training::time_cut;
@@ -59,8 +60,8 @@ pub fn run(args: SynthesizeArgs) -> Result<()> {
     }
     let base: Augment = args.base.parse()?;
     let ranges = match args.vary.as_str() {
-        "cell" => Some(AugmentRanges::default()),
-        "legacy" => Some(AugmentRanges::legacy()),
+        "cell" => Some(Ranges::Cell.ranges()),
+        "legacy" => Some(Ranges::Legacy.ranges()),
         _ => None,
     };
     let corpus = Corpus::find(&args.root, &[])?;
