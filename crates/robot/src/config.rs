@@ -1,7 +1,8 @@
-//! The robot-side configuration file: validation parameters and the assembly plan.
+//! The robot-side configuration: validation parameters and the assembly plan.
 //!
-//! One TOML file, read by `evgest-bridge --config` and `evgest-classifier offline --config`,
-//! so what was evaluated offline is what runs beside the robot:
+//! Part of the cell file (`evgest_pipeline::cell`), read by `evgest-bridge --config` and
+//! `evgest-classifier offline --config`, so what was evaluated offline is what runs beside
+//! the robot; the stages' sections of the file are left to the stages:
 //!
 //! ```toml
 //! plan = "gearbox.toml" # an assembly plan file (relative to this file), or an inline
@@ -28,11 +29,13 @@ pub struct Config {
 }
 
 #[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
 struct File {
     validation: Option<ValidationConfig>,
     /// A path string or an inline table; told apart by hand for clear errors.
     plan: Option<toml::Value>,
+    /// The rest: the stages' sections of a cell file, nothing else.
+    #[serde(flatten)]
+    stages: toml::Table,
 }
 
 impl Config {
@@ -51,6 +54,11 @@ impl Config {
     /// Parses config text; a plan path is taken relative to `dir`.
     pub fn parse(text: &str, dir: &Path) -> Result<Config, ConfigError> {
         let file: File = toml::from_str(text).map_err(ConfigError::Toml)?;
+        // A cell file holds the stages' sections too: theirs to check, not this config's.
+        let sections = evgest_pipeline::cell::sections();
+        if let Some(key) = file.stages.keys().find(|k| !sections.contains(&k.as_str())) {
+            return Err(ConfigError::Unknown(key.clone(), sections.join("], [")));
+        }
         if let Some(v) = &file.validation {
             v.validate()?;
         }
@@ -105,6 +113,10 @@ pub enum ConfigError {
         path: PathBuf,
         source: Box<ConfigError>,
     },
+    #[error(
+        "unknown key or section `{0}`: a config has `plan`, [validation] and the cell file's [{1}]"
+    )]
+    Unknown(String, String),
     #[error("not a valid config")]
     Toml(#[source] toml::de::Error),
     #[error(transparent)]
@@ -158,7 +170,11 @@ mod tests {
     #[test]
     fn mistakes_are_named() {
         let e = |t: &str| crate::chain(&Config::parse(t, Path::new(".")).unwrap_err());
-        assert!(e("[validation]\nsmoothin = 3\n").contains("unknown field"));
+        let typo = e("[validation]\nsmoothin = 3\n");
+        assert!(
+            typo.contains("unknown field") && typo.contains("line 2"),
+            "{typo}"
+        );
         assert!(e("[validation]\nmin_confidence = 2.0\n").contains("min_confidence"));
         assert!(e("[plan]\nsteps = [\"pick\"]\n").contains("[validation]"));
         let plan = Config::parse("[validation]\n[plan]\nsteps = [\"pick\"]\n", Path::new("."))
@@ -171,5 +187,10 @@ mod tests {
         assert!(e("[validation]\n[plan]\nstep = [\"pick\"]\n").contains("[plan]: unknown field"));
         assert!(e("plan = 3\n[validation]\n").contains("path"));
         assert!(e("plan = \"missing.toml\"\n[validation]\n").contains("missing.toml"));
+        // A cell file's stage sections are the stages' to check.
+        let cell = Config::parse("[framer]\nbins = 3\n[validation]\n", Path::new(".")).unwrap();
+        assert!(cell.validation.is_some());
+        assert!(e("[framr]\n").contains("unknown key or section `framr`"));
+        assert!(e("smoothing = 3\n").contains("`smoothing`"));
     }
 }

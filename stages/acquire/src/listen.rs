@@ -85,7 +85,7 @@ impl ListenArgs {
     }
 
     /// jAER's layout options mean nothing to a SPIF stream: refuse them by name.
-    fn check(&self) -> Result<()> {
+    pub fn check(&self) -> Result<()> {
         let j = &self.jaer;
         if self.format == WireFormat::Spif
             && (j.no_sequence_number || j.timestamp_first || j.swap_bytes)

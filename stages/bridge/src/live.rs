@@ -5,6 +5,7 @@ use crate::keys::Keys;
 use crate::ros2::{self, Ros, RosArgs};
 use crate::session::{self, ZenohArgs, zenoh_error};
 use anyhow::{Context, Result};
+use evgest_pipeline::cell::CellArgs;
 use evgest_pipeline::gaps::SequenceGaps;
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
@@ -32,10 +33,6 @@ pub struct Args {
     /// The first chunks of every key: <prefix>/<cell>/{classification,action,next,status}.
     #[arg(long, default_value = "evgest", value_name = "PREFIX")]
     pub key_prefix: String,
-    /// The robot-side config (TOML): a [validation] section publishes validated actions on
-    /// `action`, a plan publishes the expected next step on `next`.
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
     /// Publish validated actions on `action`; without a [validation] section in --config,
     /// with the defaults (smoothing 3, min_confidence 0.6, min_dwell_ms 100).
     #[arg(long)]
@@ -53,6 +50,11 @@ pub struct Args {
     pub ros: RosArgs,
     #[command(flatten)]
     pub ipc: IpcArgs,
+    /// The cell file: its [bridge] and [cell] sections, and the robot side (a [validation]
+    /// section publishes validated actions on `action`, a plan the expected next step on
+    /// `next`).
+    #[command(flatten)]
+    pub cell_file: CellArgs,
 }
 
 evgest_pipeline::declare_stats! {
@@ -169,7 +171,7 @@ fn ros_count(ok: bool) -> Count {
 
 /// Validation and plan from `--config`, `--validate` and `--plan` (the flags add to the file).
 fn derive(args: &Args, keys: &Keys) -> Result<Box<dyn Derive>> {
-    let file = match &args.config {
+    let file = match &args.cell_file.config {
         Some(path) => evgest_robot::config::Config::from_path(path)?,
         None => evgest_robot::config::Config::default(),
     };
@@ -358,6 +360,15 @@ impl Stage for Bridge<'_> {
             self.stats.get(Count::DropGaps)
         ))
     }
+}
+
+/// Everything the bridge can refuse in its settings, checked before anything is opened
+/// (and by `--check-config`).
+pub fn check(args: &Args) -> Result<()> {
+    let keys = Keys::new(&args.key_prefix, &args.cell)?;
+    session::build(&args.zenoh)?;
+    derive(args, &keys)?;
+    Ok(())
 }
 
 pub fn run(args: Args) -> Result<()> {

@@ -6,9 +6,11 @@ mod live;
 mod ros2;
 mod session;
 
-use clap::Parser;
+use evgest_pipeline::cell::StageName;
 
 fn main() -> std::process::ExitCode {
-    let args = live::Args::parse();
+    let args = evgest_pipeline::cell::parse_args::<live::Args>(StageName::Bridge, |args| {
+        live::check(args).map_err(|e| format!("{e:#}"))
+    });
     evgest_pipeline::runtime::exit_code("evgest-bridge", live::run(args))
 }

@@ -447,6 +447,11 @@ impl Stage for Classifier {
     }
 }
 
+/// Loads the model as the stage would (the sidecar, the stride): `--check-config`.
+pub fn check(args: &LiveArgs) -> Result<()> {
+    Loaded::load(args).map(|_| ())
+}
+
 pub fn run(args: LiveArgs) -> Result<()> {
     let model = Loaded::load(&args)?;
     let mut rt = StageRuntime::open("evgest-classifier", &args.ipc)?;

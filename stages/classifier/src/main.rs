@@ -20,6 +20,8 @@ struct Cli {
     command: Option<Command>,
     #[command(flatten)]
     live: live::LiveArgs,
+    #[command(flatten)]
+    _cell: evgest_pipeline::cell::CellArgs,
 }
 
 #[derive(Subcommand)]
@@ -32,7 +34,13 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
+    let cli = evgest_pipeline::cell::parse_args::<Cli>(
+        evgest_pipeline::cell::StageName::Classifier,
+        |cli: &Cli| match &cli.command {
+            None => live::check(&cli.live).map_err(|e| format!("{e:#}")),
+            Some(_) => Ok(()),
+        },
+    );
     let result = match cli.command {
         Some(Command::Offline(args)) => offline::run(args),
         Some(Command::Robustness(args)) => robustness::run(args),

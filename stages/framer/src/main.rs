@@ -24,6 +24,8 @@ struct Cli {
     command: Option<Command>,
     #[command(flatten)]
     live: live::LiveArgs,
+    #[command(flatten)]
+    _cell: evgest_pipeline::cell::CellArgs,
 }
 
 #[derive(Subcommand)]
@@ -96,7 +98,19 @@ impl FrameArgs {
 }
 
 fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
+    let cli = evgest_pipeline::cell::parse_args::<Cli>(
+        evgest_pipeline::cell::StageName::Framer,
+        |cli: &Cli| match &cli.command {
+            None => cli
+                .live
+                .frame
+                .tbr()
+                .and(cli.live.frame.accumulation())
+                .map(|_| ())
+                .map_err(|e| format!("{e:#}")),
+            Some(_) => Ok(()),
+        },
+    );
     let result = match cli.command {
         Some(Command::Offline(args)) => offline::run(args),
         Some(Command::Dataset(args)) => dataset::run(args),

@@ -37,6 +37,8 @@ struct Cli {
     command: Option<Command>,
     #[command(flatten)]
     watch: WatchArgs,
+    #[command(flatten)]
+    _cell: evgest_pipeline::cell::CellArgs,
 }
 
 #[derive(Subcommand)]
@@ -85,7 +87,10 @@ enum View {
 }
 
 fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
+    let cli = evgest_pipeline::cell::parse_args::<Cli>(
+        evgest_pipeline::cell::StageName::Monitor,
+        |_: &Cli| Ok(()),
+    );
     let result = match cli.command {
         Some(Command::Plot(args)) => plot::run(args),
         Some(Command::Bench(args)) => bench::run(args),

@@ -78,7 +78,8 @@ impl Watchdog {
     }
 }
 
-/// Common command-line options of the stages.
+// The common command-line options of the stages (a plain comment: clap would take a doc
+// comment of a flattened struct for the stage's own description).
 #[derive(clap::Args, Clone, Debug)]
 pub struct IpcArgs {
     /// Prefix of the shared-memory service names; pipelines with different prefixes on one
