@@ -366,8 +366,8 @@ fn bad_cells_endpoints_and_configs_fail_at_start_with_the_reason() {
     assert!(with(&["--listen", "udp/127.0.0.1:7447"]).contains("protocol 'udp' is not built"));
     assert!(with(&["--connect", "tcp/127.0.0.1:x"]).contains("--connect"));
     assert!(with(&["--mode", "client"]).contains("--mode client needs a router"));
-    assert!(with(&["--config", "/nonexistent/evgest.toml"]).contains("cannot read the config"));
-    assert!(with(&["--plan", "deploy/systemd/evgest.target"]).contains("plan"));
+    assert!(with(&["--config", "/nonexistent/evgest.toml"]).contains("cannot read the cell file"));
+    assert!(with(&["--plan", "deploy/systemd/evgest@.target"]).contains("plan"));
     // A port another process holds: Zenoh cannot listen, the bridge says so and exits.
     let held = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let listen = format!("tcp/{}", held.local_addr().unwrap());

@@ -13,6 +13,7 @@ mod faults;
 mod foxglove;
 mod framing;
 mod hostile;
+mod launcher;
 mod observability;
 mod offline;
 mod overload;

@@ -121,7 +121,7 @@ fn shared_memory_belongs_to_the_running_user_only() {
 #[test]
 fn bad_options_are_refused_with_a_message_that_names_them() {
     for (binary, args, expect) in [
-        ("evgest-framer", vec!["--bins", "9"], "bins = 9"),
+        ("evgest-framer", vec!["--bins", "9"], "9 is not in 1..=8"),
         ("evgest-framer", vec!["--period-us", "3"], "period = 3"),
         (
             "evgest-framer",

@@ -16,26 +16,27 @@ fn units_pass_systemd_analyze_verify() {
     {
         return skip_or_fail_without("systemd-analyze", "apt-get install systemd");
     }
+    // The templates and their shared drop-in, with the binaries where this build has them,
+    // verified as the instances of two cells.
     let dir = temp_dir("units");
     let release = bin("evgest-acquire")
         .parent()
         .unwrap()
         .display()
         .to_string();
-    let mut files = Vec::new();
-    for entry in std::fs::read_dir(repo().join("deploy/systemd")).unwrap() {
-        let p = entry.unwrap().path();
-        let text = std::fs::read_to_string(&p)
-            .unwrap()
-            .replace("/usr/local/bin", &release);
-        let to = dir.join(p.file_name().unwrap());
-        std::fs::write(&to, text).unwrap();
-        files.push(to);
+    copy_units(&repo().join("deploy/systemd"), &dir, &release);
+    let mut units = Vec::new();
+    for cell in ["cell1", "cell2"] {
+        units.push(format!("evgest@{cell}.target"));
+        for stage in ["acquire", "framer", "classifier", "bridge", "monitor"] {
+            units.push(format!("evgest-{stage}@{cell}.service"));
+        }
     }
-    assert_eq!(files.len(), 6, "five services and a target");
     let out = Command::new("systemd-analyze")
         .args(["verify", "--man=no"])
-        .args(&files)
+        .args(&units)
+        .current_dir(&dir)
+        .env("SYSTEMD_UNIT_PATH", format!("{}:", dir.display()))
         .output()
         .unwrap();
     let text = format!(
@@ -47,6 +48,38 @@ fn units_pass_systemd_analyze_verify() {
         out.status.success() && text.trim().is_empty(),
         "systemd-analyze verify:\n{text}"
     );
+    // The drop-in is read: a wrong key in it is reported.
+    let conf = dir.join("evgest-.service.d/evgest.conf");
+    let mut text = std::fs::read_to_string(&conf).unwrap();
+    text.push_str("NotASetting=1\n");
+    std::fs::write(&conf, text).unwrap();
+    let out = Command::new("systemd-analyze")
+        .args(["verify", "--man=no", "evgest-framer@cell1.service"])
+        .current_dir(&dir)
+        .env("SYSTEMD_UNIT_PATH", format!("{}:", dir.display()))
+        .output()
+        .unwrap();
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("NotASetting"),
+        "the shared drop-in was not read"
+    );
+}
+
+/// Copies a folder of units (and their drop-in folders), with `/usr/bin` replaced by `bin`.
+fn copy_units(from: &std::path::Path, to: &std::path::Path, bin: &str) {
+    for entry in std::fs::read_dir(from).unwrap() {
+        let p = entry.unwrap().path();
+        let target = to.join(p.file_name().unwrap());
+        if p.is_dir() {
+            std::fs::create_dir_all(&target).unwrap();
+            copy_units(&p, &target, bin);
+        } else {
+            let text = std::fs::read_to_string(&p)
+                .unwrap()
+                .replace("/usr/bin/evgest", &format!("{bin}/evgest"));
+            std::fs::write(&target, text).unwrap();
+        }
+    }
 }
 
 #[test]

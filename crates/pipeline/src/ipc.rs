@@ -186,6 +186,35 @@ pub const STATS_QOS: Qos = Qos {
     max_subscribers: 8,
 };
 
+/// The environment variable naming the folder where iceoryx2 keeps its node and service
+/// files (default `/tmp/iceoryx2/`, shared by every user of the host). The units and
+/// `evgest up` set it to a folder the cell's user owns, so a cell never depends on who
+/// created `/tmp/iceoryx2` first.
+pub const IPC_ROOT_ENV: &str = "EVGEST_IPC_ROOT";
+
+/// iceoryx2's configuration for this process: the global one, with the root folder of
+/// [`IPC_ROOT_ENV`] when it is set.
+pub fn config() -> &'static Config {
+    static CONFIG: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
+    CONFIG.get_or_init(|| {
+        let mut config = Config::global_config().clone();
+        if let Some(root) = std::env::var_os(IPC_ROOT_ENV).filter(|r| !r.is_empty()) {
+            let mut root = root.to_string_lossy().into_owned();
+            if !root.ends_with('/') {
+                root.push('/');
+            }
+            match iceoryx2::prelude::Path::new(root.as_bytes()) {
+                Ok(path) => config.global.set_root_path(&path),
+                Err(e) => eprintln!(
+                    "evgest: warning: {IPC_ROOT_ENV}={root} is not a usable path ({e:?}); \
+                     using iceoryx2's default"
+                ),
+            }
+        }
+        config
+    })
+}
+
 /// A node for this process. Dead nodes (from a crashed stage) are cleaned first, so their
 /// stale shared memory never blocks this one.
 pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
@@ -198,6 +227,7 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
     })?;
     let node = NodeBuilder::new()
         .name(&node_name)
+        .config(config())
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(IpcError::Node)?;
@@ -210,7 +240,7 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
 /// every sample. Every stage calls it at each stats interval; returns the nodes removed.
 pub fn sweep_dead_nodes() -> usize {
     let mut removed = 0;
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let _ = Node::<ipc::Service>::list(config(), |state| {
         if let NodeState::Dead(view) = state
             && view.try_remove_stale_resources().is_ok()
         {
@@ -228,7 +258,7 @@ pub fn sweep_dead_nodes() -> usize {
 pub fn dead_node_pids() -> Vec<u32> {
     use iceoryx2::node::NodeView;
     let mut dead = Vec::new();
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let _ = Node::<ipc::Service>::list(config(), |state| {
         if let NodeState::Dead(view) = state
             && view.details().is_some()
         {

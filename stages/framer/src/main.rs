@@ -44,8 +44,8 @@ pub struct FrameArgs {
     /// TBR frame period T, µs (time accumulation only) [default: 100000].
     #[arg(long, value_name = "US")]
     pub period_us: Option<i64>,
-    /// TBR bins per frame N (1..=8).
-    #[arg(long, default_value_t = 8)]
+    /// TBR bins per frame N (1..=8: one bit each of a byte per pixel).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..=8))]
     pub bins: u32,
     /// Where TBR bins end: time (bins of T/N, the default and what the shipped model
     /// expects), count (frames of --events-per-frame events) or area (a bin ends when a

@@ -1,0 +1,602 @@
+//! `evgest up`: one cell's stages as separate processes, supervised as systemd would.
+//!
+//! Every stage's settings are checked first (`--check-config`), so a broken cell file
+//! starts nothing. The stages then start one after the other, each once the one before has
+//! said `READY=1` on its notify socket (the launcher speaks systemd's notify protocol, so the
+//! stages need nothing of their own for it): acquire, framer, classifier, the bridge when the
+//! file has a `[bridge]` section, and the monitor last, in the foreground, because it is
+//! what the operator looks at. A stage that fails (a non-zero exit, a signal, a watchdog
+//! timeout, no readiness in time) is started again after the back-off of [`crate::policy`];
+//! one that fails more often than the start limit is given up on and the cell is stopped
+//! with a message that says which stage and its last words. A stage other than the monitor
+//! that exits cleanly without being asked also stops the cell (a cell that cannot see must
+//! not look as if it could); the monitor exiting cleanly is the operator quitting. Ctrl-C,
+//! SIGTERM or `evgest down` stop every stage in reverse order, each with SIGTERM and, after
+//! the stop timeout, SIGKILL.
+//!
+//! Run as root, the stages run as an unprivileged user (`--user`, default `evgest`), never
+//! as root. The run folder holds per cell the control socket (`evgest status`, `evgest
+//! down`), one notify socket and one log per stage, and the iceoryx2 folder every stage of
+//! the run folder shares (`EVGEST_IPC_ROOT`).
+
+use crate::control::{self, Request};
+use crate::policy::{Policy, StartLimit, UNITS};
+use anyhow::{Context, Result, bail};
+use evgest_pipeline::cell::{CellFile, StageName};
+use evgest_pipeline::ipc::IPC_ROOT_ENV;
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::{Pid, User};
+use std::fs::File;
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::{UnixDatagram, UnixListener, UnixStream};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// How the launcher was asked to run a cell.
+#[derive(clap::Args, Clone, Debug)]
+pub struct UpArgs {
+    /// The cell file; the cell is named after it (cell1.toml → cell1).
+    pub cell: PathBuf,
+    /// Run the stages as this user when started as root (stages never run as root).
+    #[arg(long, default_value = "evgest", value_name = "USER")]
+    pub user: String,
+    #[command(flatten)]
+    pub run: RunDir,
+}
+
+/// Where the launcher keeps its sockets and logs.
+#[derive(clap::Args, Clone, Debug)]
+pub struct RunDir {
+    /// The run folder [default: $EVGEST_RUN_DIR, else /run/evgest as root,
+    /// $XDG_RUNTIME_DIR/evgest, or /tmp/evgest-UID].
+    #[arg(long, value_name = "DIR")]
+    pub run_dir: Option<PathBuf>,
+}
+
+impl RunDir {
+    pub fn path(&self) -> PathBuf {
+        if let Some(dir) = &self.run_dir {
+            return dir.clone();
+        }
+        if let Some(dir) = std::env::var_os("EVGEST_RUN_DIR").filter(|d| !d.is_empty()) {
+            return dir.into();
+        }
+        if nix::unistd::geteuid().is_root() {
+            return "/run/evgest".into();
+        }
+        match std::env::var_os("XDG_RUNTIME_DIR").filter(|d| !d.is_empty()) {
+            Some(dir) => Path::new(&dir).join("evgest"),
+            None => format!("/tmp/evgest-{}", nix::unistd::geteuid()).into(),
+        }
+    }
+
+    /// The folder of one cell.
+    pub fn cell(&self, cell: &str) -> PathBuf {
+        self.path().join(cell)
+    }
+}
+
+/// A cell's name: its file's stem, or the name itself.
+pub fn cell_name(cell: &Path) -> String {
+    cell.file_stem().map_or_else(
+        || cell.display().to_string(),
+        |s| s.to_string_lossy().into_owned(),
+    )
+}
+
+/// Where one stage is in its life.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum State {
+    /// Not started yet (waits for the stages before it).
+    Pending,
+    /// Started, not ready yet.
+    Starting {
+        since: Instant,
+    },
+    /// Ready; `beat` is its last heartbeat.
+    Running {
+        since: Instant,
+        beat: Instant,
+    },
+    /// Failed; starts again at `at`.
+    BackOff {
+        at: Instant,
+    },
+    /// Asked to stop (SIGTERM at `since`).
+    Stopping {
+        since: Instant,
+    },
+    Stopped,
+}
+
+struct Supervised {
+    stage: StageName,
+    binary: PathBuf,
+    notify: UnixDatagram,
+    log: PathBuf,
+    child: Option<Child>,
+    state: State,
+    limit: StartLimit,
+    restarts: u32,
+    last_exit: Option<String>,
+}
+
+/// What ends a cell, and the launcher's exit status.
+#[derive(Clone, Debug)]
+enum Ending {
+    Asked,
+    OperatorQuit,
+    GaveUp(String),
+    ExitedUnasked(String),
+}
+
+impl Ending {
+    fn code(&self) -> u8 {
+        match self {
+            Ending::Asked | Ending::OperatorQuit => 0,
+            Ending::ExitedUnasked(_) => 1,
+            Ending::GaveUp(_) => 3,
+        }
+    }
+}
+
+/// Runs a cell until it is stopped; the exit status says why it ended.
+pub fn run(args: UpArgs) -> Result<u8> {
+    let policy = UNITS;
+    let cell_path = std::fs::canonicalize(&args.cell)
+        .with_context(|| format!("{}: cannot read the cell file", args.cell.display()))?;
+    let file = CellFile::read(&cell_path)?;
+    let name = cell_name(&cell_path);
+    let stages: Vec<StageName> = StageName::ALL
+        .into_iter()
+        .filter(|s| *s != StageName::Bridge || file.has_section(s.section()))
+        .collect();
+    let bin_dir = std::env::current_exe()?
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default();
+    let binary = |s: StageName| {
+        let beside = bin_dir.join(s.binary());
+        if beside.exists() {
+            beside
+        } else {
+            PathBuf::from(s.binary())
+        }
+    };
+    let user = run_as(&args.user)?;
+
+    // Every stage's settings first: a broken file starts nothing.
+    for stage in &stages {
+        let out = as_user(Command::new(binary(*stage)), user.as_ref())
+            .arg("--config")
+            .arg(&cell_path)
+            .arg("--check-config")
+            .stdin(Stdio::null())
+            .output()
+            .with_context(|| format!("starting {} --check-config", binary(*stage).display()))?;
+        if !out.status.success() {
+            bail!(
+                "{} refuses the cell file; nothing was started:\n{}",
+                stage.binary(),
+                String::from_utf8_lossy(&out.stderr).trim_end()
+            );
+        }
+    }
+
+    let dir = args.run.cell(&name);
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let ipc_root = args.run.path().join("iceoryx2");
+    std::fs::create_dir_all(&ipc_root)?;
+    if let Some(u) = &user {
+        chown(&ipc_root, u)?;
+    }
+    let control_path = dir.join("control.sock");
+    if UnixStream::connect(&control_path).is_ok() {
+        bail!(
+            "cell {name} is already up (its launcher answers on {}); `evgest down {name}` first",
+            control_path.display()
+        );
+    }
+    let _ = std::fs::remove_file(&control_path);
+    let control = UnixListener::bind(&control_path)
+        .with_context(|| format!("listening on {}", control_path.display()))?;
+    control.set_nonblocking(true)?;
+
+    let mut supervised = Vec::new();
+    for stage in &stages {
+        let path = dir.join(format!("{}.notify", stage.section()));
+        let _ = std::fs::remove_file(&path);
+        let notify = UnixDatagram::bind(&path)?;
+        notify.set_nonblocking(true)?;
+        if let Some(u) = &user {
+            chown(&path, u)?;
+        }
+        supervised.push(Supervised {
+            stage: *stage,
+            binary: binary(*stage),
+            notify,
+            log: dir.join(format!("{}.log", stage.section())),
+            child: None,
+            state: State::Pending,
+            limit: StartLimit::default(),
+            restarts: 0,
+            last_exit: None,
+        });
+    }
+
+    let stop_signal = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop_signal))?;
+    }
+    say(&format!(
+        "cell {name} ({}): starting {}; logs in {}",
+        cell_path.display(),
+        stages
+            .iter()
+            .map(|s| s.binary())
+            .collect::<Vec<_>>()
+            .join(", "),
+        dir.display()
+    ));
+    let launched = Instant::now();
+    let mut waiters: Vec<UnixStream> = Vec::new();
+    let mut ending: Option<Ending> = None;
+    let mut announced = false;
+    let env = Launch {
+        cell: &cell_path,
+        ipc_root: &ipc_root,
+        user: user.as_ref(),
+        notify_dir: &dir,
+    };
+
+    while ending.is_none() {
+        let now = Instant::now();
+        if stop_signal.load(Ordering::Relaxed) {
+            ending = Some(Ending::Asked);
+            break;
+        }
+        // Control requests.
+        while let Ok((stream, _)) = control.accept() {
+            match control::read_request(&stream) {
+                Some(Request::Status) => {
+                    let text = status_text(&name, &cell_path, launched, &supervised, &ipc_root);
+                    let _ = (&stream).write_all(text.as_bytes());
+                }
+                Some(Request::Down) => {
+                    ending = Some(Ending::Asked);
+                    waiters.push(stream);
+                }
+                None => {}
+            }
+        }
+        // Notifications, exits, timeouts, starts.
+        let mut previous_ready = true;
+        for s in supervised.iter_mut() {
+            s.read_notifications(now);
+            if let Some(status) = s.child.as_mut().and_then(|c| c.try_wait().ok().flatten()) {
+                s.child = None;
+                let what = describe_exit(status);
+                s.last_exit = Some(what.clone());
+                if status.success() {
+                    s.state = State::Stopped;
+                    ending = Some(if s.stage == StageName::Monitor {
+                        Ending::OperatorQuit
+                    } else {
+                        Ending::ExitedUnasked(format!(
+                            "{} {what} without being asked to stop; stopping the cell",
+                            s.stage.binary()
+                        ))
+                    });
+                } else if s.limit.try_start(now + policy.restart_after, &policy) {
+                    s.state = State::BackOff {
+                        at: now + policy.restart_after,
+                    };
+                    say(&format!(
+                        "{} {what}; starting it again in {} s (start {} of at most {} within {} s){}",
+                        s.stage.binary(),
+                        policy.restart_after.as_secs(),
+                        s.limit.recent(),
+                        policy.start_limit_burst,
+                        policy.start_limit_interval.as_secs(),
+                        last_words(&s.log, 1)
+                            .map(|w| format!("; the last line of its log: {w}"))
+                            .unwrap_or_default()
+                    ));
+                } else {
+                    s.state = State::Stopped;
+                    ending = Some(Ending::GaveUp(format!(
+                        "{} failed {} times within {} s ({what}); giving up on it and stopping the \
+                         cell. Its last words (log {}):\n{}",
+                        s.stage.binary(),
+                        policy.start_limit_burst,
+                        policy.start_limit_interval.as_secs(),
+                        s.log.display(),
+                        last_words(&s.log, 5).unwrap_or_else(|| "(nothing)".into())
+                    )));
+                }
+            }
+            match s.state {
+                State::Starting { since } if now - since > policy.start_timeout => {
+                    say(&format!(
+                        "{} not ready after {} s: killing it",
+                        s.stage.binary(),
+                        policy.start_timeout.as_secs()
+                    ));
+                    s.signal(Signal::SIGKILL);
+                }
+                State::Running { beat, .. } if now - beat > policy.watchdog => {
+                    say(&format!(
+                        "{}: no watchdog heartbeat for {} s: aborting it (SIGABRT)",
+                        s.stage.binary(),
+                        policy.watchdog.as_secs()
+                    ));
+                    s.signal(Signal::SIGABRT);
+                    // Counted once: the next heartbeat check waits for the exit.
+                    s.state = State::Running {
+                        since: now,
+                        beat: now + policy.stop_timeout,
+                    };
+                }
+                State::Pending if previous_ready && s.limit.try_start(now, &policy) => {
+                    s.start(&env, &policy)?;
+                }
+                State::BackOff { at } if now >= at => {
+                    s.restarts += 1;
+                    s.start(&env, &policy)?;
+                }
+                _ => {}
+            }
+            previous_ready = matches!(s.state, State::Running { .. });
+            if ending.is_some() {
+                break;
+            }
+        }
+        if !announced
+            && supervised
+                .iter()
+                .all(|s| matches!(s.state, State::Running { .. }))
+        {
+            announced = true;
+            say(&format!(
+                "cell {name}: ready ({} stages running)",
+                supervised.len()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+
+    let ending = ending.unwrap_or(Ending::Asked);
+    match &ending {
+        Ending::GaveUp(m) | Ending::ExitedUnasked(m) => say(m),
+        Ending::Asked | Ending::OperatorQuit => say(&format!("stopping cell {name}")),
+    }
+    stop_all(&mut supervised, &policy);
+    for mut w in waiters {
+        let _ = writeln!(w, "cell {name} stopped");
+    }
+    let _ = std::fs::remove_file(&control_path);
+    for s in &supervised {
+        let _ = std::fs::remove_file(dir.join(format!("{}.notify", s.stage.section())));
+    }
+    say(&format!("cell {name} stopped"));
+    Ok(ending.code())
+}
+
+/// What every stage of the cell is started with.
+struct Launch<'a> {
+    cell: &'a Path,
+    ipc_root: &'a Path,
+    user: Option<&'a User>,
+    notify_dir: &'a Path,
+}
+
+impl Supervised {
+    fn start(&mut self, env: &Launch<'_>, policy: &Policy) -> Result<()> {
+        let log = File::options()
+            .create(true)
+            .append(true)
+            .open(&self.log)
+            .with_context(|| format!("opening {}", self.log.display()))?;
+        let notify = env
+            .notify_dir
+            .join(format!("{}.notify", self.stage.section()));
+        let mut command = as_user(Command::new(&self.binary), env.user);
+        command
+            .arg("--config")
+            .arg(env.cell)
+            .env("NOTIFY_SOCKET", &notify)
+            .env("WATCHDOG_USEC", policy.watchdog.as_micros().to_string())
+            .env(IPC_ROOT_ENV, env.ipc_root)
+            .stdin(Stdio::null())
+            .stderr(log.try_clone()?);
+        if self.stage == StageName::Monitor {
+            // The operator's view: the launcher's terminal, and its process group, so the
+            // terminal view reads its keys.
+            command.stdin(Stdio::inherit()).stdout(Stdio::inherit());
+        } else {
+            // Its own process group: Ctrl-C reaches the launcher, which stops the stages in order.
+            command.stdout(log).process_group(0);
+        }
+        let child = command
+            .spawn()
+            .with_context(|| format!("starting {}", self.binary.display()))?;
+        self.child = Some(child);
+        self.state = State::Starting {
+            since: Instant::now(),
+        };
+        Ok(())
+    }
+
+    fn read_notifications(&mut self, now: Instant) {
+        let mut buf = [0u8; 4096];
+        while let Ok(n) = self.notify.recv(&mut buf) {
+            let text = String::from_utf8_lossy(&buf[..n]);
+            for line in text.lines() {
+                match (line, self.state) {
+                    ("READY=1", State::Starting { .. }) => {
+                        self.state = State::Running {
+                            since: now,
+                            beat: now,
+                        };
+                        say(&format!("{} ready", self.stage.binary()));
+                    }
+                    ("WATCHDOG=1", State::Running { since, .. }) => {
+                        self.state = State::Running { since, beat: now };
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+
+    fn signal(&self, signal: Signal) {
+        if let Some(child) = &self.child {
+            let _ = kill(Pid::from_raw(child.id() as i32), signal);
+        }
+    }
+}
+
+/// SIGTERM to every running stage, the last started first; SIGKILL after the stop timeout.
+fn stop_all(supervised: &mut [Supervised], policy: &Policy) {
+    for s in supervised.iter_mut().rev() {
+        let Some(child) = s.child.as_mut() else {
+            s.state = State::Stopped;
+            continue;
+        };
+        let since = Instant::now();
+        s.state = State::Stopping { since };
+        let _ = kill(Pid::from_raw(child.id() as i32), Signal::SIGTERM);
+        loop {
+            match child.try_wait() {
+                Ok(Some(_)) | Err(_) => break,
+                Ok(None) if since.elapsed() > policy.stop_timeout => {
+                    say(&format!(
+                        "{} did not stop within {} s: killing it",
+                        s.stage.binary(),
+                        policy.stop_timeout.as_secs()
+                    ));
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    break;
+                }
+                Ok(None) => std::thread::sleep(Duration::from_millis(20)),
+            }
+        }
+        s.child = None;
+        s.state = State::Stopped;
+    }
+}
+
+/// The user the stages run as: none (this process's own) unless started as root.
+fn run_as(name: &str) -> Result<Option<User>> {
+    let me = nix::unistd::geteuid();
+    if !me.is_root() {
+        return Ok(None);
+    }
+    let user = User::from_name(name)?.with_context(|| {
+        format!(
+            "started as root, the stages run as the user '{name}', which does not exist: \
+             install the package (it creates 'evgest'), `adduser --system --group {name}`, \
+             or name another with --user"
+        )
+    })?;
+    if user.uid.is_root() {
+        bail!("--user {name} is root: the stages never run as root; name an unprivileged user");
+    }
+    Ok(Some(user))
+}
+
+fn as_user(mut command: Command, user: Option<&User>) -> Command {
+    if let Some(u) = user {
+        command.uid(u.uid.as_raw()).gid(u.gid.as_raw());
+        if let Some(home) = u.dir.to_str() {
+            command.env("HOME", home);
+        }
+    }
+    command
+}
+
+fn chown(path: &Path, user: &User) -> Result<()> {
+    std::os::unix::fs::chown(path, Some(user.uid.as_raw()), Some(user.gid.as_raw()))
+        .with_context(|| format!("giving {} to {}", path.display(), user.name))
+}
+
+fn describe_exit(status: ExitStatus) -> String {
+    match (status.code(), status.signal()) {
+        (Some(code), _) => format!("exited with status {code}"),
+        (None, Some(sig)) => format!(
+            "was killed by {}",
+            Signal::try_from(sig).map_or_else(|_| format!("signal {sig}"), |s| s.to_string())
+        ),
+        _ => "ended".into(),
+    }
+}
+
+/// The last `n` non-empty lines of a stage's log.
+fn last_words(log: &Path, n: usize) -> Option<String> {
+    let file = File::open(log).ok()?;
+    let lines: Vec<String> = BufReader::new(file)
+        .lines()
+        .map_while(Result::ok)
+        .filter(|l| !l.trim().is_empty())
+        .collect();
+    let tail = &lines[lines.len().saturating_sub(n)..];
+    (!tail.is_empty()).then(|| tail.join("\n"))
+}
+
+fn status_text(
+    name: &str,
+    cell: &Path,
+    launched: Instant,
+    supervised: &[Supervised],
+    ipc_root: &Path,
+) -> String {
+    let now = Instant::now();
+    let mut out = format!(
+        "cell {name} ({}), launcher pid {}, up {} s; attach with {IPC_ROOT_ENV}={}\n",
+        cell.display(),
+        std::process::id(),
+        launched.elapsed().as_secs(),
+        ipc_root.display()
+    );
+    for s in supervised {
+        let pid = s
+            .child
+            .as_ref()
+            .map_or_else(|| "-".to_string(), |c| c.id().to_string());
+        let state = match s.state {
+            State::Pending => "pending".to_string(),
+            State::Starting { since } => format!("starting ({} s)", (now - since).as_secs()),
+            State::Running { since, .. } => format!("running (up {} s)", (now - since).as_secs()),
+            State::BackOff { at } => format!(
+                "failed, starting again in {:.1} s",
+                at.saturating_duration_since(now).as_secs_f64()
+            ),
+            State::Stopping { .. } => "stopping".to_string(),
+            State::Stopped => "stopped".to_string(),
+        };
+        out.push_str(&format!(
+            "{:<18} {:<8} pid {:<8} restarts {}{}\n",
+            s.stage.binary(),
+            state.split(' ').next().unwrap_or_default(),
+            pid,
+            s.restarts,
+            match (&s.last_exit, state.split_once(' ')) {
+                (Some(e), Some((_, rest))) => format!("  {rest}; last {e}"),
+                (Some(e), None) => format!("  last {e}"),
+                (None, Some((_, rest))) => format!("  {rest}"),
+                (None, None) => String::new(),
+            }
+        ));
+    }
+    out
+}
+
+/// A line of the launcher's own, on stderr.
+fn say(message: &str) {
+    eprintln!("evgest up: {message}");
+}
