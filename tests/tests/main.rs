@@ -18,6 +18,7 @@ mod observability;
 mod offline;
 mod overload;
 mod own_model;
+mod package;
 mod pipeline;
 mod record;
 mod ros2;

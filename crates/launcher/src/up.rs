@@ -41,11 +41,68 @@ use std::time::{Duration, Instant};
 pub struct UpArgs {
     /// The cell file; the cell is named after it (cell1.toml → cell1).
     pub cell: PathBuf,
-    /// Run the stages as this user when started as root (stages never run as root).
+    /// Run the stages as this user when started as root.
     #[arg(long, default_value = "evgest", value_name = "USER")]
     pub user: String,
+    /// Started as root, run the stages as root too (a development machine without the
+    /// package's user; never a cell beside a robot).
+    #[arg(long)]
+    pub allow_root: bool,
+    /// A setting for this run only, as on the stage's command line (overrides the file):
+    /// STAGE.KEY=VALUE, e.g. classifier.stride=1 or monitor.plain=true; repeatable.
+    #[arg(long = "set", value_name = "STAGE.KEY=VALUE", value_parser = parse_setting)]
+    pub set: Vec<Setting>,
+    /// Do not start this stage (e.g. bridge, when no robot listens); repeatable.
+    #[arg(long, value_name = "STAGE", value_parser = parse_stage)]
+    pub skip: Vec<StageName>,
     #[command(flatten)]
     pub run: RunDir,
+}
+
+/// One `--set`: the flags it gives one stage.
+#[derive(Clone, Debug)]
+pub struct Setting {
+    stage: StageName,
+    flag: Vec<String>,
+}
+
+fn parse_stage(name: &str) -> Result<StageName, String> {
+    StageName::ALL
+        .into_iter()
+        .find(|s| s.section() == name)
+        .ok_or_else(|| {
+            let names: Vec<&str> = StageName::ALL.iter().map(|s| s.section()).collect();
+            format!("no stage '{name}': the stages are {}", names.join(", "))
+        })
+}
+
+fn parse_setting(text: &str) -> Result<Setting, String> {
+    let (key, value) = text
+        .split_once('=')
+        .ok_or_else(|| format!("'{text}': write STAGE.KEY=VALUE"))?;
+    let (stage, key) = key
+        .split_once('.')
+        .ok_or_else(|| format!("'{text}': write STAGE.KEY=VALUE (e.g. classifier.stride=1)"))?;
+    let stage = parse_stage(stage)?;
+    let flag = format!("--{}", key.replace('_', "-"));
+    Ok(Setting {
+        stage,
+        flag: match value {
+            "true" => vec![flag],
+            _ => vec![format!("{flag}={value}")],
+        },
+    })
+}
+
+impl UpArgs {
+    /// The command-line flags `--set` gives a stage.
+    fn flags(&self, stage: StageName) -> Vec<String> {
+        self.set
+            .iter()
+            .filter(|s| s.stage == stage)
+            .flat_map(|s| s.flag.clone())
+            .collect()
+    }
 }
 
 /// Where the launcher keeps its sockets and logs.
@@ -116,6 +173,8 @@ enum State {
 struct Supervised {
     stage: StageName,
     binary: PathBuf,
+    /// From `--set`.
+    flags: Vec<String>,
     notify: UnixDatagram,
     log: PathBuf,
     child: Option<Child>,
@@ -154,6 +213,7 @@ pub fn run(args: UpArgs) -> Result<u8> {
     let stages: Vec<StageName> = StageName::ALL
         .into_iter()
         .filter(|s| *s != StageName::Bridge || file.has_section(s.section()))
+        .filter(|s| !args.skip.contains(s))
         .collect();
     let bin_dir = std::env::current_exe()?
         .parent()
@@ -167,7 +227,7 @@ pub fn run(args: UpArgs) -> Result<u8> {
             PathBuf::from(s.binary())
         }
     };
-    let user = run_as(&args.user)?;
+    let user = run_as(&args.user, args.allow_root)?;
 
     // Every stage's settings first: a broken file starts nothing.
     for stage in &stages {
@@ -175,6 +235,7 @@ pub fn run(args: UpArgs) -> Result<u8> {
             .arg("--config")
             .arg(&cell_path)
             .arg("--check-config")
+            .args(args.flags(*stage))
             .stdin(Stdio::null())
             .output()
             .with_context(|| format!("starting {} --check-config", binary(*stage).display()))?;
@@ -218,6 +279,7 @@ pub fn run(args: UpArgs) -> Result<u8> {
         supervised.push(Supervised {
             stage: *stage,
             binary: binary(*stage),
+            flags: args.flags(*stage),
             notify,
             log: dir.join(format!("{}.log", stage.section())),
             child: None,
@@ -408,22 +470,38 @@ impl Supervised {
         command
             .arg("--config")
             .arg(env.cell)
+            .args(&self.flags)
             .env("NOTIFY_SOCKET", &notify)
             .env("WATCHDOG_USEC", policy.watchdog.as_micros().to_string())
             .env(IPC_ROOT_ENV, env.ipc_root)
-            .stdin(Stdio::null())
-            .stderr(log.try_clone()?);
+            .stdin(Stdio::null());
         if self.stage == StageName::Monitor {
             // The operator's view: the launcher's terminal, and its process group, so the
-            // terminal view reads its keys.
-            command.stdin(Stdio::inherit()).stdout(Stdio::inherit());
+            // terminal view reads its keys; its messages (the summary) go to the terminal
+            // and to its log.
+            command
+                .stdin(Stdio::inherit())
+                .stdout(Stdio::inherit())
+                .stderr(Stdio::piped());
         } else {
             // Its own process group: Ctrl-C reaches the launcher, which stops the stages in order.
-            command.stdout(log).process_group(0);
+            command
+                .stdout(log.try_clone()?)
+                .stderr(log.try_clone()?)
+                .process_group(0);
         }
-        let child = command
+        let mut child = command
             .spawn()
             .with_context(|| format!("starting {}", self.binary.display()))?;
+        if let Some(stderr) = child.stderr.take() {
+            std::thread::spawn(move || {
+                let mut log = log;
+                for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                    eprintln!("{line}");
+                    let _ = writeln!(log, "{line}");
+                }
+            });
+        }
         self.child = Some(child);
         self.state = State::Starting {
             since: Instant::now(),
@@ -492,16 +570,20 @@ fn stop_all(supervised: &mut [Supervised], policy: &Policy) {
 }
 
 /// The user the stages run as: none (this process's own) unless started as root.
-fn run_as(name: &str) -> Result<Option<User>> {
+fn run_as(name: &str, allow_root: bool) -> Result<Option<User>> {
     let me = nix::unistd::geteuid();
     if !me.is_root() {
+        return Ok(None);
+    }
+    if allow_root {
+        say("warning: --allow-root: the stages run as root (a development machine only)");
         return Ok(None);
     }
     let user = User::from_name(name)?.with_context(|| {
         format!(
             "started as root, the stages run as the user '{name}', which does not exist: \
              install the package (it creates 'evgest'), `adduser --system --group {name}`, \
-             or name another with --user"
+             name another with --user, or (a development machine) --allow-root"
         )
     })?;
     if user.uid.is_root() {
