@@ -93,7 +93,12 @@ impl Cell {
             args.extend(["--user".to_string(), "nobody".to_string()]);
         }
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        Stage::start_tool(launcher().to_str().unwrap(), &args)
+        // The first ": ready" line may be the monitor's own (its messages go to the
+        // launcher's stderr too): the cell is up once every stage runs.
+        let up = Stage::start_tool(launcher().to_str().unwrap(), &args);
+        let (code, text) = self.ctl(&["status", "--wait", "30"]);
+        assert_eq!(code, 0, "the cell did not come up:\n{text}\n{}", up.log());
+        up
     }
 
     fn ctl(&self, args: &[&str]) -> (i32, String) {
@@ -472,4 +477,41 @@ fn two_cells_side_by_side_never_see_each_others_data() {
     }
     up_a.stop();
     up_b.stop();
+}
+
+#[test]
+fn a_launcher_killed_with_sigkill_takes_its_stages_with_it() {
+    let cell = cell("up-orphans", "cello", "");
+    let up = cell.up();
+    let pids: Vec<u32> = STAGES
+        .iter()
+        .filter(|s| **s != "evgest-bridge")
+        .map(|s| cell.pid(s))
+        .collect();
+    up.kill9();
+    wait_until(
+        Duration::from_secs(15),
+        "every stage gone after its launcher",
+        || {
+            pids.iter()
+                .all(|p| !Path::new(&format!("/proc/{p}")).exists() || is_zombie(*p))
+        },
+        || format!("{pids:?}"),
+    );
+    // The next `evgest up` of the cell finds the stale control socket and starts afresh.
+    let again = cell.up();
+    assert!(cell.status().contains("evgest-framer      running"));
+    again.stop();
+}
+
+fn is_zombie(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| {
+            s.rsplit(')')
+                .next()
+                .unwrap_or("")
+                .trim_start()
+                .starts_with('Z')
+        })
+        .unwrap_or(true)
 }

@@ -490,6 +490,14 @@ impl Supervised {
                 .stderr(log.try_clone()?)
                 .process_group(0);
         }
+        // A launcher that dies (kill -9) takes its stages with it: each gets SIGTERM, stops
+        // cleanly, and no orphaned cell goes on unsupervised.
+        // SAFETY: prctl is async-signal-safe and touches nothing of the parent's.
+        unsafe {
+            command.pre_exec(|| {
+                nix::sys::prctl::set_pdeathsig(Signal::SIGTERM).map_err(std::io::Error::from)
+            });
+        }
         let mut child = command
             .spawn()
             .with_context(|| format!("starting {}", self.binary.display()))?;
