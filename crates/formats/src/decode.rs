@@ -7,7 +7,7 @@
 //! one datagram can do to it (outliers are dropped and counted there).
 
 use crate::event::Event;
-use crate::jaer::Datagram;
+use crate::jaer::{Datagram, EVENT_BYTES};
 use crate::sensor::{AddressKind, Sensor};
 use crate::spif::SpifError;
 use crate::time::{Pixel, StreamClock, TimeBase};
@@ -46,22 +46,80 @@ fn decode_as(
     out: &mut Vec<Event>,
     epoch_starts: &mut Vec<usize>,
 ) -> Skipped {
+    // The word order and byte order are constants of each loop, too.
+    let (body, f) = (datagram.body(), datagram.format());
+    match (f.swap_bytes, f.address_first) {
+        (false, true) => decode_words::<false, true>(body, sensor, time, out, epoch_starts),
+        (false, false) => decode_words::<false, false>(body, sensor, time, out, epoch_starts),
+        (true, true) => decode_words::<true, true>(body, sensor, time, out, epoch_starts),
+        (true, false) => decode_words::<true, false>(body, sensor, time, out, epoch_starts),
+    }
+}
+
+/// The events of a datagram body. Runs of the common case (a DVS event inside the sensor,
+/// a small step in time) are written straight into `out`'s reserved capacity; any other
+/// event leaves the run and takes the general way (skipped and counted, or through
+/// [`StreamClock::place`]), after which a new run begins. Both ways give the same events.
+#[inline(always)]
+fn decode_words<const SWAP_BYTES: bool, const ADDRESS_FIRST: bool>(
+    body: &[u8],
+    sensor: Sensor,
+    time: &mut StreamClock,
+    out: &mut Vec<Event>,
+    epoch_starts: &mut Vec<usize>,
+) -> Skipped {
     let mut skipped = Skipped::default();
     time.begin_datagram();
-    for (addr, ts) in datagram.events() {
-        match sensor.decode_address(addr) {
-            AddressKind::Dvs(d) => {
-                let Some((x, y)) = sensor.to_image(d.raw_x, d.raw_y) else {
-                    skipped.outside += 1;
-                    continue;
-                };
-                time.place(ts, Pixel { x, y, on: d.on }, out, epoch_starts);
+    let word = |b: [u8; 4]| {
+        if SWAP_BYTES {
+            u32::from_le_bytes(b)
+        } else {
+            u32::from_be_bytes(b)
+        }
+    };
+    // Whole events only (the datagram was checked for that): fixed-size words, no bounds checks.
+    let (whole, _) = body.as_chunks::<EVENT_BYTES>();
+    let mut events = whole.iter().map(|c| {
+        let (a, b) = (
+            word([c[0], c[1], c[2], c[3]]),
+            word([c[4], c[5], c[6], c[7]]),
+        );
+        if ADDRESS_FIRST {
+            (a, b as i32)
+        } else {
+            (b, a as i32)
+        }
+    });
+    loop {
+        out.reserve(events.len());
+        let mut written = 0;
+        let mut other = None;
+        for (slot, (addr, ts)) in out.spare_capacity_mut().iter_mut().zip(&mut events) {
+            if let AddressKind::Dvs(d) = sensor.decode_address(addr)
+                && let Some((x, y)) = sensor.to_image(d.raw_x, d.raw_y)
+                && let Some(t) = time.step(ts)
+            {
+                slot.write(Event::new(t, x, y, d.on));
+                written += 1;
+            } else {
+                other = Some((addr, ts));
+                break;
             }
+        }
+        // SAFETY: the first `written` slots of the spare capacity were written just above.
+        unsafe { out.set_len(out.len() + written) };
+        let Some((addr, ts)) = other else {
+            return skipped;
+        };
+        match sensor.decode_address(addr) {
+            AddressKind::Dvs(d) => match sensor.to_image(d.raw_x, d.raw_y) {
+                Some((x, y)) => time.place(ts, Pixel { x, y, on: d.on }, out, epoch_starts),
+                None => skipped.outside += 1,
+            },
             AddressKind::ApsImu => skipped.aps_imu += 1,
             AddressKind::External => skipped.external += 1,
         }
     }
-    skipped
 }
 
 /// Events of a SPIF datagram from AEStream, and how many carried no timestamp.
@@ -250,5 +308,92 @@ mod tests {
             ]
         );
         assert_eq!(epochs, vec![1]);
+    }
+
+    /// The loop of runs gives what one general step per event gives (the way acquire
+    /// decoded before the runs): same events, epochs, skips and clock, datagram after
+    /// datagram, for every word layout and sensor, with APS, external and outside words,
+    /// camera resets, outliers and the 32-bit wrap mixed in.
+    #[test]
+    fn runs_decode_exactly_as_one_event_at_a_time() {
+        fn reference(
+            d: &Datagram,
+            sensor: Sensor,
+            time: &mut StreamClock,
+            out: &mut Vec<Event>,
+            epochs: &mut Vec<usize>,
+        ) -> Skipped {
+            let mut skipped = Skipped::default();
+            time.begin_datagram();
+            for (addr, ts) in d.events() {
+                match sensor.decode_address(addr) {
+                    AddressKind::Dvs(r) => match sensor.to_image(r.raw_x, r.raw_y) {
+                        Some((x, y)) => time.place(ts, Pixel { x, y, on: r.on }, out, epochs),
+                        None => skipped.outside += 1,
+                    },
+                    AddressKind::ApsImu => skipped.aps_imu += 1,
+                    AddressKind::External => skipped.external += 1,
+                }
+            }
+            skipped
+        }
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for sensor in [Sensor::Davis240c, Sensor::Davis346, Sensor::Dvs128] {
+            for (swap_bytes, address_first) in
+                [(false, true), (false, false), (true, true), (true, false)]
+            {
+                let format = DatagramFormat {
+                    sequence_number: true,
+                    address_first,
+                    swap_bytes,
+                };
+                let (mut fast, mut slow) = (StreamClock::default(), StreamClock::default());
+                let mut ts: i32 = i32::MAX - 400_000; // wraps within the run
+                for seq in 1..60u32 {
+                    let n = (next() % 1200) as usize;
+                    let mut words = Vec::with_capacity(n);
+                    for _ in 0..n {
+                        let r = next();
+                        let addr = match r % 100 {
+                            0 => 1 << 31,               // APS/IMU on DAVIS
+                            1 => (1 << 10) | (1 << 15), // external
+                            2 => sensor.encode_address(RawDvs {
+                                raw_x: 1000,
+                                raw_y: 3,
+                                on: true,
+                            }),
+                            _ => sensor.encode_address(RawDvs {
+                                raw_x: (r >> 8) as u16 % sensor.width(),
+                                raw_y: (r >> 24) as u16 % sensor.height(),
+                                on: r & (1 << 40) != 0,
+                            }),
+                        };
+                        ts = match (r >> 44) % 1000 {
+                            0 => ts.wrapping_sub(5_000_000),  // far back: a reset or an outlier
+                            1 => ts.wrapping_add(59_000_000), // far ahead
+                            2 => ts.wrapping_sub(300),        // a little back
+                            _ => ts.wrapping_add(((r >> 50) % 40) as i32),
+                        };
+                        words.push((addr, ts));
+                    }
+                    let mut buf = Vec::new();
+                    format.encode(seq, &words, &mut buf);
+                    let d = format.decode(&buf).unwrap();
+                    let (mut a, mut ea, mut b, mut eb) =
+                        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+                    let sa = decode_events(&d, sensor, &mut fast, &mut a, &mut ea);
+                    let sb = reference(&d, sensor, &mut slow, &mut b, &mut eb);
+                    assert_eq!((sa, &ea), (sb, &eb), "{sensor:?} {format:?} datagram {seq}");
+                    assert_eq!(a, b, "{sensor:?} {format:?} datagram {seq}");
+                    assert_eq!(format!("{fast:?}"), format!("{slow:?}"));
+                }
+            }
+        }
     }
 }

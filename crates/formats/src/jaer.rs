@@ -145,6 +145,16 @@ impl<'a> Datagram<'a> {
     }
 
     /// The `(address, timestamp)` pairs in order.
+    /// The events' bytes (after the sequence number), whole events only.
+    pub fn body(&self) -> &'a [u8] {
+        self.body
+    }
+
+    /// How the words are laid out.
+    pub fn format(&self) -> DatagramFormat {
+        self.format
+    }
+
     pub fn events(&self) -> impl Iterator<Item = (u32, i32)> + 'a {
         let f = self.format;
         self.body.chunks_exact(EVENT_BYTES).map(move |c| {

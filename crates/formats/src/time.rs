@@ -305,17 +305,33 @@ impl StreamClock {
         out: &mut Vec<Event>,
         epochs: &mut Vec<usize>,
     ) {
+        if let Some(t) = self.step_u32(raw) {
+            out.push(px.at(t));
+            return;
+        }
+        self.place_slow(raw, start, px.at(0), out, epochs)
+    }
+
+    /// The common case of [`StreamClock::place`] alone: when `raw` is a small step from the
+    /// last timestamp (nothing held, within the datagram's span), takes it and returns its
+    /// time; otherwise changes nothing and returns `None` (then `place` decides).
+    #[inline(always)]
+    pub fn step(&mut self, raw: i32) -> Option<i64> {
+        self.step_u32(raw as u32)
+    }
+
+    #[inline(always)]
+    fn step_u32(&mut self, raw: u32) -> Option<i64> {
         if self.anchored && self.held.is_none() {
             let delta = raw.wrapping_sub(self.last_raw) as i32 as i64;
             let t = self.t + delta;
             if self.small(delta) && self.within_span(t) {
                 self.last_raw = raw;
                 self.t = t;
-                out.push(px.at(t));
-                return;
+                return Some(t);
             }
         }
-        self.place_slow(raw, start, px.at(0), out, epochs)
+        None
     }
 
     fn open_epoch(&mut self, out: &[Event], epochs: &mut Vec<usize>) {
