@@ -116,6 +116,19 @@ fn the_package_installs_runs_a_cell_as_its_user_and_purges_without_a_trace() {
         assert_eq!(real_uid, uid.to_string(), "{line}");
     }
     assert_eq!(owner_uid("/run/evgest/iceoryx2"), uid.to_string());
+    // Its shared memory is the user's (and private to it: UMask 0077 under the units,
+    // iceoryx2's 0600 here).
+    let owned: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.path().display().to_string())
+        .filter(|p| owner_uid(p) == uid.to_string())
+        .collect();
+    assert!(!owned.is_empty(), "no shared memory of the user evgest in /dev/shm");
+    for path in &owned {
+        let mode = ok("stat", &["-c", "%a", path]);
+        assert_eq!(mode.trim(), "600", "{path} is readable by others");
+    }
     ok(
         "/usr/bin/evgest-acquire",
         &[
