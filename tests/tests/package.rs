@@ -124,7 +124,10 @@ fn the_package_installs_runs_a_cell_as_its_user_and_purges_without_a_trace() {
         .map(|e| e.path().display().to_string())
         .filter(|p| owner_uid(p) == uid.to_string())
         .collect();
-    assert!(!owned.is_empty(), "no shared memory of the user evgest in /dev/shm");
+    assert!(
+        !owned.is_empty(),
+        "no shared memory of the user evgest in /dev/shm"
+    );
     for path in &owned {
         let mode = ok("stat", &["-c", "%a", path]);
         assert_eq!(mode.trim(), "600", "{path} is readable by others");
