@@ -25,6 +25,16 @@ fn offline_evaluation_writes_windows_summary_and_timeline() {
     );
     let n_frames = offline.values.shape()[0];
     let csv = std::fs::read_to_string(out.join("windows.csv")).unwrap();
+    // The windows are classified on every core; one thread gives the same file, byte for byte.
+    let one = temp_dir("offline-eval-1-thread");
+    let mut args1: Vec<&str> = vec!["offline", "--threads", "1"];
+    args1.extend(recs.iter().map(|s| s.as_str()));
+    args1.extend(["--out", one.to_str().unwrap()]);
+    assert!(run("evgest-classifier", &args1).contains("on each of 1 threads"));
+    assert_eq!(
+        std::fs::read_to_string(one.join("windows.csv")).unwrap(),
+        csv
+    );
     let rows: Vec<&str> = csv.lines().skip(1).collect();
     // Stride 1: one window per frame from the 15th on.
     assert_eq!(rows.len(), n_frames - 14);

@@ -80,6 +80,17 @@ fn detect_layout(dims: &[Option<i64>], window: usize) -> Result<Layout, String> 
 }
 
 impl Network {
+    /// Another handle on the same optimised model, with an input buffer of its own: for a
+    /// second thread (the plan is shared, runs are independent).
+    pub fn worker(&self) -> Network {
+        Network {
+            plan: Arc::clone(&self.plan),
+            layout: self.layout,
+            card: self.card.clone(),
+            input: vec![0.0; self.input.len()],
+        }
+    }
+
     /// Loads `path` and its sidecar, checks one against the other and optimises the model.
     pub fn load(path: &Path) -> Result<Network, NetworkError> {
         let card = Sidecar::load_for(path)?;

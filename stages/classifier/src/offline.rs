@@ -7,7 +7,7 @@ use crate::network::{Network, argmax};
 use anyhow::{Context, Result, bail};
 use evgest_formats::recording::{Recording, Segment, concatenate, open_all};
 use evgest_formats::sensor::Sensor;
-use evgest_frames::frame_events_with;
+use evgest_frames::{OfflineFrames, frame_events_with};
 use evgest_pipeline::training::augment::Augment;
 use evgest_pipeline::window::{SlidingWindow, WindowSpec};
 use evgest_plot::{Span, timeline_png};
@@ -49,6 +49,10 @@ pub struct OfflineArgs {
     /// boundary figures (windows that straddle two labelled stretches).
     #[arg(long, default_value_t = 0.6, value_name = "P")]
     pub uncertain_below: f32,
+    /// Windows classified at once, one per thread [default: the machine's cores]; the
+    /// output is the same whatever the number.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..))]
+    pub threads: Option<u16>,
 }
 
 /// Windows inside one labelled stretch against windows across a boundary between two:
@@ -196,7 +200,7 @@ pub fn parse_labels(text: &str, classes: &[String], path: &Path) -> Result<Vec<T
 
 pub fn run(args: OfflineArgs) -> Result<()> {
     let started = Instant::now();
-    let mut net = Network::load(&args.model)?;
+    let net = Network::load(&args.model)?;
     let classes = net.card.classes.clone();
     let spec = WindowSpec {
         length: net.card.window,
@@ -268,22 +272,24 @@ pub fn run(args: OfflineArgs) -> Result<()> {
     let mut validated_csv = String::from(
         "window_end_us,truth_now,raw,raw_p,validated,confidence,plan_step,expected_next,progress\n",
     );
+    // The windows first (positions in `frames`, which are frame indices until a skipped
+    // gap), then their probabilities on every core, then everything else in order.
+    let mut windows: Vec<Vec<usize>> = Vec::new();
     for i in 0..frames.len() {
         let (segment, index) = frames.positions[i];
-        if !window.push_in(segment, index, i).0 {
-            continue;
+        if window.push_in(segment, index, i).0 {
+            windows.push(window.frames().copied().collect());
         }
-        // Positions in `frames` (the window holds them), which are frame indices until a
-        // skipped gap.
-        let (first, last) = (
-            *window.frames().next().unwrap() as u64,
-            *window.frames().last().unwrap() as u64,
-        );
-        let t0 = Instant::now();
-        let probs = net
-            .classify(window.frames().map(|&f| frames.frame(f)), false)
-            .context("classifying a window")?;
-        inference += t0.elapsed();
+    }
+    let threads = args.threads.map_or_else(
+        || std::thread::available_parallelism().map_or(1, |n| n.get()),
+        usize::from,
+    );
+    let t0 = Instant::now();
+    let all_probs = classify_all(&net, &windows, &frames, threads)?;
+    inference += t0.elapsed();
+    for (held, probs) in windows.iter().zip(all_probs) {
+        let (first, last) = (held[0] as u64, *held.last().unwrap() as u64);
         let pred = argmax(&probs);
         let (t_start, t_end) = (
             frames.spans[first as usize].0,
@@ -390,13 +396,16 @@ pub fn run(args: OfflineArgs) -> Result<()> {
     let windows_n: u64 = confusion.iter().flatten().sum();
     println!("{}", summary.text);
     println!(
-        "{} frames, {} labelled windows; {:.2} s of recording classified in {:.2} s ({:.1}× real time; network {:.1} ms per window)",
+        "{} frames, {} labelled windows; {:.2} s of recording classified in {:.2} s ({:.1}× real time; \
+         network {:.1} ms per window on each of {} threads)",
         frames.len(),
         windows_n,
         sensor_s,
         wall,
         sensor_s / wall,
-        inference.as_secs_f64() * 1e3 / windows_n.max(1) as f64
+        inference.as_secs_f64() * 1e3 * threads.min(windows.len().max(1)) as f64
+            / windows.len().max(1) as f64,
+        threads.min(windows.len().max(1))
     );
     println!("{}", boundaries.text());
     if !net.card.trained {
@@ -424,7 +433,7 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         "model": net.card.name, "trained": net.card.trained, "stride": spec.stride, "classes": classes,
         "confusion": confusion, "accuracy": summary.accuracy, "per_class_recall": summary.recall,
         "frames": frames.len(), "windows": windows_n, "recording_s": sensor_s, "wall_s": wall,
-        "realtime_factor": sensor_s / wall, "boundaries": boundaries,
+        "realtime_factor": sensor_s / wall, "threads": threads, "boundaries": boundaries,
         "inside_accuracy": Boundaries::share(boundaries.inside_correct, boundaries.inside_windows),
         "boundary_wrong_share": Boundaries::share(boundaries.boundary_wrong, boundaries.boundary_windows),
         "recordings": args.recordings, "validation": validation,
@@ -494,6 +503,46 @@ pub struct Summary {
 }
 
 /// Recall of each class (rows: truth); `None` for a class with no window.
+/// The probabilities of every window, in order, computed by `threads` workers that share
+/// the optimised model (each with its own input buffer), each taking every `threads`-th
+/// window. Windows are independent, so the result does not depend on `threads`.
+fn classify_all(
+    net: &Network,
+    windows: &[Vec<usize>],
+    frames: &OfflineFrames,
+    threads: usize,
+) -> Result<Vec<Vec<f32>>> {
+    let threads = threads.clamp(1, windows.len().max(1));
+    let results: Vec<Result<Vec<(usize, Vec<f32>)>>> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|k| {
+                let mut worker = net.worker();
+                scope.spawn(move || {
+                    let mut out = Vec::new();
+                    for (i, held) in windows.iter().enumerate().skip(k).step_by(threads) {
+                        let probs = worker
+                            .classify(held.iter().map(|&f| frames.frame(f)), false)
+                            .context("classifying a window")?;
+                        out.push((i, probs));
+                    }
+                    Ok(out)
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .map(|w| w.join().expect("a classifying thread panicked"))
+            .collect()
+    });
+    let mut probs = vec![Vec::new(); windows.len()];
+    for part in results {
+        for (i, p) in part? {
+            probs[i] = p;
+        }
+    }
+    Ok(probs)
+}
+
 pub fn per_class_recall(confusion: &[Vec<u64>]) -> Vec<Option<f64>> {
     confusion
         .iter()
