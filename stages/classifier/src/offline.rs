@@ -513,7 +513,9 @@ fn classify_all(
     threads: usize,
 ) -> Result<Vec<Vec<f32>>> {
     let threads = threads.clamp(1, windows.len().max(1));
-    let results: Vec<Result<Vec<(usize, Vec<f32>)>>> = std::thread::scope(|scope| {
+    /// One worker's windows: (index, probabilities).
+    type Part = Result<Vec<(usize, Vec<f32>)>>;
+    let results: Vec<Part> = std::thread::scope(|scope| {
         let workers: Vec<_> = (0..threads)
             .map(|k| {
                 let mut worker = net.worker();
