@@ -43,3 +43,73 @@ fn bench_with_a_synthetic_load_reports_every_process() {
         assert!(p["peak_rss_kb"].as_u64().unwrap() > 1000, "{p}");
     }
 }
+
+#[test]
+fn bench_runs_pipelines_side_by_side_and_searches_the_largest_number() {
+    let dir = temp_dir("bench-many");
+    let out = dir.join("two.json");
+    let text = run(
+        "evgest-monitor",
+        &[
+            "bench",
+            "--pipelines",
+            "2",
+            "--rate",
+            "2e5",
+            "--stride",
+            "2",
+            "--duration-s",
+            "3",
+            "--json-out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(text.contains("2 pipelines: lost"), "{text}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let each = r["per_pipeline"].as_array().unwrap();
+    assert_eq!(each.len(), 2);
+    // Each pipeline has its own feeder on its own port, and classifies its own stream.
+    assert_ne!(each[0]["input"], each[1]["input"]);
+    for p in each {
+        assert!(p["classifications_per_s"].as_f64().unwrap() > 1.0, "{p}");
+        let rate = p["events_per_s"].as_f64().unwrap();
+        assert!(
+            (1.5e5..2.5e5).contains(&rate),
+            "one feeder's rate each: {rate}"
+        );
+    }
+    // The search tries 1, then 2, and names the largest that passed (what passes depends
+    // on the machine; that it searches does not).
+    let out = dir.join("search.json");
+    let text = run(
+        "evgest-monitor",
+        &[
+            "bench",
+            "--find-max",
+            "2",
+            "--rate",
+            "2e5",
+            "--stride",
+            "2",
+            "--duration-s",
+            "2",
+            "--json-out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(
+        text.contains("largest number of pipelines with nothing lost"),
+        "{text}"
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let tried: Vec<u64> = r["trials"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["pipelines"].as_u64().unwrap())
+        .collect();
+    assert!(tried == [1, 2] || tried == [1], "{tried:?}");
+    assert!(r["largest"].as_u64().unwrap() <= 2);
+}

@@ -91,6 +91,12 @@ pub struct FrameHeader {
     pub input_recv_ns: u64,
     /// When the framer published it (wall ns).
     pub produced_ns: u64,
+    /// When its end (`t_end`, sensor time) happened on the wall clock (ns), as the framer
+    /// maps the stream's sensor time: the arrival of the newest batch, moved by the sensor
+    /// time between that batch's last event and `t_end` at the stream's pace; 0 = unknown.
+    /// A classification's latency counts from it, so an idle frame (no events near its end)
+    /// is measured from its end, not from its last event.
+    pub end_wall_ns: u64,
     /// TBR parameters it was made with, so a classifier can refuse a mismatch.
     pub tbr_period_us: i64,
     pub tbr_bins: u32,
@@ -381,13 +387,13 @@ mod tests {
             batch_seq: u64, first_udp_seq: u32, last_udp_seq: u32, datagrams_lost_before: u64,
             recv_ns: u64, sensor_width: u16, sensor_height: u16, epoch: u32, stream_id: u64,
         ]);
-        no_padding!(FrameHeader, 80, [
+        no_padding!(FrameHeader, 88, [
             index: u64, t_start: i64, t_end: i64, event_count: u32, epoch: u32,
-            input_recv_ns: u64, produced_ns: u64, tbr_period_us: i64, tbr_bins: u32,
+            input_recv_ns: u64, produced_ns: u64, end_wall_ns: u64, tbr_period_us: i64, tbr_bins: u32,
             channel_order: u8, accumulation: u8, accumulation_area_px: u16, tbr_width: u16,
             tbr_height: u16, accumulation_events: u32, segment: u32, _reserved: u32,
         ]);
-        no_padding!(Frame, 80 + FRAME_VALUES * 4 + MAX_SENSOR_PIXELS, [
+        no_padding!(Frame, 88 + FRAME_VALUES * 4 + MAX_SENSOR_PIXELS, [
             header: FrameHeader, values: [f32; FRAME_VALUES], tbr: [u8; MAX_SENSOR_PIXELS],
         ]);
         no_padding!(Classification, 4 * 8 + 2 * 4 + MAX_CLASSES * 36 + 32 + 4 * 4 + 3 * 8, [

@@ -335,12 +335,19 @@ impl Classifier {
         let mut probabilities = [0.0f32; MAX_CLASSES];
         probabilities[..probs.len()].copy_from_slice(&probs);
         let now = now_ns();
-        let since = if last.input_recv_ns > 0 {
+        // From the window's end in sensor time, mapped to the wall clock by the framer (an
+        // idle frame is measured from its end, not from its last event); else from the
+        // newest batch's arrival, else from the frame's publication.
+        let since = [last.end_wall_ns, last.input_recv_ns, last.produced_ns]
+            .into_iter()
+            .find(|t| *t > 0)
+            .unwrap_or(now);
+        // The stage's lag stays what it was: since its newest input arrived.
+        self.last_recv_ns = if last.input_recv_ns > 0 {
             last.input_recv_ns
         } else {
             last.produced_ns
         };
-        self.last_recv_ns = since;
         let c = Classification {
             first_frame: first.index,
             last_frame: last.index,

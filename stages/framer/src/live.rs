@@ -68,9 +68,25 @@ struct FrameMaking {
     epoch: u32,
     /// When the newest batch's data arrived at acquire (wall clock, ns).
     input_recv_ns: u64,
+    /// The sensor time of that batch's last event, and the stream's pace (sensor time per
+    /// wall-clock time): how a frame's end maps to the wall clock.
+    input_last_t: i64,
+    sensor_rate: f64,
     tbr: TbrParams,
     accumulation: Accumulation,
     channel_order: ChannelOrder,
+}
+
+impl FrameMaking {
+    /// When sensor time `t` happened on the wall clock (ns): the newest batch's arrival,
+    /// moved by the sensor time between its last event and `t` at the stream's pace.
+    fn end_wall_ns(&self, t: i64) -> u64 {
+        if self.input_recv_ns == 0 || self.input_last_t == i64::MIN {
+            return 0;
+        }
+        let wall_us = (t - self.input_last_t) as f64 / self.sensor_rate.max(MIN_SENSOR_RATE);
+        (self.input_recv_ns as i64 + (wall_us * 1e3) as i64).max(0) as u64
+    }
 }
 
 /// The frame path of one sensor size.
@@ -150,6 +166,7 @@ impl Framer {
                 epoch: making.epoch,
                 input_recv_ns: making.input_recv_ns,
                 produced_ns: now_ns(),
+                end_wall_ns: making.end_wall_ns(g.t_end),
                 tbr_period_us: making.tbr.period_us,
                 tbr_bins: making.tbr.bins,
                 channel_order: making.channel_order.tag(),
@@ -259,6 +276,8 @@ impl Framer {
         if let Some(last) = events.last() {
             self.last_event_t = self.last_event_t.max(last.t);
             self.measure_rate();
+            self.making.input_last_t = self.last_event_t;
+            self.making.sensor_rate = self.sensor_rate.unwrap_or(1.0);
         }
         let t0 = Instant::now();
         let mut processing = Duration::ZERO;
@@ -383,6 +402,8 @@ pub fn run(args: LiveArgs) -> Result<()> {
         making: FrameMaking {
             epoch: 0,
             input_recv_ns: 0,
+            input_last_t: i64::MIN,
+            sensor_rate: 1.0,
             tbr,
             accumulation,
             channel_order: args.frame.channel_order,

@@ -37,6 +37,16 @@ pub struct BenchArgs {
     /// Also write the results as JSON here.
     #[arg(long)]
     pub json_out: Option<PathBuf>,
+    /// Independent pipelines side by side (each its own prefix, port and looped feeder).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..))]
+    pub pipelines: u16,
+    /// Find the largest number of pipelines, up to this, with nothing lost and every
+    /// pipeline's p99 latency within --max-p99-ms.
+    #[arg(long, value_name = "N")]
+    pub find_max: Option<usize>,
+    /// The latency bound of --find-max, ms.
+    #[arg(long, default_value_t = 100.0, value_name = "MS")]
+    pub max_p99_ms: f64,
 }
 
 struct Proc {
@@ -110,44 +120,159 @@ fn pct(sorted: &[u64], p: f64) -> u64 {
     sorted[((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1]
 }
 
-pub fn run(args: BenchArgs) -> Result<()> {
-    let prefix = format!("evgest-bench-{}", std::process::id());
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port();
-    let addr = format!("127.0.0.1:{port}");
-    let common = [
-        "--ipc-prefix".to_string(),
-        prefix.clone(),
-        "--stats-interval-ms".into(),
-        "500".into(),
-    ];
-    let with = |extra: &[&str]| -> Vec<String> {
-        extra
+/// One pipeline under test: its stages, its feeder and what the bench reads of it.
+struct Pipeline {
+    procs: Vec<Proc>,
+    feeder: Child,
+    input: Vec<String>,
+    classes: ipc::Receiver<evgest_pipeline::wire::Classification, ()>,
+    stats: ipc::Receiver<StageStats, ()>,
+    cpu0: Vec<f64>,
+    latencies: Vec<u64>,
+    first: BTreeMap<u32, StageStats>,
+    last: BTreeMap<u32, StageStats>,
+}
+
+impl Pipeline {
+    /// Starts acquire, framer and classifier under a prefix of their own, on a port of
+    /// their own, and their feeder.
+    fn start(
+        args: &BenchArgs,
+        node: &iceoryx2::node::Node<ipc::Service>,
+        k: usize,
+    ) -> Result<Pipeline> {
+        let prefix = format!("evgest-bench-{}-{k}", std::process::id());
+        let port = std::net::UdpSocket::bind("127.0.0.1:0")?
+            .local_addr()?
+            .port();
+        let addr = format!("127.0.0.1:{port}");
+        let common = [
+            "--ipc-prefix".to_string(),
+            prefix.clone(),
+            "--stats-interval-ms".into(),
+            "500".into(),
+        ];
+        let with = |extra: &[&str]| -> Vec<String> {
+            extra
+                .iter()
+                .map(|s| s.to_string())
+                .chain(common.iter().cloned())
+                .collect()
+        };
+        let procs = vec![
+            start("evgest-acquire", &with(&["--bind", &addr]))?,
+            start("evgest-framer", &with(&[]))?,
+            start(
+                "evgest-classifier",
+                &with(&[
+                    "--model",
+                    args.model.to_str().unwrap(),
+                    "--stride",
+                    &args.stride.to_string(),
+                ]),
+            )?,
+        ];
+        let names = ipc::Names::new(&prefix);
+        let classes = ipc::classifications_receiver(node, &names)?;
+        let stats = ipc::stats_receiver(node, &names)?;
+        let cpu0: Vec<f64> = procs.iter().map(|p| cpu_s(p.child.id())).collect();
+        let input = feeder_args(args, &addr);
+        let feeder = Command::new(sibling("evgest-acquire")?)
+            .args(&input)
+            .stderr(Stdio::null())
+            .spawn()?;
+        Ok(Pipeline {
+            procs,
+            feeder,
+            input,
+            classes,
+            stats,
+            cpu0,
+            latencies: Vec::new(),
+            first: BTreeMap::new(),
+            last: BTreeMap::new(),
+        })
+    }
+
+    fn poll(&mut self) -> Result<()> {
+        while let Some(c) = self.classes.receive()? {
+            self.latencies.push(c.payload().latency_us);
+        }
+        while let Some(s) = self.stats.receive()? {
+            self.first
+                .entry(s.payload().stage.0)
+                .or_insert(*s.payload());
+            self.last.insert(s.payload().stage.0, *s.payload());
+        }
+        Ok(())
+    }
+
+    /// Stops the feeder and the stages; the results as JSON.
+    fn finish(mut self, args: &BenchArgs, wall: f64) -> serde_json::Value {
+        let _ = self.feeder.kill();
+        let _ = self.feeder.wait();
+        let cpu: Vec<f64> = self
+            .procs
             .iter()
-            .map(|s| s.to_string())
-            .chain(common.iter().cloned())
-            .collect()
-    };
-    let mut procs = vec![
-        start("evgest-acquire", &with(&["--bind", &addr]))?,
-        start("evgest-framer", &with(&[]))?,
-        start(
-            "evgest-classifier",
-            &with(&[
-                "--model",
-                args.model.to_str().unwrap(),
-                "--stride",
-                &args.stride.to_string(),
-            ]),
-        )?,
-    ];
-    let names = ipc::Names::new(&prefix);
-    let node = ipc::node("evgest-bench")?;
-    let classes = ipc::classifications_receiver(&node, &names)?;
-    let stats = ipc::stats_receiver(&node, &names)?;
-    let cpu0: Vec<f64> = procs.iter().map(|p| cpu_s(p.child.id())).collect();
-    let input: Vec<String> = match args.rate {
+            .zip(&self.cpu0)
+            .map(|(p, c0)| (cpu_s(p.child.id()) - c0) / wall * 100.0)
+            .collect();
+        let rss: Vec<u64> = self
+            .procs
+            .iter()
+            .map(|p| status_kb(p.child.id(), "VmHWM:"))
+            .collect();
+        for p in &mut self.procs {
+            let _ = Command::new("kill")
+                .args(["-TERM", &p.child.id().to_string()])
+                .status();
+            let _ = p.child.wait();
+        }
+        self.latencies.sort_unstable();
+        let (first, last) = (&self.first, &self.last);
+        let delta = |stage: u32, counter: &str| {
+            let a = first
+                .get(&stage)
+                .and_then(|s| s.counter(counter))
+                .unwrap_or(0);
+            let b = last
+                .get(&stage)
+                .and_then(|s| s.counter(counter))
+                .unwrap_or(0);
+            b.saturating_sub(a)
+        };
+        let interval = |stage: u32| {
+            let (a, b) = (
+                first.get(&stage).map(|s| s.produced_ns),
+                last.get(&stage).map(|s| s.produced_ns),
+            );
+            a.zip(b)
+                .map(|(a, b)| (b.saturating_sub(a)) as f64 / 1e9)
+                .filter(|d| *d > 0.0)
+                .unwrap_or(wall)
+        };
+        let latencies = &self.latencies;
+        serde_json::json!({
+            "input": self.input.join(" "),
+            "duration_s": wall,
+            "stride": args.stride,
+            "events_per_s": delta(1, "events") as f64 / interval(1),
+            "frames_per_s": delta(2, "frames") as f64 / interval(2),
+            "classifications_per_s": delta(3, "classifications") as f64 / interval(3),
+            "latency_us": {"p50": pct(latencies, 0.5), "p99": pct(latencies, 0.99), "max": latencies.last().copied().unwrap_or(0), "n": latencies.len()},
+            "processes": self.procs.iter().enumerate().map(|(i, p)| serde_json::json!({
+                "name": p.name, "cpu_percent": cpu[i], "peak_rss_kb": rss[i],
+                "drops": last.get(&(i as u32 + 1)).map(total_drops).unwrap_or(0),
+            })).collect::<Vec<_>>(),
+            "cpu_percent": cpu.iter().sum::<f64>(),
+            "udp_lost": last.get(&1).and_then(|s| s.counter("drop_udp_lost")).unwrap_or(0),
+        })
+    }
+}
+
+/// What feeds a pipeline: a looped replay, or `loadgen`.
+fn feeder_args(args: &BenchArgs, addr: &str) -> Vec<String> {
+    match args.rate {
         Some(rate) => vec![
             "loadgen".into(),
             "--rate".into(),
@@ -155,9 +280,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "--pattern".into(),
             args.pattern.clone(),
             "--duration-s".into(),
-            args.duration_s.to_string(),
+            (args.duration_s + 30.0).to_string(),
             "--to".into(),
-            addr.clone(),
+            addr.to_string(),
         ],
         None => {
             let recs: Vec<String> = if args.replay.is_empty() {
@@ -178,85 +303,84 @@ pub fn run(args: BenchArgs) -> Result<()> {
                     "--speed".into(),
                     args.speed.to_string(),
                     "--to".into(),
-                    addr.clone(),
+                    addr.to_string(),
                 ],
                 recs,
             ]
             .concat()
         }
-    };
-    let mut feeder = Command::new(sibling("evgest-acquire")?)
-        .args(&input)
-        .stderr(Stdio::null())
-        .spawn()?;
+    }
+}
+
+/// Runs `n` pipelines side by side for the measuring time; one result per pipeline.
+fn trial(args: &BenchArgs, n: usize) -> Result<Vec<serde_json::Value>> {
+    let node = ipc::node("evgest-bench")?;
+    let mut pipelines = Vec::with_capacity(n);
+    for k in 0..n {
+        pipelines.push(Pipeline::start(args, &node, k)?);
+    }
     let started = Instant::now();
-    let mut latencies = Vec::new();
-    let mut last: BTreeMap<u32, StageStats> = BTreeMap::new();
-    let mut first: BTreeMap<u32, StageStats> = BTreeMap::new();
     while started.elapsed().as_secs_f64() < args.duration_s {
-        while let Some(c) = classes.receive()? {
-            latencies.push(c.payload().latency_us);
-        }
-        while let Some(s) = stats.receive()? {
-            first.entry(s.payload().stage.0).or_insert(*s.payload());
-            last.insert(s.payload().stage.0, *s.payload());
+        for p in &mut pipelines {
+            p.poll()?;
         }
         std::thread::sleep(Duration::from_millis(5));
     }
     let wall = started.elapsed().as_secs_f64();
-    let _ = feeder.kill();
-    let _ = feeder.wait();
-    let cpu: Vec<f64> = procs
+    Ok(pipelines
+        .into_iter()
+        .map(|p| p.finish(args, wall))
+        .collect())
+}
+
+/// Lost anything: a drop counter of a stage or a UDP datagram.
+fn lost(r: &serde_json::Value) -> u64 {
+    let drops: u64 = r["processes"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|p| p["drops"].as_u64()).sum())
+        .unwrap_or(0);
+    drops + r["udp_lost"].as_u64().unwrap_or(0)
+}
+
+/// A trial's summary over its pipelines: loss, worst p99, CPU per pipeline.
+fn summary(n: usize, results: &[serde_json::Value]) -> serde_json::Value {
+    let worst_p99 = results
         .iter()
-        .zip(&cpu0)
-        .map(|(p, c0)| (cpu_s(p.child.id()) - c0) / wall * 100.0)
-        .collect();
-    let rss: Vec<u64> = procs
+        .filter_map(|r| r["latency_us"]["p99"].as_u64())
+        .max()
+        .unwrap_or(0);
+    let cpu: f64 = results
         .iter()
-        .map(|p| status_kb(p.child.id(), "VmHWM:"))
-        .collect();
-    for p in &mut procs {
-        let _ = Command::new("kill")
-            .args(["-TERM", &p.child.id().to_string()])
-            .status();
-        let _ = p.child.wait();
+        .filter_map(|r| r["cpu_percent"].as_f64())
+        .sum::<f64>()
+        / n.max(1) as f64;
+    serde_json::json!({
+        "pipelines": n,
+        "lost": results.iter().map(lost).sum::<u64>(),
+        "worst_p99_us": worst_p99,
+        "classifications_per_s": results.iter().filter_map(|r| r["classifications_per_s"].as_f64()).sum::<f64>(),
+        "cpu_percent_per_pipeline": cpu,
+        "per_pipeline": results,
+    })
+}
+
+pub fn run(args: BenchArgs) -> Result<()> {
+    if let Some(most) = args.find_max {
+        return find_max(&args, most);
     }
-    latencies.sort_unstable();
-    let delta = |stage: u32, counter: &str| {
-        let a = first
-            .get(&stage)
-            .and_then(|s| s.counter(counter))
-            .unwrap_or(0);
-        let b = last
-            .get(&stage)
-            .and_then(|s| s.counter(counter))
-            .unwrap_or(0);
-        b.saturating_sub(a)
-    };
-    let interval = |stage: u32| {
-        let (a, b) = (
-            first.get(&stage).map(|s| s.produced_ns),
-            last.get(&stage).map(|s| s.produced_ns),
-        );
-        a.zip(b)
-            .map(|(a, b)| (b.saturating_sub(a)) as f64 / 1e9)
-            .filter(|d| *d > 0.0)
-            .unwrap_or(wall)
-    };
-    let result = serde_json::json!({
-        "input": input.join(" "),
-        "duration_s": wall,
-        "stride": args.stride,
-        "events_per_s": delta(1, "events") as f64 / interval(1),
-        "frames_per_s": delta(2, "frames") as f64 / interval(2),
-        "classifications_per_s": delta(3, "classifications") as f64 / interval(3),
-        "latency_us": {"p50": pct(&latencies, 0.5), "p99": pct(&latencies, 0.99), "max": latencies.last().copied().unwrap_or(0), "n": latencies.len()},
-        "processes": procs.iter().enumerate().map(|(i, p)| serde_json::json!({
-            "name": p.name, "cpu_percent": cpu[i], "peak_rss_kb": rss[i],
-            "drops": last.get(&(i as u32 + 1)).map(total_drops).unwrap_or(0),
-        })).collect::<Vec<_>>(),
-        "udp_lost": last.get(&1).and_then(|s| s.counter("drop_udp_lost")).unwrap_or(0),
-    });
+    let n = usize::from(args.pipelines);
+    let results = trial(&args, n)?;
+    if n > 1 {
+        let s = summary(n, &results);
+        print_summary(&s, args.max_p99_ms);
+        if let Some(p) = &args.json_out {
+            std::fs::write(p, serde_json::to_string_pretty(&s)?)?;
+        }
+        return Ok(());
+    }
+    let result = &results[0];
+    let wall = result["duration_s"].as_f64().unwrap_or(0.0);
+    let ms = |key: &str| result["latency_us"][key].as_f64().unwrap_or(0.0) / 1e3;
     println!(
         "evgest end-to-end benchmark: {}",
         result["input"].as_str().unwrap()
@@ -270,23 +394,86 @@ pub fn run(args: BenchArgs) -> Result<()> {
     );
     println!(
         "  latency, last event of a frame at the socket → its classification: p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms ({} classifications)",
-        pct(&latencies, 0.5) as f64 / 1e3,
-        pct(&latencies, 0.99) as f64 / 1e3,
-        latencies.last().copied().unwrap_or(0) as f64 / 1e3,
-        latencies.len()
+        ms("p50"),
+        ms("p99"),
+        ms("max"),
+        result["latency_us"]["n"]
     );
-    for (i, p) in procs.iter().enumerate() {
+    for p in result["processes"].as_array().into_iter().flatten() {
         println!(
             "  {:<18} CPU {:>5.1} %   peak RSS {:>6.1} MB   drops {}",
-            p.name,
-            cpu[i],
-            rss[i] as f64 / 1024.0,
-            result["processes"][i]["drops"]
+            p["name"].as_str().unwrap_or(""),
+            p["cpu_percent"].as_f64().unwrap_or(0.0),
+            p["peak_rss_kb"].as_f64().unwrap_or(0.0) / 1024.0,
+            p["drops"]
         );
     }
     println!("  UDP datagrams lost: {}", result["udp_lost"]);
     if let Some(p) = &args.json_out {
-        std::fs::write(p, serde_json::to_string_pretty(&result)?)?;
+        std::fs::write(p, serde_json::to_string_pretty(result)?)?;
     }
     Ok(())
+}
+
+/// The largest number of pipelines, up to `most`, with nothing lost and every pipeline's
+/// p99 latency within `--max-p99-ms`: doubling, then halving the interval between the last
+/// number that passed and the first that failed.
+fn find_max(args: &BenchArgs, most: usize) -> Result<()> {
+    let limit_us = (args.max_p99_ms * 1e3) as u64;
+    let mut trials = Vec::new();
+    let mut run_one = |n: usize| -> Result<bool> {
+        let s = summary(n, &trial(args, n)?);
+        print_summary(&s, args.max_p99_ms);
+        let ok = s["lost"].as_u64() == Some(0)
+            && s["worst_p99_us"].as_u64().unwrap_or(u64::MAX) <= limit_us;
+        trials.push(s);
+        Ok(ok)
+    };
+    let (mut good, mut bad) = (0, None);
+    let mut n = 1;
+    loop {
+        let tried = n.min(most);
+        if run_one(tried)? {
+            good = tried;
+            if tried == most {
+                break;
+            }
+            n *= 2;
+        } else {
+            bad = Some(tried);
+            break;
+        }
+    }
+    if let Some(mut bad) = bad {
+        while bad - good > 1 {
+            let mid = (good + bad) / 2;
+            if run_one(mid)? {
+                good = mid;
+            } else {
+                bad = mid;
+            }
+        }
+    }
+    println!(
+        "largest number of pipelines with nothing lost and p99 ≤ {} ms: {good} (of at most {most})",
+        args.max_p99_ms
+    );
+    if let Some(p) = &args.json_out {
+        let json = serde_json::json!({"largest": good, "most": most, "max_p99_ms": args.max_p99_ms, "trials": trials});
+        std::fs::write(p, serde_json::to_string_pretty(&json)?)?;
+    }
+    Ok(())
+}
+
+fn print_summary(s: &serde_json::Value, max_p99_ms: f64) {
+    let p99_ms = s["worst_p99_us"].as_f64().unwrap_or(0.0) / 1e3;
+    println!(
+        "  {:>3} pipelines: lost {:>6}, worst p99 {:>7.1} ms{}, {:>6.1} classifications/s in all, CPU {:>5.1} % per pipeline",
+        s["pipelines"],
+        s["lost"],
+        p99_ms,
+        if p99_ms > max_p99_ms { " (over)" } else { "" },
+        s["classifications_per_s"].as_f64().unwrap_or(0.0),
+        s["cpu_percent_per_pipeline"].as_f64().unwrap_or(0.0)
+    );
 }
