@@ -143,9 +143,12 @@ pub struct Qos {
 }
 
 /// Events: deep buffers, since acquire must never wait; no history (old events are useless).
+/// 256 batches is 40 ms at 50 M events/s in full 7874-event datagrams: enough for a framer
+/// descheduled on a busy 2-core host (64 lost 77 batches in 10 s there); chunks are
+/// allocated as they are needed, so a slow stream never holds the worst case.
 pub const EVENTS_QOS: Qos = Qos {
     history: 0,
-    buffer: 64,
+    buffer: 256,
     max_publishers: 2,
     max_subscribers: 4,
 };
