@@ -61,7 +61,12 @@ pub struct Resizer {
     x: Axis,
     y: Axis,
     rows: [Vec<i32>; 2],
+    /// `rows >> 4` in 16 bits, what [`Resizer::resize_lut`]'s vertical pass reads.
+    rows16: [Vec<i16>; 2],
     row_of: [usize; 2],
+    /// A row whose sampled pixels are all 0, through the table of the current
+    /// [`Resizer::resize_lut`] call.
+    zero_row: Vec<i32>,
 }
 
 impl Resizer {
@@ -76,7 +81,9 @@ impl Resizer {
             x: Axis::new(src_w, dst_w, true),
             y: Axis::new(src_h, dst_h, false),
             rows: [vec![0; dst_w * channels], vec![0; dst_w * channels]],
+            rows16: [vec![0; dst_w * channels], vec![0; dst_w * channels]],
             row_of: [usize::MAX; 2],
+            zero_row: vec![0; dst_w * channels],
         }
     }
 
@@ -146,6 +153,16 @@ impl Resizer {
         assert_eq!(grey.len(), self.src_w * self.src_h, "source size");
         assert_eq!(dst.len(), self.dst_w * self.dst_h * 3, "destination size");
         self.row_of = [usize::MAX; 2];
+        let z = lut[0];
+        for (px, (&a0, &a1)) in self
+            .zero_row
+            .chunks_exact_mut(3)
+            .zip(self.x.w0.iter().zip(&self.x.w1))
+        {
+            for k in 0..3 {
+                px[k] = z[k] as i32 * (a0 + a1);
+            }
+        }
         let n = self.dst_w * 3;
         let last = self.src_h as i64 - 1;
         for d in 0..self.dst_h {
@@ -154,33 +171,80 @@ impl Resizer {
             let (slot0, slot1) = if self.row_of[1] == r0 { (1, 0) } else { (0, 1) };
             self.hpass_lut(grey, lut, r0, slot0);
             self.hpass_lut(grey, lut, r1, slot1);
-            let (b0, b1) = (self.y.w0[d], self.y.w1[d]);
-            let (h0, h1) = (&self.rows[slot0][..n], &self.rows[slot1][..n]);
-            // Zipped slices: no bounds checks, so the compiler vectorises the row.
-            for ((out, &v0), &v1) in dst[d * n..(d + 1) * n].iter_mut().zip(h0).zip(h1) {
-                let v = (((v0 >> 4) * b0) >> 16) + (((v1 >> 4) * b1) >> 16) + 2;
-                *out = (v >> 2).clamp(0, 255) as u8;
-            }
+            // In 16 bits, as OpenCV's SIMD kernel: a horizontal value is at most
+            // 255 · 2049 (weights rounded apart may sum to 2049), so h >> 4 ≤ 32 655 fits,
+            // and (h >> 4) · b >> 16 is a multiply-high (eight at a time even with SSE2).
+            let (b0, b1) = (self.y.w0[d] as i16, self.y.w1[d] as i16);
+            let (h0, h1) = (&self.rows16[slot0][..n], &self.rows16[slot1][..n]);
+            vertical_row(h0, h1, b0, b1, &mut dst[d * n..(d + 1) * n]);
         }
     }
 
+    /// The horizontal pass of row `r` through `lut`: every output pixel starts as if both
+    /// its samples were 0 (most of a TBR image: `lut[0]` times the weights' sum), and only
+    /// the pixels with an event in one of their two samples are computed,
+    /// `lut[g0]·w0 + lut[g1]·w1`.
     fn hpass_lut(&mut self, grey: &[u8], lut: &[[u8; 3]; 256], r: usize, slot: usize) {
         if self.row_of[slot] == r {
             return;
         }
         let row = &grey[r * self.src_w..(r + 1) * self.src_w];
         let out = &mut self.rows[slot];
+        out.copy_from_slice(&self.zero_row);
         let columns = self.x.src.iter().zip(&self.x.w0).zip(&self.x.w1);
         for (px, ((&s, &a0), &a1)) in out.chunks_exact_mut(3).zip(columns) {
             let s = s as usize;
             let g0 = row[s];
             let g1 = row.get(s + 1).copied().unwrap_or(g0);
+            if g0 | g1 == 0 {
+                continue;
+            }
             let (p0, p1) = (&lut[g0 as usize], &lut[g1 as usize]);
             px[0] = p0[0] as i32 * a0 + p1[0] as i32 * a1;
             px[1] = p0[1] as i32 * a0 + p1[1] as i32 * a1;
             px[2] = p0[2] as i32 * a0 + p1[2] as i32 * a1;
         }
+        for (h, &v) in self.rows16[slot].iter_mut().zip(out.iter()) {
+            *h = (v >> 4) as i16;
+        }
         self.row_of[slot] = r;
+    }
+}
+
+/// One output row of the vertical pass in 16 bits:
+/// `clamp((mul_hi(h0, b0) + mul_hi(h1, b1) + 2) >> 2, 0, 255)`, `mul_hi(h, b) = (h·b) >> 16`.
+/// On x86-64, eight values at a time with SSE2 (every x86-64 has it), as OpenCV does;
+/// the compiler does not find the multiply-high itself.
+fn vertical_row(h0: &[i16], h1: &[i16], b0: i16, b1: i16, out: &mut [u8]) {
+    assert!(h0.len() >= out.len() && h1.len() >= out.len());
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    {
+        use core::arch::x86_64::*;
+        // SAFETY: SSE2 is part of x86-64, so these instructions exist on every such CPU.
+        let (vb0, vb1, two) =
+            unsafe { (_mm_set1_epi16(b0), _mm_set1_epi16(b1), _mm_set1_epi16(2)) };
+        while done + 8 <= out.len() {
+            // SAFETY: SSE2 as above; `done + 8` values are in `h0`, `h1` and `out`
+            // (asserted above); the loads and stores are unaligned ones.
+            unsafe {
+                let a = _mm_loadu_si128(h0.as_ptr().add(done).cast());
+                let b = _mm_loadu_si128(h1.as_ptr().add(done).cast());
+                let v = _mm_add_epi16(
+                    _mm_add_epi16(_mm_mulhi_epi16(a, vb0), _mm_mulhi_epi16(b, vb1)),
+                    two,
+                );
+                // packus saturates to 0..=255: the clamp.
+                let bytes = _mm_packus_epi16(_mm_srai_epi16(v, 2), _mm_setzero_si128());
+                _mm_storel_epi64(out.as_mut_ptr().add(done).cast(), bytes);
+            }
+            done += 8;
+        }
+    }
+    let mul_hi = |h: i16, b: i16| ((h as i32 * b as i32) >> 16) as i16;
+    for ((o, &v0), &v1) in out[done..].iter_mut().zip(&h0[done..]).zip(&h1[done..]) {
+        let v = mul_hi(v0, b0) + mul_hi(v1, b1) + 2;
+        *o = (v >> 2).clamp(0, 255) as u8;
     }
 }
 
