@@ -17,6 +17,8 @@ struct Axis {
     src: Vec<i64>,
     w0: Vec<i32>,
     w1: Vec<i32>,
+    /// The second source index, clamped to the image (what the horizontal pass reads).
+    src1: Vec<usize>,
 }
 
 impl Axis {
@@ -28,6 +30,7 @@ impl Axis {
             src: vec![],
             w0: vec![],
             w1: vec![],
+            src1: vec![],
         };
         for d in 0..dst_len {
             let f = ((d as f64 + 0.5) * scale - 0.5) as f32;
@@ -46,6 +49,12 @@ impl Axis {
                 .push(((1.0 - frac) * COEF_SCALE).round_ties_even() as i32);
             axis.w1.push((frac * COEF_SCALE).round_ties_even() as i32);
         }
+        let last = src_len as i64 - 1;
+        axis.src1 = axis
+            .src
+            .iter()
+            .map(|&s| (s + 1).clamp(0, last) as usize)
+            .collect();
         axis
     }
 }
@@ -64,9 +73,6 @@ pub struct Resizer {
     /// `rows >> 4` in 16 bits, what [`Resizer::resize_lut`]'s vertical pass reads.
     rows16: [Vec<i16>; 2],
     row_of: [usize; 2],
-    /// A row whose sampled pixels are all 0, through the table of the current
-    /// [`Resizer::resize_lut`] call.
-    zero_row: Vec<i32>,
 }
 
 impl Resizer {
@@ -83,7 +89,6 @@ impl Resizer {
             rows: [vec![0; dst_w * channels], vec![0; dst_w * channels]],
             rows16: [vec![0; dst_w * channels], vec![0; dst_w * channels]],
             row_of: [usize::MAX; 2],
-            zero_row: vec![0; dst_w * channels],
         }
     }
 
@@ -153,24 +158,17 @@ impl Resizer {
         assert_eq!(grey.len(), self.src_w * self.src_h, "source size");
         assert_eq!(dst.len(), self.dst_w * self.dst_h * 3, "destination size");
         self.row_of = [usize::MAX; 2];
-        let z = lut[0];
-        for (px, (&a0, &a1)) in self
-            .zero_row
-            .chunks_exact_mut(3)
-            .zip(self.x.w0.iter().zip(&self.x.w1))
-        {
-            for k in 0..3 {
-                px[k] = z[k] as i32 * (a0 + a1);
-            }
+        let mut packed = [0u64; 256];
+        for (p, c) in packed.iter_mut().zip(lut) {
+            *p = c[0] as u64 | (c[1] as u64) << 21 | (c[2] as u64) << 42;
         }
         let n = self.dst_w * 3;
         let last = self.src_h as i64 - 1;
         for d in 0..self.dst_h {
             let r0 = self.y.src[d].clamp(0, last) as usize;
             let r1 = (self.y.src[d] + 1).clamp(0, last) as usize;
-            let (slot0, slot1) = if self.row_of[1] == r0 { (1, 0) } else { (0, 1) };
-            self.hpass_lut(grey, lut, r0, slot0);
-            self.hpass_lut(grey, lut, r1, slot1);
+            self.hpass_lut(grey, &packed, r0, r1);
+            let (slot0, slot1) = (0, 1);
             // In 16 bits, as OpenCV's SIMD kernel: a horizontal value is at most
             // 255 · 2049 (weights rounded apart may sum to 2049), so h >> 4 ≤ 32 655 fits,
             // and (h >> 4) · b >> 16 is a multiply-high (eight at a time even with SSE2).
@@ -180,34 +178,54 @@ impl Resizer {
         }
     }
 
-    /// The horizontal pass of row `r` through `lut`: every output pixel starts as if both
-    /// its samples were 0 (most of a TBR image: `lut[0]` times the weights' sum), and only
-    /// the pixels with an event in one of their two samples are computed,
-    /// `lut[g0]·w0 + lut[g1]·w1`.
-    fn hpass_lut(&mut self, grey: &[u8], lut: &[[u8; 3]; 256], r: usize, slot: usize) {
-        if self.row_of[slot] == r {
+    /// The horizontal pass of rows `r0` and `r1` (into buffers 0 and 1; a row already in
+    /// a buffer is moved, not recomputed) through `packed`, straight into 16 bits (`>> 4`,
+    /// what the vertical pass reads), without a branch: the three channels of a table entry
+    /// are packed in one `u64`, 21 bits apart, so `p0·w0 + p1·w1` is two multiplies for all
+    /// three (a lane holds at most 255 · 2049 · 2 < 2²¹: no lane overflows into the next),
+    /// the same integers as channel by channel. Both rows share each column's taps.
+    fn hpass_lut(&mut self, grey: &[u8], packed: &[u64; 256], r0: usize, r1: usize) {
+        if self.row_of == [r0, r1] {
             return;
         }
-        let row = &grey[r * self.src_w..(r + 1) * self.src_w];
-        let out = &mut self.rows[slot];
-        out.copy_from_slice(&self.zero_row);
-        let columns = self.x.src.iter().zip(&self.x.w0).zip(&self.x.w1);
-        for (px, ((&s, &a0), &a1)) in out.chunks_exact_mut(3).zip(columns) {
-            let s = s as usize;
-            let g0 = row[s];
-            let g1 = row.get(s + 1).copied().unwrap_or(g0);
-            if g0 | g1 == 0 {
-                continue;
+        if self.row_of[1] == r0 {
+            self.rows16.swap(0, 1);
+            self.row_of = [r0, usize::MAX];
+        }
+        let w = self.src_w;
+        let (row0, row1) = (&grey[r0 * w..(r0 + 1) * w], &grey[r1 * w..(r1 + 1) * w]);
+        let [out0, out1] = &mut self.rows16;
+        let columns = self
+            .x
+            .src
+            .iter()
+            .zip(&self.x.src1)
+            .zip(self.x.w0.iter().zip(&self.x.w1));
+        const LANE: u64 = (1 << 21) - 1;
+        let put = |px: &mut [i16], v: u64| {
+            px[0] = ((v & LANE) >> 4) as i16;
+            px[1] = (((v >> 21) & LANE) >> 4) as i16;
+            px[2] = ((v >> 42) >> 4) as i16;
+        };
+        let both = self.row_of[0] != r0;
+        for ((px0, px1), ((&s, &s1), (&a0, &a1))) in out0
+            .chunks_exact_mut(3)
+            .zip(out1.chunks_exact_mut(3))
+            .zip(columns)
+        {
+            let (s, a0, a1) = (s as usize, a0 as u64, a1 as u64);
+            if both {
+                put(
+                    px0,
+                    packed[row0[s] as usize] * a0 + packed[row0[s1] as usize] * a1,
+                );
             }
-            let (p0, p1) = (&lut[g0 as usize], &lut[g1 as usize]);
-            px[0] = p0[0] as i32 * a0 + p1[0] as i32 * a1;
-            px[1] = p0[1] as i32 * a0 + p1[1] as i32 * a1;
-            px[2] = p0[2] as i32 * a0 + p1[2] as i32 * a1;
+            put(
+                px1,
+                packed[row1[s] as usize] * a0 + packed[row1[s1] as usize] * a1,
+            );
         }
-        for (h, &v) in self.rows16[slot].iter_mut().zip(out.iter()) {
-            *h = (v >> 4) as i16;
-        }
-        self.row_of[slot] = r;
+        self.row_of = [r0, r1];
     }
 }
 
