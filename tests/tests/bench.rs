@@ -44,29 +44,25 @@ fn bench_with_a_synthetic_load_reports_every_process() {
     }
 }
 
+/// Runs `evgest-monitor bench` with a light synthetic load at stride 2 and `extra`;
+/// returns what it printed and its JSON.
+fn bench_light(extra: &[&str], json: &std::path::Path) -> (String, serde_json::Value) {
+    let mut args = vec!["bench", "--rate", "2e5", "--stride", "2"];
+    args.extend(extra);
+    args.extend(["--json-out", json.to_str().unwrap()]);
+    let text = run("evgest-monitor", &args);
+    let r = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    (text, r)
+}
+
 #[test]
 fn bench_runs_pipelines_side_by_side_and_searches_the_largest_number() {
     let dir = temp_dir("bench-many");
-    let out = dir.join("two.json");
-    let text = run(
-        "evgest-monitor",
-        &[
-            "bench",
-            "--pipelines",
-            "2",
-            "--rate",
-            "2e5",
-            "--stride",
-            "2",
-            "--duration-s",
-            "3",
-            "--json-out",
-            out.to_str().unwrap(),
-        ],
+    let (text, r) = bench_light(
+        &["--pipelines", "2", "--duration-s", "3"],
+        &dir.join("two.json"),
     );
     assert!(text.contains("2 pipelines: lost"), "{text}");
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     let each = r["per_pipeline"].as_array().unwrap();
     assert_eq!(each.len(), 2);
     // Each pipeline has its own feeder on its own port, and classifies its own stream.
@@ -81,29 +77,14 @@ fn bench_runs_pipelines_side_by_side_and_searches_the_largest_number() {
     }
     // The search tries 1, then 2, and names the largest that passed (what passes depends
     // on the machine; that it searches does not).
-    let out = dir.join("search.json");
-    let text = run(
-        "evgest-monitor",
-        &[
-            "bench",
-            "--find-max",
-            "2",
-            "--rate",
-            "2e5",
-            "--stride",
-            "2",
-            "--duration-s",
-            "2",
-            "--json-out",
-            out.to_str().unwrap(),
-        ],
+    let (text, r) = bench_light(
+        &["--find-max", "2", "--duration-s", "2"],
+        &dir.join("search.json"),
     );
     assert!(
         text.contains("largest number of pipelines with nothing lost"),
         "{text}"
     );
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     let tried: Vec<u64> = r["trials"]
         .as_array()
         .unwrap()

@@ -132,6 +132,19 @@ impl Cell {
     fn to(&self) -> String {
         format!("127.0.0.1:{}", self.port)
     }
+
+    /// Replays a bundled recording into the cell at real time and waits until its monitor
+    /// (`up`'s JSON lines) shows a classification more than before.
+    fn feed(&self, up: &Stage, class: &str) {
+        let before = classifications(up);
+        replay(&self.to(), "1", &[class]);
+        wait_until(
+            Duration::from_secs(10),
+            &format!("{}: a classification of the {class} replay", self.name),
+            || classifications(up) > before,
+            || up.log(),
+        );
+    }
 }
 
 fn classifications(up: &Stage) -> usize {
@@ -246,23 +259,19 @@ fn every_stage_refuses_a_broken_cell_file_with_its_line_and_the_command_line_win
             text.contains("ipc_prefix = \"y\"  # command line"),
             "{stage}:\n{text}"
         );
-        // A wrong value, an unknown key, a stage setting in [cell]: refused, with the line.
-        let file = write(
-            &format!("{section}-bad.toml"),
-            &format!("[{section}]\n# a comment\n{bad}\n"),
-        );
-        let (code, text) = run_status(stage, &["--config", &file]);
-        assert_eq!(code, 2, "{stage} {bad}:\n{text}");
+        // A wrong value, an unknown key: refused (exit 2), with the file's line.
+        let refused = |name: &str, text: String| {
+            let file = write(&format!("{section}-{name}.toml"), &text);
+            let (code, out) = run_status(stage, &["--config", &file]);
+            assert_eq!(code, 2, "{stage} {text}:\n{out}");
+            (file, out)
+        };
+        let (file, text) = refused("bad", format!("[{section}]\n# a comment\n{bad}\n"));
         assert!(
             text.contains(&format!("{file}:3: ")) && text.contains(allowed),
             "{stage} {bad}: the line and what is allowed:\n{text}"
         );
-        let file = write(
-            &format!("{section}-typo.toml"),
-            &format!("[{section}]\n{key}x = 1\n"),
-        );
-        let (code, text) = run_status(stage, &["--config", &file]);
-        assert_eq!(code, 2, "{text}");
+        let (file, text) = refused("typo", format!("[{section}]\n{key}x = 1\n"));
         assert!(
             text.contains(&format!(
                 "{file}:2: unknown key `{key}x` in [{section}] (did you mean `{key}`?)"
@@ -307,13 +316,7 @@ fn up_restarts_a_stage_killed_with_sigkill_and_the_cell_classifies_again() {
         !status.contains("evgest-bridge"),
         "no [bridge]: no bridge\n{status}"
     );
-    replay(&cell.to(), "1", &["idle"]);
-    wait_until(
-        Duration::from_secs(10),
-        "classifications",
-        || classifications(&up) > 0,
-        || up.log(),
-    );
+    cell.feed(&up, "idle");
 
     let framer = cell.pid("evgest-framer");
     Command::new("kill")
@@ -340,14 +343,7 @@ fn up_restarts_a_stage_killed_with_sigkill_and_the_cell_classifies_again() {
         "{}",
         up.log()
     );
-    let before = classifications(&up);
-    replay(&cell.to(), "1", &["screw"]);
-    wait_until(
-        Duration::from_secs(10),
-        "classifications after the restart",
-        || classifications(&up) > before,
-        || up.log(),
-    );
+    cell.feed(&up, "screw");
 
     // `evgest down` returns once everything has stopped; the launcher exits 0.
     let (code, text) = cell.ctl(&["down"]);
@@ -433,13 +429,7 @@ fn two_cells_side_by_side_never_see_each_others_data() {
     assert_ne!(a.prefix, b.prefix);
     let up_a = a.up();
     let up_b = b.up();
-    replay(&a.to(), "1", &["idle"]);
-    wait_until(
-        Duration::from_secs(10),
-        "cell a classifies",
-        || classifications(&up_a) > 0,
-        || up_a.log(),
-    );
+    a.feed(&up_a, "idle");
     // The replay has ended; the last stats samples (every 200 ms) have come in.
     std::thread::sleep(Duration::from_millis(800));
     let sent_a = last_counter(&up_a, "acquire", "events");
@@ -447,13 +437,7 @@ fn two_cells_side_by_side_never_see_each_others_data() {
     assert_eq!(classifications(&up_b), 0, "cell b saw cell a's data");
     assert_eq!(last_counter(&up_b, "acquire", "events"), 0);
 
-    replay(&b.to(), "1", &["pick"]);
-    wait_until(
-        Duration::from_secs(10),
-        "cell b classifies",
-        || classifications(&up_b) > 0,
-        || up_b.log(),
-    );
+    b.feed(&up_b, "pick");
     std::thread::sleep(Duration::from_millis(600));
     assert_eq!(
         last_counter(&up_a, "acquire", "events"),

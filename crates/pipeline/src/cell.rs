@@ -734,41 +734,50 @@ mod tests {
             e.contains("are: bins, accumulate, plain, allow_sender, model"),
             "{e}"
         );
-        let e = error("[framer]\nbins = 9\n");
-        assert!(
-            e.contains(":2: bins in [framer]") && e.contains("1..=8"),
-            "{e}"
-        );
-        let e = error("[framer]\naccumulate = \"area\"\n");
-        assert!(e.contains(":2:") && e.contains("time, count"), "{e}");
-        let e = error("[framer]\nbins = \"four\"\n");
-        assert!(
-            e.contains(":2: bins in [framer]: invalid value 'four'"),
-            "{e}"
-        );
-        let e = error("[framer]\nplain = \"yes\"\n");
-        assert!(
-            e.contains(":2: plain in [framer]: a switch: write plain = true"),
-            "{e}"
-        );
-        let e = error("[framer]\nbins = [1, 2]\n");
-        assert!(e.contains("takes one value, not a list"), "{e}");
-        let e = error("\n[framr]\nbins = 1\n");
-        assert!(
-            e.contains(":2: unknown section [framr] (did you mean `framer`?)"),
-            "{e}"
-        );
-        let e = error("bins = 1\n");
-        assert!(e.contains(":1: `bins` outside a section"), "{e}");
-        let e = error("[framer]\nipc_prefix = \"x\"\n");
-        assert!(e.contains(":2: `ipc_prefix` belongs in [cell]"), "{e}");
-        let e = error("[cell]\nbins = 3\n");
-        assert!(e.contains(":2: `bins` is not shared by every stage"), "{e}");
-        let e = error("[framer\nbins = 1\n");
-        assert!(
-            e.contains("cell1.toml: not valid TOML") && e.contains("line 1"),
-            "{e}"
-        );
+        for (text, expected) in [
+            (
+                "[framer]\nbins = 9\n",
+                vec![":2: bins in [framer]", "1..=8"],
+            ),
+            (
+                "[framer]\naccumulate = \"area\"\n",
+                vec![":2:", "time, count"],
+            ),
+            (
+                "[framer]\nbins = \"four\"\n",
+                vec![":2: bins in [framer]: invalid value 'four'"],
+            ),
+            (
+                "[framer]\nplain = \"yes\"\n",
+                vec![":2: plain in [framer]: a switch: write plain = true"],
+            ),
+            (
+                "[framer]\nbins = [1, 2]\n",
+                vec!["takes one value, not a list"],
+            ),
+            (
+                "\n[framr]\nbins = 1\n",
+                vec![":2: unknown section [framr] (did you mean `framer`?)"],
+            ),
+            ("bins = 1\n", vec![":1: `bins` outside a section"]),
+            (
+                "[framer]\nipc_prefix = \"x\"\n",
+                vec![":2: `ipc_prefix` belongs in [cell]"],
+            ),
+            (
+                "[cell]\nbins = 3\n",
+                vec![":2: `bins` is not shared by every stage"],
+            ),
+            (
+                "[framer\nbins = 1\n",
+                vec!["cell1.toml: not valid TOML", "line 1"],
+            ),
+        ] {
+            let e = error(text);
+            for want in expected {
+                assert!(e.contains(want), "{text:?}: {want:?} not in {e}");
+            }
+        }
         // Other stages' sections and the robot side are theirs to check.
         let c = run(
             "plan = \"p.toml\"\n[acquire]\nwhatever = 1\n[validation]\n",
