@@ -499,3 +499,47 @@ fn is_zombie(pid: u32) -> bool {
         })
         .unwrap_or(true)
 }
+
+#[test]
+fn the_cell_files_ipc_root_holds_the_stages_iceoryx2_files_and_beats_the_environment() {
+    let dir = temp_dir("ipc-root");
+    let root = dir.join("iox");
+    let file = dir.join("cellx.toml");
+    let prefix = unique_prefix("ipc-root");
+    std::fs::write(
+        &file,
+        format!("[cell]\nipc_prefix = \"{prefix}\"\nipc_root = \"iox\"\n"),
+    )
+    .unwrap();
+    let config = file.display().to_string();
+    // The file's line beats the environment; the command line beats the file.
+    let check = |args: &[&str]| {
+        let out = Command::new(bin("evgest-framer"))
+            .args(["--config", &config, "--check-config"])
+            .args(args)
+            .env("EVGEST_IPC_ROOT", "/elsewhere")
+            .output()
+            .unwrap();
+        output_text(&out)
+    };
+    let text = check(&[]);
+    assert!(
+        text.contains(&format!("ipc_root = \"{}\"  # {config}:3", root.display())),
+        "{text}"
+    );
+    assert!(check(&["--ipc-root", "/cli"]).contains("ipc_root = \"/cli\"  # command line"));
+    let framer = Stage::start("evgest-framer", &["--config", &config]);
+    let entries: Vec<String> = std::fs::read_dir(&root)
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(
+        entries.iter().any(|e| e == "nodes") && entries.iter().any(|e| e == "services"),
+        "iceoryx2's files under {}: {entries:?}",
+        root.display()
+    );
+    framer.stop();
+}

@@ -250,7 +250,10 @@ pub fn run(args: UpArgs) -> Result<u8> {
 
     let dir = args.run.cell(&name);
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let ipc_root = args.run.path().join("iceoryx2");
+    // iceoryx2's folder: the file's `ipc_root`, else the run folder's.
+    let ipc_root = file
+        .path_setting(evgest_pipeline::cell::COMMON_SECTION, "ipc_root")
+        .unwrap_or_else(|| args.run.path().join("iceoryx2"));
     std::fs::create_dir_all(&ipc_root)?;
     if let Some(u) = &user {
         chown(&ipc_root, u)?;

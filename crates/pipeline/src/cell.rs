@@ -240,6 +240,21 @@ impl CellFile {
         self.sections.iter().any(|s| s.name == name)
     }
 
+    /// A text setting of a section (`None` when absent or not text); a relative path is
+    /// taken relative to the file, as the stages take it.
+    pub fn path_setting(&self, section: &str, key: &str) -> Option<PathBuf> {
+        let setting = self
+            .section(section)?
+            .settings
+            .iter()
+            .find(|s| s.key == key)?;
+        let Value::Text(text) = &setting.value else {
+            return None;
+        };
+        let dir = self.path.parent().unwrap_or(Path::new("."));
+        Some(dir.join(text))
+    }
+
     fn section(&self, name: &str) -> Option<&Section> {
         self.sections.iter().find(|s| s.name == name)
     }
@@ -313,6 +328,8 @@ impl CellFile {
                 sources.0.push((arg.get_id().to_string(), setting.line));
                 updates.push((arg.get_id().clone(), values));
             }
+            // The file beats an option's environment variable (it is the more specific of
+            // the two); the command line beats both.
             for (id, values) in updates {
                 command = command.mut_arg(id, |a| {
                     a.default_values(
@@ -320,6 +337,7 @@ impl CellFile {
                             .iter()
                             .map(|v| OsStr::from(v.to_string_lossy().into_owned())),
                     )
+                    .env(None)
                 });
             }
         }

@@ -195,13 +195,26 @@ pub const STATS_QOS: Qos = Qos {
 /// created `/tmp/iceoryx2` first.
 pub const IPC_ROOT_ENV: &str = "EVGEST_IPC_ROOT";
 
+static ROOT: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
+
+/// Names iceoryx2's folder for this process (a stage's `--ipc-root`, or `ipc_root` in its
+/// cell file), before its first node; without it, [`IPC_ROOT_ENV`] or iceoryx2's default.
+/// The first call wins.
+pub fn set_root(root: &std::path::Path) {
+    let _ = ROOT.set(root.to_path_buf());
+}
+
 /// iceoryx2's configuration for this process: the global one, with the root folder of
-/// [`IPC_ROOT_ENV`] when it is set.
+/// [`set_root`] or, else, [`IPC_ROOT_ENV`] when either is set.
 pub fn config() -> &'static Config {
     static CONFIG: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
     CONFIG.get_or_init(|| {
         let mut config = Config::global_config().clone();
-        if let Some(root) = std::env::var_os(IPC_ROOT_ENV).filter(|r| !r.is_empty()) {
+        let root = ROOT
+            .get()
+            .map(|r| r.as_os_str().to_os_string())
+            .or_else(|| std::env::var_os(IPC_ROOT_ENV));
+        if let Some(root) = root.filter(|r| !r.is_empty()) {
             let mut root = root.to_string_lossy().into_owned();
             if !root.ends_with('/') {
                 root.push('/');

@@ -89,6 +89,10 @@ pub struct IpcArgs {
     /// How often the stage publishes its statistics, in ms.
     #[arg(long, default_value_t = 1000, value_name = "MS")]
     pub stats_interval_ms: u64,
+    /// The folder of iceoryx2's node and service files; every process of a pipeline must
+    /// name the same [default: /tmp/iceoryx2/; the units and `evgest up` use /run/evgest/iceoryx2].
+    #[arg(long, env = crate::ipc::IPC_ROOT_ENV, value_name = "DIR")]
+    pub ipc_root: Option<std::path::PathBuf>,
 }
 
 impl IpcArgs {

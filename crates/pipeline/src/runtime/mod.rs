@@ -48,7 +48,7 @@
 //! }
 //!
 //! # fn main() -> Result<(), evgest_pipeline::runtime::RuntimeError> {
-//! let args = IpcArgs { ipc_prefix: "evgest".into(), stats_interval_ms: 1000 };
+//! let args = IpcArgs { ipc_prefix: "evgest".into(), stats_interval_ms: 1000, ipc_root: None };
 //! let mut rt = StageRuntime::open("evgest-printer", &args)?;
 //! let inputs = ipc::classifications_receiver(rt.node(), rt.names())?;
 //! let stats = StatsRecorder::new::<Count, Step>(
@@ -150,6 +150,9 @@ impl StageRuntime {
     pub fn open_silent(binary: &'static str, args: &IpcArgs) -> Result<StageRuntime, RuntimeError> {
         let shutdown = Shutdown::install().map_err(RuntimeError::Signals)?;
         let names = args.names();
+        if let Some(root) = &args.ipc_root {
+            ipc::set_root(root);
+        }
         let node = ipc::node(binary)?;
         Ok(StageRuntime {
             binary,
@@ -351,6 +354,7 @@ mod tests {
         let args = IpcArgs {
             ipc_prefix: prefix.clone(),
             stats_interval_ms: 10,
+            ipc_root: None,
         };
         let mut rt = StageRuntime::open("evgest-runtime-test", &args).unwrap();
         // The stage's input comes from another prefix than its own stats.
