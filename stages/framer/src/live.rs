@@ -68,10 +68,12 @@ struct FrameMaking {
     epoch: u32,
     /// When the newest batch's data arrived at acquire (wall clock, ns).
     input_recv_ns: u64,
-    /// The sensor time of that batch's last event, and the stream's pace (sensor time per
-    /// wall-clock time): how a frame's end maps to the wall clock.
-    input_last_t: i64,
-    sensor_rate: f64,
+    /// The newest event's sensor time (that batch's last), `i64::MIN` before the stream's
+    /// first: where the idle clock starts and how a frame's end maps to the wall clock.
+    last_event_t: i64,
+    /// Sensor time per wall-clock time (1 at real time, 0.1 for a replay at `--speed 0.1`),
+    /// measured over about a second; `None` until measured.
+    sensor_rate: Option<f64>,
     tbr: TbrParams,
     accumulation: Accumulation,
     channel_order: ChannelOrder,
@@ -81,10 +83,11 @@ impl FrameMaking {
     /// When sensor time `t` happened on the wall clock (ns): the newest batch's arrival,
     /// moved by the sensor time between its last event and `t` at the stream's pace.
     fn end_wall_ns(&self, t: i64) -> u64 {
-        if self.input_recv_ns == 0 || self.input_last_t == i64::MIN {
+        if self.input_recv_ns == 0 || self.last_event_t == i64::MIN {
             return 0;
         }
-        let wall_us = (t - self.input_last_t) as f64 / self.sensor_rate.max(MIN_SENSOR_RATE);
+        let rate = self.sensor_rate.unwrap_or(1.0).max(MIN_SENSOR_RATE);
+        let wall_us = (t - self.last_event_t) as f64 / rate;
         (self.input_recv_ns as i64 + (wall_us * 1e3) as i64).max(0) as u64
     }
 }
@@ -120,10 +123,7 @@ struct Framer {
     stream_id: Option<u64>,
     batches: SequenceGaps,
     last_batch_at: Instant,
-    last_event_t: i64,
-    /// Sensor time per wall-clock time of the stream (1 at real time, 0.1 for a replay at
-    /// `--speed 0.1`), measured over about a second, and where that measurement started.
-    sensor_rate: Option<f64>,
+    /// Where the measurement of the stream's pace (`making.sensor_rate`) started.
     rate_from: Option<RateFrom>,
     /// How long past a frame's end the idle beat waits for late events.
     grace: Duration,
@@ -253,8 +253,8 @@ impl Framer {
             self.making.epoch = h.epoch;
             self.stream_id = Some(h.stream_id);
             // Sensor time starts over: the idle clock must follow the new stream.
-            self.last_event_t = i64::MIN;
-            (self.rate_from, self.sensor_rate) = (None, None);
+            self.making.last_event_t = i64::MIN;
+            (self.rate_from, self.making.sensor_rate) = (None, None);
         }
         if self.pipeline.is_none() {
             let m = &self.making;
@@ -274,10 +274,8 @@ impl Framer {
         self.making.input_recv_ns = h.recv_ns;
         self.last_batch_at = Instant::now();
         if let Some(last) = events.last() {
-            self.last_event_t = self.last_event_t.max(last.t);
+            self.making.last_event_t = self.making.last_event_t.max(last.t);
             self.measure_rate();
-            self.making.input_last_t = self.last_event_t;
-            self.making.sensor_rate = self.sensor_rate.unwrap_or(1.0);
         }
         let t0 = Instant::now();
         let mut processing = Duration::ZERO;
@@ -297,19 +295,19 @@ impl Framer {
         let Some(RateFrom { since, t }) = self.rate_from else {
             self.rate_from = Some(RateFrom {
                 since: self.last_batch_at,
-                t: self.last_event_t,
+                t: self.making.last_event_t,
             });
             return;
         };
         let wall_us = since.elapsed().as_micros() as f64;
         if wall_us >= 20_000.0 {
-            let rate = (self.last_event_t - t) as f64 / wall_us;
-            self.sensor_rate = Some(rate.clamp(MIN_SENSOR_RATE, 1.0));
+            let rate = (self.making.last_event_t - t) as f64 / wall_us;
+            self.making.sensor_rate = Some(rate.clamp(MIN_SENSOR_RATE, 1.0));
         }
         if wall_us >= 2e6 {
             self.rate_from = Some(RateFrom {
                 since: self.last_batch_at,
-                t: self.last_event_t,
+                t: self.making.last_event_t,
             });
         }
     }
@@ -328,13 +326,13 @@ impl Framer {
         };
         let waited_us = self.last_batch_at.elapsed().as_micros() as f64;
         // Before the pace is known (one batch so far), real time is assumed after a second.
-        let rate = match self.sensor_rate {
+        let rate = match self.making.sensor_rate {
             Some(rate) => rate,
             None if waited_us >= 1e6 => 1.0,
             None => return,
         };
         let passed = (waited_us * rate) as i64 - self.grace.as_micros() as i64;
-        let sensor_now = self.last_event_t.saturating_add(passed);
+        let sensor_now = self.making.last_event_t.saturating_add(passed);
         if passed > 0 && sensor_now >= end {
             self.step(|p, e| p.close_until(sensor_now, e));
         }
@@ -402,8 +400,8 @@ pub fn run(args: LiveArgs) -> Result<()> {
         making: FrameMaking {
             epoch: 0,
             input_recv_ns: 0,
-            input_last_t: i64::MIN,
-            sensor_rate: 1.0,
+            last_event_t: i64::MIN,
+            sensor_rate: None,
             tbr,
             accumulation,
             channel_order: args.frame.channel_order,
@@ -412,8 +410,6 @@ pub fn run(args: LiveArgs) -> Result<()> {
         stream_id: None,
         batches: SequenceGaps::default(),
         last_batch_at: Instant::now(),
-        last_event_t: i64::MIN,
-        sensor_rate: None,
         rate_from: None,
         grace: Duration::from_millis(args.late_grace_ms),
         reported: Reported::default(),
