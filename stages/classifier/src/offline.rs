@@ -281,10 +281,14 @@ pub fn run(args: OfflineArgs) -> Result<()> {
             windows.push(window.frames().copied().collect());
         }
     }
-    let threads = args.threads.map_or_else(
-        || std::thread::available_parallelism().map_or(1, |n| n.get()),
-        usize::from,
-    );
+    // No more workers than windows.
+    let threads = args
+        .threads
+        .map_or_else(
+            || std::thread::available_parallelism().map_or(1, |n| n.get()),
+            usize::from,
+        )
+        .clamp(1, windows.len().max(1));
     let t0 = Instant::now();
     let all_probs = classify_all(&net, &windows, &frames, threads)?;
     inference += t0.elapsed();
@@ -403,9 +407,8 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         sensor_s,
         wall,
         sensor_s / wall,
-        inference.as_secs_f64() * 1e3 * threads.min(windows.len().max(1)) as f64
-            / windows.len().max(1) as f64,
-        threads.min(windows.len().max(1))
+        inference.as_secs_f64() * 1e3 * threads as f64 / windows.len().max(1) as f64,
+        threads
     );
     println!("{}", boundaries.text());
     if !net.card.trained {
@@ -503,7 +506,7 @@ pub struct Summary {
 }
 
 /// Recall of each class (rows: truth); `None` for a class with no window.
-/// The probabilities of every window, in order, computed by `threads` workers that share
+/// The probabilities of every window, in order, computed by `threads` (≥ 1) workers that share
 /// the optimised model (each with its own input buffer), each taking every `threads`-th
 /// window. Windows are independent, so the result does not depend on `threads`.
 fn classify_all(
@@ -512,7 +515,6 @@ fn classify_all(
     frames: &OfflineFrames,
     threads: usize,
 ) -> Result<Vec<Vec<f32>>> {
-    let threads = threads.clamp(1, windows.len().max(1));
     /// One worker's windows: (index, probabilities).
     type Part = Result<Vec<(usize, Vec<f32>)>>;
     let results: Vec<Part> = std::thread::scope(|scope| {
