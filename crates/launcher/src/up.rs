@@ -661,29 +661,39 @@ fn status_text(
             .child
             .as_ref()
             .map_or_else(|| "-".to_string(), |c| c.id().to_string());
-        let state = match s.state {
-            State::Pending => "pending".to_string(),
-            State::Starting { since } => format!("starting ({} s)", (now - since).as_secs()),
-            State::Running { since, .. } => format!("running (up {} s)", (now - since).as_secs()),
-            State::BackOff { at } => format!(
-                "failed, starting again in {:.1} s",
-                at.saturating_duration_since(now).as_secs_f64()
+        // The state's word (the column `evgest status --wait` reads), then what it adds.
+        let (word, detail) = match s.state {
+            State::Pending => ("pending", None),
+            State::Starting { since } => {
+                ("starting", Some(format!("({} s)", (now - since).as_secs())))
+            }
+            State::Running { since, .. } => (
+                "running",
+                Some(format!("(up {} s)", (now - since).as_secs())),
             ),
-            State::Stopping { .. } => "stopping".to_string(),
-            State::Stopped => "stopped".to_string(),
+            State::BackOff { at } => (
+                "failed,",
+                Some(format!(
+                    "starting again in {:.1} s",
+                    at.saturating_duration_since(now).as_secs_f64()
+                )),
+            ),
+            State::Stopping { .. } => ("stopping", None),
+            State::Stopped => ("stopped", None),
+        };
+        let notes: Vec<String> = detail
+            .into_iter()
+            .chain(s.last_exit.as_ref().map(|e| format!("last {e}")))
+            .collect();
+        let notes = if notes.is_empty() {
+            String::new()
+        } else {
+            format!("  {}", notes.join("; "))
         };
         out.push_str(&format!(
-            "{:<18} {:<8} pid {:<8} restarts {}{}\n",
+            "{:<18} {word:<8} pid {pid:<8} restarts {}{notes}\n",
             s.stage.binary(),
-            state.split(' ').next().unwrap_or_default(),
-            pid,
             s.restarts,
-            match (&s.last_exit, state.split_once(' ')) {
-                (Some(e), Some((_, rest))) => format!("  {rest}; last {e}"),
-                (Some(e), None) => format!("  last {e}"),
-                (None, Some((_, rest))) => format!("  {rest}"),
-                (None, None) => String::new(),
-            }
         ));
     }
     out
