@@ -168,7 +168,8 @@ pub struct Classification {
     /// The framer's segment of the window's frames (a window never spans two).
     pub segment: u32,
     pub _reserved: u32,
-    /// From the arrival of the window's newest data at acquire to publication, µs.
+    /// From the window's end (its newest frame's `end_wall_ns`: sensor time mapped to the
+    /// wall clock; else the arrival of its newest data at acquire) to publication, µs.
     pub latency_us: u64,
     pub produced_ns: u64,
     /// Classifications this classifier published before this one.

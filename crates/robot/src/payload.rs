@@ -69,7 +69,8 @@ pub struct ClassificationMsg {
     pub window: Window,
     pub model: String,
     pub inference_us: u32,
-    /// From the arrival of the window's newest events at acquire to the classification.
+    /// From the window's end (sensor time, mapped to the wall clock by the framer) to the
+    /// classification, µs.
     pub latency_us: u64,
     /// When the classifier published it (wall clock, UNIX ns).
     pub produced_ns: u64,

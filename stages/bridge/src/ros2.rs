@@ -5,8 +5,8 @@
 //!
 //! Topics, under `--ros-namespace` (default `/<key prefix>/<cell>`, every character ROS
 //! refuses as `_`): `classification` as `vision_msgs/msg/Classification` (one hypothesis per
-//! class, in the model's order; `header.stamp` is the wall-clock time the window's newest
-//! events arrived, `header.frame_id` is `--ros-frame-id`), and `action`, `next`, `status` as
+//! class, in the model's order; `header.stamp` is the window's end, its sensor time mapped
+//! to the wall clock by the framer, `header.frame_id` is `--ros-frame-id`), and `action`, `next`, `status` as
 //! `std_msgs/msg/String` whose `data` is the same JSON as on the Zenoh keys (there are no
 //! standard ROS types for a validated action or a plan position). Each sample carries
 //! rmw_zenoh's attachment; the node and each publisher declare their liveliness tokens.
@@ -251,7 +251,7 @@ impl<'s> Ros<'s> {
 }
 
 /// The ROS message of a classification: every class's probability, in the model's order,
-/// stamped with the wall-clock arrival of the window's newest events.
+/// stamped with the window's end (sensor time, mapped to the wall clock by the framer).
 pub fn classification(c: &Classification, frame_id: &str) -> messages::Classification {
     let names = &c.class_names;
     let window_end_ns = c

@@ -393,7 +393,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         wall
     );
     println!(
-        "  latency, last event of a frame at the socket → its classification: p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms ({} classifications)",
+        "  latency, a window's end (sensor time, on the wall clock) → its classification: p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms ({} classifications)",
         ms("p50"),
         ms("p99"),
         ms("max"),
