@@ -25,12 +25,19 @@ impl Request {
     }
 }
 
-/// Reads a client's request (waits at most a second for it); `None` for anything else.
+/// The longest request line read; a client that sends more gets no answer.
+const MAX_REQUEST: u64 = 64;
+
+/// Reads a client's request (waits at most a second for each read, reads at most
+/// [`MAX_REQUEST`] bytes: the supervision loop is never held by a client); `None` for
+/// anything else.
 pub fn read_request(stream: &UnixStream) -> Option<Request> {
     stream.set_nonblocking(false).ok()?;
     stream.set_read_timeout(Some(Duration::from_secs(1))).ok()?;
     let mut line = String::new();
-    BufReader::new(stream).read_line(&mut line).ok()?;
+    BufReader::new(stream.take(MAX_REQUEST))
+        .read_line(&mut line)
+        .ok()?;
     [Request::Status, Request::Down]
         .into_iter()
         .find(|r| r.line() == line.trim())
@@ -52,4 +59,36 @@ pub fn ask(dir: &Path, cell: &str, request: Request, timeout: Duration) -> Resul
         .read_to_string(&mut answer)
         .with_context(|| format!("no answer from cell {cell}'s launcher within {timeout:?}"))?;
     Ok(answer)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn requests_are_one_short_line() {
+        let ask = |bytes: &[u8]| {
+            let (mut client, server) = UnixStream::pair().unwrap();
+            client.write_all(bytes).unwrap();
+            drop(client);
+            read_request(&server)
+        };
+        assert_eq!(ask(b"status\n"), Some(Request::Status));
+        assert_eq!(ask(b"down\n"), Some(Request::Down));
+        assert_eq!(ask(b"reboot\n"), None);
+        // A client that sends without end and never a newline: read no further than
+        // MAX_REQUEST bytes, at once (unbounded, the read would never return).
+        let (mut client, server) = UnixStream::pair().unwrap();
+        let writer = std::thread::spawn(move || {
+            let chunk = [b'x'; 4096];
+            while client.write_all(&chunk).is_ok() {}
+        });
+        let (done, answer) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let _ = done.send(read_request(&server));
+        });
+        let got = answer.recv_timeout(Duration::from_secs(2));
+        assert_eq!(got, Ok(None), "the read must end by itself");
+        let _ = writer.join();
+    }
 }
