@@ -60,8 +60,19 @@ fn a_hiroz_subscriber_discovers_and_decodes_the_bridges_ros2_topics() {
         &["--connect", &listen, "--count", "40", "--timeout-s", "60"],
     );
 
-    // The graph, as hiroz reads it from the liveliness tokens.
-    let graph = &ros.json_lines()[0]["graph"];
+    // The graph, as hiroz reads it from the liveliness tokens: the listener's first stdout
+    // line, printed after its ready line (so it may reach the test a little later).
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while ros.json_lines().is_empty() {
+        assert!(
+            Instant::now() < deadline,
+            "no graph line from the listener:\n{}",
+            ros.log()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let first = ros.json_lines().swap_remove(0);
+    let graph = &first["graph"];
     let topics: HashMap<String, String> = graph["topics"]
         .as_array()
         .unwrap()
