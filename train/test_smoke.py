@@ -92,11 +92,24 @@ def check_outputs(out: Path, name: str, expect_test: bool):
           f"output {model.graph.output[0].name} {dims(model.graph.output[0])}")
 
     sidecar = json.loads((out / f"{name}.json").read_text())
+    stream = sidecar.get("stream")
     assert sidecar == {
         "schema": "evgest-model/1", "name": name, "description": sidecar["description"], "trained": True,
         "classes": CLASSES, "channel_order": "BGR", "output": "probabilities", "window": 15, "stride": 2,
-        "tbr": {"period_us": 100000, "bins": 8},
+        "tbr": {"period_us": 100000, "bins": 8}, "stream": stream,
     }, sidecar
+    # The streaming parts: one per convolution level, three steps in, one out, then the head;
+    # composed as the runtime composes them they gave what Keras gave (checked at export).
+    assert [lv["temporal_pool"] for lv in stream["levels"]] == [2, 2, 2], stream
+    assert stream["head_steps"] == 1 and stream["max_abs_diff_vs_keras"] <= 1e-4, stream
+    widths = [2, 2, 4]
+    shapes = [[1, 3, 64, 64, 3], [1, 3, 32, 32, 2], [1, 3, 16, 16, 2]]
+    for lv, want_in, w in zip(stream["levels"], shapes, widths):
+        part = onnx.load(str(out / lv["model"]))
+        got_in, got_out = dims(part.graph.input[0]), dims(part.graph.output[0])
+        assert got_in == want_in and got_out == [1, 1, want_in[2] // 2, want_in[3] // 2, w], (lv, got_in, got_out)
+    head = onnx.load(str(out / stream["head"]))
+    assert dims(head.graph.input[0]) == [1, 1, 8, 8, 4] and dims(head.graph.output[0]) == [1, 4]
     assert isinstance(sidecar["description"], str) and "\n" not in sidecar["description"]
 
     metrics = json.loads((out / "metrics.json").read_text())

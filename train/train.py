@@ -130,6 +130,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--init-from", metavar="MODEL.onnx",
                    help="start from this evgest model's weights (fine-tuning); its architecture "
                         "replaces --widths/--dense/--pool1/--head, its classes must be the dataset's")
+    p.add_argument("--export-stream", metavar="MODEL.onnx",
+                   help="only add the streaming parts (the network split at its pooling boundaries, "
+                        "for reuse across overlapping windows) to a model this trainer exported, and exit")
     p.add_argument("--bench-steps", type=int, default=0,
                    help="only time N training steps of one batch on random data and exit")
     return p
@@ -432,10 +435,12 @@ def print_metrics(title, m, classes):
 # ----------------------------------------------------------------------------- export
 
 
-def export_onnx(tf, tf2onnx, model, path: Path, opset: int):
+def export_onnx(tf, tf2onnx, model, path: Path, opset: int, names=(INPUT_NAME, OUTPUT_NAME)):
     import onnx  # noqa: PLC0415
 
-    spec = (tf.TensorSpec((1, *WINDOW_SHAPE), tf.float32, name=INPUT_NAME),)
+    in_name, out_name = names
+    in_shape = tuple(int(d) for d in model.input.shape[1:])
+    spec = (tf.TensorSpec((1, *in_shape), tf.float32, name=in_name),)
     try:
         proto, _ = tf2onnx.convert.from_keras(model, input_signature=spec, opset=opset)
         how = "tf2onnx.convert.from_keras"
@@ -453,7 +458,7 @@ def export_onnx(tf, tf2onnx, model, path: Path, opset: int):
     graph = proto.graph
     if len(graph.input) != 1 or len(graph.output) != 1:
         raise RuntimeError(f"expected 1 input and 1 output, got {len(graph.input)} and {len(graph.output)}")
-    renames = {graph.input[0].name: INPUT_NAME, graph.output[0].name: OUTPUT_NAME}
+    renames = {graph.input[0].name: in_name, graph.output[0].name: out_name}
     for old, new in list(renames.items()):
         if old == new:
             del renames[old]
@@ -480,10 +485,11 @@ def export_onnx(tf, tf2onnx, model, path: Path, opset: int):
     print(f"[train] ONNX ({how}, opset {opset}): input {graph.input[0].name!r} {in_dims} -> "
           f"output {graph.output[0].name!r} {out_dims}; {len(graph.node)} nodes; "
           f"{path.stat().st_size:,} bytes -> {path}")
-    if in_dims != [1, *WINDOW_SHAPE]:
-        raise RuntimeError(f"ONNX input shape {in_dims} != [1,{','.join(map(str, WINDOW_SHAPE))}]")
-    if out_dims != [1, model.output.shape[-1]]:
-        raise RuntimeError(f"ONNX output shape {out_dims} != [1,{model.output.shape[-1]}]")
+    want_out = [1, *(int(d) for d in model.output.shape[1:])]
+    if in_dims != [1, *in_shape]:
+        raise RuntimeError(f"ONNX input shape {in_dims} != [1,{','.join(map(str, in_shape))}]")
+    if out_dims != want_out:
+        raise RuntimeError(f"ONNX output shape {out_dims} != {want_out}")
     return {"converter": how, "opset": opset, "input": {"name": graph.input[0].name, "shape": in_dims},
             "output": {"name": graph.output[0].name, "shape": out_dims}, "nodes": len(graph.node)}
 
@@ -503,6 +509,138 @@ def check_onnxruntime(path: Path, windows: np.ndarray, keras_out: np.ndarray, wh
     print(f"[train] onnxruntime {ort.__version__} vs Keras on {windows.shape[0]} {what}: "
           f"max abs diff {diff:.3g}")
     return diff
+
+
+# ----------------------------------------------------------------------------- streaming parts
+#
+# Consecutive windows share 13 of 15 frames (stride 2), so most of a window's convolutions
+# were already computed for the previous one. The classifier reuses them when the model comes
+# with its network split at the pooling boundaries: one part per convolution level, which
+# maps three consecutive time steps to one (zero padding in space, none in time: the window's
+# edges are zero frames the runtime supplies) followed by the level's spatial pooling, and a
+# head from the last level's pooled steps to the output. Temporal pooling is a maximum over
+# consecutive steps, which the runtime takes itself (max is exact, so pooling in time after
+# pooling in space gives the MaxPool3D's values bit for bit). The parts reproduce the full
+# network exactly: the same weights, the same operations in the same order for every output.
+
+STREAM_INPUT = "steps"
+STREAM_OUTPUT = "step"
+STREAM_HEAD_OUTPUT = OUTPUT_NAME
+
+
+def build_stream_parts(keras, model):
+    """[(part, temporal pool)], head and the head's number of steps, sharing `model`'s weights."""
+    layers = keras.layers
+    steps, h, w, c = (int(d) for d in model.input.shape[1:])
+    parts = []
+    for i in range(1, 4):
+        conv, pool = model.get_layer(f"conv{i}"), model.get_layer(f"pool{i}")
+        pt, ph, pw = (int(v) for v in pool.pool_size)
+        inp = keras.Input(shape=(3, h, w, c), name=STREAM_INPUT, dtype="float32")
+        x = layers.ZeroPadding3D(padding=((0, 0), (1, 1), (1, 1)))(inp)
+        x = layers.Conv3D(conv.filters, (3, 3, 3), padding="valid", activation="relu", name=f"conv{i}")(x)
+        x = layers.MaxPooling3D(pool_size=(1, ph, pw), strides=(1, ph, pw), padding="valid")(x)
+        part = keras.Model(inp, x, name=f"evgest_stream_conv{i}")
+        part.get_layer(f"conv{i}").set_weights(conv.get_weights())
+        parts.append((part, pt))
+        steps, h, w, c = steps // pt, h // ph, w // pw, int(conv.filters)
+    inp = keras.Input(shape=(steps, h, w, c), name=STREAM_INPUT, dtype="float32")
+    x = layers.Flatten(name="flatten")(inp) if "flatten" in [l.name for l in model.layers] \
+        else layers.GlobalAveragePooling3D(name="gap")(inp)
+    fc, out = model.get_layer("fc"), model.get_layer(OUTPUT_NAME)
+    x = layers.Dense(fc.units, activation="relu", name="fc")(x)
+    y = layers.Dense(out.units, activation="softmax", name=OUTPUT_NAME)(x)
+    head = keras.Model(inp, y, name="evgest_stream_head")
+    head.get_layer("fc").set_weights(fc.get_weights())
+    head.get_layer(OUTPUT_NAME).set_weights(out.get_weights())
+    return parts, head, steps
+
+
+def stream_forward(run_part, pools, run_head, window: np.ndarray) -> np.ndarray:
+    """One window through the parts as the runtime composes them: at every level each step
+    from its neighbours (zero steps beyond the window's edges), then the maximum over each
+    `pool` consecutive steps (a last incomplete group dropped, as MaxPool3D's valid padding)."""
+    seq = [window[t] for t in range(window.shape[0])]
+    for level, pool in enumerate(pools):
+        zero = np.zeros_like(seq[0])
+        padded = [zero, *seq, zero]
+        steps = [run_part(level, np.stack(padded[t:t + 3])[None])[0, 0] for t in range(len(seq))]
+        seq = [np.max(np.stack(steps[pool * q:pool * q + pool]), axis=0) for q in range(len(steps) // pool)]
+    return run_head(np.stack(seq)[None])[0]
+
+
+def export_stream_parts(tf, tf2onnx, model, out: Path, name: str, opset: int,
+                        windows: np.ndarray, keras_out: np.ndarray) -> dict:
+    """Exports the streaming parts next to NAME.onnx and checks, in onnxruntime, that they
+    compose to what Keras gives on `windows` (max abs diff <= 1e-4, else the export fails).
+    Returns the sidecar's "stream" section."""
+    keras = tf.keras
+    parts, head, head_steps = build_stream_parts(keras, model)
+    levels = []
+    for i, (part, pool) in enumerate(parts, start=1):
+        file = f"{name}.stream-conv{i}.onnx"
+        export_onnx(tf, tf2onnx, part, out / file, opset, (STREAM_INPUT, STREAM_OUTPUT))
+        levels.append({"model": file, "temporal_pool": pool})
+    head_file = f"{name}.stream-head.onnx"
+    export_onnx(tf, tf2onnx, head, out / head_file, opset, (STREAM_INPUT, STREAM_HEAD_OUTPUT))
+    section = {"levels": levels, "head": head_file, "head_steps": head_steps}
+    try:
+        import onnxruntime as ort  # noqa: PLC0415
+    except ImportError:
+        sys.exit("[train] error: the streaming parts need onnxruntime to be checked (train/setup.sh installs it)")
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    sessions = [ort.InferenceSession(str(out / lv["model"]), opts, providers=["CPUExecutionProvider"])
+                for lv in levels]
+    head_sess = ort.InferenceSession(str(out / head_file), opts, providers=["CPUExecutionProvider"])
+    got = np.stack([
+        stream_forward(lambda lv, x: sessions[lv].run([STREAM_OUTPUT], {STREAM_INPUT: x})[0],
+                       [lv["temporal_pool"] for lv in levels],
+                       lambda x: head_sess.run([STREAM_HEAD_OUTPUT], {STREAM_INPUT: x})[0], w)
+        for w in windows])
+    diff = float(np.max(np.abs(got - keras_out)))
+    print(f"[train] streaming parts (onnxruntime) vs the Keras network on {windows.shape[0]} windows: "
+          f"max abs diff {diff:.3g}")
+    if not diff <= 1e-4:
+        sys.exit(f"[train] error: the streaming parts do not compose to the network (max abs diff {diff:.3g})")
+    section["max_abs_diff_vs_keras"] = diff
+    return section
+
+
+def export_stream_for(path: Path, opset: int, threads: int, seed: int) -> int:
+    """`--export-stream MODEL.onnx`: adds the streaming parts to a model this trainer
+    exported, without training: the weights are read from the ONNX file and checked against
+    onnxruntime, the parts against the Keras network on the model's parity windows (or
+    sparse random ones), and the sidecar gains its "stream" section."""
+    sidecar_path = path.with_suffix(".json")
+    if not path.is_file() or not sidecar_path.is_file():
+        sys.exit(f"[train] error: --export-stream {path}: needs the model and its sidecar {sidecar_path}")
+    tf, keras, _, _ = setup_tensorflow(seed, threads)
+    import tf2onnx  # noqa: PLC0415
+    widths, dense, pool1, head, n_classes, weights = read_onnx_weights(path)
+    model = build_model(keras, n_classes, widths, dense, 0.0, pool1, head)
+    load_init_weights(model, path, weights)
+    parity = path.parent / "parity_windows.npy"
+    if parity.is_file():
+        windows = np.load(parity).astype(np.float32)
+    else:
+        rng = np.random.default_rng(0)
+        windows = (rng.random((4, *WINDOW_SHAPE), dtype=np.float32)
+                   * (rng.random((4, *WINDOW_SHAPE)) < 0.02)).astype(np.float32)
+    keras_out = np.concatenate([np.asarray(model(windows[i:i + 1], training=False), np.float32)
+                                for i in range(windows.shape[0])])
+    stored = path.parent / "parity_keras_outputs.npy"
+    if parity.is_file() and stored.is_file():
+        diff = float(np.max(np.abs(keras_out - np.load(stored))))
+        print(f"[train] Keras with the ONNX weights vs the stored Keras outputs: max abs diff {diff:.3g}")
+        if not diff <= 1e-4:
+            sys.exit(f"[train] error: {stored} does not match the model's weights (max abs diff {diff:.3g})")
+    sidecar = json.loads(sidecar_path.read_text())
+    name = path.stem
+    sidecar["stream"] = export_stream_parts(tf, tf2onnx, model, path.parent, name, opset, windows, keras_out)
+    sidecar_path.write_text(json.dumps(sidecar, indent=2) + "\n")
+    print(f"[train] wrote the streaming parts of {path} and updated {sidecar_path}")
+    return 0
 
 
 def pick_parity_windows(arrays, n_classes, k):
@@ -555,6 +693,8 @@ def main(argv=None):
     args = build_arg_parser().parse_args(argv)
     if args.bench_steps > 0:
         return bench(args)
+    if args.export_stream:
+        return export_stream_for(Path(args.export_stream), args.opset, args.threads, args.seed)
     if not args.dataset or not args.out or not args.name:
         build_arg_parser().error("DATASET_DIR, --out and --name are required (unless --bench-steps)")
 
@@ -649,6 +789,7 @@ def main(argv=None):
     onnx_path = out / f"{args.name}.onnx"
     onnx_info = export_onnx(tf, tf2onnx, model, onnx_path, args.opset)
     onnx_info["onnxruntime_max_abs_diff"] = check_onnxruntime(onnx_path, parity_x, parity_y)
+    stream = export_stream_parts(tf, tf2onnx, model, out, args.name, args.opset, parity_x, parity_y)
 
     tbr = manifest.get("tbr", {"period_us": 100000, "bins": 8})
     acc = test_metrics["accuracy"]
@@ -668,6 +809,7 @@ def main(argv=None):
         "window": int(manifest.get("window", WINDOW_SHAPE[0])),
         "stride": int(args.stride),
         "tbr": {"period_us": int(tbr.get("period_us", 100000)), "bins": int(tbr.get("bins", 8))},
+        "stream": stream,
     }
     (out / f"{args.name}.json").write_text(json.dumps(sidecar, indent=2) + "\n")
 

@@ -109,8 +109,15 @@ def main():
     windows = np.load(WINDOWS)
     one = windows[:1]
     ort_s = median_time(lambda: sess.run(["probabilities"], {"frames": one}), args.repeat)
-    rows.append(("one classification, default model", "ms", criterion(args.criterion, "classify_evgest-default"),
-                 ort_s, f"ONNX Runtime {ort.__version__} (Python, 1 thread)", "time"))
+    ort_who = f"ONNX Runtime {ort.__version__} (Python, 1 thread, the whole window)"
+    rows.append(("one classification, default model, full window", "ms",
+                 criterion(args.criterion, "classify_evgest-default"), ort_s, ort_who, "time"))
+    # evgest's steady state in the live pipeline: each window reuses what the previous ones
+    # computed (the peer has no such path: it runs every window whole).
+    for stride in (2, 1):
+        rows.append((f"one classification, default model, incremental, stride {stride}", "ms",
+                     criterion(args.criterion, f"classify_evgest-default_incremental-stride{stride}"),
+                     ort_s, ort_who, "time"))
 
     # 2. TBR accumulation of the whole recording.
     tbr, counts = tbr_numpy(x, y, t)

@@ -35,6 +35,46 @@ fn offline_evaluation_writes_windows_summary_and_timeline() {
         std::fs::read_to_string(one.join("windows.csv")).unwrap(),
         csv
     );
+    // Incremental inference (the default model has streaming parts) against the full
+    // window, the reference: every window of the four recordings within 1e-4, at stride 1
+    // and at stride 2 (where windows reuse other steps).
+    let full_dir = temp_dir("offline-eval-full");
+    let mut full_args: Vec<&str> = vec!["offline", "--inference", "full"];
+    full_args.extend(recs.iter().map(|s| s.as_str()));
+    full_args.extend(["--out", full_dir.to_str().unwrap()]);
+    assert!(run("evgest-classifier", &full_args).contains("--inference full"));
+    let full = std::fs::read_to_string(full_dir.join("windows.csv")).unwrap();
+    let stride2_dir = temp_dir("offline-eval-stride2");
+    let mut stride2_args: Vec<&str> =
+        vec!["offline", "--stride", "2", "--inference", "incremental"];
+    stride2_args.extend(recs.iter().map(|s| s.as_str()));
+    stride2_args.extend(["--out", stride2_dir.to_str().unwrap()]);
+    run("evgest-classifier", &stride2_args);
+    let stride2 = std::fs::read_to_string(stride2_dir.join("windows.csv")).unwrap();
+    let probs = |row: &str| -> (String, Vec<f64>) {
+        let cells: Vec<&str> = row.split(',').collect();
+        let p = cells[6..].iter().map(|v| v.parse().unwrap()).collect();
+        (cells[2].to_string(), p)
+    };
+    let reference: std::collections::HashMap<String, Vec<f64>> =
+        full.lines().skip(1).map(probs).collect();
+    let (mut compared, mut worst) = (0, 0.0f64);
+    for row in csv.lines().skip(1).chain(stride2.lines().skip(1)) {
+        let (first, got) = probs(row);
+        let want = &reference[&first];
+        for (g, w) in got.iter().zip(want) {
+            worst = worst.max((g - w).abs());
+        }
+        compared += 1;
+    }
+    assert!(
+        worst <= 1e-4,
+        "incremental vs full window: max abs diff {worst}"
+    );
+    assert!(
+        compared + 4 >= reference.len() + reference.len() / 2,
+        "{compared} windows"
+    );
     let rows: Vec<&str> = csv.lines().skip(1).collect();
     // Stride 1: one window per frame from the 15th on.
     assert_eq!(rows.len(), n_frames - 14);
@@ -52,6 +92,14 @@ fn offline_evaluation_writes_windows_summary_and_timeline() {
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["model"], "evgest-default");
     assert_eq!(summary["trained"], true);
+    assert!(
+        summary["inference"]
+            .as_str()
+            .unwrap()
+            .starts_with("incremental"),
+        "{}",
+        summary["inference"]
+    );
     let confusion = summary["confusion"].as_array().unwrap();
     let total: u64 = confusion
         .iter()

@@ -156,6 +156,8 @@ fn the_package_installs_runs_a_cell_as_its_user_and_purges_without_a_trace() {
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("no summary in the classifier's log:\n{log}"));
     assert!(classified > 0, "{log}");
+    // The packaged model comes with its streaming parts, and the classifier uses them.
+    assert!(log.contains("inference incremental"), "{log}");
 
     ok("dpkg", &["--purge", "evgest"]);
     let left: Vec<&String> = files.iter().filter(|f| Path::new(f).exists()).collect();

@@ -42,6 +42,75 @@ pub struct Sidecar {
     /// every sidecar written before count and area existed means.
     #[serde(default, skip_serializing_if = "Accumulation::is_time")]
     pub accumulation: Accumulation,
+    /// The network split at its pooling boundaries, for incremental inference across
+    /// overlapping windows (the trainer writes it); absent = the full window only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stream: Option<StreamSpec>,
+}
+
+/// The streaming parts of a model, files next to it: one part per convolution level, from
+/// three consecutive steps `[1,3,H,W,C]` to one `[1,1,H',W',C']` (zero padding in space, none
+/// in time, the level's spatial pooling), then the maximum over each `temporal_pool` steps;
+/// the head from the last level's `head_steps` steps to the output.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StreamSpec {
+    pub levels: Vec<StreamLevel>,
+    pub head: String,
+    pub head_steps: usize,
+    /// What the trainer measured: the parts composed (onnxruntime) against Keras.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_abs_diff_vs_keras: Option<f64>,
+}
+
+/// One convolution level of [`StreamSpec`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StreamLevel {
+    pub model: String,
+    pub temporal_pool: usize,
+}
+
+impl StreamSpec {
+    /// The steps each level sees, the window's frames first: `window`, then each level's
+    /// count divided by its pool (a last incomplete group dropped).
+    pub fn steps(&self, window: usize) -> Vec<usize> {
+        let mut steps = vec![window];
+        for level in &self.levels {
+            steps.push(steps.last().unwrap() / level.temporal_pool.max(1));
+        }
+        steps
+    }
+
+    fn validate(&self, window: usize) -> Result<(), InvalidSidecar> {
+        let invalid = |why: String| Err(InvalidSidecar(format!("stream: {why}")));
+        if self.levels.is_empty() {
+            return invalid("no levels".into());
+        }
+        let files = self.levels.iter().map(|l| &l.model).chain([&self.head]);
+        for file in files {
+            let plain = Path::new(file)
+                .components()
+                .all(|c| matches!(c, std::path::Component::Normal(_)));
+            if file.is_empty() || !plain {
+                return invalid(format!(
+                    "'{file}' is not a file name next to the model (no folders, no '..')"
+                ));
+            }
+        }
+        if let Some(l) = self.levels.iter().find(|l| l.temporal_pool == 0) {
+            return invalid(format!("{}: temporal_pool is 0", l.model));
+        }
+        let steps = self.steps(window);
+        let last = *steps.last().unwrap();
+        if last == 0 || last != self.head_steps {
+            return invalid(format!(
+                "head_steps is {} but a window of {window} frames pooled by the levels leaves {last}",
+                self.head_steps
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// A sidecar whose settings cannot describe a model; the message names the setting.
@@ -119,6 +188,9 @@ impl Sidecar {
         }
         if let Err(e) = self.accumulation.validate(self.tbr.bins) {
             return invalid(format!("accumulation: {e}"));
+        }
+        if let Some(stream) = &self.stream {
+            stream.validate(self.window)?;
         }
         Ok(())
     }
@@ -204,6 +276,30 @@ mod tests {
         let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let s = Sidecar::load_for(&repo.join("models/evgest-default/evgest-default.onnx")).unwrap();
         assert_eq!(s.accumulation, Accumulation::Time);
+    }
+
+    #[test]
+    fn stream_parts_are_checked() {
+        let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let s = Sidecar::load_for(&repo.join("models/evgest-default/evgest-default.onnx")).unwrap();
+        let stream = s
+            .stream
+            .clone()
+            .expect("the shipped model has streaming parts");
+        assert_eq!(stream.steps(15), [15, 7, 3, 1]);
+        let mut bad = s.clone();
+        bad.stream.as_mut().unwrap().head_steps = 2;
+        let e = bad.validate().unwrap_err().0;
+        assert!(
+            e.contains("head_steps is 2") && e.contains("leaves 1"),
+            "{e}"
+        );
+        let mut bad = s.clone();
+        bad.stream.as_mut().unwrap().levels[1].model = "../x.onnx".into();
+        assert!(bad.validate().unwrap_err().0.contains("no '..'"));
+        let mut bad = s;
+        bad.stream.as_mut().unwrap().levels[0].temporal_pool = 0;
+        assert!(bad.validate().unwrap_err().0.contains("temporal_pool is 0"));
     }
 
     #[test]

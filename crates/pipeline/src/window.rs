@@ -52,6 +52,7 @@ pub struct SlidingWindow<T> {
     segment: u32,
     gaps: u64,
     segments: u64,
+    run: u64,
 }
 
 impl<T> SlidingWindow<T> {
@@ -62,6 +63,7 @@ impl<T> SlidingWindow<T> {
             segment: 0,
             gaps: 0,
             segments: 0,
+            run: 0,
         }
     }
 
@@ -93,10 +95,10 @@ impl<T> SlidingWindow<T> {
         if let Some(&(last, _)) = self.frames.back() {
             if segment != self.segment {
                 self.segments += 1;
-                self.frames.clear();
+                self.clear();
             } else if index != last + 1 {
                 self.gaps += 1;
-                self.frames.clear();
+                self.clear();
             }
         }
         self.segment = segment;
@@ -146,8 +148,18 @@ impl<T> SlidingWindow<T> {
         Some((self.frames.front()?.0, self.frames.back()?.0))
     }
 
+    /// Starts the window over: the next frame begins a new run.
     pub fn clear(&mut self) {
         self.frames.clear();
+        self.run += 1;
+    }
+
+    /// Which unbroken run of frames the window holds: it changes whenever the window starts
+    /// over (a gap, a repeated index, a new segment, [`SlidingWindow::clear`]), so within one
+    /// run an index names one frame, which is what lets a classifier reuse work across
+    /// windows of a run.
+    pub fn run(&self) -> u64 {
+        self.run
     }
 }
 
@@ -206,6 +218,15 @@ mod tests {
         assert!(!due);
         assert_eq!(w.gaps(), 1);
         assert_eq!(w.frames().copied().collect::<Vec<_>>(), vec![7]);
+        // A new run: work kept for the old one must not be reused.
+        assert_eq!(w.run(), 1);
+        w.push(8, 8);
+        assert_eq!(w.run(), 1);
+        // A repeated index is a gap too.
+        w.push(8, 8);
+        assert_eq!((w.gaps(), w.run()), (2, 2));
+        w.clear();
+        assert_eq!(w.run(), 3);
     }
 
     #[test]
@@ -239,7 +260,7 @@ mod tests {
         }
         // Index 3 follows, but in a new segment: not due, not a gap.
         assert!(!w.push_in(1, 3, 3).0);
-        assert_eq!((w.gaps(), w.segments()), (0, 1));
+        assert_eq!((w.gaps(), w.segments(), w.run()), (0, 1, 1));
         assert_eq!(w.frames().copied().collect::<Vec<_>>(), vec![3]);
     }
 

@@ -8,6 +8,9 @@
 #[allow(dead_code, unused_imports)]
 #[path = "../src/network.rs"]
 mod network;
+#[allow(dead_code)]
+#[path = "../src/stream.rs"]
+mod stream;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use ndarray::{Array2, Array5};
@@ -70,6 +73,43 @@ fn classify(c: &mut Criterion) {
                 .unwrap()
         })
     });
+
+    // Incremental inference in its steady state: an endless run of frames (the stored
+    // windows back to back, repeated), a window every `stride` frames, each reusing what the
+    // previous ones computed.
+    assert!(
+        matches!(net.inference, network::Inference::Incremental { .. }),
+        "the default model streams: {}",
+        net.inference
+    );
+    let sequence: Vec<Vec<f32>> = windows
+        .outer_iter()
+        .flat_map(|w| {
+            w.outer_iter()
+                .map(|f| f.iter().copied().collect::<Vec<f32>>())
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    for stride in [2usize, 1] {
+        let sequence = &sequence;
+        let mut first = 0u64;
+        let mut worker = net.worker();
+        c.bench_function(
+            &format!("classify/evgest-default/incremental-stride{stride}"),
+            |b| {
+                b.iter(|| {
+                    let picked: Vec<&[f32]> = (first..first + 15)
+                        .map(|i| sequence[i as usize % sequence.len()].as_slice())
+                        .collect();
+                    let key = stream::WindowKey { run: 0, first };
+                    first += stride as u64;
+                    worker
+                        .classify_window(Some(key), black_box(&picked), false)
+                        .unwrap()
+                })
+            },
+        );
+    }
 }
 
 criterion_group! {

@@ -7,7 +7,8 @@
 //! model file again on a worker thread (the loop, and its watchdog, go on meanwhile); the new
 //! model replaces the old one only if it fits the frames being received.
 
-use crate::network::{Network, argmax};
+use crate::network::{InferenceMode, Network, argmax};
+use crate::stream::WindowKey;
 use anyhow::{Context, Result};
 use evgest_frames::colormap::ChannelOrder;
 use evgest_pipeline::ipc;
@@ -44,6 +45,12 @@ pub struct LiveArgs {
     pub stride: Option<usize>,
     #[arg(long, value_enum, default_value_t = WhenBehind::Skip)]
     pub when_behind: WhenBehind,
+    /// How a window is computed: `auto` reuses the previous windows' work when the model
+    /// has streaming parts (checked against the full window at load), else the full window;
+    /// `incremental` refuses a model without usable parts; `full` always runs the whole
+    /// window (the reference).
+    #[arg(long, value_enum, default_value_t = InferenceMode::Auto)]
+    pub inference: InferenceMode,
     #[command(flatten)]
     pub ipc: IpcArgs,
 }
@@ -61,6 +68,8 @@ evgest_pipeline::declare_stats! {
         AccumulationMismatch = "drop_accumulation_mismatch",
         TbrMismatch = "drop_tbr_mismatch",
         SegmentRestarts = "segment_restarts",
+        StreamComputed = "stream_steps_computed",
+        StreamReused = "stream_steps_reused",
     }
 }
 
@@ -140,7 +149,7 @@ struct Loaded {
 impl Loaded {
     /// Loads and validates the model (including a test run) before anything uses it.
     fn load(args: &LiveArgs) -> Result<Loaded> {
-        let net = Network::load(&args.model)?;
+        let net = Network::load_as(&args.model, args.inference)?;
         let spec = WindowSpec {
             length: net.card.window,
             stride: args.stride.unwrap_or(net.card.stride),
@@ -167,14 +176,16 @@ impl Loaded {
 
     fn describe(&self) -> String {
         format!(
-            "model '{}' ({:?}, {} classes), window {}, stride {} ({:.0} % overlap), {} frames",
+            "model '{}' ({:?}, {} classes), window {}, stride {} ({:.0} % overlap), {} frames, \
+             inference {}",
             self.net.card.name,
             self.net.layout,
             self.net.card.classes.len(),
             self.spec.length,
             self.spec.stride,
             self.spec.overlap() * 100.0,
-            self.net.card.accumulation.describe()
+            self.net.card.accumulation.describe(),
+            self.net.inference
         )
     }
 }
@@ -321,12 +332,23 @@ impl Classifier {
         let swap =
             ChannelOrder::from_tag(self.window.frames().last().unwrap().header.channel_order)
                 .is_some_and(|o| o != model.net.card.channel_order);
+        let frames: Vec<&[f32]> = self.window.frames().map(|h| &h.values[..]).collect();
+        let key = self.window.span().map(|(first, _)| WindowKey {
+            run: self.window.run(),
+            first,
+        });
+        let steps_before = model.net.stream_steps();
         let t0 = Instant::now();
         let probs = model
             .net
-            .classify(self.window.frames().map(|h| &h.values[..]), swap)
+            .classify_window(key, &frames, swap)
             .context("classifying a window")?;
         let inference = t0.elapsed();
+        let steps = model.net.stream_steps();
+        self.stats
+            .add(Count::StreamComputed, steps.0 - steps_before.0);
+        self.stats
+            .add(Count::StreamReused, steps.1 - steps_before.1);
         self.stats.time(Step::Classify, inference);
         let first = self.window.frames().next().unwrap().header;
         let last = self.window.frames().last().unwrap().header;

@@ -5,6 +5,7 @@ mod live;
 mod network;
 mod offline;
 mod robustness;
+mod stream;
 
 use clap::{Parser, Subcommand};
 

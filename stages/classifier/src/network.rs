@@ -5,6 +5,7 @@
 //! PyTorch exports), the batch dimension is pinned to 1, and the output width must equal the
 //! number of classes. Running only fills the input tensor and reads the probabilities.
 
+use crate::stream::{StreamCache, StreamParts, WindowKey};
 use evgest_pipeline::model::{OutputKind, Sidecar, SidecarError};
 use evgest_pipeline::wire::{FRAME_CHANNELS, FRAME_SIDE, FRAME_VALUES};
 use std::path::{Path, PathBuf};
@@ -49,12 +50,57 @@ pub enum NetworkError {
     Run(#[source] Box<dyn std::error::Error + Send + Sync>),
 }
 
+/// Which way windows are computed: `auto` takes the model's streaming parts when it has
+/// them and they pass the check at load, else the full window; `incremental` refuses a model
+/// without usable parts; `full` always runs the whole window (the reference).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum InferenceMode {
+    #[default]
+    Auto,
+    Incremental,
+    Full,
+}
+
+/// The way a loaded network computes windows, and why.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Inference {
+    /// Streaming parts, checked at load against the full window on consecutive synthetic
+    /// windows: the largest difference seen.
+    Incremental {
+        checked_max_abs_diff: f32,
+    },
+    Full {
+        why: String,
+    },
+}
+
+impl std::fmt::Display for Inference {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Inference::Incremental {
+                checked_max_abs_diff,
+            } => write!(
+                f,
+                "incremental (streaming parts; at load within {checked_max_abs_diff:.1e} of the full window)"
+            ),
+            Inference::Full { why } => write!(f, "full window ({why})"),
+        }
+    }
+}
+
+/// The largest difference between incremental and full-window output a model may show at
+/// load (and the tests demand on real windows).
+pub const STREAM_TOLERANCE: f32 = 1e-4;
+
 /// A loaded, optimised model and its contract.
 pub struct Network {
     plan: Arc<TypedRunnableModel>,
     pub layout: Layout,
     pub card: Sidecar,
     input: Vec<f32>,
+    stream: Option<StreamParts>,
+    cache: StreamCache,
+    pub inference: Inference,
 }
 
 fn detect_layout(dims: &[Option<i64>], window: usize) -> Result<Layout, String> {
@@ -88,11 +134,161 @@ impl Network {
             layout: self.layout,
             card: self.card.clone(),
             input: vec![0.0; self.input.len()],
+            stream: self.stream.clone(),
+            cache: StreamCache::default(),
+            inference: self.inference.clone(),
         }
     }
 
-    /// Loads `path` and its sidecar, checks one against the other and optimises the model.
+    /// Loads `path` the `auto` way ([`InferenceMode`]).
     pub fn load(path: &Path) -> Result<Network, NetworkError> {
+        Network::load_as(path, InferenceMode::Auto)
+    }
+
+    /// Loads `path` and its sidecar, checks one against the other, optimises the model and,
+    /// unless `mode` is `full`, its streaming parts, checked against the full window.
+    pub fn load_as(path: &Path, mode: InferenceMode) -> Result<Network, NetworkError> {
+        let mut net = Network::load_full(path)?;
+        let why = match (&net.card.stream, mode) {
+            (_, InferenceMode::Full) => "--inference full".to_string(),
+            (None, _) => "the model has no streaming parts".to_string(),
+            (Some(spec), _) => {
+                let dir = path.parent().unwrap_or(Path::new("."));
+                match StreamParts::load(dir, spec, net.card.classes.len()) {
+                    Err(e) => e.to_string(),
+                    Ok(parts) => {
+                        net.stream = Some(parts);
+                        match net.check_stream() {
+                            Ok(diff) => {
+                                net.inference = Inference::Incremental {
+                                    checked_max_abs_diff: diff,
+                                };
+                                return Ok(net);
+                            }
+                            Err(why) => {
+                                net.stream = None;
+                                why
+                            }
+                        }
+                    }
+                }
+            }
+        };
+        if mode == InferenceMode::Incremental {
+            return Err(NetworkError::Contract {
+                path: path.to_path_buf(),
+                why: format!(
+                    "--inference incremental, but {why}; export the parts with `train/train.py \
+                     --export-stream {}` or run --inference auto (falls back to the full window)",
+                    path.display()
+                ),
+            });
+        }
+        net.inference = Inference::Full { why };
+        Ok(net)
+    }
+
+    /// Incremental against full on consecutive windows of synthetic sparse frames (the
+    /// first window of a run, then windows that reuse it): the largest difference, or why
+    /// the parts cannot be used.
+    fn check_stream(&mut self) -> Result<f32, String> {
+        let (n, stride) = (self.card.window, self.card.stride);
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let frames: Vec<Vec<f32>> = (0..n + 3 * stride)
+            .map(|_| {
+                (0..FRAME_VALUES)
+                    .map(|_| {
+                        let r = next();
+                        if r % 16 == 0 {
+                            (r >> 32) as u8 as f32 / 255.0
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut worst = 0.0f32;
+        for k in 0..4 {
+            let window: Vec<&[f32]> = frames[k * stride..k * stride + n]
+                .iter()
+                .map(|f| f.as_slice())
+                .collect();
+            let key = WindowKey {
+                run: u64::MAX,
+                first: (k * stride) as u64,
+            };
+            let full = self
+                .classify(window.iter().copied(), false)
+                .map_err(|e| format!("the full window failed in the check: {e}"))?;
+            let part = self
+                .classify_window(Some(key), &window, false)
+                .map_err(|e| format!("the streaming parts failed in the check: {e}"))?;
+            for (a, b) in full.iter().zip(&part) {
+                let d = (a - b).abs();
+                if d.is_nan() || d > STREAM_TOLERANCE {
+                    return Err(format!(
+                        "the streaming parts give {part:?} where the full window gives {full:?} \
+                         (window {k} of the load check; tolerance {STREAM_TOLERANCE:e})"
+                    ));
+                }
+                worst = worst.max(d);
+            }
+        }
+        self.cache = StreamCache::default();
+        Ok(worst)
+    }
+
+    /// Steps the streaming parts computed and reused so far (0, 0 on the full window).
+    pub fn stream_steps(&self) -> (u64, u64) {
+        (self.cache.computed, self.cache.reused)
+    }
+
+    /// Classifies a window (oldest first), incrementally when the network has streaming
+    /// parts and `key` says which run of frames it belongs to; else the full window.
+    pub fn classify_window(
+        &mut self,
+        key: Option<WindowKey>,
+        frames: &[&[f32]],
+        swap_channels: bool,
+    ) -> Result<Vec<f32>, NetworkError> {
+        let (Some(parts), Some(key)) = (&self.stream, key) else {
+            return self.classify(frames.iter().copied(), swap_channels);
+        };
+        let n = self.card.window;
+        if frames.len() != n {
+            return Err(NetworkError::WindowLength {
+                count: frames.len(),
+                needed: n,
+            });
+        }
+        if let Some((index, f)) = frames
+            .iter()
+            .enumerate()
+            .find(|(_, f)| f.len() != FRAME_VALUES)
+        {
+            return Err(NetworkError::FrameSize {
+                index,
+                len: f.len(),
+            });
+        }
+        let mut values = parts
+            .run(&mut self.cache, key, frames, swap_channels)
+            .map_err(|e| NetworkError::Run(e.into()))?;
+        if self.card.output == OutputKind::Logits {
+            softmax(&mut values);
+        }
+        Ok(values)
+    }
+
+    /// Loads `path` and its sidecar, checks one against the other and optimises the model.
+    fn load_full(path: &Path) -> Result<Network, NetworkError> {
         let card = Sidecar::load_for(path)?;
         let fail = |step: &'static str| {
             move |e: TractError| NetworkError::Tract {
@@ -135,6 +331,11 @@ impl Network {
             layout,
             input: vec![0.0; card.window * FRAME_VALUES],
             card,
+            stream: None,
+            cache: StreamCache::default(),
+            inference: Inference::Full {
+                why: "not loaded yet".into(),
+            },
         };
         // One dry run proves the output matches the classes before any frame arrives.
         let out = net.run().map_err(|e| NetworkError::TestRun {
@@ -367,5 +568,182 @@ mod default_model {
                 assert!((g - k).abs() <= 1e-4, "tract {got:?} vs Keras {want:?}");
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod incremental {
+    use super::*;
+    use ndarray::Array5;
+    use std::path::PathBuf;
+
+    fn models() -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models")
+    }
+
+    /// The stored windows back to back: 60 real TBR frames.
+    fn sequence() -> Vec<Vec<f32>> {
+        let windows: Array5<f32> =
+            ndarray_npy::read_npy(models().join("evgest-default/parity_windows.npy")).unwrap();
+        windows
+            .outer_iter()
+            .flat_map(|w| {
+                w.outer_iter()
+                    .map(|f| f.iter().copied().collect::<Vec<f32>>())
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    }
+
+    fn window(seq: &[Vec<f32>], first: usize) -> Vec<&[f32]> {
+        seq[first..first + 15]
+            .iter()
+            .map(|f| f.as_slice())
+            .collect()
+    }
+
+    fn assert_close(got: &[f32], want: &[f32], what: &str) {
+        for (g, w) in got.iter().zip(want) {
+            assert!(
+                (g - w).abs() <= STREAM_TOLERANCE,
+                "{what}: {got:?} vs {want:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn reuses_steps_and_matches_the_full_window() {
+        let seq = sequence();
+        let base = Network::load(&models().join("evgest-default/evgest-default.onnx")).unwrap();
+        assert!(
+            matches!(base.inference, Inference::Incremental { .. }),
+            "{}",
+            base.inference
+        );
+        // Per window in the steady state: at stride 2, conv1 for the left edge and the two
+        // new frames, conv2 for its two edge steps and one new, conv3 for its two edge
+        // steps; at stride 1, one new frame's conv1 fewer. The first window computes all
+        // 14 + 6 + 2 it needs.
+        for (stride, steady) in [(2usize, 8u64), (1, 7)] {
+            let mut net = base.worker();
+            let mut last = (0, 0);
+            for (k, first) in (0..=seq.len() - 15).step_by(stride).enumerate() {
+                let frames = window(&seq, first);
+                let key = WindowKey {
+                    run: 7,
+                    first: first as u64,
+                };
+                let got = net.classify_window(Some(key), &frames, false).unwrap();
+                let want = net.classify(frames.iter().copied(), false).unwrap();
+                assert_close(&got, &want, &format!("stride {stride}, window at {first}"));
+                let now = net.stream_steps();
+                let computed = now.0 - last.0;
+                match k {
+                    0 => assert_eq!(computed, 22, "the first window computes every step"),
+                    1 if stride == 1 => {}
+                    _ => assert_eq!(computed, steady, "stride {stride}, window {k}"),
+                }
+                last = now;
+            }
+            assert!(net.stream_steps().1 > 0);
+        }
+    }
+
+    #[test]
+    fn a_new_run_or_going_back_keeps_nothing() {
+        let seq = sequence();
+        let mut net = Network::load(&models().join("evgest-default/evgest-default.onnx")).unwrap();
+        for first in [0u64, 2, 4] {
+            let frames = window(&seq, first as usize);
+            net.classify_window(Some(WindowKey { run: 1, first }), &frames, false)
+                .unwrap();
+        }
+        // Other frames under the same indices: a new run must not reuse the old steps,
+        // and neither may the same run going back to an index it has seen.
+        let other = window(&seq, 30);
+        let want = net.classify(other.iter().copied(), false).unwrap();
+        for key in [
+            WindowKey { run: 2, first: 6 },
+            WindowKey { run: 2, first: 4 },
+        ] {
+            let got = net.classify_window(Some(key), &other, false).unwrap();
+            assert_close(&got, &want, &format!("{key:?}"));
+        }
+        // A change of channel order is a new run as well.
+        let want = net.classify(other.iter().copied(), true).unwrap();
+        let got = net
+            .classify_window(Some(WindowKey { run: 2, first: 4 }), &other, true)
+            .unwrap();
+        assert_close(&got, &want, "channels swapped");
+    }
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("evgest-stream-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        for entry in std::fs::read_dir(models().join("evgest-default")).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "onnx" || e == "json") {
+                std::fs::copy(&path, dir.join(path.file_name().unwrap())).unwrap();
+            }
+        }
+        dir
+    }
+
+    fn why_full(net: &Network) -> String {
+        match &net.inference {
+            Inference::Full { why } => why.clone(),
+            other => panic!("expected the full window, got {other}"),
+        }
+    }
+
+    #[test]
+    fn unusable_parts_fall_back_to_the_full_window_and_say_why() {
+        let model = |dir: &Path| dir.join("evgest-default.onnx");
+        // Parts that do not chain (two files swapped).
+        let dir = scratch("swapped");
+        let (a, b) = (
+            dir.join("evgest-default.stream-conv1.onnx"),
+            dir.join("evgest-default.stream-conv2.onnx"),
+        );
+        std::fs::rename(&a, dir.join("t")).unwrap();
+        std::fs::rename(&b, &a).unwrap();
+        std::fs::rename(dir.join("t"), &b).unwrap();
+        let why = why_full(&Network::load(&model(&dir)).unwrap());
+        assert!(
+            why.contains("stream-conv1.onnx") && why.contains("must take [1, 3, 64, 64, 3]"),
+            "{why}"
+        );
+        // A truncated part.
+        let dir = scratch("truncated");
+        std::fs::write(dir.join("evgest-default.stream-conv3.onnx"), b"\x08\x07").unwrap();
+        let why = why_full(&Network::load(&model(&dir)).unwrap());
+        assert!(
+            why.contains("stream-conv3.onnx") && why.contains("tract could not"),
+            "{why}"
+        );
+        // Parts of other weights: the network of another training run, the same shapes.
+        let dir = scratch("other-weights");
+        std::fs::copy(models().join("test/evgest-v1/evgest-v1.onnx"), model(&dir)).unwrap();
+        let why = why_full(&Network::load(&model(&dir)).unwrap());
+        assert!(why.contains("where the full window gives"), "{why}");
+        // Asked for explicitly, unusable parts are refused, with what to do.
+        let e = Network::load_as(&model(&dir), InferenceMode::Incremental)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("--inference incremental, but") && e.contains("--export-stream"),
+            "{e}"
+        );
+        // A model without parts runs the full window; `full` forces it.
+        let net = Network::load(&models().join("test/untrained-ndhwc.onnx")).unwrap();
+        assert!(why_full(&net).contains("no streaming parts"));
+        let net = Network::load_as(
+            &models().join("evgest-default/evgest-default.onnx"),
+            InferenceMode::Full,
+        )
+        .unwrap();
+        assert_eq!(why_full(&net), "--inference full");
     }
 }

@@ -3,7 +3,8 @@
 //! than real time. Writes a per-window CSV, prints accuracy per class and the confusion
 //! matrix, and draws the prediction/ground-truth timeline (the paper's Fig. 6).
 
-use crate::network::{Network, argmax};
+use crate::network::{InferenceMode, Network, argmax};
+use crate::stream::WindowKey;
 use anyhow::{Context, Result, bail};
 use evgest_formats::recording::{Recording, Segment, concatenate, open_all};
 use evgest_formats::sensor::Sensor;
@@ -49,10 +50,15 @@ pub struct OfflineArgs {
     /// boundary figures (windows that straddle two labelled stretches).
     #[arg(long, default_value_t = 0.6, value_name = "P")]
     pub uncertain_below: f32,
-    /// Windows classified at once, one per thread [default: the machine's cores]; the
-    /// output is the same whatever the number.
+    /// Threads, each classifying one contiguous share of the windows [default: the
+    /// machine's cores]; the output is the same whatever the number.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..))]
     pub threads: Option<u16>,
+    /// How a window is computed (as the live classifier's `--inference`): `auto` reuses the
+    /// previous windows' work when the model has streaming parts, `full` runs every window
+    /// whole (the reference).
+    #[arg(long, value_enum, default_value_t = InferenceMode::Auto)]
+    pub inference: InferenceMode,
 }
 
 /// Windows inside one labelled stretch against windows across a boundary between two:
@@ -200,7 +206,8 @@ pub fn parse_labels(text: &str, classes: &[String], path: &Path) -> Result<Vec<T
 
 pub fn run(args: OfflineArgs) -> Result<()> {
     let started = Instant::now();
-    let net = Network::load(&args.model)?;
+    let net = Network::load_as(&args.model, args.inference)?;
+    eprintln!("evgest-classifier: inference {}", net.inference);
     let classes = net.card.classes.clone();
     let spec = WindowSpec {
         length: net.card.window,
@@ -436,7 +443,8 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         "model": net.card.name, "trained": net.card.trained, "stride": spec.stride, "classes": classes,
         "confusion": confusion, "accuracy": summary.accuracy, "per_class_recall": summary.recall,
         "frames": frames.len(), "windows": windows_n, "recording_s": sensor_s, "wall_s": wall,
-        "realtime_factor": sensor_s / wall, "threads": threads, "boundaries": boundaries,
+        "realtime_factor": sensor_s / wall, "threads": threads,
+        "inference": net.inference.to_string(), "boundaries": boundaries,
         "inside_accuracy": Boundaries::share(boundaries.inside_correct, boundaries.inside_windows),
         "boundary_wrong_share": Boundaries::share(boundaries.boundary_wrong, boundaries.boundary_windows),
         "recordings": args.recordings, "validation": validation,
@@ -507,29 +515,32 @@ pub struct Summary {
 
 /// Recall of each class (rows: truth); `None` for a class with no window.
 /// The probabilities of every window, in order, computed by `threads` (≥ 1) workers that share
-/// the optimised model (each with its own input buffer), each taking every `threads`-th
-/// window. Windows are independent, so the result does not depend on `threads`.
-fn classify_all(
+/// the optimised model (each with its own input buffer and kept steps), each taking one
+/// contiguous share of the windows, so that incremental inference reuses work within it.
+/// A step is computed the same way whether it is new or kept, so the result does not depend
+/// on `threads`.
+pub fn classify_all(
     net: &Network,
     windows: &[Vec<usize>],
     frames: &OfflineFrames,
     threads: usize,
 ) -> Result<Vec<Vec<f32>>> {
-    /// One worker's windows: (index, probabilities).
-    type Part = Result<Vec<(usize, Vec<f32>)>>;
-    let results: Vec<Part> = std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..threads)
-            .map(|k| {
+    let share = windows.len().div_ceil(threads.max(1)).max(1);
+    let results: Vec<Result<Vec<Vec<f32>>>> = std::thread::scope(|scope| {
+        let workers: Vec<_> = windows
+            .chunks(share)
+            .map(|part| {
                 let mut worker = net.worker();
                 scope.spawn(move || {
-                    let mut out = Vec::new();
-                    for (i, held) in windows.iter().enumerate().skip(k).step_by(threads) {
-                        let probs = worker
-                            .classify(held.iter().map(|&f| frames.frame(f)), false)
-                            .context("classifying a window")?;
-                        out.push((i, probs));
-                    }
-                    Ok(out)
+                    part.iter()
+                        .map(|held| {
+                            let picked: Vec<&[f32]> =
+                                held.iter().map(|&f| frames.frame(f)).collect();
+                            worker
+                                .classify_window(window_key(held), &picked, false)
+                                .context("classifying a window")
+                        })
+                        .collect()
                 })
             })
             .collect();
@@ -538,13 +549,22 @@ fn classify_all(
             .map(|w| w.join().expect("a classifying thread panicked"))
             .collect()
     });
-    let mut probs = vec![Vec::new(); windows.len()];
+    let mut probs = Vec::with_capacity(windows.len());
     for part in results {
-        for (i, p) in part? {
-            probs[i] = p;
-        }
+        probs.extend(part?);
     }
     Ok(probs)
+}
+
+/// A window of frame positions is one run when its positions follow each other: a position
+/// names one frame for the whole evaluation, so windows may share steps by position.
+fn window_key(held: &[usize]) -> Option<WindowKey> {
+    let first = *held.first()?;
+    let consecutive = held.iter().enumerate().all(|(i, &p)| p == first + i);
+    consecutive.then_some(WindowKey {
+        run: 0,
+        first: first as u64,
+    })
 }
 
 pub fn per_class_recall(confusion: &[Vec<u64>]) -> Vec<Option<f64>> {
