@@ -63,9 +63,22 @@ fn overload(mode: &str) {
         &[&["--bind", addr.as_str()][..], &common].concat(),
     );
     let framer = Stage::start("evgest-framer", &common);
+    // The full window (12 ms a window here): incremental inference takes about three times
+    // the windows, more than the replay can send through acquire and framer on 2 cores.
     let classifier = Stage::start(
         "evgest-classifier",
-        &[&["--stride", "1", "--when-behind", mode][..], &common].concat(),
+        &[
+            &[
+                "--stride",
+                "1",
+                "--when-behind",
+                mode,
+                "--inference",
+                "full",
+            ][..],
+            &common,
+        ]
+        .concat(),
     );
     let rss_start = rss_kb(classifier.pid());
 

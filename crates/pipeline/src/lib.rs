@@ -41,6 +41,7 @@
 pub mod cell;
 pub mod gaps;
 pub mod ipc;
+pub mod late_grace;
 pub mod model;
 pub mod report;
 pub mod runtime;

@@ -10,6 +10,7 @@ use evgest_frames::colormap::ChannelOrder;
 use evgest_frames::tbr::{GreyFrame, TbrParams};
 use evgest_pipeline::gaps::SequenceGaps;
 use evgest_pipeline::ipc;
+use evgest_pipeline::late_grace::{GraceMode, LateGrace};
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
 use evgest_pipeline::wire::{
@@ -21,11 +22,15 @@ use std::time::{Duration, Instant};
 pub struct LiveArgs {
     #[command(flatten)]
     pub frame: FrameArgs,
-    /// How long past a frame's end, in sensor time estimated at the stream's own pace
-    /// after the last event, the framer waits for late events before it closes the frame
-    /// anyway, ms.
+    /// The longest the framer waits past a frame's end (sensor time estimated at the
+    /// stream's own pace after the last event) for late events before it closes the frame
+    /// anyway, ms: `--late-grace fixed` always waits this long, `auto` at most this long.
     #[arg(long, default_value_t = 50, value_name = "MS")]
     pub late_grace_ms: u64,
+    /// `auto`: wait the largest lateness of the stream's batches in the last 10–20 s × 1.25
+    /// + 1 ms (at least 2 ms, at most `--late-grace-ms`); `fixed`: `--late-grace-ms`.
+    #[arg(long, value_enum, default_value_t = GraceMode::Auto)]
+    pub late_grace: GraceMode,
     #[command(flatten)]
     pub ipc: IpcArgs,
 }
@@ -58,6 +63,8 @@ evgest_pipeline::declare_stats! {
         Create = "create_frame",
         Process = "frame_processing",
         Publish = "publish",
+        Lateness = "batch_lateness",
+        Grace = "late_grace",
     }
 }
 
@@ -126,7 +133,7 @@ struct Framer {
     /// Where the measurement of the stream's pace (`making.sensor_rate`) started.
     rate_from: Option<RateFrom>,
     /// How long past a frame's end the idle beat waits for late events.
-    grace: Duration,
+    grace: LateGrace,
     reported: Reported,
     stats: StatsRecorder,
     frames: ipc::Sender<Frame, ()>,
@@ -255,6 +262,7 @@ impl Framer {
             // Sensor time starts over: the idle clock must follow the new stream.
             self.making.last_event_t = i64::MIN;
             (self.rate_from, self.making.sensor_rate) = (None, None);
+            self.grace.reset();
         }
         if self.pipeline.is_none() {
             let m = &self.making;
@@ -273,8 +281,17 @@ impl Framer {
         }
         self.making.input_recv_ns = h.recv_ns;
         self.last_batch_at = Instant::now();
-        if let Some(last) = events.last() {
-            self.making.last_event_t = self.making.last_event_t.max(last.t);
+        if let (Some(first), Some(last)) = (events.first(), events.last()) {
+            let newest = self.making.last_event_t.max(last.t);
+            let rate = self.making.sensor_rate;
+            if let Some(late) = self
+                .grace
+                .observe(self.last_batch_at, first.t, newest, rate)
+            {
+                self.stats.time(Step::Lateness, late);
+                self.stats.time(Step::Grace, self.grace.grace());
+            }
+            self.making.last_event_t = newest;
             self.measure_rate();
         }
         let t0 = Instant::now();
@@ -331,7 +348,7 @@ impl Framer {
             None if waited_us >= 1e6 => 1.0,
             None => return,
         };
-        let passed = (waited_us * rate) as i64 - self.grace.as_micros() as i64;
+        let passed = (waited_us * rate) as i64 - self.grace.grace().as_micros() as i64;
         let sensor_now = self.making.last_event_t.saturating_add(passed);
         if passed > 0 && sensor_now >= end {
             self.step(|p, e| p.close_until(sensor_now, e));
@@ -345,8 +362,8 @@ const MIN_SENSOR_RATE: f64 = 1e-3;
 impl Stage for Framer {
     type Inputs = ipc::Receiver<[Event], BatchHeader>;
     type Error = anyhow::Error;
-    /// The idle beat: frames close on the wall clock when no events come.
-    const INTERVAL: Option<Duration> = Some(Duration::from_millis(10));
+    // The idle beat (frames close on the wall clock when no events come) needs no interval:
+    // the wait for input ends when the open frame is due (`max_wait`).
 
     fn wake_on(events: &Self::Inputs) -> Vec<&ipc::Listener> {
         vec![&events.listener]
@@ -375,8 +392,22 @@ impl Stage for Framer {
         Some(&mut self.stats)
     }
 
+    /// Until the open frame is due to be closed by the idle beat (its end plus the grace,
+    /// at the stream's pace after the newest event), 1 to 50 ms.
     fn max_wait(&self) -> Duration {
-        Duration::from_millis(50)
+        let longest = Duration::from_millis(50);
+        let end = self
+            .pipeline
+            .as_ref()
+            .and_then(|p| p.frames.tbr().current_end());
+        let (Some(end), Some(rate)) = (end, self.making.sensor_rate) else {
+            return longest;
+        };
+        let ahead_us = end.saturating_sub(self.making.last_event_t) as f64
+            + self.grace.grace().as_micros() as f64;
+        let due = Duration::from_secs_f64((ahead_us / rate).max(0.0) / 1e6);
+        due.saturating_sub(self.last_batch_at.elapsed())
+            .clamp(Duration::from_millis(1), longest)
     }
 
     fn stop(&mut self) -> Result<String> {
@@ -411,7 +442,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
         batches: SequenceGaps::default(),
         last_batch_at: Instant::now(),
         rate_from: None,
-        grace: Duration::from_millis(args.late_grace_ms),
+        grace: LateGrace::new(args.late_grace, Duration::from_millis(args.late_grace_ms)),
         reported: Reported::default(),
         stats: StatsRecorder::new::<Count, Step>(
             StageId::FRAMER,

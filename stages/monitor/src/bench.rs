@@ -20,6 +20,10 @@ pub struct BenchArgs {
     /// Replay speed (1 = real time).
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
+    /// The replay's `--max-datagram-span-us`: how much sensor time one datagram may pack
+    /// (it is sent at its newest event's time, so its oldest comes that much late).
+    #[arg(long, default_value_t = 10_000, value_name = "US")]
+    pub max_datagram_span_us: i64,
     /// Instead of a replay: synthetic events at this rate (events/s) through `loadgen`.
     #[arg(long)]
     pub rate: Option<f64>,
@@ -302,6 +306,8 @@ fn feeder_args(args: &BenchArgs, addr: &str) -> Vec<String> {
                     "--loop".into(),
                     "--speed".into(),
                     args.speed.to_string(),
+                    "--max-datagram-span-us".into(),
+                    args.max_datagram_span_us.to_string(),
                     "--to".into(),
                     addr.to_string(),
                 ],
