@@ -45,12 +45,26 @@ fn offline_evaluation_writes_windows_summary_and_timeline() {
     assert!(run("evgest-classifier", &full_args).contains("--inference full"));
     let full = std::fs::read_to_string(full_dir.join("windows.csv")).unwrap();
     let stride2_dir = temp_dir("offline-eval-stride2");
-    let mut stride2_args: Vec<&str> =
-        vec!["offline", "--stride", "2", "--inference", "incremental"];
+    let mut stride2_args: Vec<&str> = vec![
+        "offline",
+        "--stride",
+        "2",
+        "--inference",
+        "incremental",
+        "--audit-every",
+        "5",
+    ];
     stride2_args.extend(recs.iter().map(|s| s.as_str()));
     stride2_args.extend(["--out", stride2_dir.to_str().unwrap()]);
     run("evgest-classifier", &stride2_args);
     let stride2 = std::fs::read_to_string(stride2_dir.join("windows.csv")).unwrap();
+    // Every fifth incremental window was computed whole as well: none differed.
+    let audited: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(stride2_dir.join("summary.json")).unwrap())
+            .unwrap();
+    let audits = &audited["stream_audits"];
+    assert!(audits["done"].as_u64().unwrap() >= 6, "{audits}");
+    assert_eq!(audits["mismatches"], 0, "{audits}");
     let probs = |row: &str| -> (String, Vec<f64>) {
         let cells: Vec<&str> = row.split(',').collect();
         let p = cells[6..].iter().map(|v| v.parse().unwrap()).collect();

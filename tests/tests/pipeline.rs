@@ -47,6 +47,8 @@ fn classifications_follow_the_stride_cover_the_recording_and_every_stage_reports
             "1",
         ])),
     );
+    // C: the trained default model, incremental, every other window audited.
+    let c = Stage::start("evgest-classifier", &args(&with(&["--audit-every", "2"])));
 
     let idle = recording("idle");
     let offline = offline_frames(&[&idle], &[]);
@@ -69,8 +71,9 @@ fn classifications_follow_the_stride_cover_the_recording_and_every_stage_reports
         ("framer", framer.pid()),
         ("classifier", a.pid()),
         ("classifier", b.pid()),
+        ("classifier", c.pid()),
     ];
-    for s in [a, b, framer, acquire] {
+    for s in [a, b, c, framer, acquire] {
         s.stop();
     }
     let lines = monitor.stop();
@@ -161,7 +164,62 @@ fn classifications_follow_the_stride_cover_the_recording_and_every_stage_reports
         );
     }
     let distinct: BTreeSet<u32> = pids.iter().map(|p| p.1).collect();
-    assert_eq!(distinct.len(), 4, "each stage runs as its own process");
+    assert_eq!(distinct.len(), 5, "each stage runs as its own process");
+
+    // C classified incrementally: it reused steps, its audits found nothing, and each of
+    // its windows gives what the full window gives offline on the same recording.
+    let c_stats = stats
+        .iter()
+        .rfind(|s| s["stage"] == "classifier" && s["pid"] == pids[4].1 as u64)
+        .unwrap();
+    let counter = |name: &str| c_stats["counters"][name].as_u64().unwrap();
+    assert!(counter("stream_steps_reused") > 0, "{c_stats}");
+    assert!(counter("stream_audits") > 0, "{c_stats}");
+    assert_eq!(counter("stream_audit_mismatches"), 0, "{c_stats}");
+    let full = temp_dir("pipeline-full-window");
+    run(
+        "evgest-classifier",
+        &[
+            "offline",
+            idle.to_str().unwrap(),
+            "--stride",
+            "2",
+            "--inference",
+            "full",
+            "--out",
+            full.to_str().unwrap(),
+        ],
+    );
+    let csv = std::fs::read_to_string(full.join("windows.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let reference: BTreeMap<u64, Vec<(String, f64)>> = csv
+        .lines()
+        .skip(1)
+        .map(|row| {
+            let cells: Vec<&str> = row.split(',').collect();
+            let p = header[6..]
+                .iter()
+                .zip(&cells[6..])
+                .map(|(h, v)| (h.trim_start_matches("p_").to_string(), v.parse().unwrap()))
+                .collect();
+            (cells[2].parse().unwrap(), p)
+        })
+        .collect();
+    let mut compared = 0;
+    for c in &by_model["evgest-default"] {
+        let Some(want) = reference.get(&c["first_frame"].as_u64().unwrap()) else {
+            continue;
+        };
+        for (class, p) in want {
+            let got = c["probabilities"][class].as_f64().unwrap();
+            assert!(
+                (got - p).abs() <= 1e-4,
+                "live incremental {c} vs offline full {want:?}"
+            );
+        }
+        compared += 1;
+    }
+    assert!(compared >= 5, "only {compared} windows compared");
     let framer_stats = stats.iter().rfind(|s| s["stage"] == "framer").unwrap();
     assert!(
         framer_stats["counters"]["events"].as_u64().unwrap() >= 42_177,

@@ -51,6 +51,11 @@ pub struct LiveArgs {
     /// window (the reference).
     #[arg(long, value_enum, default_value_t = InferenceMode::Auto)]
     pub inference: InferenceMode,
+    /// Every N-th incremental window is computed whole as well, after its result is out, and
+    /// compared; a difference beyond 1e-4 is counted, said, and the classifier runs full
+    /// windows from then on. 0: never.
+    #[arg(long, default_value_t = crate::network::DEFAULT_AUDIT_EVERY, value_name = "N")]
+    pub audit_every: u64,
     #[command(flatten)]
     pub ipc: IpcArgs,
 }
@@ -70,6 +75,8 @@ evgest_pipeline::declare_stats! {
         SegmentRestarts = "segment_restarts",
         StreamComputed = "stream_steps_computed",
         StreamReused = "stream_steps_reused",
+        StreamAudits = "stream_audits",
+        StreamAuditMismatches = "stream_audit_mismatches",
     }
 }
 
@@ -78,6 +85,7 @@ evgest_pipeline::declare_stats! {
     enum Step {
         Read = "read_queue",
         Classify = "classification",
+        Audit = "stream_audit",
     }
 }
 
@@ -149,7 +157,8 @@ struct Loaded {
 impl Loaded {
     /// Loads and validates the model (including a test run) before anything uses it.
     fn load(args: &LiveArgs) -> Result<Loaded> {
-        let net = Network::load_as(&args.model, args.inference)?;
+        let mut net = Network::load_as(&args.model, args.inference)?;
+        net.set_audit_every(args.audit_every);
         let spec = WindowSpec {
             length: net.card.window,
             stride: args.stride.unwrap_or(net.card.stride),
@@ -392,6 +401,21 @@ impl Classifier {
         self.stats
             .add(Count::Undelivered, self.out.send_value(c) as u64);
         self.stats.add(Count::Classified, 1);
+        // The audit runs after the result is out, so it costs no latency.
+        if model.net.audit_due() {
+            let t0 = Instant::now();
+            let audit = model.net.audit(&frames, swap, &probs);
+            self.stats.time(Step::Audit, t0.elapsed());
+            self.stats.add(Count::StreamAudits, 1);
+            if let Err(why) = audit {
+                self.stats.add(Count::StreamAuditMismatches, 1);
+                eprintln!(
+                    "evgest-classifier: {why}; model '{}' computes full windows from now on \
+                     (counted as stream_audit_mismatches; a reload starts incremental again)",
+                    model.net.card.name
+                );
+            }
+        }
         Ok(())
     }
 }

@@ -101,7 +101,22 @@ pub struct Network {
     stream: Option<StreamParts>,
     cache: StreamCache,
     pub inference: Inference,
+    audit: Audit,
 }
+
+/// Incremental windows checked against the full window while running: every `every`-th
+/// (0: never), after the window's result is out.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Audit {
+    pub every: u64,
+    since: u64,
+    /// Audits run, and those that found a difference beyond [`STREAM_TOLERANCE`].
+    pub done: u64,
+    pub mismatches: u64,
+}
+
+/// The default audit interval: one window in 100 (at stride 2, one every 20 s, 11 ms each).
+pub const DEFAULT_AUDIT_EVERY: u64 = 100;
 
 fn detect_layout(dims: &[Option<i64>], window: usize) -> Result<Layout, String> {
     let (w, s, c) = (window as i64, FRAME_SIDE as i64, FRAME_CHANNELS as i64);
@@ -137,6 +152,10 @@ impl Network {
             stream: self.stream.clone(),
             cache: StreamCache::default(),
             inference: self.inference.clone(),
+            audit: Audit {
+                every: self.audit.every,
+                ..Audit::default()
+            },
         }
     }
 
@@ -242,7 +261,68 @@ impl Network {
             }
         }
         self.cache = StreamCache::default();
+        self.audit = Audit {
+            every: self.audit.every,
+            ..Audit::default()
+        };
         Ok(worst)
+    }
+
+    /// Audits every `every`-th incremental window (0: never).
+    pub fn set_audit_every(&mut self, every: u64) {
+        self.audit.every = every;
+    }
+
+    pub fn audits(&self) -> Audit {
+        self.audit
+    }
+
+    /// Whether the window just classified incrementally is due for an audit.
+    pub fn audit_due(&mut self) -> bool {
+        if self.stream.is_none() || self.audit.every == 0 {
+            return false;
+        }
+        self.audit.since += 1;
+        if self.audit.since < self.audit.every {
+            return false;
+        }
+        self.audit.since = 0;
+        true
+    }
+
+    /// Computes `frames` whole and compares with `got`, what the incremental path gave for
+    /// them: the largest difference, or, beyond [`STREAM_TOLERANCE`], why; then the
+    /// network computes full windows for the rest of its life (the reference), and says so
+    /// in [`Network::inference`].
+    pub fn audit(
+        &mut self,
+        frames: &[&[f32]],
+        swap_channels: bool,
+        got: &[f32],
+    ) -> Result<f32, String> {
+        let want = self
+            .classify(frames.iter().copied(), swap_channels)
+            .map_err(|e| format!("the audit's full window failed: {e}"))?;
+        self.audit.done += 1;
+        let worst = want
+            .iter()
+            .zip(got)
+            .map(|(a, b)| (a - b).abs())
+            .fold(
+                0.0f32,
+                |w, d| if d.is_nan() { f32::INFINITY } else { w.max(d) },
+            );
+        if worst <= STREAM_TOLERANCE {
+            return Ok(worst);
+        }
+        self.audit.mismatches += 1;
+        self.stream = None;
+        let why = format!(
+            "the audit found the incremental window at {got:?} where the full window gives \
+             {want:?} (tolerance {STREAM_TOLERANCE:e})"
+        );
+        self.inference = Inference::Full { why: why.clone() };
+        Err(why)
     }
 
     /// Steps the streaming parts computed and reused so far (0, 0 on the full window).
@@ -335,6 +415,10 @@ impl Network {
             cache: StreamCache::default(),
             inference: Inference::Full {
                 why: "not loaded yet".into(),
+            },
+            audit: Audit {
+                every: DEFAULT_AUDIT_EVERY,
+                ..Audit::default()
             },
         };
         // One dry run proves the output matches the classes before any frame arrives.
@@ -675,6 +759,47 @@ mod incremental {
             .classify_window(Some(WindowKey { run: 2, first: 4 }), &other, true)
             .unwrap();
         assert_close(&got, &want, "channels swapped");
+    }
+
+    #[test]
+    fn the_audit_finds_reused_steps_that_are_wrong_and_falls_back() {
+        let seq = sequence();
+        let mut net = Network::load(&models().join("evgest-default/evgest-default.onnx")).unwrap();
+        net.set_audit_every(2);
+        let mut audited = 0;
+        for first in [0usize, 2, 4, 6] {
+            let frames = window(&seq, first);
+            let key = WindowKey {
+                run: 1,
+                first: first as u64,
+            };
+            let got = net.classify_window(Some(key), &frames, false).unwrap();
+            if net.audit_due() {
+                assert!(net.audit(&frames, false, &got).unwrap() <= STREAM_TOLERANCE);
+                audited += 1;
+            }
+        }
+        assert_eq!(
+            (audited, net.audits().done, net.audits().mismatches),
+            (2, 2, 0)
+        );
+        // A caller that breaks the contract (other frames under indices of the same run):
+        // the kept steps are wrong for them, and the audit says so.
+        let other = window(&seq, 30);
+        let key = WindowKey { run: 1, first: 8 };
+        let stale = net.classify_window(Some(key), &other, false).unwrap();
+        assert!(!net.audit_due(), "one in two");
+        net.set_audit_every(1);
+        assert!(net.audit_due());
+        let why = net.audit(&other, false, &stale).unwrap_err();
+        assert!(why.contains("where the full window gives"), "{why}");
+        assert_eq!(net.audits().mismatches, 1);
+        assert!(matches!(&net.inference, Inference::Full { why } if why.contains("the audit")));
+        // From now on the full window, whatever the key.
+        let want = net.classify(other.iter().copied(), false).unwrap();
+        let got = net.classify_window(Some(key), &other, false).unwrap();
+        assert_eq!(got, want);
+        assert!(!net.audit_due());
     }
 
     fn scratch(name: &str) -> PathBuf {

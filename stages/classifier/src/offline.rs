@@ -59,6 +59,10 @@ pub struct OfflineArgs {
     /// whole (the reference).
     #[arg(long, value_enum, default_value_t = InferenceMode::Auto)]
     pub inference: InferenceMode,
+    /// As the live classifier's `--audit-every`: every N-th incremental window of each
+    /// thread is computed whole as well and compared (0: never).
+    #[arg(long, default_value_t = crate::network::DEFAULT_AUDIT_EVERY, value_name = "N")]
+    pub audit_every: u64,
 }
 
 /// Windows inside one labelled stretch against windows across a boundary between two:
@@ -206,7 +210,8 @@ pub fn parse_labels(text: &str, classes: &[String], path: &Path) -> Result<Vec<T
 
 pub fn run(args: OfflineArgs) -> Result<()> {
     let started = Instant::now();
-    let net = Network::load_as(&args.model, args.inference)?;
+    let mut net = Network::load_as(&args.model, args.inference)?;
+    net.set_audit_every(args.audit_every);
     eprintln!("evgest-classifier: inference {}", net.inference);
     let classes = net.card.classes.clone();
     let spec = WindowSpec {
@@ -297,9 +302,9 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         )
         .clamp(1, windows.len().max(1));
     let t0 = Instant::now();
-    let all_probs = classify_all(&net, &windows, &frames, threads)?;
+    let mut classified = classify_all(&net, &windows, &frames, threads)?;
     inference += t0.elapsed();
-    for (held, probs) in windows.iter().zip(all_probs) {
+    for (held, probs) in windows.iter().zip(std::mem::take(&mut classified.probs)) {
         let (first, last) = (held[0] as u64, *held.last().unwrap() as u64);
         let pred = argmax(&probs);
         let (t_start, t_end) = (
@@ -444,7 +449,9 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         "confusion": confusion, "accuracy": summary.accuracy, "per_class_recall": summary.recall,
         "frames": frames.len(), "windows": windows_n, "recording_s": sensor_s, "wall_s": wall,
         "realtime_factor": sensor_s / wall, "threads": threads,
-        "inference": net.inference.to_string(), "boundaries": boundaries,
+        "inference": net.inference.to_string(),
+        "stream_audits": {"done": classified.audits, "mismatches": classified.audit_failures},
+        "boundaries": boundaries,
         "inside_accuracy": Boundaries::share(boundaries.inside_correct, boundaries.inside_windows),
         "boundary_wrong_share": Boundaries::share(boundaries.boundary_wrong, boundaries.boundary_windows),
         "recordings": args.recordings, "validation": validation,
@@ -519,28 +526,45 @@ pub struct Summary {
 /// contiguous share of the windows, so that incremental inference reuses work within it.
 /// A step is computed the same way whether it is new or kept, so the result does not depend
 /// on `threads`.
+/// Each worker audits its incremental windows as the live classifier does
+/// ([`Network::audit`]); a window whose audit fails gets the full window's result, and the
+/// worker computes full windows from then on.
 pub fn classify_all(
     net: &Network,
     windows: &[Vec<usize>],
     frames: &OfflineFrames,
     threads: usize,
-) -> Result<Vec<Vec<f32>>> {
+) -> Result<Classified> {
+    type Part = Result<Classified>;
     let share = windows.len().div_ceil(threads.max(1)).max(1);
-    let results: Vec<Result<Vec<Vec<f32>>>> = std::thread::scope(|scope| {
+    let results: Vec<Part> = std::thread::scope(|scope| {
         let workers: Vec<_> = windows
             .chunks(share)
             .map(|part| {
                 let mut worker = net.worker();
                 scope.spawn(move || {
-                    part.iter()
-                        .map(|held| {
-                            let picked: Vec<&[f32]> =
-                                held.iter().map(|&f| frames.frame(f)).collect();
-                            worker
-                                .classify_window(window_key(held), &picked, false)
-                                .context("classifying a window")
-                        })
-                        .collect()
+                    let mut out = Vec::with_capacity(part.len());
+                    for held in part {
+                        let picked: Vec<&[f32]> = held.iter().map(|&f| frames.frame(f)).collect();
+                        let mut probs = worker
+                            .classify_window(window_key(held), &picked, false)
+                            .context("classifying a window")?;
+                        if worker.audit_due()
+                            && let Err(why) = worker.audit(&picked, false, &probs)
+                        {
+                            eprintln!("evgest-classifier: {why}; full windows from now on");
+                            probs = worker
+                                .classify_window(None, &picked, false)
+                                .context("classifying a window")?;
+                        }
+                        out.push(probs);
+                    }
+                    let audits = worker.audits();
+                    Ok(Classified {
+                        probs: out,
+                        audits: audits.done,
+                        audit_failures: audits.mismatches,
+                    })
                 })
             })
             .collect();
@@ -549,11 +573,25 @@ pub fn classify_all(
             .map(|w| w.join().expect("a classifying thread panicked"))
             .collect()
     });
-    let mut probs = Vec::with_capacity(windows.len());
+    let mut all = Classified {
+        probs: Vec::with_capacity(windows.len()),
+        audits: 0,
+        audit_failures: 0,
+    };
     for part in results {
-        probs.extend(part?);
+        let part = part?;
+        all.probs.extend(part.probs);
+        all.audits += part.audits;
+        all.audit_failures += part.audit_failures;
     }
-    Ok(probs)
+    Ok(all)
+}
+
+/// Every window's probabilities, in order, and the audits run and failed.
+pub struct Classified {
+    pub probs: Vec<Vec<f32>>,
+    pub audits: u64,
+    pub audit_failures: u64,
 }
 
 /// A window of frame positions is one run when its positions follow each other: a position

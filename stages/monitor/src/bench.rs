@@ -267,6 +267,7 @@ impl Pipeline {
             "processes": self.procs.iter().enumerate().map(|(i, p)| serde_json::json!({
                 "name": p.name, "cpu_percent": cpu[i], "peak_rss_kb": rss[i],
                 "drops": last.get(&(i as u32 + 1)).map(total_drops).unwrap_or(0),
+                "drop_counters": last.get(&(i as u32 + 1)).map(nonzero_drops).unwrap_or_default(),
             })).collect::<Vec<_>>(),
             "cpu_percent": cpu.iter().sum::<f64>(),
             "udp_lost": last.get(&1).and_then(|s| s.counter("drop_udp_lost")).unwrap_or(0),
@@ -337,6 +338,15 @@ fn trial(args: &BenchArgs, n: usize) -> Result<Vec<serde_json::Value>> {
         .into_iter()
         .map(|p| p.finish(args, wall))
         .collect())
+}
+
+/// The drop counters of a stage that are not 0, by name: what a "lost" is made of.
+fn nonzero_drops(s: &StageStats) -> serde_json::Map<String, serde_json::Value> {
+    s.counters()
+        .iter()
+        .filter(|c| evgest_pipeline::stats::is_drop(c.name.as_str()) && c.value > 0)
+        .map(|c| (c.name.as_str().to_string(), c.value.into()))
+        .collect()
 }
 
 /// Lost anything: a drop counter of a stage or a UDP datagram.
@@ -473,6 +483,20 @@ fn find_max(args: &BenchArgs, most: usize) -> Result<()> {
 
 fn print_summary(s: &serde_json::Value, max_p99_ms: f64) {
     let p99_ms = s["worst_p99_us"].as_f64().unwrap_or(0.0) / 1e3;
+    // What was lost, by stage and counter, summed over the pipelines.
+    let mut lost: BTreeMap<String, u64> = BTreeMap::new();
+    for pipeline in s["per_pipeline"].as_array().into_iter().flatten() {
+        for p in pipeline["processes"].as_array().into_iter().flatten() {
+            for (counter, n) in p["drop_counters"].as_object().into_iter().flatten() {
+                *lost
+                    .entry(format!("{} {counter}", p["name"].as_str().unwrap_or("?")))
+                    .or_default() += n.as_u64().unwrap_or(0);
+            }
+        }
+        if let Some(n) = pipeline["udp_lost"].as_u64().filter(|n| *n > 0) {
+            *lost.entry("UDP datagrams".into()).or_default() += n;
+        }
+    }
     println!(
         "  {:>3} pipelines: lost {:>6}, worst p99 {:>7.1} ms{}, {:>6.1} classifications/s in all, CPU {:>5.1} % per pipeline",
         s["pipelines"],
@@ -482,4 +506,8 @@ fn print_summary(s: &serde_json::Value, max_p99_ms: f64) {
         s["classifications_per_s"].as_f64().unwrap_or(0.0),
         s["cpu_percent_per_pipeline"].as_f64().unwrap_or(0.0)
     );
+    if !lost.is_empty() {
+        let parts: Vec<String> = lost.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        println!("        lost: {}", parts.join(", "));
+    }
 }
