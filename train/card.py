@@ -101,6 +101,12 @@ def card(model_dir: str, name: str, command: str) -> str:
                   "| held out | class | windows | accuracy |", "|---|---|---:|---:|"]
         for f in lo["folds"]:
             lines.append(f"| `{f['held_out']}` | {f['class']} | {f['windows']} | {pct(f['accuracy'])} |")
+    stream = sidecar.get("stream")
+    if stream:
+        lines += ["", f"**Streaming parts** ({len(stream['levels'])} levels and a head, "
+                      f"`{name}.stream-*.onnx`): the classifier reuses the previous windows' work "
+                      f"with them; composed, they gave the Keras network's output within "
+                      f"{stream.get('max_abs_diff_vs_keras', 0):.1e} on the parity windows."]
     lines += ["", "## Limits", "",
               "Measured only on the recordings above: a model knows the operators, camera "
               "placements and sensor it was trained on. Check it with "
