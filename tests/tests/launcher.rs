@@ -356,6 +356,43 @@ fn up_restarts_a_stage_killed_with_sigkill_and_the_cell_classifies_again() {
 }
 
 #[test]
+fn up_aborts_a_stage_whose_heartbeats_stop_and_kills_it_when_the_abort_does_not_end_it() {
+    let cell = cell("up-watchdog", "cellw", "");
+    let up = cell.up();
+    // A stopped process sends no heartbeat and cannot act on SIGABRT (it stays pending):
+    // a hung stage that the abort does not end. SIGKILL ends it.
+    let framer = cell.pid("evgest-framer");
+    Command::new("kill")
+        .args(["-STOP", &framer.to_string()])
+        .status()
+        .unwrap();
+    wait_until(
+        Duration::from_secs(40),
+        "the framer aborted, killed and started again",
+        || {
+            let s = cell.status();
+            s.contains("evgest-framer      running") && !s.contains(&format!(" {framer} "))
+        },
+        || format!("{}\n{}", up.log(), cell.status()),
+    );
+    let log = up.log();
+    let abort = log
+        .find("evgest-framer: no watchdog heartbeat for 5 s: aborting it (SIGABRT)")
+        .unwrap_or_else(|| panic!("{log}"));
+    let kill = log
+        .find("evgest-framer did not end 10 s after SIGABRT: killing it (SIGKILL)")
+        .unwrap_or_else(|| panic!("{log}"));
+    let restart = log
+        .find("evgest-framer was killed by SIGKILL; starting it again in 2 s")
+        .unwrap_or_else(|| panic!("{log}"));
+    assert!(abort < kill && kill < restart, "{log}");
+    cell.feed(&up, "idle");
+    let (code, _) = cell.ctl(&["down"]);
+    assert_eq!(code, 0);
+    up.wait_exit(Duration::from_secs(15));
+}
+
+#[test]
 fn up_gives_up_on_a_stage_that_keeps_failing_and_starts_nothing_from_a_broken_file() {
     // A port another process holds: the settings are fine, the bind fails at every start.
     let cell = cell("up-give-up", "cellg", "");

@@ -167,6 +167,11 @@ enum State {
     Stopping {
         since: Instant,
     },
+    /// Aborted by the watchdog (SIGABRT at `since`); SIGKILL if it has not ended after the
+    /// stop timeout, as systemd's `TimeoutAbortSec=` (which defaults to `TimeoutStopSec=`).
+    Aborting {
+        since: Instant,
+    },
     Stopped,
 }
 
@@ -400,11 +405,16 @@ pub fn run(args: UpArgs) -> Result<u8> {
                         policy.watchdog.as_secs()
                     ));
                     s.signal(Signal::SIGABRT);
-                    // Counted once: the next heartbeat check waits for the exit.
-                    s.state = State::Running {
-                        since: now,
-                        beat: now + policy.stop_timeout,
-                    };
+                    s.state = State::Aborting { since: now };
+                }
+                State::Aborting { since } if now - since > policy.stop_timeout => {
+                    say(&format!(
+                        "{} did not end {} s after SIGABRT: killing it (SIGKILL)",
+                        s.stage.binary(),
+                        policy.stop_timeout.as_secs()
+                    ));
+                    s.signal(Signal::SIGKILL);
+                    s.state = State::Aborting { since: now };
                 }
                 State::Pending if previous_ready && s.limit.try_start(now, &policy) => {
                     s.start(&env, &policy)?;
@@ -679,6 +689,7 @@ fn status_text(
                 )),
             ),
             State::Stopping { .. } => ("stopping", None),
+            State::Aborting { .. } => ("aborting", None),
             State::Stopped => ("stopped", None),
         };
         let notes: Vec<String> = detail
