@@ -294,6 +294,44 @@ fn every_stage_refuses_a_broken_cell_file_with_its_line_and_the_command_line_win
             );
         }
     }
+    // Every setting the shipped file names in a comment is a real one with a valid value:
+    // uncommented (the installed system's paths made the repository's), every stage takes it.
+    let shipped = std::fs::read_to_string(repo().join("deploy/cells/cell1.toml")).unwrap();
+    let mut uncommented = 0;
+    let text: String = shipped
+        .lines()
+        .map(|line| {
+            let setting = line.strip_prefix("# ").filter(|rest| {
+                rest.split_once(" = ").is_some_and(|(key, _)| {
+                    !key.is_empty() && key.chars().all(|c| c.is_ascii_lowercase() || c == '_')
+                })
+            });
+            let line = match setting {
+                Some(rest) => {
+                    uncommented += 1;
+                    rest.split("  #").next().unwrap().trim_end()
+                }
+                None => line,
+            };
+            let local = |dir: &str| repo().join(dir).display().to_string() + "/";
+            line.replace("/usr/share/evgest/models/", &local("models"))
+                .replace("/usr/share/evgest/robot/", &local("deploy/robot"))
+                .replace(
+                    "/var/lib/evgest/",
+                    &(temp_dir("cell1-all").display().to_string() + "/"),
+                )
+                + "\n"
+        })
+        .collect();
+    assert!(uncommented >= 15, "{uncommented} commented settings");
+    let all = temp_dir("cell1-uncommented").join("cell1.toml");
+    std::fs::write(&all, text).unwrap();
+    for stage in STAGES {
+        run(
+            stage,
+            &["--config", all.to_str().unwrap(), "--check-config"],
+        );
+    }
 }
 
 #[test]
