@@ -69,7 +69,18 @@ pub fn normalize_by_max(src: &[u8], out: &mut [f32]) {
         out.fill(0.0);
         return;
     }
-    // One division per value that occurs rather than per pixel: the same quotients.
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has AVX2 and FMA (detected above).
+        if unsafe { normalize_avx2(src, out, max) } {
+            return;
+        }
+    }
+    normalize_by_table(src, out, max);
+}
+
+/// One division per value that occurs rather than per pixel: the same quotients.
+fn normalize_by_table(src: &[u8], out: &mut [f32], max: u8) {
     let m = max as f32;
     let mut quotient = [0f32; 256];
     for (v, q) in quotient.iter_mut().enumerate().take(max as usize + 1) {
@@ -80,9 +91,95 @@ pub fn normalize_by_max(src: &[u8], out: &mut [f32]) {
     }
 }
 
+/// `v / m` as `q₀ = v·r` (`r = 1/m` rounded) corrected by the residual `v − q₀·m`, which a
+/// fused multiply-add computes exactly: `q₀ + (v − q₀·m)·r`. Usually the correctly rounded
+/// quotient; [`normalize_avx2`] checks that it is for every value before using it.
+#[inline(always)]
+fn by_reciprocal(v: f32, m: f32, r: f32) -> f32 {
+    let q0 = v * r;
+    let residual = (-q0).mul_add(m, v);
+    residual.mul_add(r, q0)
+}
+
+/// [`normalize_by_max`] eight values at a time by [`by_reciprocal`], if that gives the
+/// division's quotient `v / max` for every `v` up to `max` (checked first, with the same
+/// fused operations; then the frame is the division's bit for bit); `false`, having written
+/// nothing, if it does not.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn normalize_avx2(src: &[u8], out: &mut [f32], max: u8) -> bool {
+    use core::arch::x86_64::*;
+    let m = max as f32;
+    let r = 1.0 / m;
+    if !(0..=max).all(|v| by_reciprocal(v as f32, m, r).to_bits() == (v as f32 / m).to_bits()) {
+        return false;
+    }
+    let n = src.len().min(out.len());
+    let (vm, vr) = (_mm256_set1_ps(m), _mm256_set1_ps(r));
+    let mut i = 0;
+    while i + 8 <= n {
+        // SAFETY: i + 8 ≤ n values are in `src` and `out`; unaligned loads and stores.
+        unsafe {
+            let bytes = _mm_loadl_epi64(src.as_ptr().add(i).cast());
+            let v = _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(bytes));
+            let q0 = _mm256_mul_ps(v, vr);
+            let residual = _mm256_fnmadd_ps(q0, vm, v);
+            _mm256_storeu_ps(out.as_mut_ptr().add(i), _mm256_fmadd_ps(residual, vr, q0));
+        }
+        i += 8;
+    }
+    for (o, &v) in out[i..n].iter_mut().zip(&src[i..n]) {
+        *o = by_reciprocal(v as f32, m, r);
+    }
+    true
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn normalisation_is_the_division_for_every_maximum_and_value() {
+        // Every maximum, every value up to it, at every position of an 8-wide block and the
+        // tail: the quotient of the division, bit for bit, whichever way it was computed.
+        for max in 1..=255u8 {
+            let src: Vec<u8> = (0..=max).chain((0..=max).rev()).chain([max; 5]).collect();
+            let mut out = vec![0f32; src.len()];
+            normalize_by_max(&src, &mut out);
+            for (&v, &o) in src.iter().zip(&out) {
+                assert_eq!(
+                    o.to_bits(),
+                    (v as f32 / max as f32).to_bits(),
+                    "{v} / {max}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_vector_way_is_taken_and_gives_the_table_s_floats() {
+        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+            return;
+        }
+        let mut taken = 0;
+        for max in 1..=255u8 {
+            let src: Vec<u8> = (0..=max).rev().chain(0..=max).collect();
+            let (mut vector, mut table) = (vec![0f32; src.len()], vec![0f32; src.len()]);
+            normalize_by_table(&src, &mut table, max);
+            // SAFETY: the CPU has AVX2 and FMA (checked above).
+            if unsafe { normalize_avx2(&src, &mut vector, max) } {
+                taken += 1;
+                assert_eq!(
+                    vector.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    table.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    "max {max}"
+                );
+            }
+        }
+        // The reciprocal and one correction give the division's floats for every maximum.
+        assert_eq!(taken, 255);
+    }
 
     #[test]
     fn normalisation_by_hand() {

@@ -74,23 +74,49 @@ pub struct Resizer {
     /// pass reads (buffer 0 the upper source row, 1 the lower).
     rows16: [Vec<i16>; 2],
     row_of: [usize; 2],
+    /// The horizontal taps of [`Resizer::resize_lut`], one record a column: first and second
+    /// source column (both inside the row) and their weights, read as one stream.
+    taps: Vec<Tap>,
+}
+
+/// One output column's horizontal taps.
+#[derive(Clone, Copy, Debug)]
+struct Tap {
+    s0: u32,
+    s1: u32,
+    a0: u32,
+    a1: u32,
 }
 
 impl Resizer {
     pub fn new(src_w: usize, src_h: usize, dst_w: usize, dst_h: usize, channels: usize) -> Self {
         assert!(src_w > 0 && src_h > 0 && dst_w > 0 && dst_h > 0 && channels > 0);
-        Resizer {
+        let r = Resizer {
             src_w,
             src_h,
             dst_w,
             dst_h,
             channels,
+            taps: {
+                let x = Axis::new(src_w, dst_w, true);
+                (0..dst_w)
+                    .map(|d| Tap {
+                        s0: x.src[d] as u32,
+                        s1: x.src1[d] as u32,
+                        a0: x.w0[d] as u32,
+                        a1: x.w1[d] as u32,
+                    })
+                    .collect()
+            },
             x: Axis::new(src_w, dst_w, true),
             y: Axis::new(src_h, dst_h, false),
             rows: [vec![0; dst_w * channels], vec![0; dst_w * channels]],
             rows16: [vec![0; dst_w * channels], vec![0; dst_w * channels]],
             row_of: [usize::MAX; 2],
-        }
+        };
+        // What `hpass_lut`'s unchecked reads rely on.
+        assert!(r.taps.iter().all(|t| (t.s0.max(t.s1) as usize) < src_w));
+        r
     }
 
     pub fn src_size(&self) -> (usize, usize) {
@@ -197,35 +223,37 @@ impl Resizer {
         let w = self.src_w;
         let (row0, row1) = (&grey[r0 * w..(r0 + 1) * w], &grey[r1 * w..(r1 + 1) * w]);
         let [out0, out1] = &mut self.rows16;
-        let columns = self
-            .x
-            .src
-            .iter()
-            .zip(&self.x.src1)
-            .zip(self.x.w0.iter().zip(&self.x.w1));
         const LANE: u64 = (1 << 21) - 1;
         let put = |px: &mut [i16], v: u64| {
             px[0] = ((v & LANE) >> 4) as i16;
             px[1] = (((v >> 21) & LANE) >> 4) as i16;
             px[2] = ((v >> 42) >> 4) as i16;
         };
-        let both = self.row_of[0] != r0;
-        for ((px0, px1), ((&s, &s1), (&a0, &a1))) in out0
-            .chunks_exact_mut(3)
-            .zip(out1.chunks_exact_mut(3))
-            .zip(columns)
-        {
-            let (s, a0, a1) = (s as usize, a0 as u64, a1 as u64);
-            if both {
-                put(
-                    px0,
-                    packed[row0[s] as usize] * a0 + packed[row0[s1] as usize] * a1,
-                );
+        // Every tap's columns are inside the row (asserted in `new`; neither changes after),
+        // so reading them unchecked is sound; checked reads cost a compare and a branch each.
+        let sample = |row: &[u8], t: &Tap| {
+            // SAFETY: s0, s1 < src_w = row.len() (asserted in `new`).
+            let (g0, g1) = unsafe {
+                (
+                    *row.get_unchecked(t.s0 as usize),
+                    *row.get_unchecked(t.s1 as usize),
+                )
+            };
+            packed[g0 as usize] * t.a0 as u64 + packed[g1 as usize] * t.a1 as u64
+        };
+        if self.row_of[0] != r0 {
+            for ((px0, px1), t) in out0
+                .chunks_exact_mut(3)
+                .zip(out1.chunks_exact_mut(3))
+                .zip(&self.taps)
+            {
+                put(px0, sample(row0, t));
+                put(px1, sample(row1, t));
             }
-            put(
-                px1,
-                packed[row1[s] as usize] * a0 + packed[row1[s1] as usize] * a1,
-            );
+        } else {
+            for (px1, t) in out1.chunks_exact_mut(3).zip(&self.taps) {
+                put(px1, sample(row1, t));
+            }
         }
         self.row_of = [r0, r1];
     }
