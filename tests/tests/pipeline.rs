@@ -50,6 +50,19 @@ fn classifications_follow_the_stride_cover_the_recording_and_every_stage_reports
     // C: the trained default model, incremental, every other window audited.
     let c = Stage::start("evgest-classifier", &args(&with(&["--audit-every", "2"])));
 
+    // The stages woken by another's notification run under SCHED_BATCH (3), so they do not
+    // preempt their producer mid-publish; acquire, woken by its socket, under the default (0).
+    let policy = |pid: u32| -> u64 {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+        let after_name = &stat[stat.rfind(')').unwrap() + 2..];
+        after_name.split(' ').nth(38).unwrap().parse().unwrap()
+    };
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    assert_eq!(policy(acquire.pid()), 0, "acquire");
+    for (name, pid) in [("framer", framer.pid()), ("classifier", a.pid())] {
+        assert_eq!(policy(pid), 3, "{name}");
+    }
+
     let idle = recording("idle");
     let offline = offline_frames(&[&idle], &[]);
     let n_frames = offline.values.shape()[0] as u64;

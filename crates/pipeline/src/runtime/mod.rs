@@ -117,6 +117,30 @@ pub trait Stage {
     fn stop(&mut self) -> Result<String, Self::Error>;
 }
 
+/// Every stage [`StageRuntime::run`] runs is woken by another stage's notification. Under
+/// Linux's default policy the kernel runs a woken task at once where it can, preempting the
+/// stage that notified it in the middle of its publish: on 2 cores the framer's publish step
+/// waited for the classifier's inference (p99 2.6 ms a second; acquire's for the framer,
+/// 185 µs). `SCHED_BATCH` keeps the stage's share of the CPU and its priority but never
+/// preempts on wake-up, so the woken stage starts when the notifier's cycle ends (p99
+/// 47 µs and 49 µs; PERFORMANCE.md). It needs no privilege; where the kernel refuses it,
+/// the stage says so once and runs as before. acquire, which waits on a socket, keeps the
+/// default: nothing it consumes comes from another stage.
+pub fn yield_on_wake_up(binary: &str) {
+    #[cfg(target_os = "linux")]
+    {
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: a plain system call on the calling thread with a valid parameter.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_BATCH, &param) } != 0 {
+            eprintln!(
+                "{binary}: warning: could not switch to SCHED_BATCH ({}); a stage woken by \
+                 this one's input may preempt it mid-publish",
+                std::io::Error::last_os_error()
+            );
+        }
+    }
+}
+
 /// How far behind wall-clock `now` a sample that arrived at `since_ns` is, µs; 0 before
 /// any sample arrived (`since_ns` = 0).
 pub fn lag_us(since_ns: u64) -> i64 {
@@ -229,6 +253,7 @@ impl StageRuntime {
         inputs: &S::Inputs,
         ready: &str,
     ) -> Result<(), S::Error> {
+        yield_on_wake_up(self.binary);
         let waitset = ipc::waitset().map_err(RuntimeError::from)?;
         let wake_on = S::wake_on(inputs);
         let mut guards = Vec::new();
