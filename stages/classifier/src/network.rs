@@ -118,6 +118,27 @@ pub struct Audit {
 /// The default audit interval: one window in 100 (at stride 2, one every 20 s, 11 ms each).
 pub const DEFAULT_AUDIT_EVERY: u64 = 100;
 
+impl Audit {
+    /// No audit run yet, one due every `every`-th window.
+    fn every(every: u64) -> Audit {
+        Audit {
+            every,
+            ..Audit::default()
+        }
+    }
+}
+
+/// The largest difference between two outputs, value by value; infinite if one is NaN.
+fn largest_difference(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(
+            0.0f32,
+            |w, d| if d.is_nan() { f32::INFINITY } else { w.max(d) },
+        )
+}
+
 fn detect_layout(dims: &[Option<i64>], window: usize) -> Result<Layout, String> {
     let (w, s, c) = (window as i64, FRAME_SIDE as i64, FRAME_CHANNELS as i64);
     let is = |i: usize, v: i64| dims.get(i).copied().flatten() == Some(v);
@@ -152,10 +173,7 @@ impl Network {
             stream: self.stream.clone(),
             cache: StreamCache::default(),
             inference: self.inference.clone(),
-            audit: Audit {
-                every: self.audit.every,
-                ..Audit::default()
-            },
+            audit: Audit::every(self.audit.every),
         }
     }
 
@@ -249,22 +267,17 @@ impl Network {
             let part = self
                 .classify_window(Some(key), &window, false)
                 .map_err(|e| format!("the streaming parts failed in the check: {e}"))?;
-            for (a, b) in full.iter().zip(&part) {
-                let d = (a - b).abs();
-                if d.is_nan() || d > STREAM_TOLERANCE {
-                    return Err(format!(
-                        "the streaming parts give {part:?} where the full window gives {full:?} \
-                         (window {k} of the load check; tolerance {STREAM_TOLERANCE:e})"
-                    ));
-                }
-                worst = worst.max(d);
+            let d = largest_difference(&full, &part);
+            if d > STREAM_TOLERANCE {
+                return Err(format!(
+                    "the streaming parts give {part:?} where the full window gives {full:?} \
+                     (window {k} of the load check; tolerance {STREAM_TOLERANCE:e})"
+                ));
             }
+            worst = worst.max(d);
         }
         self.cache = StreamCache::default();
-        self.audit = Audit {
-            every: self.audit.every,
-            ..Audit::default()
-        };
+        self.audit = Audit::every(self.audit.every);
         Ok(worst)
     }
 
@@ -304,14 +317,7 @@ impl Network {
             .classify(frames.iter().copied(), swap_channels)
             .map_err(|e| format!("the audit's full window failed: {e}"))?;
         self.audit.done += 1;
-        let worst = want
-            .iter()
-            .zip(got)
-            .map(|(a, b)| (a - b).abs())
-            .fold(
-                0.0f32,
-                |w, d| if d.is_nan() { f32::INFINITY } else { w.max(d) },
-            );
+        let worst = largest_difference(&want, got);
         if worst <= STREAM_TOLERANCE {
             return Ok(worst);
         }
@@ -416,10 +422,7 @@ impl Network {
             inference: Inference::Full {
                 why: "not loaded yet".into(),
             },
-            audit: Audit {
-                every: DEFAULT_AUDIT_EVERY,
-                ..Audit::default()
-            },
+            audit: Audit::every(DEFAULT_AUDIT_EVERY),
         };
         // One dry run proves the output matches the classes before any frame arrives.
         let out = net.run().map_err(|e| NetworkError::TestRun {
