@@ -371,6 +371,25 @@ pub fn loop_replay_with(to: &str, speed: &str, extra: &[&str]) -> Child {
         .unwrap()
 }
 
+/// The probabilities of each window in a `windows.csv` of `evgest-classifier offline`, by
+/// the window's first frame: (class, probability) in the file's column order.
+pub fn window_probabilities(csv: &str) -> std::collections::BTreeMap<u64, Vec<(String, f64)>> {
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let first = header.iter().position(|h| *h == "first_frame").unwrap();
+    csv.lines()
+        .skip(1)
+        .map(|row| {
+            let cells: Vec<&str> = row.split(',').collect();
+            let p = header
+                .iter()
+                .zip(&cells)
+                .filter_map(|(h, v)| Some((h.strip_prefix("p_")?.to_string(), v.parse().unwrap())))
+                .collect();
+            (cells[first].parse().unwrap(), p)
+        })
+        .collect()
+}
+
 /// A fresh temporary folder for one test.
 pub fn temp_dir(test: &str) -> PathBuf {
     let d = std::env::temp_dir().join(unique_prefix(test));

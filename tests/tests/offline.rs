@@ -65,18 +65,13 @@ fn offline_evaluation_writes_windows_summary_and_timeline() {
     let audits = &audited["stream_audits"];
     assert!(audits["done"].as_u64().unwrap() >= 6, "{audits}");
     assert_eq!(audits["mismatches"], 0, "{audits}");
-    let probs = |row: &str| -> (String, Vec<f64>) {
-        let cells: Vec<&str> = row.split(',').collect();
-        let p = cells[6..].iter().map(|v| v.parse().unwrap()).collect();
-        (cells[2].to_string(), p)
-    };
-    let reference: std::collections::HashMap<String, Vec<f64>> =
-        full.lines().skip(1).map(probs).collect();
+    let reference = window_probabilities(&full);
     let (mut compared, mut worst) = (0, 0.0f64);
-    for row in csv.lines().skip(1).chain(stride2.lines().skip(1)) {
-        let (first, got) = probs(row);
-        let want = &reference[&first];
-        for (g, w) in got.iter().zip(want) {
+    for (first, got) in window_probabilities(&csv)
+        .into_iter()
+        .chain(window_probabilities(&stride2))
+    {
+        for ((_, g), (_, w)) in got.iter().zip(&reference[&first]) {
             worst = worst.max((g - w).abs());
         }
         compared += 1;

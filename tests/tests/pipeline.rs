@@ -203,21 +203,8 @@ fn classifications_follow_the_stride_cover_the_recording_and_every_stage_reports
             full.to_str().unwrap(),
         ],
     );
-    let csv = std::fs::read_to_string(full.join("windows.csv")).unwrap();
-    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
-    let reference: BTreeMap<u64, Vec<(String, f64)>> = csv
-        .lines()
-        .skip(1)
-        .map(|row| {
-            let cells: Vec<&str> = row.split(',').collect();
-            let p = header[6..]
-                .iter()
-                .zip(&cells[6..])
-                .map(|(h, v)| (h.trim_start_matches("p_").to_string(), v.parse().unwrap()))
-                .collect();
-            (cells[2].parse().unwrap(), p)
-        })
-        .collect();
+    let reference =
+        window_probabilities(&std::fs::read_to_string(full.join("windows.csv")).unwrap());
     let mut compared = 0;
     for c in &by_model["evgest-default"] {
         let Some(want) = reference.get(&c["first_frame"].as_u64().unwrap()) else {
