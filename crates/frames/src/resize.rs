@@ -91,24 +91,22 @@ struct Tap {
 impl Resizer {
     pub fn new(src_w: usize, src_h: usize, dst_w: usize, dst_h: usize, channels: usize) -> Self {
         assert!(src_w > 0 && src_h > 0 && dst_w > 0 && dst_h > 0 && channels > 0);
+        let x = Axis::new(src_w, dst_w, true);
         let r = Resizer {
             src_w,
             src_h,
             dst_w,
             dst_h,
             channels,
-            taps: {
-                let x = Axis::new(src_w, dst_w, true);
-                (0..dst_w)
-                    .map(|d| Tap {
-                        s0: x.src[d] as u32,
-                        s1: x.src1[d] as u32,
-                        a0: x.w0[d] as u32,
-                        a1: x.w1[d] as u32,
-                    })
-                    .collect()
-            },
-            x: Axis::new(src_w, dst_w, true),
+            taps: (0..dst_w)
+                .map(|d| Tap {
+                    s0: x.src[d] as u32,
+                    s1: x.src1[d] as u32,
+                    a0: x.w0[d] as u32,
+                    a1: x.w1[d] as u32,
+                })
+                .collect(),
+            x,
             y: Axis::new(src_h, dst_h, false),
             rows: [vec![0; dst_w * channels], vec![0; dst_w * channels]],
             rows16: [vec![0; dst_w * channels], vec![0; dst_w * channels]],
