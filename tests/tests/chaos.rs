@@ -114,6 +114,20 @@ struct Sent {
     hostile_events: AtomicU64,
     /// Hostile events in datagrams that acquire refuses whole (foreign, oversize).
     hostile_refused: AtomicU64,
+    /// (sent, genuine events sent so far) after every genuine datagram.
+    timeline: Mutex<Vec<(Instant, u64)>>,
+}
+
+impl Sent {
+    /// Genuine events sent between `from` and `to`.
+    fn between(&self, from: Instant, to: Instant) -> u64 {
+        let timeline = self.timeline.lock().unwrap();
+        let until = |t: Instant| {
+            let n = timeline.partition_point(|(at, _)| *at <= t);
+            n.checked_sub(1).map_or(0, |k| timeline[k].1)
+        };
+        until(to) - until(from)
+    }
 }
 
 const ADDRESS: RawDvs = RawDvs {
@@ -252,8 +266,11 @@ fn sender(
             format.encode(seq, &words, &mut buf);
             seq = next(seq);
             let _ = socket.send_to(&buf, &to);
-            sent.genuine
-                .fetch_add(chunk.len() as u64, Ordering::Relaxed);
+            let so_far = sent
+                .genuine
+                .fetch_add(chunk.len() as u64, Ordering::Relaxed)
+                + chunk.len() as u64;
+            sent.timeline.lock().unwrap().push((Instant::now(), so_far));
             if down.load(Ordering::Relaxed) {
                 sent.genuine_while_down
                     .fetch_add(chunk.len() as u64, Ordering::Relaxed);
@@ -278,6 +295,8 @@ struct Observed {
     capture_from: Option<Instant>,
     /// The latest stats of every process: (stage, pid) → stats.
     stats: BTreeMap<(u32, u32), StageStats>,
+    /// When those latest stats arrived.
+    stats_at: BTreeMap<(u32, u32), Instant>,
 }
 
 fn watcher(prefix: String, seen: Arc<Mutex<Observed>>, stop: Arc<AtomicBool>) -> impl FnOnce() {
@@ -310,6 +329,7 @@ fn watcher(prefix: String, seen: Arc<Mutex<Observed>>, stop: Arc<AtomicBool>) ->
                 while let Some(s) = stats.subscriber.receive().unwrap() {
                     let s = *s.payload();
                     o.stats.insert((s.stage.0, s.pid), s);
+                    o.stats_at.insert((s.stage.0, s.pid), now);
                 }
             }
             std::thread::sleep(Duration::from_millis(2));
@@ -376,6 +396,45 @@ struct Cell {
     framer: Option<Stage>,
     classifier: Option<Stage>,
     monitor: Option<Stage>,
+    /// (spawned, ready) of every acquire: what it receives in between it publishes
+    /// although the sender still counts it as sent while acquire was down.
+    acquire_starts: Vec<(Instant, Instant)>,
+}
+
+/// Every stage reports its counts this often, ms.
+const STATS_INTERVAL_MS: &str = "100";
+
+/// A stretch of stream that a killed stage may have handled without reporting it: from
+/// one stats interval before its last stats arrived (what it had read but not yet
+/// counted) until it was dead, and for a framer until its successor was ready: until a
+/// node removes the dead one (every stage does at its start, and once a second), acquire
+/// still delivers into the dead framer's queue.
+struct Unreported {
+    stage: u32,
+    from: Instant,
+    to: Instant,
+}
+
+impl Unreported {
+    /// The stretch of `stage` (`pid`), killed just now.
+    fn at_kill(seen: &Mutex<Observed>, stage: u32, pid: u32) -> Unreported {
+        let last = seen.lock().unwrap().stats_at.get(&(stage, pid)).copied();
+        let last = last
+            .unwrap_or_else(|| panic!("stage {stage} (pid {pid}) killed before its first stats"));
+        Unreported {
+            stage,
+            from: last - Duration::from_millis(STATS_INTERVAL_MS.parse().unwrap()),
+            to: Instant::now(),
+        }
+    }
+
+    /// The same stretch, extended to now.
+    fn until_now(self) -> Unreported {
+        Unreported {
+            to: Instant::now(),
+            ..self
+        }
+    }
 }
 
 impl Cell {
@@ -384,14 +443,16 @@ impl Cell {
             "--ipc-prefix",
             self.prefix.as_str(),
             "--stats-interval-ms",
-            "100",
+            STATS_INTERVAL_MS,
         ];
         a.extend(extra);
         a
     }
     fn start_acquire(&mut self) {
         let args = self.args(&["--bind", &self.to, "--allow-sender", "127.0.0.1"]);
+        let spawned = Instant::now();
         self.acquire = Some(Stage::start("evgest-acquire", &args));
+        self.acquire_starts.push((spawned, Instant::now()));
     }
     fn start_framer(&mut self, extra: &[&str]) {
         let args = self.args(extra);
@@ -458,6 +519,7 @@ fn the_pipeline_survives_seeded_chaos() {
         framer: None,
         classifier: None,
         monitor: None,
+        acquire_starts: Vec::new(),
     };
     cell.start_acquire();
     cell.start_framer(&[]);
@@ -503,14 +565,17 @@ fn the_pipeline_survives_seeded_chaos() {
     let mut compared_streams = 0;
     let mut rss: HashMap<(String, u32), (Instant, Option<u64>, u64)> = HashMap::new();
     let mut restarts = 0u64;
+    let mut unreported: Vec<Unreported> = Vec::new();
     let (mut reloads, mut refusals) = (0, 0);
     while Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(500 + rng.below(1500)));
         let fault = FAULTS[rng.below(FAULTS.len() as u64) as usize];
         match fault {
             Fault::KillAcquire => {
+                let pid = cell.acquire.as_ref().unwrap().pid();
                 cell.acquire.take().unwrap().kill9();
                 down.store(true, Ordering::Relaxed);
+                unreported.push(Unreported::at_kill(&seen, 1, pid));
                 std::thread::sleep(Duration::from_millis(rng.below(500)));
                 // Down until the new acquire says it is ready; what it receives between
                 // binding its socket and that line it also publishes (counted twice, a few
@@ -520,9 +585,12 @@ fn the_pipeline_survives_seeded_chaos() {
                 restarts += 1;
             }
             Fault::KillFramer => {
+                let pid = cell.framer.as_ref().unwrap().pid();
                 cell.framer.take().unwrap().kill9();
+                let killed = Unreported::at_kill(&seen, 2, pid);
                 std::thread::sleep(Duration::from_millis(rng.below(500)));
                 cell.start_framer(&[]);
+                unreported.push(killed.until_now());
                 restarts += 1;
             }
             Fault::KillClassifier => {
@@ -538,11 +606,17 @@ fn the_pipeline_survives_seeded_chaos() {
                 restarts += 1;
             }
             Fault::FramerPeriod => {
+                let pid = cell.framer.as_ref().unwrap().pid();
                 cell.framer.take().unwrap().kill9();
+                let killed = Unreported::at_kill(&seen, 2, pid);
                 cell.start_framer(&["--period-us", "50000"]);
+                unreported.push(killed.until_now());
                 std::thread::sleep(Duration::from_millis(800 + rng.below(700)));
+                let pid = cell.framer.as_ref().unwrap().pid();
                 cell.framer.take().unwrap().kill9();
+                let killed = Unreported::at_kill(&seen, 2, pid);
                 cell.start_framer(&[]);
+                unreported.push(killed.until_now());
                 restarts += 2;
             }
             Fault::ReloadGood => {
@@ -684,50 +758,85 @@ fn the_pipeline_survives_seeded_chaos() {
     let refused = sent.hostile_refused.load(Ordering::Relaxed);
     let a = |name: &str| o.total(1, name);
     let f = |name: &str| o.total(2, name);
+    // acquire's `events` are the events it published; with no subscriber (a framer
+    // down) or no free sample it publishes nothing and counts them there instead.
     let published = a("events");
+    let not_published = a("drop_no_subscriber") + a("drop_loan_failed");
     let acquire_side = published
+        + not_published
         + a("drop_time_outliers")
         + a("drop_outside_sensor")
         + a("drop_mixed_time_base")
         + while_down
         + refused;
+    // A killed stage's last stretch, and what a restarted acquire receives before its
+    // ready line (the sender counts that as sent while acquire was down).
+    let unreported_by = |stage: u32| -> u64 {
+        unreported
+            .iter()
+            .filter(|u| u.stage == stage)
+            .map(|u| sent.between(u.from, u.to))
+            .sum()
+    };
+    let acquire_unreported = unreported_by(1);
+    let framer_unreported = unreported_by(2);
+    let before_ready: u64 = cell
+        .acquire_starts
+        .iter()
+        .map(|(spawned, ready)| sent.between(*spawned, *ready))
+        .sum();
+    let acquire_balance = (genuine + hostile) as i64 - acquire_side as i64;
+    // Published to the framer: a sample that reached no framer counts as undelivered.
+    let delivered = published - a("drop_ipc_undelivered");
     let framed: u64 = o.frames.iter().map(|(_, h)| h.event_count as u64).sum();
     let framer_in = f("events");
-    let ipc_lost = a("drop_ipc_undelivered") + a("drop_no_subscriber") + a("drop_loan_failed");
+    let framer_balance = delivered as i64 - framer_in as i64;
     let framer_side = framed + f("drop_late_events") + f("drop_outside_sensor");
-    let rows = [
-        ("sent: genuine events", genuine),
-        ("sent: hostile events", hostile),
-        ("acquire: published", published),
-        ("acquire: drop_time_outliers", a("drop_time_outliers")),
-        ("acquire: drop_mixed_time_base", a("drop_mixed_time_base")),
+    let rows: [(&str, i64); 18] = [
+        ("sent: genuine events", genuine as i64),
+        ("sent: hostile events", hostile as i64),
+        ("acquire: published", published as i64),
+        (
+            "acquire: not published (no subscriber, no free sample)",
+            not_published as i64,
+        ),
+        (
+            "acquire: drop_time_outliers",
+            a("drop_time_outliers") as i64,
+        ),
+        (
+            "acquire: drop_mixed_time_base",
+            a("drop_mixed_time_base") as i64,
+        ),
         (
             "acquire: refused whole datagrams (foreign, oversize)",
-            refused,
+            refused as i64,
         ),
-        ("sent while acquire was down", while_down),
+        ("sent while acquire was down", while_down as i64),
+        ("acquire: sent − accounted", acquire_balance),
         (
-            "acquire: unaccounted (in flight at a kill, after its last stats, held)",
-            (genuine + hostile).saturating_sub(acquire_side),
-        ),
-        (
-            "acquire: counted twice (received before a restart's ready line)",
-            acquire_side.saturating_sub(genuine + hostile),
+            "  allowed: sent while a killed acquire had not reported",
+            acquire_unreported as i64,
         ),
         (
-            "acquire → framer: ipc undelivered / no subscriber",
-            ipc_lost,
+            "  allowed (negative): sent before a restarted acquire was ready",
+            before_ready as i64,
         ),
-        ("framer: received", framer_in),
         (
-            "framer: unaccounted (queued at a framer kill, last stats)",
-            published.saturating_sub(framer_in + ipc_lost),
+            "acquire → framer: drop_ipc_undelivered",
+            a("drop_ipc_undelivered") as i64,
         ),
-        ("framer: framed (events in frames seen)", framed),
-        ("framer: drop_late_events", f("drop_late_events")),
+        ("framer: received", framer_in as i64),
+        ("acquire delivered − framer received", framer_balance),
+        (
+            "  allowed: sent from a killed framer's last stats to its successor's ready line",
+            framer_unreported as i64,
+        ),
+        ("framer: framed (events in frames seen)", framed as i64),
+        ("framer: drop_late_events", f("drop_late_events") as i64),
         (
             "framer: in unfinished frames at kills",
-            framer_in.saturating_sub(framer_side),
+            framer_in as i64 - framer_side as i64,
         ),
     ];
     eprintln!("\n| events | count |\n|---|---|");
@@ -752,29 +861,57 @@ fn the_pipeline_survives_seeded_chaos() {
         "\n{restarts} stage restarts, {reloads} good reloads, {refusals} refused reloads, \
          {compared_streams} restarted streams compared with offline frames"
     );
-    // Unaccounted at acquire are only the events of a killed acquire after its last stats
-    // (100 ms of stream, about 5 000 events), in its socket buffer when it died, and at
-    // most one held event per run; counted twice only what a restarted acquire received
-    // between binding its socket and its ready line.
-    let acquire_runs = o.stats.keys().filter(|(s, _)| *s == 1).count() as u64;
-    let unaccounted = (genuine + hostile).saturating_sub(acquire_side);
-    let twice = acquire_side.saturating_sub(genuine + hostile);
+    // Every event sent is published, counted as dropped, or was sent while acquire was
+    // down. The only exceptions are what a killed acquire read after its last stats
+    // (short) and what a restarted one received before its ready line (counted twice).
     assert!(
-        unaccounted <= acquire_runs * 12_000,
-        "{unaccounted} events unaccounted at acquire ({acquire_runs} runs)"
+        acquire_balance <= acquire_unreported as i64,
+        "{acquire_balance} events unaccounted at acquire: only {acquire_unreported} were sent \
+         while a killed acquire had not reported them"
     );
     assert!(
-        twice <= acquire_runs * 5_000,
-        "{twice} events counted twice at acquire ({acquire_runs} runs)"
+        -acquire_balance <= before_ready as i64,
+        "{} events counted twice at acquire: only {before_ready} were sent before a restarted \
+         acquire was ready",
+        -acquire_balance
     );
-    let framer_runs = o.stats.keys().filter(|(s, _)| *s == 2).count() as u64;
-    let framer_unaccounted = published.saturating_sub(framer_in + ipc_lost);
+    // Every event delivered reaches the framer's count, except what a killed framer read
+    // after its last stats or was delivered into its queue until its successor started;
+    // the framer can count more than was reported published only by what a killed acquire
+    // published after its last stats.
     assert!(
-        framer_unaccounted <= framer_runs * 15_000,
-        "{framer_unaccounted} events unaccounted at the framer ({framer_runs} runs)"
+        framer_balance <= framer_unreported as i64,
+        "{framer_balance} events delivered but not received by the framer: only \
+         {framer_unreported} were sent between a killed framer's last stats and its \
+         successor's ready line"
     );
+    assert!(
+        -framer_balance <= acquire_unreported as i64,
+        "the framer received {} events more than acquire delivered: only {acquire_unreported} \
+         were sent while a killed acquire had not reported them",
+        -framer_balance
+    );
+    // Every hostile datagram is dropped under its own count, and no genuine one is.
+    let count = |f: Fault| recovery.get(&f).map_or(0, Vec::len) as u64;
+    let expected = [
+        ("drop_unconfirmed_jump", count(Fault::ForwardSeq)),
+        (
+            "drop_bad_sequence",
+            count(Fault::PoisonSeq) + count(Fault::SpifWords),
+        ),
+        ("drop_stale", 2 * count(Fault::StaleSeq)),
+        (
+            "drop_malformed",
+            count(Fault::Truncated) + count(Fault::Oversize),
+        ),
+        ("drop_foreign_sender", count(Fault::Foreign)),
+        ("drop_duplicate", 0),
+    ];
+    for (name, n) in expected {
+        assert_eq!(a(name), n, "acquire's {name}");
+    }
     // A truncated datagram carries a genuine number: the sequence sees it as lost.
-    let truncated = recovery.get(&Fault::Truncated).map_or(0, Vec::len) as u64;
+    let truncated = count(Fault::Truncated);
     assert!(
         a("drop_udp_lost") <= truncated,
         "only the truncated datagrams count as lost: {} > {truncated}",
