@@ -14,6 +14,8 @@ fn bench_with_a_synthetic_load_reports_every_process() {
             "1e6",
             "--duration-s",
             "4",
+            "--warmup-s",
+            "2",
             "--json-out",
             out.to_str().unwrap(),
         ],
@@ -31,6 +33,14 @@ fn bench_with_a_synthetic_load_reports_every_process() {
     );
     assert!(r["classifications_per_s"].as_f64().unwrap() > 5.0);
     assert!(r["latency_us"]["n"].as_u64().unwrap() > 10);
+    // The warm-up's classifications are not measured: 4 s of them, not 6.
+    assert_eq!(r["warmup_s"].as_f64(), Some(2.0));
+    let measured = r["classifications_per_s"].as_f64().unwrap() * r["duration_s"].as_f64().unwrap();
+    let n = r["latency_us"]["n"].as_u64().unwrap() as f64;
+    assert!(
+        n < 1.25 * measured,
+        "{n} latencies for {measured:.0} classifications in the measured time"
+    );
     let procs = r["processes"].as_array().unwrap();
     assert_eq!(
         procs
@@ -47,7 +57,7 @@ fn bench_with_a_synthetic_load_reports_every_process() {
 /// Runs `evgest-monitor bench` with a light synthetic load at stride 2 and `extra`;
 /// returns what it printed and its JSON.
 fn bench_light(extra: &[&str], json: &std::path::Path) -> (String, serde_json::Value) {
-    let mut args = vec!["bench", "--rate", "2e5", "--stride", "2"];
+    let mut args = vec!["bench", "--rate", "2e5", "--stride", "2", "--warmup-s", "0"];
     args.extend(extra);
     args.extend(["--json-out", json.to_str().unwrap()]);
     let text = run("evgest-monitor", &args);

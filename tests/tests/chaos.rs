@@ -503,6 +503,21 @@ fn the_pipeline_survives_seeded_chaos() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(2026);
     let mut rng = Rng(seed);
+    // EVGEST_CHAOS_FAULTS=StreamRestart,KillFramer draws from these only (to reproduce one).
+    let faults: Vec<Fault> = match std::env::var("EVGEST_CHAOS_FAULTS") {
+        Ok(names) => names
+            .split(',')
+            .map(|name| {
+                *FAULTS
+                    .iter()
+                    .find(|f| format!("{f:?}") == name.trim())
+                    .unwrap_or_else(|| {
+                        panic!("EVGEST_CHAOS_FAULTS: no fault {name:?} in {FAULTS:?}")
+                    })
+            })
+            .collect(),
+        Err(_) => FAULTS.to_vec(),
+    };
     let dir = temp_dir("chaos");
     let src = repo().join("models/evgest-default");
     std::fs::copy(src.join("evgest-default.onnx"), dir.join("model.onnx")).unwrap();
@@ -569,7 +584,7 @@ fn the_pipeline_survives_seeded_chaos() {
     let (mut reloads, mut refusals) = (0, 0);
     while Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(500 + rng.below(1500)));
-        let fault = FAULTS[rng.below(FAULTS.len() as u64) as usize];
+        let fault = faults[rng.below(faults.len() as u64) as usize];
         match fault {
             Fault::KillAcquire => {
                 let pid = cell.acquire.as_ref().unwrap().pid();
@@ -664,6 +679,12 @@ fn the_pipeline_survives_seeded_chaos() {
             "{fault:?}: classifications resumed after {took:?}"
         );
         recovery.entry(fault).or_default().push(took);
+        // The history a failure is read against (printed with it).
+        eprintln!(
+            "chaos: {:7.3} s {fault:?}, classifying again after {:.0} ms",
+            (end - started).as_secs_f64(),
+            took.as_secs_f64() * 1e3
+        );
 
         if fault == Fault::StreamRestart {
             // The new stream's frames equal the offline frames of the same events (the
@@ -706,6 +727,18 @@ fn the_pipeline_survives_seeded_chaos() {
             }
             .part(0..n);
             let offline = offline_frames(&[&recording("idle")], &[]).first(n);
+            {
+                // What to look at first when they differ.
+                let o = seen.lock().unwrap();
+                eprintln!(
+                    "restarted stream {}: so far framer drop_late_events {}, acquire \
+                     drop_time_outliers {}, epochs {}",
+                    compared_streams + 1,
+                    o.total(2, "drop_late_events"),
+                    o.total(1, "drop_time_outliers"),
+                    o.total(1, "epochs"),
+                );
+            }
             assert_same_frames(&live, &offline, false);
             compared_streams += 1;
         }

@@ -8,9 +8,11 @@
 //! as the stall. An event that comes later than the grace after its frame's end finds its
 //! frame closed and is dropped (`drop_late_events`), so in `auto` the grace is the largest
 //! lateness of the last 10 to 20 s times 1.25 plus 1 ms, at least 2 ms and at most the
-//! ceiling (`--late-grace-ms`); before the stream's pace is known, and in `fixed`, it is the
-//! ceiling. Only a frame the idle beat closes waits for it: one whose end a newer event
-//! passes is closed by that event.
+//! ceiling (`--late-grace-ms`). Until the stream's lateness has been measured for one whole
+//! bucket (10 s from its first batch with a known pace), and in `fixed`, it is the ceiling:
+//! the largest lateness of a few seconds says little about a busy machine, and a grace
+//! learnt from it dropped genuine events right after restarts. Only a frame the idle beat
+//! closes waits for it: one whose end a newer event passes is closed by that event.
 //! A larger lateness raises the grace at once; it falls back only when the bucket that saw it
 //! has aged out.
 
@@ -31,7 +33,8 @@ pub const MIN_GRACE: Duration = Duration::from_millis(2);
 /// What `auto` adds to the largest recent lateness: a quarter of it and 1 ms.
 pub const MARGIN_FACTOR: f64 = 1.25;
 pub const MARGIN: Duration = Duration::from_millis(1);
-/// How long one bucket of largest lateness lasts; the grace remembers one to two of them.
+/// How long one bucket of largest lateness lasts; the grace remembers one to two of them,
+/// and stays at the ceiling until the first is whole.
 pub const BUCKET: Duration = Duration::from_secs(10);
 
 /// The grace and what it follows.
@@ -45,8 +48,8 @@ pub struct LateGrace {
     current: u64,
     before: u64,
     bucket_since: Option<Instant>,
-    /// Whether any lateness was measured since the stream started.
-    measured: bool,
+    /// Whether the stream's lateness has been measured for one whole bucket.
+    learnt: bool,
 }
 
 impl LateGrace {
@@ -58,12 +61,12 @@ impl LateGrace {
             current: 0,
             before: 0,
             bucket_since: None,
-            measured: false,
+            learnt: false,
         }
     }
 
     /// A new stream (another acquire run, epoch or camera): its pace and lateness are
-    /// measured anew, the ceiling meanwhile.
+    /// measured anew, the ceiling meanwhile (one bucket).
     pub fn reset(&mut self) {
         *self = LateGrace::new(self.mode, self.ceiling);
     }
@@ -90,15 +93,15 @@ impl LateGrace {
             self.before = if aged { 0 } else { self.current };
             self.current = 0;
             self.bucket_since = Some(arrival);
+            self.learnt = true;
         }
         self.current = self.current.max(late_us);
-        self.measured = true;
         Some(Duration::from_micros(late_us))
     }
 
     /// The grace now.
     pub fn grace(&self) -> Duration {
-        if self.mode == GraceMode::Fixed || !self.measured {
+        if self.mode == GraceMode::Fixed || !self.learnt {
             return self.ceiling;
         }
         let largest = Duration::from_micros(self.current.max(self.before));
@@ -136,15 +139,18 @@ mod tests {
         let mut g = LateGrace::new(GraceMode::Auto, CEILING);
         // Nothing measured yet: the ceiling.
         assert_eq!(g.grace(), CEILING);
-        feed(&mut g, start, 0, 1000, 10, |_| 0);
+        // Measured, but for less than a bucket: still the ceiling.
+        feed(&mut g, start, 0, 9_000, 10, |_| 0);
+        assert_eq!(g.grace(), CEILING);
+        feed(&mut g, start, 9_000, 11_000, 10, |_| 0);
         // 10 ms datagrams: 10 ms late, a quarter more plus 1 ms.
         assert_eq!(g.grace(), Duration::from_micros(13_500));
         // 1 ms datagrams from now on: after two buckets the grace follows them down.
-        feed(&mut g, start, 1000, 25_000, 1, |_| 0);
+        feed(&mut g, start, 11_000, 35_000, 1, |_| 0);
         assert_eq!(g.grace(), Duration::from_micros(2250));
         // A stall of 45 ms raises it at once, up to the ceiling at most.
-        feed(&mut g, start, 25_000, 25_100, 1, |at| {
-            u64::from(at >= 25_050) * 45
+        feed(&mut g, start, 35_000, 35_100, 1, |at| {
+            u64::from(at >= 35_050) * 45
         });
         assert_eq!(g.grace(), CEILING);
         // Fixed: always the ceiling.
@@ -157,19 +163,19 @@ mod tests {
     fn a_quiet_stretch_is_not_lateness_and_a_new_stream_starts_over() {
         let start = Instant::now();
         let mut g = LateGrace::new(GraceMode::Auto, CEILING);
-        feed(&mut g, start, 0, 1000, 1, |_| 0);
+        feed(&mut g, start, 0, 11_000, 1, |_| 0);
         // No events for 2 s, then the stream goes on: nothing was late.
         let late = g.observe(
-            start + Duration::from_millis(3000),
-            3_000_000,
-            3_001_000,
+            start + Duration::from_millis(13_000),
+            13_000_000,
+            13_001_000,
             Some(1.0),
         );
         assert_eq!(late, Some(Duration::ZERO));
         assert_eq!(g.grace(), Duration::from_micros(2250));
         // At half speed a batch of 1 ms of sensor time spans 2 ms of wall time.
         let mut half = LateGrace::new(GraceMode::Auto, CEILING);
-        for k in 1..100u64 {
+        for k in 1..6_000u64 {
             let arrival = start + Duration::from_millis(2 * k);
             half.observe(
                 arrival,

@@ -33,6 +33,11 @@ pub struct BenchArgs {
     /// How long to measure, seconds.
     #[arg(long, default_value_t = 20.0)]
     pub duration_s: f64,
+    /// How long to run before measuring, seconds: the framer waits its largest grace for
+    /// late events until it has measured the stream for this long. Drops count from the
+    /// start.
+    #[arg(long, default_value_t = evgest_pipeline::late_grace::BUCKET.as_secs_f64(), value_name = "S")]
+    pub warmup_s: f64,
     /// Classifier stride (1 = 93 % overlap).
     #[arg(long, default_value_t = 1)]
     pub stride: usize,
@@ -211,6 +216,14 @@ impl Pipeline {
         Ok(())
     }
 
+    /// Forgets what the warm-up measured: latencies, CPU and rates count from now (the
+    /// drop counters stay whole, from the stages' start).
+    fn start_measuring(&mut self) {
+        self.latencies.clear();
+        self.first.clear();
+        self.cpu0 = self.procs.iter().map(|p| cpu_s(p.child.id())).collect();
+    }
+
     /// Stops the feeder and the stages; the results as JSON.
     fn finish(mut self, args: &BenchArgs, wall: f64) -> serde_json::Value {
         let _ = self.feeder.kill();
@@ -259,6 +272,7 @@ impl Pipeline {
         serde_json::json!({
             "input": self.input.join(" "),
             "duration_s": wall,
+            "warmup_s": args.warmup_s,
             "stride": args.stride,
             "events_per_s": delta(1, "events") as f64 / interval(1),
             "frames_per_s": delta(2, "frames") as f64 / interval(2),
@@ -285,7 +299,7 @@ fn feeder_args(args: &BenchArgs, addr: &str) -> Vec<String> {
             "--pattern".into(),
             args.pattern.clone(),
             "--duration-s".into(),
-            (args.duration_s + 30.0).to_string(),
+            (args.warmup_s + args.duration_s + 30.0).to_string(),
             "--to".into(),
             addr.to_string(),
         ],
@@ -326,18 +340,29 @@ fn trial(args: &BenchArgs, n: usize) -> Result<Vec<serde_json::Value>> {
     for k in 0..n {
         pipelines.push(Pipeline::start(args, &node, k)?);
     }
-    let started = Instant::now();
-    while started.elapsed().as_secs_f64() < args.duration_s {
-        for p in &mut pipelines {
-            p.poll()?;
-        }
-        std::thread::sleep(Duration::from_millis(5));
+    poll_for(&mut pipelines, args.warmup_s)?;
+    for p in &mut pipelines {
+        p.start_measuring();
     }
+    let started = Instant::now();
+    poll_for(&mut pipelines, args.duration_s)?;
     let wall = started.elapsed().as_secs_f64();
     Ok(pipelines
         .into_iter()
         .map(|p| p.finish(args, wall))
         .collect())
+}
+
+/// Takes in what the pipelines publish for `seconds`.
+fn poll_for(pipelines: &mut [Pipeline], seconds: f64) -> Result<()> {
+    let started = Instant::now();
+    while started.elapsed().as_secs_f64() < seconds {
+        for p in pipelines.iter_mut() {
+            p.poll()?;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    Ok(())
 }
 
 /// The drop counters of a stage that are not 0, by name: what a "lost" is made of.
@@ -402,11 +427,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
         result["input"].as_str().unwrap()
     );
     println!(
-        "  {:.0} events/s, {:.1} frames/s, {:.1} classifications/s over {:.1} s",
+        "  {:.0} events/s, {:.1} frames/s, {:.1} classifications/s over {:.1} s (after {:.0} s of warm-up)",
         result["events_per_s"].as_f64().unwrap(),
         result["frames_per_s"].as_f64().unwrap(),
         result["classifications_per_s"].as_f64().unwrap(),
-        wall
+        wall,
+        args.warmup_s
     );
     println!(
         "  latency, a window's end (sensor time, on the wall clock) → its classification: p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms ({} classifications)",
