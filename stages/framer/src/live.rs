@@ -27,9 +27,9 @@ pub struct LiveArgs {
     /// anyway, ms: `--late-grace fixed` always waits this long, `auto` at most this long.
     #[arg(long, default_value_t = 50, value_name = "MS")]
     pub late_grace_ms: u64,
-    /// `auto`: wait the largest lateness of the stream's batches in the last 10–20 s × 1.25
-    /// + 1 ms (at least 2 ms, at most `--late-grace-ms`; `--late-grace-ms` for the first 10 s
-    /// of a stream); `fixed`: `--late-grace-ms`.
+    /// `auto`: wait the largest lateness of the stream's batches in the last 10–20 s, times
+    /// 1.25, plus 1 ms (at least 2 ms, at most `--late-grace-ms`, which it also waits for a
+    /// stream's first 10 s); `fixed`: `--late-grace-ms`.
     #[arg(long, value_enum, default_value_t = GraceMode::Auto)]
     pub late_grace: GraceMode,
     #[command(flatten)]
