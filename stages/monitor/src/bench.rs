@@ -34,9 +34,10 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 20.0)]
     pub duration_s: f64,
     /// How long to run before measuring, seconds: the framer waits its largest grace for
-    /// late events until it has measured the stream for this long. Drops count from the
+    /// late events until it has measured the stream for one bucket (10 s), which begins a
+    /// few seconds after the stages start; the default covers both. Drops count from the
     /// start.
-    #[arg(long, default_value_t = evgest_pipeline::late_grace::BUCKET.as_secs_f64(), value_name = "S")]
+    #[arg(long, default_value_t = 1.5 * evgest_pipeline::late_grace::BUCKET.as_secs_f64(), value_name = "S")]
     pub warmup_s: f64,
     /// Classifier stride (1 = 93 % overlap).
     #[arg(long, default_value_t = 1)]
