@@ -868,7 +868,7 @@ fn the_pipeline_survives_seeded_chaos() {
         ("framer: framed (events in frames seen)", framed as i64),
         ("framer: drop_late_events", f("drop_late_events") as i64),
         (
-            "framer: in unfinished frames at kills",
+            "framer: received − framed (+ in unfinished frames at kills, − framed after a killed framer's last stats)",
             framer_in as i64 - framer_side as i64,
         ),
     ];
