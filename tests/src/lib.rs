@@ -277,11 +277,13 @@ impl Drop for Stage {
     }
 }
 
-fn signal(pid: u32, sig: &str) {
-    let _ = Command::new("kill")
+/// Sends a signal by name (KILL, STOP, ...) to a process, through `kill`.
+pub fn signal(pid: u32, sig: &str) {
+    Command::new("kill")
         .arg(format!("-{sig}"))
         .arg(pid.to_string())
-        .status();
+        .status()
+        .expect("running kill");
 }
 
 /// Runs a binary to completion; panics with its output unless it exits 0.

@@ -129,6 +129,33 @@ impl Cell {
             .unwrap_or_else(|| panic!("no pid of {stage} in\n{status}"))
     }
 
+    /// Sends `sig` to the running `stage` and waits until the launcher runs a new process
+    /// of it.
+    fn signal_until_restarted(
+        &self,
+        up: &Stage,
+        stage: &str,
+        sig: &str,
+        within: Duration,
+        what: &str,
+    ) {
+        let old = self.pid(stage);
+        signal(old, sig);
+        wait_until(
+            within,
+            what,
+            || {
+                let status = self.status();
+                let line = status.lines().find(|l| l.starts_with(stage));
+                let words: Vec<&str> = line
+                    .map(|l| l.split_whitespace().collect())
+                    .unwrap_or_default();
+                words.get(1) == Some(&"running") && words.get(3) != Some(&old.to_string().as_str())
+            },
+            || format!("{}\n{}", up.log(), self.status()),
+        );
+    }
+
     fn to(&self) -> String {
         format!("127.0.0.1:{}", self.port)
     }
@@ -356,19 +383,12 @@ fn up_restarts_a_stage_killed_with_sigkill_and_the_cell_classifies_again() {
     );
     cell.feed(&up, "idle");
 
-    let framer = cell.pid("evgest-framer");
-    Command::new("kill")
-        .args(["-9", &framer.to_string()])
-        .status()
-        .unwrap();
-    wait_until(
+    cell.signal_until_restarted(
+        &up,
+        "evgest-framer",
+        "KILL",
         Duration::from_secs(15),
         "the framer restarted",
-        || {
-            let s = cell.status();
-            s.contains("evgest-framer      running") && !s.contains(&format!(" {framer} "))
-        },
-        || format!("{}\n{}", up.log(), cell.status()),
     );
     let status = cell.status();
     assert!(
@@ -399,19 +419,12 @@ fn up_aborts_a_stage_whose_heartbeats_stop_and_kills_it_when_the_abort_does_not_
     let up = cell.up();
     // A stopped process sends no heartbeat and cannot act on SIGABRT (it stays pending):
     // a hung stage that the abort does not end. SIGKILL ends it.
-    let framer = cell.pid("evgest-framer");
-    Command::new("kill")
-        .args(["-STOP", &framer.to_string()])
-        .status()
-        .unwrap();
-    wait_until(
+    cell.signal_until_restarted(
+        &up,
+        "evgest-framer",
+        "STOP",
         Duration::from_secs(40),
         "the framer aborted, killed and started again",
-        || {
-            let s = cell.status();
-            s.contains("evgest-framer      running") && !s.contains(&format!(" {framer} "))
-        },
-        || format!("{}\n{}", up.log(), cell.status()),
     );
     let log = up.log();
     let abort = log
