@@ -416,8 +416,12 @@ struct Unreported {
 }
 
 impl Unreported {
-    /// The stretch of `stage` (`pid`), killed just now.
-    fn at_kill(seen: &Mutex<Observed>, stage: u32, pid: u32) -> Unreported {
+    /// Kills `running` (`kill -9`, waiting for it) and gives the stretch of `stage` it
+    /// leaves unreported.
+    fn kill(running: &mut Option<Stage>, seen: &Mutex<Observed>, stage: u32) -> Unreported {
+        let process = running.take().unwrap();
+        let pid = process.pid();
+        process.kill9();
         let last = seen.lock().unwrap().stats_at.get(&(stage, pid)).copied();
         let last = last
             .unwrap_or_else(|| panic!("stage {stage} (pid {pid}) killed before its first stats"));
@@ -587,10 +591,9 @@ fn the_pipeline_survives_seeded_chaos() {
         let fault = faults[rng.below(faults.len() as u64) as usize];
         match fault {
             Fault::KillAcquire => {
-                let pid = cell.acquire.as_ref().unwrap().pid();
-                cell.acquire.take().unwrap().kill9();
+                let killed = Unreported::kill(&mut cell.acquire, &seen, 1);
                 down.store(true, Ordering::Relaxed);
-                unreported.push(Unreported::at_kill(&seen, 1, pid));
+                unreported.push(killed);
                 std::thread::sleep(Duration::from_millis(rng.below(500)));
                 // Down until the new acquire says it is ready; what it receives between
                 // binding its socket and that line it also publishes (counted twice, a few
@@ -600,9 +603,7 @@ fn the_pipeline_survives_seeded_chaos() {
                 restarts += 1;
             }
             Fault::KillFramer => {
-                let pid = cell.framer.as_ref().unwrap().pid();
-                cell.framer.take().unwrap().kill9();
-                let killed = Unreported::at_kill(&seen, 2, pid);
+                let killed = Unreported::kill(&mut cell.framer, &seen, 2);
                 std::thread::sleep(Duration::from_millis(rng.below(500)));
                 cell.start_framer(&[]);
                 unreported.push(killed.until_now());
@@ -621,15 +622,11 @@ fn the_pipeline_survives_seeded_chaos() {
                 restarts += 1;
             }
             Fault::FramerPeriod => {
-                let pid = cell.framer.as_ref().unwrap().pid();
-                cell.framer.take().unwrap().kill9();
-                let killed = Unreported::at_kill(&seen, 2, pid);
+                let killed = Unreported::kill(&mut cell.framer, &seen, 2);
                 cell.start_framer(&["--period-us", "50000"]);
                 unreported.push(killed.until_now());
                 std::thread::sleep(Duration::from_millis(800 + rng.below(700)));
-                let pid = cell.framer.as_ref().unwrap().pid();
-                cell.framer.take().unwrap().kill9();
-                let killed = Unreported::at_kill(&seen, 2, pid);
+                let killed = Unreported::kill(&mut cell.framer, &seen, 2);
                 cell.start_framer(&[]);
                 unreported.push(killed.until_now());
                 restarts += 2;
