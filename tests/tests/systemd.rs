@@ -145,8 +145,7 @@ fn every_stage_notifies_ready_watchdog_and_stopping() {
             "{binary}: watchdog heartbeats every 100 ms expected, got {messages:?}"
         );
         // A stuck stage sends none: stopped, it falls silent; let go, it beats again.
-        let pid = child.id().to_string();
-        Command::new("kill").args(["-STOP", &pid]).status().unwrap();
+        signal(child.id(), "STOP");
         std::thread::sleep(Duration::from_millis(50));
         while socket.recv(&mut buf).is_ok() {}
         let silent_until = Instant::now() + Duration::from_millis(500);
@@ -159,7 +158,7 @@ fn every_stage_notifies_ready_watchdog_and_stopping() {
                 );
             }
         }
-        Command::new("kill").args(["-CONT", &pid]).status().unwrap();
+        signal(child.id(), "CONT");
         let deadline = Instant::now() + Duration::from_secs(2);
         let mut again = false;
         while !again && Instant::now() < deadline {
@@ -168,10 +167,7 @@ fn every_stage_notifies_ready_watchdog_and_stopping() {
             }
         }
         assert!(again, "{binary}: heartbeats resume after SIGCONT");
-        Command::new("kill")
-            .args(["-TERM", &child.id().to_string()])
-            .status()
-            .unwrap();
+        signal(child.id(), "TERM");
         let status = child.wait().unwrap();
         assert!(status.success(), "{binary} exits 0 on SIGTERM");
         let mut rest = Vec::new();
@@ -221,10 +217,7 @@ fn the_classifier_keeps_beating_while_it_reloads_its_model() {
         // Three reloads, 14 heartbeats (700 ms) apart, once the heartbeats run.
         if ready && beats.len() >= next_hup {
             next_hup += 14;
-            Command::new("kill")
-                .args(["-HUP", &child.id().to_string()])
-                .status()
-                .unwrap();
+            signal(child.id(), "HUP");
             hups += 1;
         }
     }
@@ -236,10 +229,7 @@ fn the_classifier_keeps_beating_while_it_reloads_its_model() {
             beats.push(Instant::now());
         }
     }
-    Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
+    signal(child.id(), "TERM");
     let out = child.wait_with_output().unwrap();
     let log = String::from_utf8_lossy(&out.stderr);
     assert_eq!(hups, 3, "{log}");
