@@ -811,6 +811,11 @@ def main(argv=None):
         "tbr": {"period_us": int(tbr.get("period_us", 100000)), "bins": int(tbr.get("bins", 8))},
         "stream": stream,
     }
+    # The TBR grid the windows were framed on (after the dataset builder's fit of its
+    # camera); datasets built before it was recorded were all 240x180 (EDAT24).
+    if "geometry" in manifest:
+        g = manifest["geometry"]
+        sidecar["geometry"] = {"width": int(g["width"]), "height": int(g["height"])}
     (out / f"{args.name}.json").write_text(json.dumps(sidecar, indent=2) + "\n")
 
     history = {k: [float(v) for v in vs] for k, vs in hist.history.items()}

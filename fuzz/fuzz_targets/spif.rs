@@ -14,7 +14,7 @@ fuzz_target!(|data: &[u8]| {
     let (mut time, mut out, mut epochs) = (StreamClock::default(), Vec::new(), Vec::new());
     let cut = (data.len() / 2) & !3;
     for part in [&data[..cut], &data[cut..]] {
-        let _ = decode_spif(part, Sensor::Davis346, 0, &mut time, &mut out, &mut epochs);
+        let _ = decode_spif(part, Sensor::DAVIS346, 0, &mut time, &mut out, &mut epochs);
     }
-    frame_bound::frame_image_events(&out, Sensor::Davis346.width(), Sensor::Davis346.height());
+    frame_bound::frame_image_events(&out, Sensor::DAVIS346.width(), Sensor::DAVIS346.height());
 });

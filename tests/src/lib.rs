@@ -434,7 +434,7 @@ pub fn jaer_datagrams(recording: &Path, time_offset: i64, first_seq: u32) -> Vec
     use evgest_formats::jaer::DatagramFormat;
     use evgest_formats::pacing::{Packing, datagrams};
     use evgest_formats::sensor::{RawDvs, Sensor};
-    let rec = evgest_formats::recording::Recording::open(recording, Sensor::Davis240c).unwrap();
+    let rec = evgest_formats::recording::Recording::open(recording, Sensor::DAVIS240C).unwrap();
     let mut seq = first_seq;
     datagrams(&rec.events, Packing::default())
         .into_iter()
@@ -442,7 +442,7 @@ pub fn jaer_datagrams(recording: &Path, time_offset: i64, first_seq: u32) -> Vec
             let words: Vec<(u32, i32)> = rec.events[r.clone()]
                 .iter()
                 .map(|e| {
-                    let addr = Sensor::Davis240c.encode_address(RawDvs {
+                    let addr = Sensor::DAVIS240C.encode_address(RawDvs {
                         raw_x: e.raw_x,
                         raw_y: e.raw_y,
                         on: e.on,

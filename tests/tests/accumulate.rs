@@ -17,12 +17,12 @@ use std::time::{Duration, Instant};
 fn sensor_events(recordings: &[&Path]) -> usize {
     let recs: Vec<Recording> = recordings
         .iter()
-        .map(|p| Recording::open(p, Sensor::Davis240c).unwrap())
+        .map(|p| Recording::open(p, Sensor::DAVIS240C).unwrap())
         .collect();
     let (events, _) = concatenate(&recs, 0);
     events
         .iter()
-        .filter(|e| image_event(Sensor::Davis240c, e).is_some())
+        .filter(|e| image_event(Sensor::DAVIS240C, e).is_some())
         .count()
 }
 

@@ -149,7 +149,7 @@ fn sender(
         let recs: Vec<_> = ["idle", "pick", "place", "screw"]
             .iter()
             .map(|c| {
-                evgest_formats::recording::Recording::open(&recording(c), Sensor::Davis240c)
+                evgest_formats::recording::Recording::open(&recording(c), Sensor::DAVIS240C)
                     .unwrap()
             })
             .collect();
@@ -164,7 +164,7 @@ fn sender(
         let mut last_raw = 0i64;
         let mut buf = Vec::new();
         let next = |s: u32| if s >= i32::MAX as u32 { 0 } else { s + 1 };
-        let addr = Sensor::Davis240c.encode_address(ADDRESS);
+        let addr = Sensor::DAVIS240C.encode_address(ADDRESS);
         loop {
             match commands.try_recv() {
                 Ok(Command::Stop) | Err(mpsc::TryRecvError::Disconnected) => return,
@@ -254,7 +254,7 @@ fn sender(
             let words: Vec<(u32, i32)> = chunk
                 .iter()
                 .map(|e| {
-                    let a = Sensor::Davis240c.encode_address(RawDvs {
+                    let a = Sensor::DAVIS240C.encode_address(RawDvs {
                         raw_x: e.raw_x,
                         raw_y: e.raw_y,
                         on: e.on,

@@ -38,7 +38,7 @@ impl Pipeline {
         // into the replay, while stages are killed and restarted.
         let t0 = evgest_formats::recording::Recording::open(
             &recording("idle"),
-            evgest_formats::sensor::Sensor::Davis240c,
+            evgest_formats::sensor::Sensor::DAVIS240C,
         )
         .unwrap()
         .events[0]

@@ -126,12 +126,12 @@ fn a_synthetic_corpus_says_so_and_holds_out_whole_recordings_and_transitions() {
     // A copy of the training part only: shorter than the recording, EDAT24's layout.
     let real = evgest_formats::recording::Recording::open(
         &recording("screw"),
-        evgest_formats::sensor::Sensor::Davis240c,
+        evgest_formats::sensor::Sensor::DAVIS240C,
     )
     .unwrap();
     let copy = evgest_formats::recording::Recording::open(
         &corpus.join("screw/synthetic_1_events.npy"),
-        evgest_formats::sensor::Sensor::Davis240c,
+        evgest_formats::sensor::Sensor::DAVIS240C,
     )
     .unwrap();
     let span =

@@ -29,7 +29,7 @@ fn seq_of(d: &Datagram) -> u32 {
 
 /// Events in a recording.
 fn events_in(path: &Path) -> u64 {
-    evgest_formats::recording::Recording::open(path, Sensor::Davis240c)
+    evgest_formats::recording::Recording::open(path, Sensor::DAVIS240C)
         .unwrap()
         .events
         .len() as u64
@@ -83,7 +83,7 @@ fn play(front: &Front, stream: Vec<Datagram>, offline: &OfflineFrames) -> Receiv
 
 /// A jAER datagram of DVS events at pixel (5, 5) with these timestamps.
 fn events_at(seq: u32, times: impl Iterator<Item = i64>, last_t: i64) -> Datagram {
-    let addr = Sensor::Davis240c.encode_address(RawDvs {
+    let addr = Sensor::DAVIS240C.encode_address(RawDvs {
         raw_x: 5,
         raw_y: 5,
         on: true,
@@ -468,7 +468,7 @@ fn offline_inputs_with_wild_timestamps_are_bounded() {
 fn find_first_event_timestamp(bytes: &[u8]) -> usize {
     let rec = evgest_formats::recording::Recording::open(
         &repo().join("crates/formats/tests/fixtures/aedat4/test_data.aedat4"),
-        Sensor::Davis346,
+        Sensor::DAVIS346,
     )
     .unwrap();
     let t = rec.events[0].t.to_le_bytes();

@@ -378,7 +378,7 @@ fn a_recording_with_events_plays_back_like_the_original() {
     let in_files: usize = recordings
         .iter()
         .map(|r| {
-            let sensor = evgest_formats::sensor::Sensor::Davis240c;
+            let sensor = evgest_formats::sensor::Sensor::DAVIS240C;
             evgest_formats::npy::read_events(Path::new(r), sensor)
                 .unwrap()
                 .events

@@ -38,7 +38,7 @@ fn network_faults_are_counted_and_frames_match_the_clean_stream() {
     let idle = recording("idle");
     let offline = offline_frames(&[&idle], &[]);
     let clean = jaer_datagrams(&idle, 0, 1);
-    let t0 = evgest_formats::recording::Recording::open(&idle, Sensor::Davis240c)
+    let t0 = evgest_formats::recording::Recording::open(&idle, Sensor::DAVIS240C)
         .unwrap()
         .events[0]
         .t;
@@ -98,7 +98,7 @@ fn network_faults_are_counted_and_frames_match_the_clean_stream() {
     // A datagram that takes one number of the gap (so it is delivered, late) and holds 30
     // events, each 59 s after the one before: all outliers, no frame.
     let (seq62, t62) = (seq_of(&stream[62]), stream[62].last_t);
-    let pixel = Sensor::Davis240c.encode_address(RawDvs {
+    let pixel = Sensor::DAVIS240C.encode_address(RawDvs {
         raw_x: 7,
         raw_y: 7,
         on: true,
@@ -116,7 +116,7 @@ fn network_faults_are_counted_and_frames_match_the_clean_stream() {
         },
     );
     // One event outside the 240×180 sensor, one APS sample, one external event.
-    let outside = Sensor::Davis240c.encode_address(RawDvs {
+    let outside = Sensor::DAVIS240C.encode_address(RawDvs {
         raw_x: 1000,
         raw_y: 5,
         on: true,

@@ -85,12 +85,12 @@ fn from_an_empty_folder_to_a_swapped_in_model_of_ones_own() {
         assert!(command(&control, "jump").starts_with("error: 'jump': send toggle"));
         assert_eq!(command(&control, "quit"), "ok");
         let log = takes.wait_exit(Duration::from_secs(10));
-        let expected = Recording::open(&recording(class), Sensor::Davis240c)
+        let expected = Recording::open(&recording(class), Sensor::DAVIS240C)
             .unwrap()
             .events;
         for n in 1..=2 {
             let take = data.join(class).join(format!("take_{n}_events.npy"));
-            let got = Recording::open(&take, Sensor::Davis240c).unwrap().events;
+            let got = Recording::open(&take, Sensor::DAVIS240C).unwrap().events;
             // Every event of the replay, times from 0 as EDAT24's files have them.
             assert_eq!(got.len(), expected.len(), "{}:\n{log}", take.display());
             assert_eq!(got[0].t, 0);
@@ -218,14 +218,14 @@ fn a_session_labelled_live_writes_events_labels_and_clips_that_offline_reads() {
     let total: usize = CLASSES
         .iter()
         .map(|c| {
-            Recording::open(&recording(c), Sensor::Davis240c)
+            Recording::open(&recording(c), Sensor::DAVIS240C)
                 .unwrap()
                 .events
                 .len()
         })
         .sum();
     let events = data.join("s1_events.npy");
-    let got = Recording::open(&events, Sensor::Davis240c).unwrap().events;
+    let got = Recording::open(&events, Sensor::DAVIS240C).unwrap().events;
     assert_eq!(got.len(), total, "{log}");
     let labels_path = data.join("s1.labels.csv");
     let labelled =
@@ -240,7 +240,7 @@ fn a_session_labelled_live_writes_events_labels_and_clips_that_offline_reads() {
     let mut clip_events = 0;
     for class in CLASSES {
         let clip = data.join(class).join("s1_1_events.npy");
-        clip_events += Recording::open(&clip, Sensor::Davis240c)
+        clip_events += Recording::open(&clip, Sensor::DAVIS240C)
             .unwrap()
             .events
             .len();
@@ -326,7 +326,7 @@ fn a_recording_that_outgrows_its_bound_is_written_and_ended_and_an_empty_take_is
     replay(&front.to, "4", &["place"]);
     let log = session.wait_exit(Duration::from_secs(20));
     assert!(log.contains("(--max-events): writing and ending"), "{log}");
-    let got = Recording::open(&data.join("big_events.npy"), Sensor::Davis240c)
+    let got = Recording::open(&data.join("big_events.npy"), Sensor::DAVIS240C)
         .unwrap()
         .events;
     assert!((20_000..30_000).contains(&got.len()), "{}", got.len());
@@ -369,13 +369,13 @@ fn takes_are_started_and_stopped_by_keys_in_a_terminal() {
         text.contains("starting in"),
         "the countdown is shown:\n{text}"
     );
-    let expected = Recording::open(&recording("screw"), Sensor::Davis240c)
+    let expected = Recording::open(&recording("screw"), Sensor::DAVIS240C)
         .unwrap()
         .events
         .len();
     for class in ["idle", "pick"] {
         let take = data.join(class).join("take_1_events.npy");
-        let got = Recording::open(&take, Sensor::Davis240c)
+        let got = Recording::open(&take, Sensor::DAVIS240C)
             .unwrap()
             .events
             .len();

@@ -49,7 +49,7 @@ fn wait_recorded(front: &Front, events: u64, also: impl Fn(&Received) -> bool) -
 }
 
 fn events_of(path: &Path) -> Vec<RawEvent> {
-    Recording::open(path, Sensor::Davis240c)
+    Recording::open(path, Sensor::DAVIS240C)
         .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
         .events
 }

@@ -80,11 +80,11 @@ fn acquire_stats(live: &Received) -> evgest_pipeline::wire::StageStats {
 
 /// Pixels (column, row) where the recording has events, as the AEDAT 4.0 reader sees them.
 fn recording_pixels(path: &Path) -> BTreeSet<(usize, usize)> {
-    let rec = Recording::open(path, Sensor::Davis346).unwrap();
+    let rec = Recording::open(path, Sensor::DAVIS346).unwrap();
     rec.events
         .iter()
         .map(|e| {
-            let (c, r) = Sensor::Davis346.to_image(e.raw_x, e.raw_y).unwrap();
+            let (c, r) = Sensor::DAVIS346.to_image(e.raw_x, e.raw_y).unwrap();
             (c as usize, r as usize)
         })
         .collect()

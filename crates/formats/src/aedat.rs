@@ -230,17 +230,17 @@ mod tests {
             },
         ];
         let p = std::env::temp_dir().join(format!("evgest-aedat-{}.aedat", std::process::id()));
-        write(&p, Sensor::Davis240c, &ev).unwrap();
+        write(&p, Sensor::DAVIS240C, &ev).unwrap();
         // Append an APS word and an external event.
         let mut bytes = std::fs::read(&p).unwrap();
         for addr in [1u32 << 31, 1 << 10] {
             bytes.extend_from_slice(&addr.to_be_bytes());
             bytes.extend_from_slice(&12i32.to_be_bytes());
         }
-        let (got, skipped) = parse(&bytes, Sensor::Davis240c).unwrap();
+        let (got, skipped) = parse(&bytes, Sensor::DAVIS240C).unwrap();
         assert_eq!(got, ev);
         assert_eq!(skipped, 2);
-        let r = read(&p, Sensor::Davis240c).unwrap();
+        let r = read(&p, Sensor::DAVIS240C).unwrap();
         assert_eq!(r.events, ev);
     }
 
@@ -258,14 +258,14 @@ mod tests {
             })
             .collect();
         let comments = ["recorded live\nby a test".to_string()];
-        let mut w = Writer::new(Vec::new(), Sensor::Davis240c, &comments).unwrap();
+        let mut w = Writer::new(Vec::new(), Sensor::DAVIS240C, &comments).unwrap();
         w.events(&ev[..20]).unwrap();
         w.events(&ev[20..]).unwrap();
         assert_eq!(w.written(), 50);
         let bytes = w.finish().unwrap();
         let text = String::from_utf8_lossy(&bytes[..120]);
         assert!(text.contains("# recorded live by a test\r\n"), "{text}");
-        let (got, skipped) = parse(&bytes, Sensor::Davis240c).unwrap();
+        let (got, skipped) = parse(&bytes, Sensor::DAVIS240C).unwrap();
         assert_eq!(skipped, 0);
         assert_eq!(got.len(), 50);
         for (g, e) in got.iter().zip(&ev) {
@@ -289,7 +289,7 @@ mod tests {
                     on: i % 2 == 0,
                 })
                 .collect();
-            let mut w = Writer::new(Vec::new(), Sensor::Davis240c, &[]).unwrap();
+            let mut w = Writer::new(Vec::new(), Sensor::DAVIS240C, &[]).unwrap();
             w.events(&ev).unwrap();
             let marked = w.finish().unwrap();
             // Files from other writers may lack jAER's end marker: still read right.
@@ -301,7 +301,7 @@ mod tests {
             let mut unmarked = marked.clone();
             unmarked.drain(at..at + marker.len());
             for bytes in [&marked, &unmarked] {
-                let (got, _) = parse(bytes, Sensor::Davis240c).unwrap();
+                let (got, _) = parse(bytes, Sensor::DAVIS240C).unwrap();
                 assert_eq!(got.len(), ev.len(), "raw x {raw_x}");
                 for (g, e) in got.iter().zip(&ev) {
                     assert_eq!((g.raw_x, g.raw_y, g.on), (e.raw_x, e.raw_y, e.on));
@@ -354,7 +354,7 @@ mod tests {
             .collect();
         let mut w = Writer::new(
             Vec::new(),
-            Sensor::Davis240c,
+            Sensor::DAVIS240C,
             &["a comment\nwith a newline".into()],
         )
         .unwrap();
@@ -364,33 +364,33 @@ mod tests {
         assert_eq!(bytes[data], b'#', "the test needs a '#' first data byte");
         assert_eq!(bytes.len() - data, ev.len() * 8);
         assert_eq!(header_len(&bytes).unwrap(), data);
-        assert_eq!(parse(&bytes, Sensor::Davis240c).unwrap().0.len(), ev.len());
+        assert_eq!(parse(&bytes, Sensor::DAVIS240C).unwrap().0.len(), ev.len());
     }
 
     #[test]
     fn malformed_files_give_clear_errors() {
-        let e = parse(b"\x00\x01garbage", Sensor::Davis240c)
+        let e = parse(b"\x00\x01garbage", Sensor::DAVIS240C)
             .unwrap_err()
             .to_string();
         assert!(e.contains("no AEDAT header"), "{e}");
-        let e = parse(b"#!AER-DAT3.1\r\n", Sensor::Davis240c)
+        let e = parse(b"#!AER-DAT3.1\r\n", Sensor::DAVIS240C)
             .unwrap_err()
             .to_string();
         assert!(e.contains("unsupported AEDAT version"), "{e}");
-        let e = parse(b"#!AER-DAT4.0\r\n", Sensor::Davis240c)
+        let e = parse(b"#!AER-DAT4.0\r\n", Sensor::DAVIS240C)
             .unwrap_err()
             .to_string();
         assert!(e.contains("name it .aedat4"), "{e}");
-        let e = parse(b"#!AER-DAT2.0\r\n\x00\x00\x00", Sensor::Davis240c)
+        let e = parse(b"#!AER-DAT2.0\r\n\x00\x00\x00", Sensor::DAVIS240C)
             .unwrap_err()
             .to_string();
         assert!(e.contains("truncated"), "{e}");
-        let e = parse(b"#!AER-DAT2.0", Sensor::Davis240c)
+        let e = parse(b"#!AER-DAT2.0", Sensor::DAVIS240C)
             .unwrap_err()
             .to_string();
         assert!(e.contains("never ends"), "{e}");
         assert_eq!(
-            parse(b"#!AER-DAT2.0\r\n# c\r\n", Sensor::Davis240c)
+            parse(b"#!AER-DAT2.0\r\n# c\r\n", Sensor::DAVIS240C)
                 .unwrap()
                 .0
                 .len(),

@@ -127,7 +127,7 @@ pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<Parsed, Malformed> {
             )
         })?;
     let recorded = recorded_sensor(events_stream)?;
-    if recorded != sensor {
+    if !recorded.same_size(sensor) {
         return Err(Malformed(format!(
             "recorded with a {}×{} camera: pass --sensor {} (not {sensor})",
             recorded.width(),
@@ -207,17 +207,9 @@ fn recorded_sensor(stream: &Stream) -> Result<Sensor, Malformed> {
     u16::try_from(w)
         .ok()
         .zip(u16::try_from(h).ok())
-        .and_then(|(w, h)| Sensor::from_size(w, h))
-        .ok_or_else(|| {
-            format!(
-                "event stream {} comes from a {w}×{h} camera; evgest knows {}",
-                stream.id,
-                Sensor::ALL
-                    .iter()
-                    .map(|s| format!("{s} ({}×{})", s.width(), s.height()))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )
+        .ok_or_else(|| format!("event stream {} comes from a {w}×{h} camera", stream.id))
+        .and_then(|(w, h)| {
+            Sensor::of_size(w, h).map_err(|e| format!("event stream {}: {e}", stream.id))
         })
         .map_err(Malformed)
 }
@@ -770,7 +762,7 @@ mod tests {
     }
 
     fn check_sample(bytes: &[u8], want: &[DvEvent], compression: Compression) {
-        let s = Sensor::Davis240c;
+        let s = Sensor::DAVIS240C;
         let p = parse(bytes, s).unwrap();
         assert_eq!(p.compression, compression);
         assert_eq!((p.event_packets, p.skipped_packets), (3, 2));
@@ -818,7 +810,7 @@ mod tests {
         for compression in [0, 1, 3] {
             let whole = file(compression, &xml, &packets, true);
             for n in 0..whole.len() - TABLE.len() {
-                let e = parse(&whole[..n], Sensor::Davis240c)
+                let e = parse(&whole[..n], Sensor::DAVIS240C)
                     .unwrap_err()
                     .to_string();
                 assert!(
@@ -829,7 +821,7 @@ mod tests {
         }
         // Without a file data table, a cut inside a packet is still caught.
         let whole = file(0, &xml, &packets, false);
-        let e = parse(&whole[..whole.len() - 3], Sensor::Davis240c)
+        let e = parse(&whole[..whole.len() - 3], Sensor::DAVIS240C)
             .unwrap_err()
             .to_string();
         assert!(e.contains("truncated"), "{e}");
@@ -845,7 +837,7 @@ mod tests {
                 for flip in [0x01, 0x80, 0xFF] {
                     let mut bytes = whole.clone();
                     bytes[i] ^= flip;
-                    let _ = parse(&bytes, Sensor::Davis240c);
+                    let _ = parse(&bytes, Sensor::DAVIS240C);
                 }
             }
         }
@@ -856,12 +848,12 @@ mod tests {
         let (xml, packets, _) = sample();
         let mut bytes = file(0, &xml, &packets, false);
         bytes[11] = b'1';
-        let e = parse(&bytes, Sensor::Davis240c).unwrap_err().to_string();
+        let e = parse(&bytes, Sensor::DAVIS240C).unwrap_err().to_string();
         assert!(
             e.contains("unsupported AEDAT version '#!AER-DAT4.1'"),
             "{e}"
         );
-        let e = parse(b"\x93NUMPY", Sensor::Davis240c)
+        let e = parse(b"\x93NUMPY", Sensor::DAVIS240C)
             .unwrap_err()
             .to_string();
         assert!(e.contains("not an AEDAT 4.0 file"), "{e}");
@@ -874,10 +866,10 @@ mod tests {
             let mut bytes = file(0, &xml, &packets, table);
             let first = MAGIC.len() + ioheader(0, 0, &xml).len();
             bytes[first + 4..first + 8].copy_from_slice(&i32::MAX.to_le_bytes());
-            let e = parse(&bytes, Sensor::Davis240c).unwrap_err().to_string();
+            let e = parse(&bytes, Sensor::DAVIS240C).unwrap_err().to_string();
             assert!(e.contains("claims 2147483647 bytes"), "{e}");
             bytes[first + 4..first + 8].copy_from_slice(&(-1i32).to_le_bytes());
-            let e = parse(&bytes, Sensor::Davis240c).unwrap_err().to_string();
+            let e = parse(&bytes, Sensor::DAVIS240C).unwrap_err().to_string();
             assert!(e.contains("claims -1 bytes"), "{e}");
         }
     }
@@ -885,7 +877,7 @@ mod tests {
     #[test]
     fn wrong_sensor_names_the_right_one() {
         let (xml, packets, _) = sample();
-        let e = parse(&file(0, &xml, &packets, false), Sensor::Davis346)
+        let e = parse(&file(0, &xml, &packets, false), Sensor::DAVIS346)
             .unwrap_err()
             .to_string();
         assert!(
@@ -893,16 +885,24 @@ mod tests {
             "{e}"
         );
         let xml = description(&[(0, "EVTS", 640, 480)]);
-        let e = parse(&file(0, &xml, &[], false), Sensor::Davis346)
+        let e = parse(&file(0, &xml, &[], false), Sensor::DAVIS346)
             .unwrap_err()
             .to_string();
-        assert!(e.contains("640×480 camera; evgest knows"), "{e}");
+        assert!(e.contains("640×480 camera: pass --sensor dvxplorer"), "{e}");
+        // A size no preset has is named by its size.
+        let xml = description(&[(0, "EVTS", 800, 600)]);
+        let e = parse(&file(0, &xml, &[], false), Sensor::DAVIS346)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("800×600 camera: pass --sensor 800x600"), "{e}");
+        let hd: Sensor = "800x600".parse().unwrap();
+        assert!(parse(&file(0, &xml, &[], false), hd).is_ok());
     }
 
     #[test]
     fn damaged_packets_give_clear_errors() {
         let xml = description(&[(0, "EVTS", 240, 180)]);
-        let s = Sensor::Davis240c;
+        let s = Sensor::DAVIS240C;
         let e = parse(&file(0, &xml, &[(0, b"garbage!".to_vec())], false), s)
             .unwrap_err()
             .to_string();

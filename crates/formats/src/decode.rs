@@ -1,14 +1,14 @@
 //! From one datagram (jAER or SPIF) to image events with 64-bit time: what acquire does per
 //! datagram.
 //!
-//! The sensor is matched once per datagram and each sensor gets its own inlined loop, so the
+//! The address layout is matched once per datagram and each gets its own inlined loop, so the
 //! per-event work is a few masks and shifts; the coordinate convention stays in
 //! [`Sensor::to_image`]. Time goes through the stream's [`StreamClock`], which bounds what
 //! one datagram can do to it (outliers are dropped and counted there).
 
 use crate::event::Event;
 use crate::jaer::{Datagram, EVENT_BYTES};
-use crate::sensor::{AddressKind, Sensor};
+use crate::sensor::{AddressKind, AddressLayout, Sensor};
 use crate::spif::SpifError;
 use crate::time::{Pixel, StreamClock, TimeBase};
 
@@ -30,16 +30,18 @@ pub fn decode_events(
     epoch_starts: &mut Vec<usize>,
 ) -> Skipped {
     out.reserve(datagram.len());
-    // A constant sensor per arm lets the address layout and image size fold into the loop.
-    match sensor {
-        Sensor::Davis240c => decode_as(datagram, Sensor::Davis240c, time, out, epoch_starts),
-        Sensor::Davis346 => decode_as(datagram, Sensor::Davis346, time, out, epoch_starts),
-        Sensor::Dvs128 => decode_as(datagram, Sensor::Dvs128, time, out, epoch_starts),
+    // A constant layout per arm lets the address layout fold into the loop.
+    match sensor.layout() {
+        AddressLayout::Davis => decode_as::<DAVIS>(datagram, sensor, time, out, epoch_starts),
+        AddressLayout::Dvs128 => decode_as::<DVS128>(datagram, sensor, time, out, epoch_starts),
     }
 }
 
+const DAVIS: u8 = 0;
+const DVS128: u8 = 1;
+
 #[inline(always)]
-fn decode_as(
+fn decode_as<const LAYOUT: u8>(
     datagram: &Datagram,
     sensor: Sensor,
     time: &mut StreamClock,
@@ -48,6 +50,11 @@ fn decode_as(
 ) -> Skipped {
     // The word order and byte order are constants of each loop, too.
     let (body, f) = (datagram.body(), datagram.format());
+    let sensor = sensor.with_layout(if LAYOUT == DAVIS {
+        AddressLayout::Davis
+    } else {
+        AddressLayout::Dvs128
+    });
     match (f.swap_bytes, f.address_first) {
         (false, true) => decode_words::<false, true>(body, sensor, time, out, epoch_starts),
         (false, false) => decode_words::<false, false>(body, sensor, time, out, epoch_starts),
@@ -216,7 +223,7 @@ mod tests {
         let (mut time, mut out, mut epochs) = (StreamClock::default(), Vec::new(), Vec::new());
         let d = decode_spif(
             &buf,
-            Sensor::Davis346,
+            Sensor::DAVIS346,
             777,
             &mut time,
             &mut out,
@@ -242,14 +249,14 @@ mod tests {
         let mut cut = buf.clone();
         cut.truncate(cut.len() - 4);
         assert_eq!(
-            decode_spif(&cut, Sensor::Davis346, 0, &mut time, &mut out, &mut epochs),
+            decode_spif(&cut, Sensor::DAVIS346, 0, &mut time, &mut out, &mut epochs),
             Err(SpifError::MissingTimestamp)
         );
         assert_eq!(out.len(), n);
         assert!(
             decode_spif(
                 &buf[..3],
-                Sensor::Davis346,
+                Sensor::DAVIS346,
                 0,
                 &mut time,
                 &mut out,
@@ -259,7 +266,7 @@ mod tests {
         );
         // Empty, not whole words, a timestamp announced and missing: refused with a reason.
         let mut spif =
-            |b: &[u8]| decode_spif(b, Sensor::Davis346, 0, &mut time, &mut out, &mut epochs);
+            |b: &[u8]| decode_spif(b, Sensor::DAVIS346, 0, &mut time, &mut out, &mut epochs);
         assert_eq!(spif(&[]), Err(SpifError::Empty));
         assert_eq!(spif(&[1, 2, 3]), Err(SpifError::PartialWord { len: 3 }));
         let e = spif(&0x00d7_80a4u32.to_le_bytes()).unwrap_err();
@@ -270,7 +277,7 @@ mod tests {
 
     #[test]
     fn decodes_flips_skips_and_splits_epochs() {
-        let s = Sensor::Davis240c;
+        let s = Sensor::DAVIS240C;
         let ev = |x, y, on| {
             s.encode_address(RawDvs {
                 raw_x: x,
@@ -344,7 +351,7 @@ mod tests {
             state ^= state << 17;
             state
         };
-        for sensor in [Sensor::Davis240c, Sensor::Davis346, Sensor::Dvs128] {
+        for sensor in Sensor::ALL.into_iter().filter(|s| s.fits_jaer_words()) {
             for (swap_bytes, address_first) in
                 [(false, true), (false, false), (true, true), (true, false)]
             {

@@ -4,15 +4,17 @@
 //! crate alone.
 //!
 //! How the parts connect:
-//! - [`sensor`] is the one place where raw address fields become image coordinates
-//!   (jAER shows `x = 239 − raw_x` on a DAVIS240C; EDAT24 `.npy` files hold raw x).
+//! - [`sensor`] is a camera's geometry as data (presets for the cameras teams buy, or any
+//!   `WxH`) and the one place where raw address fields become image coordinates (jAER
+//!   shows `x = 239 − raw_x` on a DAVIS240C; EDAT24 `.npy` files hold raw x).
 //! - Live input: [`jaer`] splits a UDP datagram into (address, timestamp) pairs, [`spif`]
 //!   reads AEStream's words; [`sequence`] judges jAER's sequence numbers (losses,
 //!   duplicates, restarts, numbers no single datagram may make it believe); [`time`]
 //!   unwraps 32-bit µs timestamps into a clock no single datagram can move; [`decode`]
 //!   runs a datagram through all of them into events.
 //! - Files: [`recording`] opens `.npy` ([`npy`]), AEDAT 2.0 ([`aedat`], which also writes
-//!   what jAER reads) and AEDAT 4.0 ([`aedat4`]) recordings as raw events; [`pacing`] cuts a
+//!   what jAER reads), AEDAT 4.0 ([`aedat4`]) and Prophesee EVT 2.0/3.0 `.raw`
+//!   ([`prophesee`]) recordings as raw events; [`pacing`] cuts a
 //!   recording into datagrams and paces them as jAER would stream them; [`capture`] reads
 //!   recorded datagrams back.
 //!
@@ -23,7 +25,7 @@
 //! use evgest_formats::time::StreamClock;
 //!
 //! // One jAER datagram (sequence number 1) of two DAVIS240C events 500 µs apart.
-//! let sensor = Sensor::Davis240c;
+//! let sensor = Sensor::DAVIS240C;
 //! let address = sensor.encode_address(RawDvs { raw_x: 10, raw_y: 20, on: true });
 //! let mut bytes = Vec::new();
 //! DatagramFormat::default().encode(1, &[(address, 1_000), (address, 1_500)], &mut bytes);
@@ -48,6 +50,7 @@ pub mod labels;
 pub mod mcap_events;
 pub mod npy;
 pub mod pacing;
+pub mod prophesee;
 pub mod recording;
 pub mod sensor;
 pub mod sequence;

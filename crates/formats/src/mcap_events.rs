@@ -342,8 +342,8 @@ mod tests {
             array(&[(0, 5, 10, true)]),
             array(&[(239, 0, 1_000_000, false)]),
         ]);
-        let r = read_bytes(&bytes, Path::new("s.mcap"), Sensor::Davis240c).unwrap();
-        let s = Sensor::Davis240c;
+        let r = read_bytes(&bytes, Path::new("s.mcap"), Sensor::DAVIS240C).unwrap();
+        let s = Sensor::DAVIS240C;
         assert_eq!(r.events.len(), 2);
         assert_eq!(r.events[0].t, 10);
         assert_eq!(
@@ -363,7 +363,7 @@ mod tests {
     #[test]
     fn files_of_the_official_ros2_writer_read_and_compressed_ones_are_refused() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/mcap");
-        let s = Sensor::Davis240c;
+        let s = Sensor::DAVIS240C;
         let r = read(&dir.join("mcap-ros2-writer.mcap"), s).unwrap();
         let image: Vec<_> = r
             .events
@@ -387,7 +387,7 @@ mod tests {
         // profile string's u32 length.
         assert_eq!(bytes[8], 0x01);
         bytes[17..21].copy_from_slice(&0x7000_0000u32.to_le_bytes());
-        let e = read_bytes(&bytes, Path::new("s.mcap"), Sensor::Davis240c)
+        let e = read_bytes(&bytes, Path::new("s.mcap"), Sensor::DAVIS240C)
             .unwrap_err()
             .to_string();
         assert!(e.contains("claims 1879048192 bytes"), "{e}");
@@ -396,15 +396,15 @@ mod tests {
     #[test]
     fn wrong_files_are_refused_with_the_way_out() {
         let p = Path::new("s.mcap");
-        let e = read_bytes(b"not mcap", p, Sensor::Davis240c)
+        let e = read_bytes(b"not mcap", p, Sensor::DAVIS240C)
             .unwrap_err()
             .to_string();
         assert!(e.contains("not an MCAP file"), "{e}");
-        let e = read_bytes(&file(&[]), p, Sensor::Davis240c)
+        let e = read_bytes(&file(&[]), p, Sensor::DAVIS240C)
             .unwrap_err()
             .to_string();
         assert!(e.contains("--record-events"), "{e}");
-        let e = read_bytes(&file(&[array(&[(0, 0, 1, true)])]), p, Sensor::Davis346)
+        let e = read_bytes(&file(&[array(&[(0, 0, 1, true)])]), p, Sensor::DAVIS346)
             .unwrap_err()
             .to_string();
         assert!(e.contains("240×180") && e.contains("--sensor"), "{e}");

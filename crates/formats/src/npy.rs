@@ -310,7 +310,7 @@ mod tests {
             },
         ];
         write_events(&p, &ev).unwrap();
-        assert_eq!(read_events(&p, Sensor::Davis240c).unwrap().events, ev);
+        assert_eq!(read_events(&p, Sensor::DAVIS240C).unwrap().events, ev);
         std::fs::remove_file(p).unwrap();
     }
 
@@ -328,7 +328,7 @@ mod tests {
     fn reads_int32_and_int64() {
         let p = tmp("ok32.npy");
         write_npy(&p, &array![[1i32, 2], [3, 4], [10, 20], [0, 1]]).unwrap();
-        let r = read_events(&p, Sensor::Davis240c).unwrap();
+        let r = read_events(&p, Sensor::DAVIS240C).unwrap();
         assert_eq!(
             r.events[1],
             RawEvent {
@@ -340,36 +340,36 @@ mod tests {
         );
         let p = tmp("ok64.npy");
         write_npy(&p, &array![[1i64], [3], [10], [0]]).unwrap();
-        assert_eq!(read_events(&p, Sensor::Davis240c).unwrap().events.len(), 1);
+        assert_eq!(read_events(&p, Sensor::DAVIS240C).unwrap().events.len(), 1);
     }
 
     #[test]
     fn malformed_files_give_clear_errors() {
         let p = tmp("shape.npy");
         write_npy(&p, &array![[1i32, 2], [3, 4]]).unwrap();
-        let e = read_events(&p, Sensor::Davis240c).unwrap_err().to_string();
+        let e = read_events(&p, Sensor::DAVIS240C).unwrap_err().to_string();
         assert!(e.contains("shape [2, 2]") && e.contains("(4, N)"), "{e}");
 
         let p = tmp("dtype.npy");
         write_npy(&p, &array![[1f32], [3.], [1.], [0.]]).unwrap();
-        let e = read_events(&p, Sensor::Davis240c).unwrap_err().to_string();
+        let e = read_events(&p, Sensor::DAVIS240C).unwrap_err().to_string();
         assert!(e.contains("element type"), "{e}");
 
         let p = tmp("ndim.npy");
         write_npy(&p, &array![1i32, 2, 3]).unwrap();
-        let e = read_events(&p, Sensor::Davis240c).unwrap_err().to_string();
+        let e = read_events(&p, Sensor::DAVIS240C).unwrap_err().to_string();
         assert!(e.contains("1 dimensions"), "{e}");
 
         let p = tmp("trunc.npy");
         write_npy(&p, &array![[1i32, 2], [3, 4], [10, 20], [0, 1]]).unwrap();
         let bytes = std::fs::read(&p).unwrap();
         std::fs::write(&p, &bytes[..bytes.len() - 3]).unwrap();
-        let e = read_events(&p, Sensor::Davis240c).unwrap_err().to_string();
+        let e = read_events(&p, Sensor::DAVIS240C).unwrap_err().to_string();
         assert!(e.contains("truncated"), "{e}");
 
         let p = tmp("pol.npy");
         write_npy(&p, &array![[1i32], [3], [10], [7]]).unwrap();
-        let e = read_events(&p, Sensor::Davis240c).unwrap_err().to_string();
+        let e = read_events(&p, Sensor::DAVIS240C).unwrap_err().to_string();
         assert!(e.contains("pol=7"), "{e}");
 
         // A header that declares far more data than there is must not allocate it.
@@ -381,7 +381,7 @@ mod tests {
         bytes.extend_from_slice(padded.as_bytes());
         bytes.extend_from_slice(&[0u8; 64]);
         std::fs::write(&p, &bytes).unwrap();
-        let e = read_events(&p, Sensor::Davis240c).unwrap_err().to_string();
+        let e = read_events(&p, Sensor::DAVIS240C).unwrap_err().to_string();
         assert!(
             e.contains("declares 16000000129 bytes") && e.contains("truncated"),
             "{e}"
@@ -389,8 +389,8 @@ mod tests {
 
         let p = tmp("garbage.npy");
         std::fs::write(&p, b"not a numpy file at all").unwrap();
-        assert!(read_events(&p, Sensor::Davis240c).is_err());
-        let e = read_events(&tmp("missing.npy"), Sensor::Davis240c)
+        assert!(read_events(&p, Sensor::DAVIS240C).is_err());
+        let e = read_events(&tmp("missing.npy"), Sensor::DAVIS240C)
             .unwrap_err()
             .to_string();
         assert!(e.contains("cannot read"), "{e}");

@@ -1,8 +1,9 @@
 //! Recordings: a sensor and its DVS events in raw address fields, read from a file.
 //!
 //! Readers: EDAT24 `.npy` ([`crate::npy`]), jAER AEDAT 2.0 `.aedat` ([`crate::aedat`]) and
-//! iniVation DV AEDAT 4.0 `.aedat4` ([`crate::aedat4`]), and the event channel of an MCAP
-//! file `.mcap` ([`crate::mcap_events`]).
+//! iniVation DV AEDAT 4.0 `.aedat4` ([`crate::aedat4`]), Prophesee EVT 2.0/3.0 `.raw`
+//! ([`crate::prophesee`]), and the event channel of an MCAP file `.mcap`
+//! ([`crate::mcap_events`]).
 //! Events stay in raw fields so the replayer can send them exactly as jAER would; image
 //! coordinates come from [`Sensor::to_image`], the one conversion every path uses.
 
@@ -41,7 +42,7 @@ pub enum RecordingError {
     #[error("{path}: {msg}")]
     Format { path: PathBuf, msg: String },
     #[error(
-        "{path}: unknown recording type; expected a .npy (EDAT24 events), .aedat (jAER AEDAT 2.0), .aedat4 (iniVation DV AEDAT 4.0) or .mcap (dvs_msgs/msg/EventArray events) file"
+        "{path}: unknown recording type; expected a .npy (EDAT24 events), .aedat (jAER AEDAT 2.0), .aedat4 (iniVation DV AEDAT 4.0), .raw (Prophesee EVT 2.0/3.0) or .mcap (dvs_msgs/msg/EventArray events) file"
     )]
     UnknownType { path: PathBuf },
 }
@@ -74,7 +75,8 @@ impl From<&str> for Malformed {
 }
 
 impl Recording {
-    /// Reads a `.npy`, `.aedat`, `.aedat4` or `.mcap` recording, chosen by the file extension.
+    /// Reads a `.npy`, `.aedat`, `.aedat4`, `.raw` or `.mcap` recording, chosen by the file
+    /// extension.
     pub fn open(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
         let ext = path
             .extension()
@@ -86,6 +88,7 @@ impl Recording {
             "aedat" => crate::aedat::read(path, sensor)?,
             "aedat4" => crate::aedat4::read(path, sensor)?,
             "mcap" => crate::mcap_events::read(path, sensor)?,
+            "raw" => crate::prophesee::read(path, sensor)?,
             _ => {
                 return Err(RecordingError::UnknownType {
                     path: path.to_path_buf(),
@@ -182,7 +185,7 @@ mod tests {
 
     fn rec(ts: &[i64]) -> Recording {
         Recording {
-            sensor: Sensor::Davis240c,
+            sensor: Sensor::DAVIS240C,
             events: ts
                 .iter()
                 .map(|&t| RawEvent {
@@ -219,7 +222,7 @@ mod tests {
 
     #[test]
     fn unknown_extension_is_refused() {
-        let err = Recording::open(Path::new("x.txt"), Sensor::Davis240c).unwrap_err();
+        let err = Recording::open(Path::new("x.txt"), Sensor::DAVIS240C).unwrap_err();
         assert!(err.to_string().contains("unknown recording type"));
     }
 }

@@ -20,13 +20,13 @@ fn hex(d: impl AsRef<[u8]>) -> String {
 #[test]
 fn real_dv_recording_matches_the_aedat_package_digests() {
     let start = Instant::now();
-    let rec = Recording::open(&fixture(), Sensor::Davis346).unwrap();
+    let rec = Recording::open(&fixture(), Sensor::DAVIS346).unwrap();
     eprintln!(
         "read {} events in {:.1} ms",
         rec.events.len(),
         start.elapsed().as_secs_f64() * 1e3
     );
-    assert_eq!(rec.sensor, Sensor::Davis346);
+    assert_eq!(rec.sensor, Sensor::DAVIS346);
     assert_eq!(rec.events.len(), 78_830);
     let secs = rec.duration_us() as f64 / 1e6;
     assert!((2.3..2.4).contains(&secs), "{secs} s");
@@ -70,7 +70,7 @@ fn real_dv_recording_matches_the_aedat_package_digests() {
 #[test]
 fn real_dv_recording_header_and_streams() {
     let bytes = std::fs::read(fixture()).unwrap();
-    let p = aedat4::parse(&bytes, Sensor::Davis346).unwrap();
+    let p = aedat4::parse(&bytes, Sensor::DAVIS346).unwrap();
     assert_eq!(p.compression, aedat4::Compression::Lz4);
     let kinds: Vec<(i32, &str)> = p
         .streams
@@ -88,7 +88,7 @@ fn real_dv_recording_header_and_streams() {
 
 #[test]
 fn real_dv_recording_with_the_wrong_sensor_says_which_to_pass() {
-    let err = Recording::open(&fixture(), Sensor::Davis240c).unwrap_err();
+    let err = Recording::open(&fixture(), Sensor::DAVIS240C).unwrap_err();
     let msg = err.to_string();
     assert!(
         msg.contains("recorded with a 346×260 camera: pass --sensor davis346"),
@@ -100,7 +100,7 @@ fn real_dv_recording_with_the_wrong_sensor_says_which_to_pass() {
 fn truncated_real_recording_is_an_error() {
     let bytes = std::fs::read(fixture()).unwrap();
     for cut in [bytes.len() / 2, bytes.len() - 30_000, 20] {
-        let e = aedat4::parse(&bytes[..cut], Sensor::Davis346)
+        let e = aedat4::parse(&bytes[..cut], Sensor::DAVIS346)
             .unwrap_err()
             .to_string();
         assert!(e.contains("truncated"), "{cut}: {e}");

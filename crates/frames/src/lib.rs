@@ -4,7 +4,8 @@
 //! dataset builder all call [`FramePipeline`], so a training frame equals a live frame bit
 //! for bit.
 //!
-//! How the parts connect: [`tbr`] packs N binary bins per pixel into a grey byte image,
+//! How the parts connect: [`fit`] first crops and bins a camera's events to the model's
+//! geometry (the identity for a camera of the model's own size); [`tbr`] packs N binary bins per pixel into a grey byte image,
 //! with bins ending by time, event count or area ([`accumulate`]); [`model_input`] turns
 //! that image into the model's frame with [`colormap`] and [`resize`] (checked against
 //! OpenCV's own output in `tests/opencv_parity.rs`); [`FramePipeline`] chains the two, and
@@ -35,6 +36,7 @@
 
 pub mod accumulate;
 pub mod colormap;
+pub mod fit;
 pub mod model_input;
 mod pipeline;
 pub mod resize;

@@ -3,6 +3,7 @@
 
 use crate::accumulate::Accumulation;
 use crate::colormap::ChannelOrder;
+use crate::fit::Fit;
 use crate::model_input::FRAME_VALUES;
 use crate::model_input::FrameProcessor;
 use crate::tbr::{GreyFrame, TbrFramer, TbrParams};
@@ -18,9 +19,12 @@ pub fn image_event(sensor: Sensor, e: &RawEvent) -> Option<Event> {
         .map(|(x, y)| Event::new(e.t, x, y, e.on))
 }
 
-/// TBR framing plus frame processing.
+/// The camera fit, TBR framing and frame processing.
 #[derive(Debug)]
 pub struct FramePipeline {
+    fit: Fit,
+    fitted: Vec<Event>,
+    cropped: u64,
     tbr: TbrFramer,
     processor: FrameProcessor,
     values: Vec<f32>,
@@ -40,11 +44,34 @@ impl FramePipeline {
         height: u16,
         order: ChannelOrder,
     ) -> Self {
+        Self::fitted(params, accumulation, Fit::identity(width, height), order)
+    }
+
+    /// Events fitted to a model first ([`crate::fit`]); TBR runs on the fit's grid.
+    pub fn fitted(
+        params: TbrParams,
+        accumulation: Accumulation,
+        fit: Fit,
+        order: ChannelOrder,
+    ) -> Self {
+        let (width, height) = fit.output_size();
         FramePipeline {
+            fit,
+            fitted: Vec::new(),
+            cropped: 0,
             tbr: TbrFramer::with_accumulation(params, accumulation, width, height),
             processor: FrameProcessor::new(width, height, order),
             values: vec![0.0; FRAME_VALUES],
         }
+    }
+
+    pub fn fit(&self) -> &Fit {
+        &self.fit
+    }
+
+    /// Events outside the fit's region of interest so far (cropped on purpose, not lost).
+    pub fn cropped_events(&self) -> u64 {
+        self.cropped
     }
 
     pub fn tbr(&self) -> &TbrFramer {
@@ -58,7 +85,11 @@ impl FramePipeline {
     /// Adds events; each completed frame goes to `emit` as (TBR image, model values, time
     /// spent on Jet + resize + normalise).
     pub fn push(&mut self, events: &[Event], emit: &mut dyn FnMut(&GreyFrame, &[f32], Duration)) {
-        self.run(|tbr, e| tbr.push(events, e), emit)
+        let mut fitted = std::mem::take(&mut self.fitted);
+        let (events, cropped) = self.fit.apply(events, &mut fitted);
+        self.cropped += cropped;
+        self.run(|tbr, e| tbr.push(events, e), emit);
+        self.fitted = fitted;
     }
 
     /// Closes the frames that sensor time `t` has passed (see [`TbrFramer::close_until`]).
@@ -132,8 +163,21 @@ pub fn frame_events_with(
     accumulation: Accumulation,
     order: ChannelOrder,
 ) -> OfflineFrames {
-    let (w, h) = (sensor.width(), sensor.height());
-    let mut pipe = FramePipeline::with_accumulation(params, accumulation, w, h, order);
+    let fit = Fit::identity(sensor.width(), sensor.height());
+    frame_events_fitted(events, sensor, fit, params, accumulation, order)
+}
+
+/// Frames a stream of raw events exactly as acquire → a framer with this fit would.
+pub fn frame_events_fitted(
+    events: &[RawEvent],
+    sensor: Sensor,
+    fit: Fit,
+    params: TbrParams,
+    accumulation: Accumulation,
+    order: ChannelOrder,
+) -> OfflineFrames {
+    let mut pipe = FramePipeline::fitted(params, accumulation, fit, order);
+    let (w, h) = fit.output_size();
     let mut out = OfflineFrames {
         tbr: vec![],
         values: vec![],
@@ -173,7 +217,7 @@ mod tests {
         }];
         let f = frame_events(
             &ev,
-            Sensor::Davis240c,
+            Sensor::DAVIS240C,
             TbrParams::default(),
             ChannelOrder::Bgr,
         );

@@ -21,7 +21,7 @@ use std::hint::black_box;
 use std::path::Path;
 use std::time::Duration;
 
-const SENSOR: Sensor = Sensor::Davis240c;
+const SENSOR: Sensor = Sensor::DAVIS240C;
 const RECORDING: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/../../data/edat24/place/place_example_events.npy"
@@ -172,7 +172,7 @@ fn spif_batch(n: usize) -> Vec<u8> {
 }
 
 fn spif_decode(c: &mut Criterion) {
-    let sensor = black_box(Sensor::Davis346);
+    let sensor = black_box(Sensor::DAVIS346);
     let mut g = c.benchmark_group("spif_decode");
     for n in [1024, MAX_EVENTS_PER_DATAGRAM] {
         // Whole datagrams, so the batch holds n events or a few more.

@@ -7,7 +7,7 @@
 //! `cargo run --release -p evgest-pipeline --example frame_placement`
 
 use evgest_pipeline::ipc::{self, Names};
-use evgest_pipeline::wire::{FRAME_VALUES, Frame, FrameHeader, MAX_SENSOR_PIXELS};
+use evgest_pipeline::wire::{FRAME_VALUES, Frame, FrameHeader, MAX_TBR_PIXELS};
 use std::time::Instant;
 
 const FRAMES: usize = 20_000;
@@ -37,7 +37,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 std::ptr::copy_nonoverlapping(values.as_ptr(), v, FRAME_VALUES);
                 let t = std::ptr::addr_of_mut!((*p).tbr).cast::<u8>();
                 std::ptr::copy_nonoverlapping(tbr.as_ptr(), t, TBR_PIXELS);
-                std::ptr::write_bytes(t.add(TBR_PIXELS), 0, MAX_SENSOR_PIXELS - TBR_PIXELS);
+                std::ptr::write_bytes(t.add(TBR_PIXELS), 0, MAX_TBR_PIXELS - TBR_PIXELS);
             }
             let sample = unsafe { sample.assume_init() };
             std::hint::black_box(&sample);

@@ -38,6 +38,7 @@
 //! # Ok::<(), evgest_pipeline::ipc::IpcError>(())
 //! ```
 
+pub mod camera;
 pub mod cell;
 pub mod gaps;
 pub mod ipc;

@@ -42,10 +42,54 @@ pub struct Sidecar {
     /// every sidecar written before count and area existed means.
     #[serde(default, skip_serializing_if = "Accumulation::is_time")]
     pub accumulation: Accumulation,
+    /// The TBR grid the model was trained on, after any fit of its camera (`--roi`,
+    /// `--downscale`); absent = 240×180, the DAVIS240C of EDAT24, which every sidecar
+    /// written before it means. See [`Sidecar::geometry`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub geometry: Option<Geometry>,
     /// The network split at its pooling boundaries, for incremental inference across
     /// overlapping windows (the trainer writes it); absent = the full window only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stream: Option<StreamSpec>,
+}
+
+/// A TBR grid's size in pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Geometry {
+    pub width: u16,
+    pub height: u16,
+}
+
+/// What a sidecar without `geometry` was trained at: EDAT24's DAVIS240C, 240×180.
+pub const DEFAULT_GEOMETRY: Geometry = Geometry {
+    width: 240,
+    height: 180,
+};
+
+/// How far a frame's grid may be from the model's, on either side, before the classifier
+/// says so: a DAVIS346 (346×260) fed to a 240×180 model is within it.
+pub const GEOMETRY_TOLERANCE: f64 = 1.5;
+
+impl Geometry {
+    pub fn size(self) -> (u16, u16) {
+        (self.width, self.height)
+    }
+
+    /// Whether frames made on a `width × height` grid suit a model trained on this one:
+    /// the same aspect ratio within 5 % and each side within [`GEOMETRY_TOLERANCE`]×.
+    pub fn suits(self, width: u16, height: u16) -> bool {
+        let ratio = |a: u16, b: u16| a.max(1) as f64 / b.max(1) as f64;
+        let (rw, rh) = (ratio(width, self.width), ratio(height, self.height));
+        let within = |r: f64| (1.0 / GEOMETRY_TOLERANCE..=GEOMETRY_TOLERANCE).contains(&r);
+        within(rw) && within(rh) && (rw / rh - 1.0).abs() <= 0.05
+    }
+}
+
+impl std::fmt::Display for Geometry {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}×{}", self.width, self.height)
+    }
 }
 
 /// The streaming parts of a model, files next to it: one part per convolution level, from
@@ -192,7 +236,17 @@ impl Sidecar {
         if let Some(stream) = &self.stream {
             stream.validate(self.window)?;
         }
+        if let Some(g) = self.geometry
+            && (g.width == 0 || g.height == 0)
+        {
+            return invalid(format!("geometry: {g} has no pixels"));
+        }
         Ok(())
+    }
+
+    /// The TBR grid it was trained on ([`DEFAULT_GEOMETRY`] when the sidecar names none).
+    pub fn geometry(&self) -> Geometry {
+        self.geometry.unwrap_or(DEFAULT_GEOMETRY)
     }
 
     pub fn window_spec(&self) -> WindowSpec {
@@ -300,6 +354,33 @@ mod tests {
         let mut bad = s;
         bad.stream.as_mut().unwrap().levels[0].temporal_pool = 0;
         assert!(bad.validate().unwrap_err().0.contains("temporal_pool is 0"));
+    }
+
+    #[test]
+    fn geometry_defaults_to_edat24_and_judges_frames() {
+        let s: Sidecar = serde_json::from_str(GOOD).unwrap();
+        assert_eq!(s.geometry(), DEFAULT_GEOMETRY);
+        assert!(!serde_json::to_string(&s).unwrap().contains("geometry"));
+        let hd = GOOD.replace(
+            "\"stride\":2,",
+            "\"stride\":2,\"geometry\":{\"width\":320,\"height\":240},",
+        );
+        let g = serde_json::from_str::<Sidecar>(&hd).unwrap().geometry();
+        assert_eq!(g.size(), (320, 240));
+        let g = DEFAULT_GEOMETRY;
+        assert!(g.suits(240, 180) && g.suits(346, 260) && g.suits(214, 160));
+        assert!(!g.suits(1280, 720), "an HD sensor's own grid");
+        assert!(!g.suits(320, 180), "16:9 against 4:3");
+        assert!(!g.suits(128, 96), "under two thirds of the size");
+        let zero = GOOD.replace(
+            "\"stride\":2,",
+            "\"stride\":2,\"geometry\":{\"width\":0,\"height\":240},",
+        );
+        let e = serde_json::from_str::<Sidecar>(&zero)
+            .unwrap()
+            .validate()
+            .unwrap_err();
+        assert!(e.0.contains("geometry"), "{e}");
     }
 
     #[test]

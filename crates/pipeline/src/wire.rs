@@ -9,8 +9,10 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// The model frame's geometry (64×64×3, HWC), defined where frames are made.
 pub use evgest_frames::model_input::{FRAME_CHANNELS, FRAME_SIDE, FRAME_VALUES};
-/// The largest sensor a frame can carry the TBR image of (DAVIS346).
-pub const MAX_SENSOR_PIXELS: usize = 346 * 260;
+/// The largest TBR grid a frame carries the image of: a 1280×720 sensor (Sony IMX636)
+/// unbinned. A camera is usually fitted to its model first (`--roi`, `--downscale`), so
+/// most frames use a small part of it; see docs/ARCHITECTURE.md, "Any geometry".
+pub const MAX_TBR_PIXELS: usize = 1280 * 720;
 /// The most classes a classification carries.
 pub const MAX_CLASSES: usize = 16;
 /// Bytes of a short fixed-size name (class, model, counter).
@@ -134,14 +136,14 @@ pub struct Frame {
     pub header: FrameHeader,
     pub values: [f32; FRAME_VALUES],
     /// Row-major grey TBR image, `tbr_width × tbr_height` bytes used.
-    pub tbr: [u8; MAX_SENSOR_PIXELS],
+    pub tbr: [u8; MAX_TBR_PIXELS],
 }
 
 impl Frame {
     /// The used part of the TBR image.
     pub fn tbr_pixels(&self) -> &[u8] {
         let n = self.header.tbr_width as usize * self.header.tbr_height as usize;
-        &self.tbr[..n.min(MAX_SENSOR_PIXELS)]
+        &self.tbr[..n.min(MAX_TBR_PIXELS)]
     }
 }
 
@@ -394,8 +396,8 @@ mod tests {
             channel_order: u8, accumulation: u8, accumulation_area_px: u16, tbr_width: u16,
             tbr_height: u16, accumulation_events: u32, segment: u32, _reserved: u32,
         ]);
-        no_padding!(Frame, 88 + FRAME_VALUES * 4 + MAX_SENSOR_PIXELS, [
-            header: FrameHeader, values: [f32; FRAME_VALUES], tbr: [u8; MAX_SENSOR_PIXELS],
+        no_padding!(Frame, 88 + FRAME_VALUES * 4 + MAX_TBR_PIXELS, [
+            header: FrameHeader, values: [f32; FRAME_VALUES], tbr: [u8; MAX_TBR_PIXELS],
         ]);
         no_padding!(Classification, 4 * 8 + 2 * 4 + MAX_CLASSES * 36 + 32 + 4 * 4 + 3 * 8, [
             first_frame: u64, last_frame: u64, t_start: i64, t_end: i64, n_classes: u32,

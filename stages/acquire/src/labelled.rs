@@ -23,6 +23,7 @@ use evgest_formats::labels::{self, Labelled};
 use evgest_formats::npy;
 use evgest_formats::recording::{RawEvent, Recording};
 use evgest_formats::sensor::Sensor;
+use evgest_pipeline::camera::SensorArgs;
 use evgest_pipeline::gaps::SequenceGaps;
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime};
@@ -102,8 +103,8 @@ pub struct LabelsArgs {
     pub split_into: Option<PathBuf>,
     #[arg(long, value_delimiter = ',', default_value = DEFAULT_CLASSES)]
     pub classes: Vec<String>,
-    #[arg(long, default_value = "davis240c")]
-    pub sensor: Sensor,
+    #[command(flatten)]
+    pub camera: SensorArgs,
 }
 
 evgest_pipeline::declare_stats! {
@@ -390,7 +391,7 @@ impl Bench {
     fn batch(&mut self, h: &BatchHeader, events: &[Event]) -> Result<()> {
         self.stats
             .add(Count::Missed, self.batches.push(h.batch_seq));
-        let Some(sensor) = Sensor::from_size(h.sensor_width, h.sensor_height) else {
+        let Ok(sensor) = Sensor::of_size(h.sensor_width, h.sensor_height) else {
             self.stats.add(Count::Outside, events.len() as u64);
             return Ok(());
         };
@@ -697,7 +698,7 @@ pub fn run_labels(args: LabelsArgs) -> Result<()> {
             })?;
         stretches.push((c, l.t_start, l.t_end));
     }
-    let rec = Recording::open(&args.recording, args.sensor)?;
+    let rec = Recording::open(&args.recording, args.camera.sensor())?;
     let events = rec.events;
     if args.plot.is_none() && args.split_into.is_none() {
         bail!("say what to do: --plot PNG and/or --split-into DIR");

@@ -7,6 +7,7 @@ use evgest_formats::jaer::DatagramFormat;
 use evgest_formats::sensor::Sensor;
 use evgest_formats::sequence::{SequenceTracker, Verdict};
 use evgest_formats::time::StreamClock;
+use evgest_pipeline::camera::SensorArgs;
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, IpcArgs, StageRuntime};
 use evgest_pipeline::stats::StatsRecorder;
@@ -60,9 +61,8 @@ pub struct ListenArgs {
     /// Accept datagrams only from these IP addresses (repeatable); others are dropped and counted.
     #[arg(long = "allow-sender", value_name = "IP")]
     pub allow_sender: Vec<IpAddr>,
-    /// The camera: sets the address layout and the image size.
-    #[arg(long, default_value = "davis240c")]
-    pub sensor: Sensor,
+    #[command(flatten)]
+    pub camera: SensorArgs,
     /// Kernel receive buffer to ask for, bytes (absorbs bursts while a batch is published).
     #[arg(long, default_value_t = 8 << 20, value_name = "BYTES")]
     pub recv_buffer: usize,
@@ -446,7 +446,7 @@ pub fn run(args: ListenArgs) -> Result<()> {
     let names = rt.names().clone();
     let sender = ipc::events_sender(rt.node(), &names)?;
     let mut acq = Acquire {
-        sensor: args.sensor,
+        sensor: args.camera.sensor(),
         wire: args.format,
         format: args.jaer.format(),
         allow: args.allow_sender.clone(),
@@ -474,7 +474,7 @@ pub fn run(args: ListenArgs) -> Result<()> {
         socket.local_addr()?,
         args.format,
         names.events(),
-        args.sensor
+        args.camera.sensor()
     ));
     let mut buf = vec![0u8; 65_536];
     let kernel_drops = crate::kernel_drops::KernelDrops::new(&socket);

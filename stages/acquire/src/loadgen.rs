@@ -7,7 +7,8 @@
 
 use crate::listen::FormatArgs;
 use anyhow::{Context, Result};
-use evgest_formats::sensor::{RawDvs, Sensor};
+use evgest_formats::sensor::RawDvs;
+use evgest_pipeline::camera::SensorArgs;
 use evgest_pipeline::runtime::Shutdown;
 use rand::{RngExt, SeedableRng};
 use std::net::{SocketAddr, UdpSocket};
@@ -37,8 +38,8 @@ pub struct LoadArgs {
     /// Events per datagram (jAER's maximum: 7874).
     #[arg(long, default_value_t = evgest_formats::jaer::MAX_EVENTS_PER_DATAGRAM)]
     pub events_per_datagram: usize,
-    #[arg(long, default_value = "davis240c")]
-    pub sensor: Sensor,
+    #[command(flatten)]
+    pub camera: SensorArgs,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     #[command(flatten)]
@@ -68,10 +69,10 @@ pub fn run(args: LoadArgs) -> Result<()> {
     let socket = UdpSocket::bind("127.0.0.1:0").context("opening a UDP socket")?;
     let _ = socket2::SockRef::from(&socket).set_send_buffer_size(8 << 20);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
-    let (w, h) = (args.sensor.width(), args.sensor.height());
+    let (w, h) = (args.camera.sensor().width(), args.camera.sensor().height());
     let addresses: Vec<u32> = (0..per * 16)
         .map(|_| {
-            args.sensor.encode_address(RawDvs {
+            args.camera.sensor().encode_address(RawDvs {
                 raw_x: rng.random_range(0..w),
                 raw_y: rng.random_range(0..h),
                 on: rng.random(),

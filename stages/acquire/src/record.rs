@@ -152,8 +152,8 @@ impl Recorder {
     }
 
     fn batch(&mut self, h: &BatchHeader, events: &[Event]) -> Result<()> {
-        let Some(sensor) = Sensor::from_size(h.sensor_width, h.sensor_height) else {
-            // acquire only publishes the sensors it knows; counted, never a crash.
+        let Ok(sensor) = Sensor::of_size(h.sensor_width, h.sensor_height) else {
+            // acquire only publishes sizes a sensor can have; counted, never a crash.
             self.stats.add(Count::Outside, events.len() as u64);
             return Ok(());
         };

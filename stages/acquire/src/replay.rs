@@ -4,7 +4,8 @@ use crate::listen::FormatArgs;
 use anyhow::{Context, Result};
 use evgest_formats::pacing::{Packing, datagrams, due_after};
 use evgest_formats::recording::{concatenate, open_all};
-use evgest_formats::sensor::{RawDvs, Sensor};
+use evgest_formats::sensor::RawDvs;
+use evgest_pipeline::camera::SensorArgs;
 use evgest_pipeline::runtime::Shutdown;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
@@ -46,9 +47,8 @@ pub struct ReplayArgs {
     /// The first datagram's sequence number (jAER starts at 1 and wraps from 2³¹−1 to 0).
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub first_seq: u32,
-    /// The camera the recordings come from (address layout).
-    #[arg(long, default_value = "davis240c")]
-    pub sensor: Sensor,
+    #[command(flatten)]
+    pub camera: SensorArgs,
     #[command(flatten)]
     pub format: FormatArgs,
 }
@@ -60,7 +60,7 @@ pub fn run(args: ReplayArgs) -> Result<()> {
         args.speed
     );
     let shutdown = Shutdown::install()?;
-    let recordings = open_all(&args.recordings, args.sensor)?;
+    let recordings = open_all(&args.recordings, args.camera.sensor())?;
     let (events, segments) = concatenate(&recordings, args.gap_us);
     anyhow::ensure!(!events.is_empty(), "the recordings hold no events");
     let packing = Packing {
@@ -129,7 +129,7 @@ pub fn run(args: ReplayArgs) -> Result<()> {
             }
             words.clear();
             words.extend(chunk.iter().map(|e| {
-                let addr = args.sensor.encode_address(RawDvs {
+                let addr = args.camera.sensor().encode_address(RawDvs {
                     raw_x: e.raw_x,
                     raw_y: e.raw_y,
                     on: e.on,

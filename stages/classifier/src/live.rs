@@ -77,6 +77,7 @@ evgest_pipeline::declare_stats! {
         StreamReused = "stream_steps_reused",
         StreamAudits = "stream_audits",
         StreamAuditMismatches = "stream_audit_mismatches",
+        OtherGeometry = "frames_other_geometry",
     }
 }
 
@@ -144,6 +145,31 @@ fn misfit(net: &Network, h: &FrameHeader) -> Option<Misfit> {
         });
     }
     None
+}
+
+/// Whether a frame's TBR grid is far from the one the model was trained on (classified all
+/// the same, but less well): what to set on the framer so they fit.
+fn geometry_note(net: &Network, h: &FrameHeader) -> Option<String> {
+    let want = net.card.geometry();
+    if want.suits(h.tbr_width, h.tbr_height) {
+        return None;
+    }
+    Some(format!(
+        "the frames are made on a {}×{} TBR grid, but model '{}' was trained on {want}; start \
+         the framer with --model-geometry {}x{} (and --roi auto --downscale auto, the \
+         defaults, to fit the camera to it){}",
+        h.tbr_width,
+        h.tbr_height,
+        net.card.name,
+        want.width,
+        want.height,
+        if (h.tbr_width as u32) * (h.tbr_height as u32) < (want.width as u32) * (want.height as u32)
+        {
+            "; a camera with fewer pixels than that cannot be fitted up: expect lower accuracy"
+        } else {
+            ""
+        }
+    ))
 }
 
 /// A model with everything derived from its sidecar; replaced as a whole on reload.
@@ -322,6 +348,15 @@ impl Classifier {
                 );
             }
             return false;
+        }
+        if let Some(why) = geometry_note(&self.model.net, &f.header) {
+            self.stats.add(Count::OtherGeometry, 1);
+            if !std::mem::replace(&mut self.warned[Count::OtherGeometry as usize], true) {
+                eprintln!(
+                    "evgest-classifier: warning: {why}; counted as {}",
+                    Count::OtherGeometry.name()
+                );
+            }
         }
         let mut values = self
             .spare

@@ -7,8 +7,8 @@ use crate::network::{InferenceMode, Network, argmax};
 use crate::stream::WindowKey;
 use anyhow::{Context, Result, bail};
 use evgest_formats::recording::{Recording, Segment, concatenate, open_all};
-use evgest_formats::sensor::Sensor;
-use evgest_frames::{OfflineFrames, frame_events_with};
+use evgest_frames::{OfflineFrames, frame_events_fitted};
+use evgest_pipeline::camera::{FitArgs, SensorArgs};
 use evgest_pipeline::training::augment::Augment;
 use evgest_pipeline::window::{SlidingWindow, WindowSpec};
 use evgest_plot::{Span, timeline_png};
@@ -22,7 +22,7 @@ use std::time::Instant;
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct OfflineArgs {
-    /// Recordings (.npy, .aedat, .aedat4 or .mcap with events), classified as one stream, back to back.
+    /// Recordings (.npy, .aedat, .aedat4, .raw or .mcap with events), classified as one stream, back to back.
     #[arg(required = true, value_name = "RECORDING")]
     pub recordings: Vec<PathBuf>,
     #[arg(long, default_value = crate::live::DEFAULT_MODEL, value_name = "PATH")]
@@ -38,8 +38,11 @@ pub struct OfflineArgs {
     /// Output folder for windows.csv, summary.json and timeline.png.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    #[arg(long, default_value = "davis240c")]
-    pub sensor: Sensor,
+    #[command(flatten)]
+    pub camera: SensorArgs,
+    /// How the camera is fitted to the model (auto: to the `geometry` its sidecar names).
+    #[command(flatten)]
+    pub fit: FitArgs,
     /// Robot-side config (`[validation]`, `plan`): also run the validator and the plan
     /// tracker, write validated.csv and compare raw and validated streams.
     #[arg(long, value_name = "TOML")]
@@ -237,7 +240,12 @@ pub fn run(args: OfflineArgs) -> Result<()> {
     }
     let mut validator = config.validation.clone().map(Validator::new);
     let mut tracker = config.plan.clone().map(PlanTracker::new);
-    let mut recordings = open_all(&args.recordings, args.sensor)?;
+    let sensor = args.camera.sensor();
+    let fit = args.fit.fit(sensor, net.card.geometry().size())?;
+    if !fit.is_identity() {
+        eprintln!("evgest-classifier offline: TBR on {}", fit.describe());
+    }
+    let mut recordings = open_all(&args.recordings, sensor)?;
     args.degrade.apply(&mut recordings)?;
     let (events, segments) = concatenate(&recordings, 0);
     let truth = match &args.labels {
@@ -249,9 +257,10 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         None => truth_from_segments(&segments, &classes)?,
     };
     // Framed the way the model's sidecar says (time, count or area), as its training frames were.
-    let frames = frame_events_with(
+    let frames = frame_events_fitted(
         &events,
-        args.sensor,
+        sensor,
+        fit,
         net.card.tbr,
         net.card.accumulation,
         net.card.channel_order,

@@ -13,10 +13,13 @@ use crate::network::{Network, argmax};
 use anyhow::{Context, Result, bail};
 use evgest_formats::recording::{RawEvent, Recording};
 use evgest_formats::sensor::Sensor;
-use evgest_frames::frame_events_with;
+use evgest_frames::fit::{Downscale, Fit, RoiChoice};
+use evgest_frames::frame_events_fitted;
 use evgest_frames::model_input::empty_frame;
+use evgest_pipeline::camera::SensorArgs;
 use evgest_pipeline::training::augment::{Augment, DEFAULT_PERTURBATIONS};
 use evgest_pipeline::training::corpus::Corpus;
+use evgest_pipeline::training::resample::to_geometry;
 use evgest_pipeline::training::{Short, time_cut, window_frames, windows};
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -46,8 +49,21 @@ pub struct RobustnessArgs {
     /// Writes robustness.json and robustness.md here.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    #[arg(long, default_value = "davis240c")]
-    pub sensor: Sensor,
+    #[command(flatten)]
+    pub camera: SensorArgs,
+    /// Also test the recordings as another camera would have recorded the same scene:
+    /// their events mapped to its geometry (`evgest_pipeline::training::resample`: sub-pixel
+    /// jitter, event density scaled with the pixels), then fitted to each model as the
+    /// framer's `--roi auto --downscale auto` would. A row `camera=NAME` each; repeat.
+    #[arg(long = "as-camera", value_name = "SENSOR")]
+    pub as_cameras: Vec<Sensor>,
+}
+
+/// What a row of the table does to the held-out events.
+#[derive(Clone, Debug)]
+enum Row {
+    Perturb(Augment),
+    Camera(Sensor),
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -95,7 +111,9 @@ fn classify_part(
 ) -> Result<()> {
     let c = &net.card;
     let window = c.window;
-    let frames = frame_events_with(events, sensor, c.tbr, c.accumulation, c.channel_order);
+    let size = (sensor.width(), sensor.height());
+    let fit = Fit::resolve(size, RoiChoice::Auto, Downscale::Auto, c.geometry().size())?;
+    let frames = frame_events_fitted(events, sensor, fit, c.tbr, c.accumulation, c.channel_order);
     for at in windows(frames.len(), window, 1, Short::Pad) {
         let ids: Vec<Option<usize>> = window_frames(at, frames.len(), window).collect();
         let probs = net
@@ -150,7 +168,7 @@ pub fn run(args: RobustnessArgs) -> Result<()> {
             args.test_fraction
         );
     }
-    let specs: Vec<String> = if args.perturbations.is_empty() {
+    let mut specs: Vec<String> = if args.perturbations.is_empty() {
         DEFAULT_PERTURBATIONS
             .iter()
             .map(|s| s.to_string())
@@ -158,10 +176,14 @@ pub fn run(args: RobustnessArgs) -> Result<()> {
     } else {
         args.perturbations.clone()
     };
-    let perturbations: Vec<Augment> = specs
+    let mut rows: Vec<Row> = specs
         .iter()
-        .map(|s| s.parse::<Augment>())
+        .map(|s| s.parse::<Augment>().map(Row::Perturb))
         .collect::<Result<_, _>>()?;
+    for camera in &args.as_cameras {
+        specs.push(format!("camera={camera}"));
+        rows.push(Row::Camera(*camera));
+    }
     let mut nets = Vec::new();
     for m in &args.models {
         nets.push(Network::load(m).with_context(|| format!("loading {}", m.display()))?);
@@ -181,7 +203,7 @@ pub fn run(args: RobustnessArgs) -> Result<()> {
     let corpus = Corpus::find(&args.root, &classes)?;
     let mut parts = Vec::new();
     for s in &corpus.sources {
-        let rec = Recording::open(&s.path, args.sensor)?;
+        let rec = Recording::open(&s.path, args.camera.sensor())?;
         let events = match (args.part, rec.events.first(), rec.events.last()) {
             (Part::Test, Some(a), Some(b)) => {
                 let cut = time_cut(a.t, b.t, args.test_fraction);
@@ -191,12 +213,14 @@ pub fn run(args: RobustnessArgs) -> Result<()> {
         };
         parts.push((s.class, events));
     }
-    // Padding in each model's own channel order.
-    let (w, h) = (args.sensor.width(), args.sensor.height());
+    // Padding in each model's own channel order (an empty TBR image is the same frame
+    // whatever its size).
+    let (w, h) = (args.camera.sensor().width(), args.camera.sensor().height());
     let empties: Vec<Vec<f32>> = nets
         .iter()
         .map(|n| empty_frame(w, h, n.card.channel_order))
         .collect();
+    let source = args.camera.sensor();
     // Two models of one name (an old and a new default) are told apart by their folder.
     let names: Vec<String> = nets
         .iter()
@@ -214,22 +238,37 @@ pub fn run(args: RobustnessArgs) -> Result<()> {
         })
         .collect();
     let mut cells: Vec<Vec<Cell>> = Vec::new();
-    for (spec, a) in specs.iter().zip(&perturbations) {
-        let perturbed: Vec<(usize, Vec<RawEvent>)> = parts
-            .iter()
-            .enumerate()
-            .map(|(i, (class, ev))| {
-                (
-                    *class,
-                    a.apply_seeded(ev, args.sensor, args.seed + i as u64),
-                )
-            })
-            .collect();
+    for (spec, how) in specs.iter().zip(&rows) {
+        let (sensor, perturbed): (Sensor, Vec<(usize, Vec<RawEvent>)>) = match how {
+            Row::Perturb(a) => (
+                source,
+                parts
+                    .iter()
+                    .enumerate()
+                    .map(|(i, (class, ev))| {
+                        (*class, a.apply_seeded(ev, source, args.seed + i as u64))
+                    })
+                    .collect(),
+            ),
+            Row::Camera(camera) => (
+                *camera,
+                parts
+                    .iter()
+                    .enumerate()
+                    .map(|(i, (class, ev))| {
+                        (
+                            *class,
+                            to_geometry(ev, source, *camera, args.seed + i as u64),
+                        )
+                    })
+                    .collect(),
+            ),
+        };
         let mut row = Vec::new();
         for (net, empty) in nets.iter_mut().zip(&empties) {
             let mut confusion = vec![vec![0u64; classes.len()]; classes.len()];
             for (class, ev) in &perturbed {
-                classify_part(net, ev, args.sensor, empty, &mut confusion, *class)?;
+                classify_part(net, ev, sensor, empty, &mut confusion, *class)?;
             }
             row.push(Cell::from_confusion(confusion));
         }
@@ -252,9 +291,10 @@ pub fn run(args: RobustnessArgs) -> Result<()> {
         "root": args.root, "part": format!("{:?}", args.part).to_lowercase(),
         "test_fraction": args.test_fraction, "seed": args.seed, "classes": classes,
         "models": args.models.iter().zip(&names).map(|(p, n)| serde_json::json!({"path": p, "name": n})).collect::<Vec<_>>(),
-        "rows": specs.iter().zip(&perturbations).zip(&cells).map(|((s, a), row)| serde_json::json!({
-            "perturbation": s, "augment": a, "models": row,
-        })).collect::<Vec<_>>(),
+        "rows": specs.iter().zip(&rows).zip(&cells).map(|((s, how), row)| match how {
+            Row::Perturb(a) => serde_json::json!({"perturbation": s, "augment": a, "models": row}),
+            Row::Camera(c) => serde_json::json!({"perturbation": s, "camera": c, "models": row}),
+        }).collect::<Vec<_>>(),
     });
     std::fs::write(
         args.out.join("robustness.json"),

@@ -5,9 +5,9 @@ use crate::FrameArgs;
 use anyhow::{Context, Result, bail};
 use evgest_formats::npy::F32Writer;
 use evgest_formats::recording::{RawEvent, Recording};
-use evgest_formats::sensor::Sensor;
-use evgest_frames::frame_events_with;
+use evgest_frames::frame_events_fitted;
 use evgest_frames::model_input::empty_frame;
+use evgest_pipeline::camera::SensorArgs;
 use evgest_pipeline::training::augment::{Augment, AugmentRanges};
 use evgest_pipeline::training::corpus::Corpus;
 use evgest_pipeline::training::{
@@ -25,7 +25,7 @@ use std::path::PathBuf;
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct DatasetArgs {
-    /// Folder with one sub-folder per class holding `<name>_events.npy`, `<name>.aedat`
+    /// Folder with one sub-folder per class holding `<name>_events.npy`, `<name>.raw`, `<name>.aedat`
     /// (jAER, or `evgest-acquire record`) or `<name>.aedat4` (iniVation DV) recordings
     /// (EDAT24's layout).
     #[arg(value_name = "ROOT")]
@@ -85,8 +85,8 @@ pub struct DatasetArgs {
     pub balance: bool,
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
-    #[arg(long, default_value = "davis240c")]
-    pub sensor: Sensor,
+    #[command(flatten)]
+    pub camera: SensorArgs,
     #[command(flatten)]
     pub frame: FrameArgs,
 }
@@ -202,7 +202,10 @@ pub fn run(args: DatasetArgs) -> Result<()> {
     if let Some(px) = args.max_shift_px {
         ranges.max_shift_px = px;
     }
-    let empty = empty_frame(args.sensor.width(), args.sensor.height(), order);
+    let sensor = args.camera.sensor();
+    let fit = args.frame.fit(sensor)?;
+    let (grid_w, grid_h) = fit.output_size();
+    let empty = empty_frame(grid_w, grid_h, order);
     let bar = ProgressBar::new(corpus.sources.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{prefix:>8} [{bar:30}] {pos}/{len} recordings {msg}")?
@@ -214,7 +217,7 @@ pub fn run(args: DatasetArgs) -> Result<()> {
     for src in &corpus.sources {
         let (class, path) = (&src.class, &src.path);
         bar.set_message(path.file_name().unwrap().to_string_lossy().into_owned());
-        let rec = Recording::open(path, args.sensor)?;
+        let rec = Recording::open(path, args.camera.sensor())?;
         let events = rec.events;
         let source = path.display().to_string();
         let (train_ev, test_ev): (Vec<RawEvent>, Vec<RawEvent>) =
@@ -230,7 +233,7 @@ pub fn run(args: DatasetArgs) -> Result<()> {
             };
         let mut add =
             |events: &[RawEvent], test: bool, variant: Option<Augment>, parts: &mut Vec<Part>| {
-                let f = frame_events_with(events, args.sensor, tbr, accumulation, order);
+                let f = frame_events_fitted(events, sensor, fit, tbr, accumulation, order);
                 let ws = windows(f.len(), args.window, args.step, args.short);
                 if ws.is_empty() && !f.is_empty() {
                     skipped_short += 1;
@@ -254,7 +257,7 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         if !train_ev.is_empty() {
             for _ in 0..args.augment {
                 let a = Augment::draw(&ranges, &mut rng);
-                let mut augmented = a.apply(&train_ev, args.sensor, &mut rng);
+                let mut augmented = a.apply(&train_ev, args.camera.sensor(), &mut rng);
                 if rng.random::<f64>() < args.crop_share {
                     crop(&mut augmented, &mut rng);
                 }
@@ -413,7 +416,8 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         "channel_order": order,
         "tbr": tbr,
         "accumulation": accumulation,
-        "sensor": args.sensor.name(),
+        "sensor": sensor.name(),
+        "geometry": {"width": grid_w, "height": grid_h},
         "seed": args.seed,
         "split": args.split,
         "hold_out": args.hold_out,

@@ -14,7 +14,7 @@ use evgest_pipeline::late_grace::{GraceMode, LateGrace};
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
 use evgest_pipeline::wire::{
-    BatchHeader, Event, Frame, FrameHeader, MAX_SENSOR_PIXELS, StageId, now_ns,
+    BatchHeader, Event, Frame, FrameHeader, MAX_TBR_PIXELS, StageId, now_ns,
 };
 use std::time::{Duration, Instant};
 
@@ -54,6 +54,8 @@ evgest_pipeline::declare_stats! {
         Unfinished = "unfinished_frames",
         Streams = "stream_changes",
         SkippedGap = "skipped_gap_frames",
+        Cropped = "cropped_outside_roi",
+        Unfittable = "drop_unfittable_sensor",
     }
 }
 
@@ -100,11 +102,12 @@ impl FrameMaking {
     }
 }
 
-/// The frame path of one sensor size.
+/// The frame path of one sensor size: `frames` is `None` when the size cannot be fitted
+/// to the model with the options given (its events are dropped and counted).
 struct SensorPipeline {
     width: u16,
     height: u16,
-    frames: FramePipeline,
+    frames: Option<FramePipeline>,
 }
 
 /// Where the measurement of the stream's pace started: a batch's arrival and the sensor
@@ -122,9 +125,12 @@ struct Reported {
     skipped: u64,
     outside: u64,
     unfinished: u64,
+    cropped: u64,
 }
 
 struct Framer {
+    /// How each sensor size that comes is fitted to the model.
+    frame: FrameArgs,
     making: FrameMaking,
     pipeline: Option<SensorPipeline>,
     /// The acquire run whose batches are being framed.
@@ -163,7 +169,7 @@ impl Framer {
             return;
         };
         let p = sample.payload_mut().as_mut_ptr();
-        let n_tbr = g.pixels.len().min(MAX_SENSOR_PIXELS);
+        let n_tbr = g.pixels.len().min(MAX_TBR_PIXELS);
         // SAFETY: every field of the Frame is written below before `assume_init`.
         unsafe {
             std::ptr::addr_of_mut!((*p).header).write(FrameHeader {
@@ -190,7 +196,7 @@ impl Framer {
             std::ptr::copy_nonoverlapping(values.as_ptr(), v, values.len());
             let t = std::ptr::addr_of_mut!((*p).tbr).cast::<u8>();
             std::ptr::copy_nonoverlapping(g.pixels.as_ptr(), t, n_tbr);
-            std::ptr::write_bytes(t.add(n_tbr), 0, MAX_SENSOR_PIXELS - n_tbr);
+            std::ptr::write_bytes(t.add(n_tbr), 0, MAX_TBR_PIXELS - n_tbr);
         }
         let sample = unsafe { sample.assume_init() };
         match sample.send() {
@@ -206,20 +212,21 @@ impl Framer {
         &mut self,
         f: impl FnOnce(&mut FramePipeline, &mut dyn FnMut(&GreyFrame, &[f32], Duration)),
     ) {
-        let Some(pipe) = self.pipeline.as_mut() else {
+        let Some(pipe) = self.pipeline.as_mut().and_then(|p| p.frames.as_mut()) else {
             return;
         };
         let (frames, stats, making) = (&self.frames, &mut self.stats, &self.making);
-        f(&mut pipe.frames, &mut |g, values, processing| {
+        f(pipe, &mut |g, values, processing| {
             stats.time(Step::Process, processing);
             Framer::publish(frames, stats, g, values, making);
         });
-        let tbr = pipe.frames.tbr();
+        let tbr = pipe.tbr();
         let now = Reported {
             late: tbr.late_events(),
             skipped: tbr.skipped_frames(),
             outside: tbr.outside_events(),
             unfinished: tbr.unfinished_frames(),
+            cropped: pipe.cropped_events(),
         };
         let was = std::mem::replace(&mut self.reported, now);
         let now = &self.reported;
@@ -228,6 +235,7 @@ impl Framer {
         self.stats.add(Count::Outside, now.outside - was.outside);
         self.stats
             .add(Count::Unfinished, now.unfinished - was.unfinished);
+        self.stats.add(Count::Cropped, now.cropped - was.cropped);
     }
 
     fn batch(&mut self, h: &BatchHeader, events: &[Event]) {
@@ -266,19 +274,12 @@ impl Framer {
             self.grace.reset();
         }
         if self.pipeline.is_none() {
-            let m = &self.making;
-            self.pipeline = Some(SensorPipeline {
-                width: h.sensor_width,
-                height: h.sensor_height,
-                frames: FramePipeline::with_accumulation(
-                    m.tbr,
-                    m.accumulation,
-                    h.sensor_width,
-                    h.sensor_height,
-                    m.channel_order,
-                ),
-            });
+            self.pipeline = Some(self.sensor_pipeline(h.sensor_width, h.sensor_height));
             self.reported = Reported::default();
+        }
+        if self.pipeline.as_ref().is_some_and(|p| p.frames.is_none()) {
+            self.stats.add(Count::Unfittable, events.len() as u64);
+            return;
         }
         self.making.input_recv_ns = h.recv_ns;
         self.last_batch_at = Instant::now();
@@ -305,6 +306,41 @@ impl Framer {
         });
         self.stats
             .time(Step::Create, t0.elapsed().saturating_sub(processing));
+    }
+
+    /// The frame path for a sensor of this size, fitted to the model; says how, once per
+    /// size, or why it cannot be.
+    fn sensor_pipeline(&self, width: u16, height: u16) -> SensorPipeline {
+        let m = &self.making;
+        let fitted = evgest_formats::sensor::Sensor::of_size(width, height)
+            .map_err(anyhow::Error::from)
+            .and_then(|sensor| self.frame.fit(sensor));
+        let frames = match fitted {
+            Ok(fit) => {
+                eprintln!(
+                    "evgest-framer: a {width}×{height} camera: TBR on {}",
+                    fit.describe()
+                );
+                Some(FramePipeline::fitted(
+                    m.tbr,
+                    m.accumulation,
+                    fit,
+                    m.channel_order,
+                ))
+            }
+            Err(e) => {
+                eprintln!(
+                    "evgest-framer: a {width}×{height} camera's events are dropped \
+                     (drop_unfittable_sensor): {e:#}"
+                );
+                None
+            }
+        };
+        SensorPipeline {
+            width,
+            height,
+            frames,
+        }
     }
 
     /// Follows how fast sensor time passes on the wall clock: from the stream's first batch
@@ -336,10 +372,10 @@ impl Framer {
     /// Count and area frames have no end in time (`current_end` is `None`): none is closed
     /// or invented.
     fn idle(&mut self) {
-        let Some(pipe) = self.pipeline.as_ref() else {
+        let Some(pipe) = self.pipeline.as_ref().and_then(|p| p.frames.as_ref()) else {
             return;
         };
-        let Some(end) = pipe.frames.tbr().current_end() else {
+        let Some(end) = pipe.tbr().current_end() else {
             return;
         };
         let waited_us = self.last_batch_at.elapsed().as_micros() as f64;
@@ -400,7 +436,8 @@ impl Stage for Framer {
         let end = self
             .pipeline
             .as_ref()
-            .and_then(|p| p.frames.tbr().current_end());
+            .and_then(|p| p.frames.as_ref())
+            .and_then(|p| p.tbr().current_end());
         let (Some(end), Some(rate)) = (end, self.making.sensor_rate) else {
             return longest;
         };
@@ -429,6 +466,7 @@ pub fn run(args: LiveArgs) -> Result<()> {
     let events = ipc::events_receiver(rt.node(), &names)?;
     let frames = ipc::frames_sender(rt.node(), &names)?;
     let mut framer = Framer {
+        frame: args.frame.clone(),
         making: FrameMaking {
             epoch: 0,
             input_recv_ns: 0,

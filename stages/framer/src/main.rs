@@ -8,9 +8,13 @@ mod synthesize;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
+use evgest_formats::sensor::Sensor;
 use evgest_frames::accumulate::{Accumulation, Mode};
 use evgest_frames::colormap::ChannelOrder;
+use evgest_frames::fit::Fit;
 use evgest_frames::tbr::TbrParams;
+use evgest_pipeline::camera::FitArgs;
+use evgest_pipeline::wire::MAX_TBR_PIXELS;
 
 #[derive(Parser)]
 #[command(
@@ -64,6 +68,13 @@ pub struct FrameArgs {
     /// Channel order of the Jet frames (OpenCV's, and the paper's, is BGR).
     #[arg(long, default_value = "BGR", value_name = "RGB|BGR")]
     pub channel_order: ChannelOrder,
+    #[command(flatten)]
+    pub fit: FitArgs,
+    /// The TBR grid of the model the frames are for, which `--roi auto` and `--downscale
+    /// auto` fit the camera to: WIDTHxHEIGHT or a sensor preset (the model's sidecar names
+    /// it as `geometry`; the default model's is 240x180).
+    #[arg(long, default_value = "240x180", value_name = "WxH")]
+    pub model_geometry: Sensor,
 }
 
 impl FrameArgs {
@@ -74,6 +85,22 @@ impl FrameArgs {
         };
         p.validate()?;
         Ok(p)
+    }
+
+    /// How a `sensor` is fitted to the model, refused when the grid it gives is larger
+    /// than a frame carries.
+    pub fn fit(&self, sensor: Sensor) -> anyhow::Result<Fit> {
+        let model = (self.model_geometry.width(), self.model_geometry.height());
+        let fit = self.fit.fit(sensor, model)?;
+        let (w, h) = fit.output_size();
+        if w as usize * h as usize > MAX_TBR_PIXELS {
+            anyhow::bail!(
+                "the {sensor} fitted as {} gives a {w}×{h} TBR grid, larger than a frame \
+                 carries ({MAX_TBR_PIXELS} pixels): pass a larger --downscale or a smaller --roi",
+                fit.describe()
+            );
+        }
+        Ok(fit)
     }
 
     /// The accumulation, checked against the number of bins.

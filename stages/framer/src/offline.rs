@@ -4,8 +4,8 @@
 use crate::FrameArgs;
 use anyhow::{Context, Result};
 use evgest_formats::recording::{concatenate, open_all};
-use evgest_formats::sensor::Sensor;
-use evgest_frames::frame_events_with;
+use evgest_frames::frame_events_fitted;
+use evgest_pipeline::camera::SensorArgs;
 use evgest_pipeline::wire::FRAME_SIDE;
 use ndarray::{Array3, Array4};
 use ndarray_npy::write_npy;
@@ -19,8 +19,8 @@ pub struct OfflineArgs {
     /// Output folder for tbr.npy, frames.npy and frames.json.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    #[arg(long, default_value = "davis240c")]
-    pub sensor: Sensor,
+    #[command(flatten)]
+    pub camera: SensorArgs,
     /// Sensor time between recordings, µs (as the replayer's --gap-us).
     #[arg(long, default_value_t = 0, value_name = "US")]
     pub gap_us: i64,
@@ -31,11 +31,14 @@ pub struct OfflineArgs {
 pub fn run(args: OfflineArgs) -> Result<()> {
     let tbr = args.frame.tbr()?;
     let accumulation = args.frame.accumulation()?;
-    let recordings = open_all(&args.recordings, args.sensor)?;
+    let sensor = args.camera.sensor();
+    let fit = args.frame.fit(sensor)?;
+    let recordings = open_all(&args.recordings, sensor)?;
     let (events, segments) = concatenate(&recordings, args.gap_us);
-    let frames = frame_events_with(
+    let frames = frame_events_fitted(
         &events,
-        args.sensor,
+        sensor,
+        fit,
         tbr,
         accumulation,
         args.frame.channel_order,
@@ -49,7 +52,8 @@ pub fn run(args: OfflineArgs) -> Result<()> {
     write_npy(args.out.join("tbr.npy"), &grey).context("writing tbr.npy")?;
     write_npy(args.out.join("frames.npy"), &values).context("writing frames.npy")?;
     let meta = serde_json::json!({
-        "sensor": args.sensor.name(),
+        "sensor": sensor.name(),
+        "fit": {"roi": fit.roi().to_string(), "downscale": fit.factor()},
         "tbr": tbr,
         "accumulation": accumulation,
         "channel_order": args.frame.channel_order,

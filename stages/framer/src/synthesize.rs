@@ -11,7 +11,7 @@ use crate::dataset::Ranges;
 use anyhow::{Context, Result, bail};
 use evgest_formats::npy;
 use evgest_formats::recording::{RawEvent, Recording};
-use evgest_formats::sensor::Sensor;
+use evgest_pipeline::camera::SensorArgs;
 use evgest_pipeline::training::augment::Augment;
 use evgest_pipeline::training::bench::take_paths;
 use evgest_pipeline::training::corpus::Corpus;
@@ -47,8 +47,8 @@ pub struct SynthesizeArgs {
     pub test_fraction: f64,
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
-    #[arg(long, default_value = "davis240c")]
-    pub sensor: Sensor,
+    #[command(flatten)]
+    pub camera: SensorArgs,
 }
 
 pub fn run(args: SynthesizeArgs) -> Result<()> {
@@ -70,7 +70,7 @@ pub fn run(args: SynthesizeArgs) -> Result<()> {
         .sources
         .iter()
         .map(|s| {
-            let mut events = Recording::open(&s.path, args.sensor)?.events;
+            let mut events = Recording::open(&s.path, args.camera.sensor())?.events;
             if args.train_part_only
                 && let (Some(a), Some(b)) = (events.first(), events.last())
             {
@@ -90,9 +90,11 @@ pub fn run(args: SynthesizeArgs) -> Result<()> {
             .map(|(_, e)| e)
             .collect();
         for n in 0..args.per_class {
-            let events = base.apply(own[n % own.len()], args.sensor, &mut rng);
+            let events = base.apply(own[n % own.len()], args.camera.sensor(), &mut rng);
             let events = match &ranges {
-                Some(r) => Augment::draw(r, &mut rng).apply(&events, args.sensor, &mut rng),
+                Some(r) => {
+                    Augment::draw(r, &mut rng).apply(&events, args.camera.sensor(), &mut rng)
+                }
                 None => events,
             };
             let (npy_path, labels_path) = take_paths(&dir, "synthetic", n as u32 + 1);

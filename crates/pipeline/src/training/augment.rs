@@ -335,12 +335,12 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let out = a.apply(
             &[ev(100, 0, 5), ev(150, 239, 5), ev(200, 10, 0)],
-            Sensor::Davis240c,
+            Sensor::DAVIS240C,
             &mut rng,
         );
         // x=239+2 leaves the sensor, y=0-1 too: only the first survives, time unchanged at t0.
         assert_eq!(out, vec![ev(100, 2, 4)]);
-        let out = a.apply(&[ev(100, 0, 5), ev(150, 1, 5)], Sensor::Davis240c, &mut rng);
+        let out = a.apply(&[ev(100, 0, 5), ev(150, 1, 5)], Sensor::DAVIS240C, &mut rng);
         assert_eq!(out[1].t, 200);
     }
 
@@ -354,7 +354,7 @@ mod tests {
         let n = a
             .apply(
                 &events,
-                Sensor::Davis240c,
+                Sensor::DAVIS240C,
                 &mut ChaCha8Rng::seed_from_u64(3),
             )
             .len();
@@ -363,7 +363,7 @@ mod tests {
             n,
             a.apply(
                 &events,
-                Sensor::Davis240c,
+                Sensor::DAVIS240C,
                 &mut ChaCha8Rng::seed_from_u64(3)
             )
             .len()
@@ -375,7 +375,7 @@ mod tests {
         };
         let out = a.apply(
             &events,
-            Sensor::Davis240c,
+            Sensor::DAVIS240C,
             &mut ChaCha8Rng::seed_from_u64(3),
         );
         // 0.1 ev/px/s × 43 200 px × ~1 s ≈ 4 320 extra events, sorted in time.
@@ -405,7 +405,7 @@ mod tests {
 
     #[test]
     fn mirror_scale_and_rotation_move_events_about_the_centre() {
-        let s = Sensor::Davis240c;
+        let s = Sensor::DAVIS240C;
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let apply = |spec: &str, e: RawEvent, rng: &mut ChaCha8Rng| {
             spec.parse::<Augment>().unwrap().apply(&[e], s, rng)
@@ -439,12 +439,12 @@ mod tests {
             "speed=2"
                 .parse::<Augment>()
                 .unwrap()
-                .apply(&events, Sensor::Davis240c, &mut rng);
+                .apply(&events, Sensor::DAVIS240C, &mut rng);
         assert_eq!(fast.last().unwrap().t, 500_000);
         let hot = "hot=3"
             .parse::<Augment>()
             .unwrap()
-            .apply(&events, Sensor::Davis240c, &mut rng);
+            .apply(&events, Sensor::DAVIS240C, &mut rng);
         // 3 pixels at 200 Hz over 1 s: 200 events each, on top of the 101.
         assert_eq!(hot.len(), 101 + 3 * 200);
         assert!(hot.windows(2).all(|w| w[0].t <= w[1].t));

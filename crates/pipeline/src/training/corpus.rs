@@ -29,16 +29,19 @@ pub enum CorpusError {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("{0}: no class folders; expected ROOT/<class>/<name>_events.npy (or .aedat, .aedat4)")]
+    #[error(
+        "{0}: no class folders; expected ROOT/<class>/<name>_events.npy (or .aedat, .aedat4, .raw)"
+    )]
     NoClasses(PathBuf),
     #[error(
-        "{dir}: no recordings for class '{class}' (<name>_events.npy, <name>.aedat or \
-         <name>.aedat4); record some, or leave the class out with --classes"
+        "{dir}: no recordings for class '{class}' (<name>_events.npy, <name>.aedat, \
+         <name>.aedat4 or <name>.raw); record some, or leave the class out with --classes"
     )]
     Empty { dir: PathBuf, class: String },
 }
 
-/// The recordings in one class folder, sorted: `<name>_events.npy`, `<name>.aedat4`, and
+/// The recordings in one class folder, sorted: `<name>_events.npy`, `<name>.aedat4`,
+/// `<name>.raw` (Prophesee), and
 /// `<name>.aedat` where no `<name>_events.npy` stands beside it (EDAT24 ships both forms).
 pub fn find_recordings(dir: &Path) -> Result<Vec<PathBuf>, CorpusError> {
     let read = |source| CorpusError::Read {
@@ -49,7 +52,7 @@ pub fn find_recordings(dir: &Path) -> Result<Vec<PathBuf>, CorpusError> {
     for entry in std::fs::read_dir(dir).map_err(read)? {
         let p = entry.map_err(read)?.path();
         let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-        if name.ends_with("_events.npy") || name.ends_with(".aedat4") {
+        if name.ends_with("_events.npy") || name.ends_with(".aedat4") || name.ends_with(".raw") {
             found.push(p);
         } else if let Some(stem) = name.strip_suffix(".aedat")
             && !dir.join(format!("{stem}_events.npy")).exists()
@@ -119,7 +122,7 @@ mod tests {
                 "pick",
                 &["b_events.npy", "b.aedat", "a.aedat", "notes.txt"][..],
             ),
-            ("idle", &["x.aedat4"][..]),
+            ("idle", &["x.aedat4", "y.raw"][..]),
         ] {
             std::fs::create_dir_all(root.join(class)).unwrap();
             for f in files {
@@ -135,9 +138,14 @@ mod tests {
             .collect();
         assert_eq!(
             names,
-            vec![(0, "x.aedat4"), (1, "a.aedat"), (1, "b_events.npy")]
+            vec![
+                (0, "x.aedat4"),
+                (0, "y.raw"),
+                (1, "a.aedat"),
+                (1, "b_events.npy")
+            ]
         );
-        assert_eq!(c.per_class(), vec![1, 2]);
+        assert_eq!(c.per_class(), vec![2, 2]);
         std::fs::create_dir_all(root.join("place")).unwrap();
         let e = Corpus::find(&root, &[]).unwrap_err().to_string();
         assert!(e.contains("no recordings for class 'place'"), "{e}");

@@ -2,11 +2,13 @@
 //! recordings are padded, how train and test are split and classes balanced.
 //!
 //! Pure index arithmetic; `evgest-framer dataset` does the I/O. [`augment`] varies the
-//! events of a recording before they are framed; [`corpus`] finds a folder's recordings.
+//! events of a recording before they are framed, [`resample`] maps them to another
+//! camera's geometry; [`corpus`] finds a folder's recordings.
 
 pub mod augment;
 pub mod bench;
 pub mod corpus;
+pub mod resample;
 
 use rand::Rng;
 use rand::seq::SliceRandom;

@@ -1,0 +1,801 @@
+//! Prophesee's EVT 2.0 and EVT 3.0 event words, and the `.raw` files that hold them.
+//!
+//! A `.raw` file starts with ASCII header lines that begin with `%` (`% evt 3.0`,
+//! `% format EVT3;width=1280;height=720`, `% geometry 1280x720`, …). Prophesee's own files
+//! end the header with `% end`; files written by other tools (faery) do not, so a header
+//! line is a `%` followed by printable ASCII up to a line feed, and the first line that is
+//! not one begins the data. Then come little-endian words:
+//!
+//! - **EVT 2.0**: 32-bit words, the type in bits 31–28. `CD_OFF` (0) and `CD_ON` (1) hold
+//!   the 6 low bits of the time (27–22), x (21–11) and y (10–0); `EVT_TIME_HIGH` (8) holds
+//!   the time's 28 high bits; `EXT_TRIGGER` (10) an external trigger; `OTHERS` (14) and
+//!   `CONTINUED` (15) carry data evgest does not use.
+//! - **EVT 3.0**: 16-bit words, the type in bits 15–12, vectorised: `EVT_ADDR_Y` (0) sets
+//!   the row, `EVT_ADDR_X` (2) is one event at a column with its polarity (bit 11),
+//!   `VECT_BASE_X` (3) sets a column and polarity, `VECT_12` (4) and `VECT_8` (5) are masks
+//!   of events at the next 12 or 8 columns; the time is 24 bits, `EVT_TIME_HIGH` (8) its
+//!   12 high bits (which also clears the low ones) and `EVT_TIME_LOW` (6) its 12 low bits;
+//!   `EXT_TRIGGER` (10), `OTHERS` (14), `CONTINUED_4` (7) and `CONTINUED_12` (15) as above.
+//!
+//! The time high part wraps (EVT 3.0: every 2²⁴ µs, 16.8 s; EVT 2.0: every 2³⁴ µs). A
+//! sensor steps its time high by one, so it wraps by falling its whole range; faery steps
+//! it by up to a quarter of the range across a quiet stretch, so its wraps fall by three
+//! quarters. A time high that falls by more than half its range is a wrap, which reads both
+//! (faery 0.7.1's own reader and the `evt3` package disagree with each other on faery's
+//! wraps; within 16.8 s, where nothing wraps, all three agree), and the decoder's time goes
+//! on growing; a smaller fall is taken as it is. [`Decoder`] keeps its state between calls, so a
+//! stream cut into packets anywhere on a word boundary decodes as the whole would (ROS 2
+//! event packets carry EVT 3.0 this way). Events before the first time high, events of a
+//! vector before its base, and events outside the sensor are dropped and counted; trigger
+//! events are counted, never framed; no input makes it panic or allocate more than the
+//! events it returns (the fuzz target `prophesee` checks this).
+
+use crate::event::Event;
+use crate::recording::{Malformed, RawEvent, Recording, RecordingError};
+use crate::sensor::Sensor;
+use std::io::Read;
+use std::path::Path;
+
+/// The word formats of a `.raw` file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EvtVersion {
+    /// EVT 2.0: 32-bit words.
+    Evt2,
+    /// EVT 3.0: 16-bit vectorised words.
+    Evt3,
+}
+
+impl EvtVersion {
+    /// Bytes per word.
+    pub fn word_bytes(self) -> usize {
+        match self {
+            EvtVersion::Evt2 => 4,
+            EvtVersion::Evt3 => 2,
+        }
+    }
+
+    /// The name Prophesee's headers and ROS 2's event packets use (`evt2`, `evt3`).
+    pub fn name(self) -> &'static str {
+        match self {
+            EvtVersion::Evt2 => "evt2",
+            EvtVersion::Evt3 => "evt3",
+        }
+    }
+}
+
+/// What a `.raw` file's header says.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RawHeader {
+    pub version: EvtVersion,
+    /// `(width, height)` from `% geometry` or `% format`, if the header gives one.
+    pub size: Option<(u16, u16)>,
+    /// Where the words begin.
+    pub data_start: usize,
+    /// Whether it ended with `% end` (Prophesee's own files) rather than at the first
+    /// line that is not a header line (faery's).
+    pub end_marker: bool,
+}
+
+/// The longest header evgest reads: Prophesee's run to a few hundred bytes.
+pub const MAX_HEADER_BYTES: usize = 64 * 1024;
+
+/// Reads a `.raw` file's header.
+pub fn parse_header(bytes: &[u8]) -> Result<RawHeader, Malformed> {
+    let mut pos = 0;
+    let mut version = None;
+    let mut geometry = None;
+    let mut format_size = None;
+    let mut end_marker = false;
+    while pos < bytes.len() && bytes[pos] == b'%' {
+        let len = match header_line_len(&bytes[pos..]) {
+            Line::Text(len) if pos + len <= MAX_HEADER_BYTES => len,
+            Line::Text(_) | Line::TooLong => {
+                return Err(Malformed(format!(
+                    "the header runs past {MAX_HEADER_BYTES} bytes; this is not a Prophesee \
+                     .raw file"
+                )));
+            }
+            Line::Binary => break, // a '%' that begins binary data, not a line
+        };
+        let line = std::str::from_utf8(&bytes[pos + 1..pos + len - 1])
+            .expect("header lines are ASCII")
+            .trim();
+        pos += len;
+        if line == "end" {
+            end_marker = true;
+            break;
+        }
+        let (key, value) = line.split_once(' ').unwrap_or((line, ""));
+        match key {
+            "evt" => {
+                version = Some(match value.trim() {
+                    "2.0" => EvtVersion::Evt2,
+                    "3.0" => EvtVersion::Evt3,
+                    other => return Err(unsupported_version(other)),
+                })
+            }
+            "format" => {
+                let mut fields = value.trim().split(';');
+                let name = fields.next().unwrap_or("");
+                let v = match name {
+                    "EVT2" => EvtVersion::Evt2,
+                    "EVT3" => EvtVersion::Evt3,
+                    other => return Err(unsupported_version(other)),
+                };
+                if version.is_some_and(|known| known != v) {
+                    return Err(Malformed(format!(
+                        "the header names two event formats (`% evt` and `% format {name}`)"
+                    )));
+                }
+                version = Some(v);
+                let (mut w, mut h) = (None, None);
+                for field in fields {
+                    match field.split_once('=') {
+                        Some(("width", n)) => w = Some(parse_side(n, "width")?),
+                        Some(("height", n)) => h = Some(parse_side(n, "height")?),
+                        _ => {}
+                    }
+                }
+                if let (Some(w), Some(h)) = (w, h) {
+                    format_size = Some((w, h));
+                }
+            }
+            "geometry" => {
+                let (w, h) = value.trim().split_once('x').ok_or_else(|| {
+                    Malformed(format!("`% geometry {value}` is not WIDTHxHEIGHT"))
+                })?;
+                geometry = Some((parse_side(w, "width")?, parse_side(h, "height")?));
+            }
+            _ => {}
+        }
+    }
+    let version = version.ok_or_else(|| {
+        Malformed(
+            "no `% evt 2.0|3.0` or `% format EVT2|EVT3` header line: this is not a Prophesee \
+             EVT 2.0 or 3.0 .raw file (EVT 2.1 and older formats: convert with Metavision's \
+             metavision_file_to_raw or faery)"
+                .into(),
+        )
+    })?;
+    if let (Some(g), Some(f)) = (geometry, format_size)
+        && g != f
+    {
+        return Err(Malformed(format!(
+            "the header gives two sizes: `% geometry {}x{}` and `% format …;width={};height={}`",
+            g.0, g.1, f.0, f.1
+        )));
+    }
+    Ok(RawHeader {
+        version,
+        size: geometry.or(format_size),
+        data_start: pos,
+        end_marker,
+    })
+}
+
+/// What begins with a `%`.
+enum Line {
+    /// A header line of this length (with its `\n`).
+    Text(usize),
+    /// Printable text with no line feed within [`MAX_HEADER_BYTES`].
+    TooLong,
+    /// Not a line: binary data that begins with the byte `%`.
+    Binary,
+}
+
+/// Whether `bytes` begins with a header line: a `%` then printable ASCII (a `\r` before the
+/// `\n` allowed).
+fn header_line_len(bytes: &[u8]) -> Line {
+    let limit = bytes.len().min(MAX_HEADER_BYTES + 1);
+    for (i, &b) in bytes[..limit].iter().enumerate().skip(1) {
+        match b {
+            b'\n' => return Line::Text(i + 1),
+            b'\r' | b'\t' | 0x20..=0x7E => {}
+            _ => return Line::Binary,
+        }
+    }
+    if limit > MAX_HEADER_BYTES {
+        Line::TooLong
+    } else {
+        Line::Binary
+    }
+}
+
+fn parse_side(n: &str, what: &str) -> Result<u16, Malformed> {
+    n.trim()
+        .parse::<u16>()
+        .ok()
+        .filter(|&v| (1..=crate::sensor::MAX_SIDE).contains(&v))
+        .ok_or_else(|| {
+            Malformed(format!(
+                "the header's {what} `{n}` is not 1..={} pixels",
+                crate::sensor::MAX_SIDE
+            ))
+        })
+}
+
+fn unsupported_version(v: &str) -> Malformed {
+    Malformed(format!(
+        "event format `{v}`: evgest reads EVT 2.0 and EVT 3.0 (convert others with \
+         Metavision's metavision_file_to_raw or faery)"
+    ))
+}
+
+/// What a decoder passed over, by reason.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DecodeCounts {
+    /// Events decoded into the sensor's pixels.
+    pub events: u64,
+    /// External trigger events (counted, never framed).
+    pub triggers: u64,
+    /// Events at a pixel outside the sensor.
+    pub outside: u64,
+    /// Events before the stream's first time high (their time is unknown).
+    pub before_time: u64,
+    /// EVT 3.0 events whose row or vector base was never set.
+    pub without_address: u64,
+    /// Words evgest does not use (`OTHERS`, `CONTINUED`) or of a type the format does not
+    /// define.
+    pub other_words: u64,
+    /// Times the time high part wrapped.
+    pub time_wraps: u64,
+}
+
+impl DecodeCounts {
+    /// Events and triggers passed over.
+    pub fn dropped(&self) -> u64 {
+        self.outside + self.before_time + self.without_address
+    }
+}
+
+/// Time high units that make EVT 3.0's (12 bits) and EVT 2.0's (28 bits) wrap.
+const EVT3_HIGH_RANGE: u64 = 1 << 12;
+const EVT2_HIGH_RANGE: u64 = 1 << 28;
+
+/// A streaming EVT 2.0 / 3.0 decoder: feed it words in any packets, get events in image
+/// coordinates with µs time that never wraps.
+#[derive(Clone, Debug)]
+pub struct Decoder {
+    version: EvtVersion,
+    sensor: Sensor,
+    /// Time high in its own units, once one was seen, and how many times it wrapped.
+    time_high: Option<u64>,
+    wraps: u64,
+    /// EVT 3.0: the time's low 12 bits, the row, the vector base and its polarity.
+    time_low: u64,
+    y: Option<u16>,
+    base_x: Option<u16>,
+    base_on: bool,
+    /// Bytes of a word cut at a packet's end, kept for the next packet.
+    partial: [u8; 4],
+    partial_len: usize,
+    pub counts: DecodeCounts,
+}
+
+impl Decoder {
+    pub fn new(version: EvtVersion, sensor: Sensor) -> Decoder {
+        Decoder {
+            version,
+            sensor,
+            time_high: None,
+            wraps: 0,
+            time_low: 0,
+            y: None,
+            base_x: None,
+            base_on: false,
+            partial: [0; 4],
+            partial_len: 0,
+            counts: DecodeCounts::default(),
+        }
+    }
+
+    pub fn version(&self) -> EvtVersion {
+        self.version
+    }
+
+    /// Forgets the stream (time, row, vector base, a partial word); counts stay.
+    pub fn reset(&mut self) {
+        *self = Decoder {
+            counts: self.counts,
+            ..Decoder::new(self.version, self.sensor)
+        };
+    }
+
+    /// Bytes of a word still waiting for the rest of it.
+    pub fn pending_bytes(&self) -> usize {
+        self.partial_len
+    }
+
+    /// Decodes `bytes` and appends the events to `out`. A word cut at the end waits for
+    /// the next call.
+    pub fn decode(&mut self, mut bytes: &[u8], out: &mut Vec<Event>) {
+        let n = self.version.word_bytes();
+        if self.partial_len > 0 {
+            let take = (n - self.partial_len).min(bytes.len());
+            self.partial[self.partial_len..self.partial_len + take].copy_from_slice(&bytes[..take]);
+            self.partial_len += take;
+            bytes = &bytes[take..];
+            if self.partial_len < n {
+                return;
+            }
+            let word = self.partial;
+            self.partial_len = 0;
+            self.decode_words(&word[..n], out);
+        }
+        let whole = bytes.len() / n * n;
+        self.decode_words(&bytes[..whole], out);
+        let rest = &bytes[whole..];
+        self.partial[..rest.len()].copy_from_slice(rest);
+        self.partial_len = rest.len();
+    }
+
+    fn decode_words(&mut self, bytes: &[u8], out: &mut Vec<Event>) {
+        match self.version {
+            EvtVersion::Evt2 => {
+                let (words, _) = bytes.as_chunks::<4>();
+                out.reserve(words.len());
+                for w in words {
+                    self.evt2(u32::from_le_bytes(*w), out);
+                }
+            }
+            EvtVersion::Evt3 => {
+                let (words, _) = bytes.as_chunks::<2>();
+                out.reserve(words.len());
+                for w in words {
+                    self.evt3(u16::from_le_bytes(*w), out);
+                }
+            }
+        }
+    }
+
+    /// Moves the time high to `high` (in its units), counting a wrap.
+    #[inline]
+    fn set_time_high(&mut self, high: u64, range: u64) {
+        if let Some(last) = self.time_high
+            && high < last
+            && last - high > range / 2
+        {
+            self.wraps += 1;
+            self.counts.time_wraps += 1;
+        }
+        self.time_high = Some(high);
+    }
+
+    #[inline]
+    fn emit(&mut self, t: Option<i64>, x: u16, y: u16, on: bool, out: &mut Vec<Event>) {
+        let Some(t) = t else {
+            self.counts.before_time += 1;
+            return;
+        };
+        match self.sensor.camera_image(x, y) {
+            Some((x, y)) => {
+                self.counts.events += 1;
+                out.push(Event::new(t, x, y, on));
+            }
+            None => self.counts.outside += 1,
+        }
+    }
+
+    #[inline]
+    fn evt2(&mut self, w: u32, out: &mut Vec<Event>) {
+        let t = |d: &Decoder| {
+            d.time_high.map(|h| {
+                (((d.wraps * EVT2_HIGH_RANGE + h) << 6) | ((w >> 22) & 0x3F) as u64) as i64
+            })
+        };
+        match w >> 28 {
+            kind @ (0x0 | 0x1) => {
+                let (x, y) = (((w >> 11) & 0x7FF) as u16, (w & 0x7FF) as u16);
+                self.emit(t(self), x, y, kind == 1, out);
+            }
+            0x8 => self.set_time_high((w & 0x0FFF_FFFF) as u64, EVT2_HIGH_RANGE),
+            0xA => self.counts.triggers += 1,
+            _ => self.counts.other_words += 1,
+        }
+    }
+
+    #[inline]
+    fn evt3_time(&self) -> Option<i64> {
+        self.time_high
+            .map(|h| (((self.wraps * EVT3_HIGH_RANGE + h) << 12) | self.time_low) as i64)
+    }
+
+    #[inline]
+    fn evt3(&mut self, w: u16, out: &mut Vec<Event>) {
+        let payload = w & 0x0FFF;
+        match w >> 12 {
+            0x0 => self.y = Some(payload & 0x7FF),
+            0x2 => match self.y {
+                Some(y) => self.emit(
+                    self.evt3_time(),
+                    payload & 0x7FF,
+                    y,
+                    payload & 0x800 != 0,
+                    out,
+                ),
+                None => self.counts.without_address += 1,
+            },
+            0x3 => {
+                self.base_x = Some(payload & 0x7FF);
+                self.base_on = payload & 0x800 != 0;
+            }
+            kind @ (0x4 | 0x5) => {
+                let width = if kind == 0x4 { 12 } else { 8 };
+                let mask = if kind == 0x4 { payload } else { payload & 0xFF };
+                match (self.base_x, self.y) {
+                    (Some(base), Some(y)) => {
+                        let (t, on) = (self.evt3_time(), self.base_on);
+                        let mut m = mask;
+                        while m != 0 {
+                            let i = m.trailing_zeros() as u16;
+                            self.emit(t, base.saturating_add(i), y, on, out);
+                            m &= m - 1;
+                        }
+                        self.base_x = Some(base.saturating_add(width));
+                    }
+                    _ => self.counts.without_address += mask.count_ones() as u64,
+                }
+            }
+            0x6 => self.time_low = payload as u64,
+            0x8 => {
+                self.set_time_high(payload as u64, EVT3_HIGH_RANGE);
+                self.time_low = 0;
+            }
+            0xA => self.counts.triggers += 1,
+            _ => self.counts.other_words += 1,
+        }
+    }
+}
+
+/// The events of a `.raw` file: its header, its events in image coordinates, what was
+/// passed over.
+#[derive(Clone, Debug)]
+pub struct RawFile {
+    pub header: RawHeader,
+    pub sensor: Sensor,
+    pub events: Vec<Event>,
+    pub counts: DecodeCounts,
+}
+
+/// Bytes read from a file at a time.
+const CHUNK_BYTES: usize = 1 << 20;
+
+/// Why a `.raw` stream could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum RawError {
+    #[error(transparent)]
+    Malformed(#[from] Malformed),
+    #[error("cannot read it")]
+    Io(#[from] std::io::Error),
+}
+
+/// Decodes a whole `.raw` file held in memory (see [`parse_reader`]).
+pub fn parse_file(bytes: &[u8], sensor: Sensor) -> Result<RawFile, Malformed> {
+    parse_reader(bytes, sensor).map_err(|e| match e {
+        RawError::Malformed(m) => m,
+        RawError::Io(e) => Malformed(e.to_string()),
+    })
+}
+
+/// Decodes a `.raw` file from `input`, a chunk at a time, so memory holds its events and
+/// one chunk, never the file: at most [`crate::aedat4::MAX_EVENTS`] events, else an error.
+/// When the header names a size, `sensor` must have it; when it names none, `sensor`'s is
+/// taken.
+pub fn parse_reader(mut input: impl std::io::Read, sensor: Sensor) -> Result<RawFile, RawError> {
+    let mut first = Vec::with_capacity(CHUNK_BYTES);
+    (&mut input)
+        .take((MAX_HEADER_BYTES + CHUNK_BYTES) as u64)
+        .read_to_end(&mut first)?;
+    let header = parse_header(&first)?;
+    let recorded = match header.size {
+        Some((w, h)) => Sensor::of_size(w, h).map_err(|e| Malformed(e.to_string()))?,
+        None => sensor,
+    };
+    if !recorded.same_size(sensor) {
+        return Err(Malformed(format!(
+            "recorded with a {}×{} camera: pass --sensor {} (not {sensor})",
+            recorded.width(),
+            recorded.height(),
+            recorded.name()
+        ))
+        .into());
+    }
+    let mut decoder = Decoder::new(header.version, sensor);
+    let mut events = Vec::new();
+    let too_many = || {
+        Malformed(format!(
+            "more than {} events: too long to hold in memory; cut the recording into \
+             shorter files (faery, or Metavision's metavision_file_cutter)",
+            crate::aedat4::MAX_EVENTS
+        ))
+    };
+    decoder.decode(&first[header.data_start..], &mut events);
+    let mut chunk = vec![0u8; CHUNK_BYTES];
+    loop {
+        if events.len() > crate::aedat4::MAX_EVENTS {
+            return Err(too_many().into());
+        }
+        let n = match input.read(&mut chunk) {
+            Ok(0) => break,
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e.into()),
+        };
+        decoder.decode(&chunk[..n], &mut events);
+    }
+    if decoder.pending_bytes() > 0 {
+        return Err(Malformed(format!(
+            "truncated: the file ends {} byte(s) into a {}-byte word; the recording was cut \
+             off (copy it again)",
+            decoder.pending_bytes(),
+            header.version.word_bytes()
+        ))
+        .into());
+    }
+    Ok(RawFile {
+        header,
+        sensor,
+        events,
+        counts: decoder.counts,
+    })
+}
+
+/// Reads a `.raw` recording as a [`Recording`] (raw fields, as every reader gives).
+pub fn read(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
+    let io = |source| RecordingError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let file = match parse_reader(std::io::BufReader::new(file), sensor) {
+        Ok(f) => f,
+        Err(RawError::Io(e)) => return Err(io(e)),
+        Err(RawError::Malformed(m)) => return Err(RecordingError::format(path, m)),
+    };
+    let events = file
+        .events
+        .iter()
+        .map(|e| {
+            let (raw_x, raw_y) = sensor.to_raw(e.x, e.y);
+            RawEvent {
+                t: e.t,
+                raw_x,
+                raw_y,
+                on: e.on != 0,
+            }
+        })
+        .collect();
+    let c = file.counts;
+    Ok(Recording {
+        sensor,
+        events,
+        source: path.to_path_buf(),
+        skipped_words: c.triggers + c.other_words + c.dropped(),
+    })
+}
+
+/// Writes events as EVT 3.0 words (one `EVT_ADDR_Y` / `EVT_ADDR_X` pair per event, time
+/// words as needed): what the tests and the load generator need, not a compact encoder.
+/// Events must be in time order, inside `sensor`.
+pub fn encode_evt3(events: &[Event], out: &mut Vec<u8>) {
+    let mut high: Option<u64> = None;
+    let mut low: Option<u64> = None;
+    let mut y: Option<u16> = None;
+    let put = |w: u16, out: &mut Vec<u8>| out.extend_from_slice(&w.to_le_bytes());
+    for e in events {
+        let t = e.t.max(0) as u64;
+        // Step the time high at most a quarter of its range at a time, so a decoder that
+        // sees a fall of nearly the whole range knows it for a wrap and nothing else.
+        let target = t >> 12;
+        while high != Some(target) {
+            let next = match high {
+                Some(last) if last < target => (last + EVT3_HIGH_RANGE / 4).min(target),
+                _ => target,
+            };
+            put(0x8000 | (next & 0xFFF) as u16, out);
+            high = Some(next);
+            low = None;
+        }
+        let l = t & 0xFFF;
+        if low != Some(l) {
+            put(0x6000 | l as u16, out);
+            low = Some(l);
+        }
+        if y != Some(e.y) {
+            put(e.y & 0x7FF, out);
+            y = Some(e.y);
+        }
+        put(
+            0x2000 | if e.on != 0 { 0x800 } else { 0 } | (e.x & 0x7FF),
+            out,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn evt3_file(header: &str, words: &[u16]) -> Vec<u8> {
+        let mut b = header.as_bytes().to_vec();
+        for w in words {
+            b.extend_from_slice(&w.to_le_bytes());
+        }
+        b
+    }
+
+    #[test]
+    fn headers_with_and_without_end() {
+        let faery = "% evt 3.0\n% format EVT3;width=1280;height=720\n% geometry 1280x720\n% t0 0\n";
+        let h = parse_header(&evt3_file(faery, &[0x8000])).unwrap();
+        assert_eq!(h.version, EvtVersion::Evt3);
+        assert_eq!(h.size, Some((1280, 720)));
+        assert_eq!(h.data_start, faery.len());
+        assert!(!h.end_marker);
+        // Prophesee's own: `% end`, then data that may begin with a '%' byte (0x25).
+        let own =
+            "% camera_integrator_name Prophesee\r\n% evt 2.0\r\n% geometry 640x480\r\n% end\n";
+        let mut b = own.as_bytes().to_vec();
+        b.extend_from_slice(b"%\n\x00\x80");
+        let h = parse_header(&b).unwrap();
+        assert_eq!(
+            (h.version, h.size, h.data_start, h.end_marker),
+            (EvtVersion::Evt2, Some((640, 480)), own.len(), true)
+        );
+        // Without `% end`, a '%' byte that begins binary data is data.
+        let mut b = "% evt 3.0\n".as_bytes().to_vec();
+        b.extend_from_slice(&[0x25, 0x00, 0x01, 0x28]);
+        assert_eq!(parse_header(&b).unwrap().data_start, 10);
+    }
+
+    #[test]
+    fn header_refusals_say_what_is_wrong() {
+        let e = parse_header(b"% evt 2.1\n").unwrap_err().0;
+        assert!(e.contains("EVT 2.0 and EVT 3.0"), "{e}");
+        let e = parse_header(b"% geometry 1x1\n").unwrap_err().0;
+        assert!(e.contains("no `% evt"), "{e}");
+        let e =
+            parse_header(b"% evt 3.0\n% geometry 640x480\n% format EVT3;width=1280;height=720\n")
+                .unwrap_err()
+                .0;
+        assert!(e.contains("two sizes"), "{e}");
+        let e = parse_header(b"% evt 3.0\n% geometry 99999x1\n")
+            .unwrap_err()
+            .0;
+        assert!(e.contains("1..=2048"), "{e}");
+        let e = parse_header(b"% evt 3.0\n% format EVT2\n").unwrap_err().0;
+        assert!(e.contains("two event formats"), "{e}");
+        let mut long = b"% evt 3.0\n% ".to_vec();
+        long.extend(std::iter::repeat_n(b'a', MAX_HEADER_BYTES));
+        long.push(b'\n');
+        assert!(parse_header(&long).unwrap_err().0.contains("past"));
+    }
+
+    /// The words faery 0.7.1 wrote for six events (read off its output with xxd).
+    #[test]
+    fn evt3_words_by_hand() {
+        let words = [
+            0x8000, 0x0000, 0x2801, 0x6005, 0x2002, 0x2803, 0x8011, 0x6170, 0x02CF, 0x2864, 0x8411,
+            0x8811, 0x8C11, 0x8000, 0x6054, 0x0003, 0x24FF, 0x6055, 0x2805,
+        ];
+        let mut d = Decoder::new(EvtVersion::Evt3, Sensor::IMX636);
+        let mut out = vec![];
+        let bytes: Vec<u8> = words.iter().flat_map(|w: &u16| w.to_le_bytes()).collect();
+        d.decode(&bytes, &mut out);
+        let got: Vec<_> = out.iter().map(|e| (e.t, e.x, e.y, e.on)).collect();
+        assert_eq!(
+            got,
+            vec![
+                (0, 1, 0, 1),
+                (5, 2, 0, 0),
+                (5, 3, 0, 1),
+                (70_000, 100, 719, 1),
+                (16_777_300, 1279, 3, 0),
+                (16_777_301, 5, 3, 1),
+            ]
+        );
+        assert_eq!(d.counts.time_wraps, 1);
+    }
+
+    #[test]
+    fn evt3_vectors_and_missing_state() {
+        let mut d = Decoder::new(EvtVersion::Evt3, Sensor::GENX320);
+        let mut out = vec![];
+        // An event before any time high, a vector before its base, then a base at x=310
+        // with a 12-mask of bits 0, 3 and 11 (x = 310, 313, 321: the last is outside), then
+        // an 8-mask continuing at 322 (outside), and a trigger.
+        let words: [u16; 9] = [
+            0x0005,
+            0x2001,
+            0x8000,
+            0x4001,
+            0x3000 | 0x800 | 310,
+            0x4809,
+            0x5001,
+            0xA001,
+            0xE000,
+        ];
+        let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+        d.decode(&bytes, &mut out);
+        assert_eq!(
+            out.iter().map(|e| (e.x, e.y, e.on)).collect::<Vec<_>>(),
+            vec![(310, 5, 1), (313, 5, 1)]
+        );
+        assert_eq!(d.counts.before_time, 1);
+        assert_eq!(d.counts.without_address, 1);
+        assert_eq!(d.counts.outside, 2);
+        assert_eq!(d.counts.triggers, 1);
+        assert_eq!(d.counts.other_words, 1);
+    }
+
+    /// The words faery 0.7.1 wrote in EVT 2.0 for the same six events.
+    #[test]
+    fn evt2_words_by_hand() {
+        let words: [u32; 2] = [0x8000_0000, 0x1000_0800];
+        let mut d = Decoder::new(EvtVersion::Evt2, Sensor::IMX636);
+        let mut out = vec![];
+        let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+        d.decode(&bytes, &mut out);
+        let mut more = vec![];
+        // OFF at t = 5, x = 2, y = 0; then time high 1 → t = 64 + 7, ON at (1279, 719).
+        for w in [
+            0x0140_1000u32,
+            0x8000_0001,
+            0x11C0_0000 | (1279 << 11) | 719,
+            0xA000_0001,
+        ] {
+            more.extend_from_slice(&w.to_le_bytes());
+        }
+        d.decode(&more, &mut out);
+        assert_eq!(
+            out.iter()
+                .map(|e| (e.t, e.x, e.y, e.on))
+                .collect::<Vec<_>>(),
+            vec![(0, 1, 0, 1), (5, 2, 0, 0), (71, 1279, 719, 1)]
+        );
+        assert_eq!(d.counts.triggers, 1);
+    }
+
+    #[test]
+    fn packets_cut_anywhere_decode_as_the_whole() {
+        let events: Vec<Event> = (0..500)
+            .map(|i| {
+                Event::new(
+                    i * 37_001,
+                    (i * 7 % 1280) as u16,
+                    (i * 13 % 720) as u16,
+                    i % 3 == 0,
+                )
+            })
+            .collect();
+        let mut bytes = vec![];
+        encode_evt3(&events, &mut bytes);
+        for cut in [1, 3, 7, 64, 999] {
+            let mut d = Decoder::new(EvtVersion::Evt3, Sensor::IMX636);
+            let mut out = vec![];
+            for chunk in bytes.chunks(cut) {
+                d.decode(chunk, &mut out);
+            }
+            assert_eq!(out, events, "packets of {cut} bytes");
+            assert!(d.counts.time_wraps > 0);
+        }
+    }
+
+    #[test]
+    fn files_truncated_or_mismatched_are_refused() {
+        let mut b = evt3_file("% evt 3.0\n% geometry 320x320\n", &[0x8000, 0x0001, 0x2002]);
+        let f = parse_file(&b, Sensor::GENX320).unwrap();
+        assert_eq!(f.events.len(), 1);
+        let e = parse_file(&b, Sensor::DAVIS240C).unwrap_err().0;
+        assert!(e.contains("pass --sensor genx320"), "{e}");
+        b.push(0x00);
+        let e = parse_file(&b, Sensor::GENX320).unwrap_err().0;
+        assert!(e.contains("truncated"), "{e}");
+        // No size in the header: the sensor given is taken.
+        let b = evt3_file("% evt 3.0\n", &[0x8000, 0x0001, 0x2002]);
+        assert_eq!(
+            parse_file(&b, Sensor::DAVIS240C).unwrap().sensor,
+            Sensor::DAVIS240C
+        );
+    }
+}

@@ -1,0 +1,382 @@
+//! Fitting a camera to a model: a region of interest, then binning of event coordinates,
+//! before TBR.
+//!
+//! A model is trained at one geometry (the default model: a DAVIS240C's 240×180, the whole
+//! sensor). A camera of another size gives it frames of the same shape and a comparable
+//! event density when its events are first cropped to a region of the model's aspect ratio
+//! and then binned, `N×N` sensor pixels into one TBR pixel: since a TBR bit is "any event in
+//! the bin", binning is what a lower-resolution sensor seeing the same scene would record.
+//! [`Fit::resolve`] chooses both from what the user asked (`--roi x,y,w,h|auto|full`,
+//! `--downscale N|auto`) and the model's geometry; [`Fit::apply`] maps events, counting those
+//! outside the region. The fit for a camera of the model's own size is the identity, which
+//! [`Fit::apply`] passes through without copying.
+
+use evgest_formats::event::Event;
+
+/// A rectangle of sensor pixels, in image coordinates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Roi {
+    pub x: u16,
+    pub y: u16,
+    pub width: u16,
+    pub height: u16,
+}
+
+impl std::fmt::Display for Roi {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{},{},{},{}", self.x, self.y, self.width, self.height)
+    }
+}
+
+/// What the user asked for the region of interest.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum RoiChoice {
+    /// The largest centred region of the model's aspect ratio (the whole sensor when the
+    /// aspect ratios agree within 1 %).
+    #[default]
+    Auto,
+    /// The whole sensor.
+    Full,
+    /// This rectangle.
+    Rect(Roi),
+}
+
+/// What the user asked for binning.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Downscale {
+    /// The factor that brings the region closest to the model's geometry.
+    #[default]
+    Auto,
+    /// `N×N` sensor pixels into one.
+    Factor(u16),
+}
+
+/// The largest binning factor.
+pub const MAX_DOWNSCALE: u16 = 16;
+
+/// A fit that cannot be; the message says what is wrong.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct InvalidFit(pub String);
+
+impl std::str::FromStr for RoiChoice {
+    type Err = String;
+    fn from_str(s: &str) -> Result<RoiChoice, String> {
+        match s.trim() {
+            "auto" => return Ok(RoiChoice::Auto),
+            "full" => return Ok(RoiChoice::Full),
+            _ => {}
+        }
+        let parts: Vec<Option<u16>> = s.split(',').map(|p| p.trim().parse().ok()).collect();
+        match parts[..] {
+            [Some(x), Some(y), Some(width), Some(height)] if width > 0 && height > 0 => {
+                Ok(RoiChoice::Rect(Roi {
+                    x,
+                    y,
+                    width,
+                    height,
+                }))
+            }
+            _ => Err(format!(
+                "--roi '{s}': expected x,y,width,height in sensor pixels (e.g. 160,0,960,720), \
+                 auto or full"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for RoiChoice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RoiChoice::Auto => f.write_str("auto"),
+            RoiChoice::Full => f.write_str("full"),
+            RoiChoice::Rect(r) => write!(f, "{},{},{},{}", r.x, r.y, r.width, r.height),
+        }
+    }
+}
+
+impl std::str::FromStr for Downscale {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Downscale, String> {
+        if s.trim() == "auto" {
+            return Ok(Downscale::Auto);
+        }
+        match s.trim().parse::<u16>() {
+            Ok(n) if (1..=MAX_DOWNSCALE).contains(&n) => Ok(Downscale::Factor(n)),
+            _ => Err(format!(
+                "--downscale '{s}': expected auto or a factor 1..={MAX_DOWNSCALE}"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Downscale {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Downscale::Auto => f.write_str("auto"),
+            Downscale::Factor(n) => write!(f, "{n}"),
+        }
+    }
+}
+
+/// A resolved fit: the region, the factor, and the TBR grid they give.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Fit {
+    sensor: (u16, u16),
+    roi: Roi,
+    factor: u16,
+}
+
+impl Fit {
+    /// No crop, no binning: the sensor's own grid.
+    pub fn identity(width: u16, height: u16) -> Fit {
+        Fit {
+            sensor: (width, height),
+            roi: Roi {
+                x: 0,
+                y: 0,
+                width,
+                height,
+            },
+            factor: 1,
+        }
+    }
+
+    /// The fit of a `width × height` sensor to a model trained at `model` (w, h).
+    pub fn resolve(
+        (width, height): (u16, u16),
+        roi: RoiChoice,
+        downscale: Downscale,
+        model: (u16, u16),
+    ) -> Result<Fit, InvalidFit> {
+        let roi = match roi {
+            RoiChoice::Full => Fit::identity(width, height).roi,
+            RoiChoice::Auto => centred_aspect((width, height), model),
+            RoiChoice::Rect(r) => {
+                if r.x as u32 + r.width as u32 > width as u32
+                    || r.y as u32 + r.height as u32 > height as u32
+                {
+                    return Err(InvalidFit(format!(
+                        "--roi {},{},{},{} reaches past the {width}×{height} sensor",
+                        r.x, r.y, r.width, r.height
+                    )));
+                }
+                r
+            }
+        };
+        let factor = match downscale {
+            Downscale::Factor(n) => n,
+            Downscale::Auto => {
+                let ratio = (roi.width as f64 / model.0.max(1) as f64)
+                    .min(roi.height as f64 / model.1.max(1) as f64);
+                (ratio.round() as u16).clamp(1, MAX_DOWNSCALE)
+            }
+        };
+        Ok(Fit {
+            sensor: (width, height),
+            roi,
+            factor,
+        })
+    }
+
+    /// The sensor size it was resolved for.
+    pub fn sensor(&self) -> (u16, u16) {
+        self.sensor
+    }
+
+    pub fn roi(&self) -> Roi {
+        self.roi
+    }
+
+    pub fn factor(&self) -> u16 {
+        self.factor
+    }
+
+    /// The TBR grid: the region's size divided by the factor, rounded up.
+    pub fn output_size(&self) -> (u16, u16) {
+        (
+            self.roi.width.div_ceil(self.factor),
+            self.roi.height.div_ceil(self.factor),
+        )
+    }
+
+    /// Whether it passes events through unchanged.
+    pub fn is_identity(&self) -> bool {
+        *self == Fit::identity(self.sensor.0, self.sensor.1)
+    }
+
+    /// One pixel of the sensor → its TBR pixel, `None` outside the region.
+    #[inline]
+    pub fn map(&self, x: u16, y: u16) -> Option<(u16, u16)> {
+        let (dx, dy) = (x.wrapping_sub(self.roi.x), y.wrapping_sub(self.roi.y));
+        (dx < self.roi.width && dy < self.roi.height).then(|| (dx / self.factor, dy / self.factor))
+    }
+
+    /// The events of `input` inside the region, on the TBR grid: `input` itself for the
+    /// identity, else `scratch` refilled. The second value counts events outside the region.
+    pub fn apply<'a>(&self, input: &'a [Event], scratch: &'a mut Vec<Event>) -> (&'a [Event], u64) {
+        if self.is_identity() {
+            return (input, 0);
+        }
+        scratch.clear();
+        scratch.reserve(input.len());
+        scratch.extend(
+            input
+                .iter()
+                .filter_map(|e| self.map(e.x, e.y).map(|(x, y)| Event { x, y, ..*e })),
+        );
+        let outside = (input.len() - scratch.len()) as u64;
+        (scratch, outside)
+    }
+
+    /// The command-line options that give this fit, for messages.
+    pub fn cli_args(&self) -> String {
+        format!(
+            "--roi {},{},{},{} --downscale {}",
+            self.roi.x, self.roi.y, self.roi.width, self.roi.height, self.factor
+        )
+    }
+
+    /// A line for a start-up message: `1280×720 → roi 160,0,960,720 ÷ 4 → 240×180`.
+    pub fn describe(&self) -> String {
+        let (w, h) = self.output_size();
+        if self.is_identity() {
+            return format!("{}×{} (the sensor's own grid)", w, h);
+        }
+        format!(
+            "{}×{} → roi {},{},{},{} ÷ {} → {w}×{h}",
+            self.sensor.0,
+            self.sensor.1,
+            self.roi.x,
+            self.roi.y,
+            self.roi.width,
+            self.roi.height,
+            self.factor
+        )
+    }
+}
+
+/// The largest centred region of `model`'s aspect ratio; the whole sensor when the two
+/// agree within 1 % (a DAVIS346's 346×260 for a 240×180 model).
+fn centred_aspect((w, h): (u16, u16), (mw, mh): (u16, u16)) -> Roi {
+    let (sensor, model) = (w as f64 / h as f64, mw.max(1) as f64 / mh.max(1) as f64);
+    if (sensor / model - 1.0).abs() <= 0.01 {
+        return Fit::identity(w, h).roi;
+    }
+    if sensor > model {
+        let cw = ((h as f64 * model).round() as u16).clamp(1, w);
+        Roi {
+            x: (w - cw) / 2,
+            y: 0,
+            width: cw,
+            height: h,
+        }
+    } else {
+        let ch = ((w as f64 / model).round() as u16).clamp(1, h);
+        Roi {
+            x: 0,
+            y: (h - ch) / 2,
+            width: w,
+            height: ch,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MODEL: (u16, u16) = (240, 180);
+
+    fn auto(w: u16, h: u16) -> Fit {
+        Fit::resolve((w, h), RoiChoice::Auto, Downscale::Auto, MODEL).unwrap()
+    }
+
+    #[test]
+    fn each_preset_fits_the_default_model() {
+        // (sensor, its fit's TBR grid, region)
+        let cases = [
+            ((240, 180), (240, 180), (0, 0, 240, 180)),
+            ((346, 260), (346, 260), (0, 0, 346, 260)),
+            ((128, 128), (128, 96), (0, 16, 128, 96)),
+            ((640, 480), (214, 160), (0, 0, 640, 480)),
+            ((1280, 720), (240, 180), (160, 0, 960, 720)),
+            ((320, 320), (320, 240), (0, 40, 320, 240)),
+        ];
+        for (sensor, grid, (x, y, w, h)) in cases {
+            let f = auto(sensor.0, sensor.1);
+            assert_eq!(f.output_size(), grid, "{sensor:?}");
+            assert_eq!(
+                f.roi(),
+                Roi {
+                    x,
+                    y,
+                    width: w,
+                    height: h
+                },
+                "{sensor:?}"
+            );
+        }
+        assert!(auto(240, 180).is_identity());
+        assert_eq!(
+            auto(1280, 720).cli_args(),
+            "--roi 160,0,960,720 --downscale 4"
+        );
+    }
+
+    #[test]
+    fn events_map_into_the_grid_and_outside_is_counted() {
+        let f = auto(1280, 720);
+        let input = [
+            Event::new(1, 160, 0, true),    // the region's first pixel
+            Event::new(2, 163, 3, false),   // same TBR pixel
+            Event::new(3, 1119, 719, true), // the region's last pixel
+            Event::new(4, 159, 10, true),   // left of it
+            Event::new(5, 1120, 10, true),  // right of it
+        ];
+        let mut scratch = vec![];
+        let (out, outside) = f.apply(&input, &mut scratch);
+        assert_eq!(
+            out.iter().map(|e| (e.t, e.x, e.y)).collect::<Vec<_>>(),
+            vec![(1, 0, 0), (2, 0, 0), (3, 239, 179)]
+        );
+        assert_eq!(outside, 2);
+        let id = Fit::identity(240, 180);
+        let (same, none) = id.apply(&input, &mut scratch);
+        assert_eq!((same.as_ptr(), none), (input.as_ptr(), 0));
+    }
+
+    #[test]
+    fn choices_parse_and_bad_ones_say_why() {
+        assert_eq!("auto".parse::<RoiChoice>().unwrap(), RoiChoice::Auto);
+        assert_eq!(
+            "10, 20,30,40".parse::<RoiChoice>().unwrap(),
+            RoiChoice::Rect(Roi {
+                x: 10,
+                y: 20,
+                width: 30,
+                height: 40
+            })
+        );
+        assert!(
+            "1,2,3"
+                .parse::<RoiChoice>()
+                .unwrap_err()
+                .contains("x,y,width,height")
+        );
+        assert!("1,2,0,4".parse::<RoiChoice>().is_err());
+        assert_eq!("3".parse::<Downscale>().unwrap(), Downscale::Factor(3));
+        assert!("0".parse::<Downscale>().unwrap_err().contains("1..=16"));
+        let e = Fit::resolve(
+            (240, 180),
+            "200,0,50,10".parse().unwrap(),
+            Downscale::Auto,
+            MODEL,
+        )
+        .unwrap_err();
+        assert!(e.0.contains("reaches past the 240×180 sensor"), "{e}");
+        let f = Fit::resolve((1280, 720), RoiChoice::Full, Downscale::Factor(3), MODEL).unwrap();
+        assert_eq!(f.output_size(), (427, 240));
+        assert_eq!(f.map(1279, 719), Some((426, 239)));
+    }
+}
