@@ -20,6 +20,7 @@ mod overload;
 mod own_model;
 mod package;
 mod pipeline;
+mod prophesee;
 mod record;
 mod ros2;
 mod security;

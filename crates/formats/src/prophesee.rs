@@ -74,6 +74,8 @@ pub struct RawHeader {
     /// Whether it ended with `% end` (Prophesee's own files) rather than at the first
     /// line that is not a header line (faery's).
     pub end_marker: bool,
+    /// `% t0 N`: µs that faery took off every timestamp (its `zero_t0`), added back.
+    pub t0: u64,
 }
 
 /// The longest header evgest reads: Prophesee's run to a few hundred bytes.
@@ -86,6 +88,7 @@ pub fn parse_header(bytes: &[u8]) -> Result<RawHeader, Malformed> {
     let mut geometry = None;
     let mut format_size = None;
     let mut end_marker = false;
+    let mut t0 = 0;
     while pos < bytes.len() && bytes[pos] == b'%' {
         let len = match header_line_len(&bytes[pos..]) {
             Line::Text(len) if pos + len <= MAX_HEADER_BYTES => len,
@@ -140,6 +143,14 @@ pub fn parse_header(bytes: &[u8]) -> Result<RawHeader, Malformed> {
                     format_size = Some((w, h));
                 }
             }
+            "t0" => {
+                t0 = value
+                    .trim()
+                    .parse::<u64>()
+                    .ok()
+                    .filter(|&t| t < 1 << 53)
+                    .ok_or_else(|| Malformed(format!("`% t0 {value}` is not a time in µs")))?;
+            }
             "geometry" => {
                 let (w, h) = value.trim().split_once('x').ok_or_else(|| {
                     Malformed(format!("`% geometry {value}` is not WIDTHxHEIGHT"))
@@ -170,6 +181,7 @@ pub fn parse_header(bytes: &[u8]) -> Result<RawHeader, Malformed> {
         size: geometry.or(format_size),
         data_start: pos,
         end_marker,
+        t0,
     })
 }
 
@@ -266,6 +278,8 @@ pub struct Decoder {
     y: Option<u16>,
     base_x: Option<u16>,
     base_on: bool,
+    /// Added to every time (a file's `% t0`).
+    offset: i64,
     /// Bytes of a word cut at a packet's end, kept for the next packet.
     partial: [u8; 4],
     partial_len: usize,
@@ -283,10 +297,16 @@ impl Decoder {
             y: None,
             base_x: None,
             base_on: false,
+            offset: 0,
             partial: [0; 4],
             partial_len: 0,
             counts: DecodeCounts::default(),
         }
+    }
+
+    /// Adds `offset` µs to every time it decodes.
+    pub fn with_time_offset(self, offset: i64) -> Decoder {
+        Decoder { offset, ..self }
     }
 
     pub fn version(&self) -> EvtVersion {
@@ -297,6 +317,7 @@ impl Decoder {
     pub fn reset(&mut self) {
         *self = Decoder {
             counts: self.counts,
+            offset: self.offset,
             ..Decoder::new(self.version, self.sensor)
         };
     }
@@ -370,7 +391,7 @@ impl Decoder {
         match self.sensor.camera_image(x, y) {
             Some((x, y)) => {
                 self.counts.events += 1;
-                out.push(Event::new(t, x, y, on));
+                out.push(Event::new(t + self.offset, x, y, on));
             }
             None => self.counts.outside += 1,
         }
@@ -500,7 +521,7 @@ pub fn parse_reader(mut input: impl std::io::Read, sensor: Sensor) -> Result<Raw
         ))
         .into());
     }
-    let mut decoder = Decoder::new(header.version, sensor);
+    let mut decoder = Decoder::new(header.version, sensor).with_time_offset(header.t0 as i64);
     let mut events = Vec::new();
     let too_many = || {
         Malformed(format!(
@@ -574,41 +595,130 @@ pub fn read(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
     })
 }
 
-/// Writes events as EVT 3.0 words (one `EVT_ADDR_Y` / `EVT_ADDR_X` pair per event, time
-/// words as needed): what the tests and the load generator need, not a compact encoder.
-/// Events must be in time order, inside `sensor`.
+/// Writes events as EVT 3.0 words, keeping the time high, time low and row between calls,
+/// so a stream encoded in pieces is one valid stream (an `EVT_ADDR_Y` word where the row
+/// changes, an `EVT_ADDR_X` per event, time words where the time changes; no vectors).
+/// Events must come in time order and inside the sensor.
+#[derive(Clone, Debug, Default)]
+pub struct Evt3Encoder {
+    high: Option<u64>,
+    low: Option<u64>,
+    y: Option<u16>,
+}
+
+impl Evt3Encoder {
+    /// Appends the words of `events` to `out`.
+    pub fn encode(&mut self, events: &[Event], out: &mut Vec<u8>) {
+        let put = |w: u16, out: &mut Vec<u8>| out.extend_from_slice(&w.to_le_bytes());
+        out.reserve(events.len() * 2 + 8);
+        for e in events {
+            let t = e.t.max(0) as u64;
+            // Step the time high at most a quarter of its range at a time, so a decoder
+            // that sees it fall by more than half its range knows it for a wrap.
+            let target = t >> 12;
+            while self.high != Some(target) {
+                let next = match self.high {
+                    Some(last) if last < target => (last + EVT3_HIGH_RANGE / 4).min(target),
+                    _ => target,
+                };
+                put(0x8000 | (next & 0xFFF) as u16, out);
+                self.high = Some(next);
+                self.low = None;
+            }
+            let l = t & 0xFFF;
+            if self.low != Some(l) {
+                put(0x6000 | l as u16, out);
+                self.low = Some(l);
+            }
+            if self.y != Some(e.y) {
+                put(e.y & 0x7FF, out);
+                self.y = Some(e.y);
+            }
+            put(
+                0x2000 | if e.on != 0 { 0x800 } else { 0 } | (e.x & 0x7FF),
+                out,
+            );
+        }
+    }
+}
+
+/// Writes events as EVT 3.0 words (see [`Evt3Encoder`]); a stateless call, for tests.
 pub fn encode_evt3(events: &[Event], out: &mut Vec<u8>) {
-    let mut high: Option<u64> = None;
-    let mut low: Option<u64> = None;
-    let mut y: Option<u16> = None;
-    let put = |w: u16, out: &mut Vec<u8>| out.extend_from_slice(&w.to_le_bytes());
-    for e in events {
-        let t = e.t.max(0) as u64;
-        // Step the time high at most a quarter of its range at a time, so a decoder that
-        // sees a fall of nearly the whole range knows it for a wrap and nothing else.
-        let target = t >> 12;
-        while high != Some(target) {
-            let next = match high {
-                Some(last) if last < target => (last + EVT3_HIGH_RANGE / 4).min(target),
-                _ => target,
-            };
-            put(0x8000 | (next & 0xFFF) as u16, out);
-            high = Some(next);
-            low = None;
-        }
-        let l = t & 0xFFF;
-        if low != Some(l) {
-            put(0x6000 | l as u16, out);
-            low = Some(l);
-        }
-        if y != Some(e.y) {
-            put(e.y & 0x7FF, out);
-            y = Some(e.y);
-        }
-        put(
-            0x2000 | if e.on != 0 { 0x800 } else { 0 } | (e.x & 0x7FF),
+    Evt3Encoder::default().encode(events, out)
+}
+
+/// The header evgest writes: what Metavision, faery and the `evt3` package read.
+pub fn raw_header(sensor: Sensor, comments: &[String]) -> String {
+    let (w, h) = (sensor.width(), sensor.height());
+    let mut header = String::from("% evt 3.0\n");
+    header.push_str(&format!("% format EVT3;width={w};height={h}\n"));
+    header.push_str(&format!("% geometry {w}x{h}\n"));
+    for c in comments {
+        // A comment is one printable line.
+        let line: String = c
+            .chars()
+            .map(|ch| {
+                if ch.is_ascii_graphic() || ch == ' ' {
+                    ch
+                } else {
+                    '?'
+                }
+            })
+            .collect();
+        header.push_str(&format!("% evgest {line}\n"));
+    }
+    header.push_str("% end\n");
+    header
+}
+
+/// An EVT 3.0 `.raw` file being written, in raw fields as every reader gives them.
+pub struct RawWriter<W: std::io::Write> {
+    out: std::io::BufWriter<W>,
+    sensor: Sensor,
+    encoder: Evt3Encoder,
+    words: Vec<u8>,
+    image: Vec<Event>,
+    written: u64,
+}
+
+impl<W: std::io::Write> RawWriter<W> {
+    /// Writes the header.
+    pub fn new(out: W, sensor: Sensor, comments: &[String]) -> std::io::Result<RawWriter<W>> {
+        let mut out = std::io::BufWriter::new(out);
+        std::io::Write::write_all(&mut out, raw_header(sensor, comments).as_bytes())?;
+        Ok(RawWriter {
             out,
-        );
+            sensor,
+            encoder: Evt3Encoder::default(),
+            words: Vec::new(),
+            image: Vec::new(),
+            written: 0,
+        })
+    }
+
+    /// Appends events (raw fields of the writer's sensor, in time order; negative times
+    /// are written as 0).
+    pub fn events(&mut self, events: &[RawEvent]) -> std::io::Result<()> {
+        self.image.clear();
+        self.image.extend(events.iter().filter_map(|e| {
+            self.sensor
+                .to_image(e.raw_x, e.raw_y)
+                .map(|(x, y)| Event::new(e.t, x, y, e.on))
+        }));
+        self.words.clear();
+        self.encoder.encode(&self.image, &mut self.words);
+        std::io::Write::write_all(&mut self.out, &self.words)?;
+        self.written += self.image.len() as u64;
+        Ok(())
+    }
+
+    pub fn written(&self) -> u64 {
+        self.written
+    }
+
+    /// Flushes and returns the output.
+    pub fn finish(self) -> std::io::Result<W> {
+        self.out.into_inner().map_err(|e| e.into_error())
     }
 }
 
@@ -626,8 +736,10 @@ mod tests {
 
     #[test]
     fn headers_with_and_without_end() {
-        let faery = "% evt 3.0\n% format EVT3;width=1280;height=720\n% geometry 1280x720\n% t0 0\n";
+        let faery =
+            "% evt 3.0\n% format EVT3;width=1280;height=720\n% geometry 1280x720\n% t0 5000000\n";
         let h = parse_header(&evt3_file(faery, &[0x8000])).unwrap();
+        assert_eq!(h.t0, 5_000_000);
         assert_eq!(h.version, EvtVersion::Evt3);
         assert_eq!(h.size, Some((1280, 720)));
         assert_eq!(h.data_start, faery.len());
@@ -779,6 +891,38 @@ mod tests {
             assert_eq!(out, events, "packets of {cut} bytes");
             assert!(d.counts.time_wraps > 0);
         }
+    }
+
+    #[test]
+    fn a_written_file_reads_back() {
+        let events: Vec<RawEvent> = (0..3000)
+            .map(|i| {
+                let (raw_x, raw_y) =
+                    Sensor::IMX636.to_raw((i * 11 % 1280) as u16, (i * 5 % 720) as u16);
+                RawEvent {
+                    t: i * 9_000,
+                    raw_x,
+                    raw_y,
+                    on: i % 2 == 0,
+                }
+            })
+            .collect();
+        let mut w = RawWriter::new(Vec::new(), Sensor::IMX636, &["a\ncomment".into()]).unwrap();
+        w.events(&events[..1000]).unwrap();
+        w.events(&events[1000..]).unwrap();
+        assert_eq!(w.written(), 3000);
+        let bytes = w.finish().unwrap();
+        let file = parse_file(&bytes, Sensor::IMX636).unwrap();
+        assert!(file.header.end_marker);
+        assert_eq!(file.events.len(), 3000);
+        for (a, b) in file.events.iter().zip(&events) {
+            assert_eq!(
+                (a.t, Sensor::IMX636.to_raw(a.x, a.y), a.on != 0),
+                (b.t, (b.raw_x, b.raw_y), b.on)
+            );
+        }
+        // 27 s of sensor time: the time high wrapped once and was read as one.
+        assert_eq!(file.counts.time_wraps, 1);
     }
 
     #[test]

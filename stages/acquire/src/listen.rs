@@ -84,8 +84,20 @@ impl ListenArgs {
         })
     }
 
-    /// jAER's layout options mean nothing to a SPIF stream: refuse them by name.
+    /// jAER's layout options mean nothing to a SPIF stream: refuse them by name; and a
+    /// sensor larger than jAER's address words hold cannot come in them.
     pub fn check(&self) -> Result<()> {
+        let sensor = self.camera.sensor();
+        if self.format == WireFormat::Jaer && !sensor.fits_jaer_words() {
+            let (w, h) = sensor.layout().max_size();
+            bail!(
+                "a {sensor} ({}×{}) does not fit jAER's address words (at most {w}×{h}): its \
+                 events come as SPIF (--format spif, AEStream or `evgest-acquire replay --as \
+                 spif`), DV, ROS 2 or .raw files",
+                sensor.width(),
+                sensor.height()
+            );
+        }
         let j = &self.jaer;
         if self.format == WireFormat::Spif
             && (j.no_sequence_number || j.timestamp_first || j.swap_bytes)

@@ -1,5 +1,7 @@
-//! `evgest-acquire record`: the live event stream → AEDAT 2.0 files, for replay, offline
-//! evaluation, the dataset builder and jAER.
+//! `evgest-acquire record`: the live event stream → AEDAT 2.0 files (`.aedat`, what jAER
+//! reads) or Prophesee EVT 3.0 files (`.raw`, what Metavision reads, and the only choice for
+//! a sensor larger than jAER's addresses hold), for replay, offline evaluation and the
+//! dataset builder.
 //!
 //! It is one more subscriber of `evgest/events`, in its own process, so a slow disk can
 //! never hold up the UDP receiver: acquire never waits for a subscriber, and batches the
@@ -10,6 +12,7 @@
 
 use anyhow::{Context, Result, bail};
 use evgest_formats::aedat::Writer;
+use evgest_formats::prophesee::RawWriter;
 use evgest_formats::recording::RawEvent;
 use evgest_formats::sensor::Sensor;
 use evgest_pipeline::gaps::SequenceGaps;
@@ -23,8 +26,9 @@ use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Debug)]
 pub struct RecordArgs {
-    /// The AEDAT 2.0 file to write (`.aedat`). A camera reset, a restarted acquire or
-    /// another sensor starts the next file: NAME-1.aedat, NAME-2.aedat, ...
+    /// The file to write: `.aedat` (AEDAT 2.0, jAER's) or `.raw` (Prophesee EVT 3.0, any
+    /// sensor size). A camera reset, a restarted acquire or another sensor starts the next
+    /// file: NAME-1.aedat, NAME-2.aedat, ...
     #[arg(value_name = "FILE")]
     pub out: PathBuf,
     /// Replace files that exist (otherwise an existing file is refused).
@@ -80,9 +84,55 @@ struct Stream {
     epoch: u32,
 }
 
+/// The writer of the file's format, chosen by its extension.
+enum EventWriter {
+    Aedat(Writer<File>),
+    Raw(RawWriter<File>),
+}
+
+impl EventWriter {
+    fn create(path: &Path, file: File, sensor: Sensor, comments: &[String]) -> Result<Self> {
+        let raw = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("raw"));
+        if raw {
+            return Ok(EventWriter::Raw(RawWriter::new(file, sensor, comments)?));
+        }
+        if !sensor.fits_jaer_words() {
+            bail!(
+                "{}: a {sensor}'s events do not fit AEDAT 2.0's jAER addresses; record to a \
+                 .raw file (Prophesee EVT 3.0) instead",
+                path.display()
+            );
+        }
+        Ok(EventWriter::Aedat(Writer::new(file, sensor, comments)?))
+    }
+
+    fn events(&mut self, events: &[RawEvent]) -> std::io::Result<()> {
+        match self {
+            EventWriter::Aedat(w) => w.events(events),
+            EventWriter::Raw(w) => w.events(events),
+        }
+    }
+
+    fn written(&self) -> u64 {
+        match self {
+            EventWriter::Aedat(w) => w.written(),
+            EventWriter::Raw(w) => w.written(),
+        }
+    }
+
+    fn finish(self) -> std::io::Result<()> {
+        match self {
+            EventWriter::Aedat(w) => w.finish().map(drop),
+            EventWriter::Raw(w) => w.finish().map(drop),
+        }
+    }
+}
+
 /// The file being written.
 struct OpenFile {
-    writer: Writer<File>,
+    writer: EventWriter,
     stream: Stream,
     path: PathBuf,
 }
@@ -120,7 +170,7 @@ impl Recorder {
                 stream.epoch
             ),
         ];
-        let writer = Writer::new(file, stream.sensor, &comments)
+        let writer = EventWriter::create(&path, file, stream.sensor, &comments)
             .with_context(|| format!("writing the header of {}", path.display()))?;
         eprintln!(
             "evgest-acquire record: writing {} ({}, epoch {})",

@@ -1,10 +1,11 @@
 //! Replays recordings over UDP as jAER's AEUnicastOutput would send them.
 
-use crate::listen::FormatArgs;
+use crate::listen::{FormatArgs, WireFormat};
 use anyhow::{Context, Result};
 use evgest_formats::pacing::{Packing, datagrams, due_after};
 use evgest_formats::recording::{concatenate, open_all};
 use evgest_formats::sensor::RawDvs;
+use evgest_formats::spif::{self, SpifEvent};
 use evgest_pipeline::camera::SensorArgs;
 use evgest_pipeline::runtime::Shutdown;
 use std::net::{SocketAddr, UdpSocket};
@@ -49,6 +50,11 @@ pub struct ReplayArgs {
     pub first_seq: u32,
     #[command(flatten)]
     pub camera: SensorArgs,
+    /// What to send: jaer datagrams (jAER's AEUnicastOutput), or spif (AEStream's `output
+    /// udp` words with timestamps), which carries any sensor size; a sensor larger than
+    /// jAER's address words hold (an IMX636's 720 rows) needs spif.
+    #[arg(long = "as", value_enum, default_value = "jaer", value_name = "FORMAT")]
+    pub wire: WireFormat,
     #[command(flatten)]
     pub format: FormatArgs,
 }
@@ -59,8 +65,19 @@ pub fn run(args: ReplayArgs) -> Result<()> {
         "--speed {} must be 0 (unpaced) or positive",
         args.speed
     );
+    let sensor = args.camera.sensor();
+    if args.wire == WireFormat::Jaer && !sensor.fits_jaer_words() {
+        anyhow::bail!(
+            "a {sensor} ({}×{}) does not fit jAER's address words (at most {}×{}): replay with \
+             --as spif, and start acquire with --format spif --sensor {sensor}",
+            sensor.width(),
+            sensor.height(),
+            sensor.layout().max_size().0,
+            sensor.layout().max_size().1
+        );
+    }
     let shutdown = Shutdown::install()?;
-    let recordings = open_all(&args.recordings, args.camera.sensor())?;
+    let recordings = open_all(&args.recordings, sensor)?;
     let (events, segments) = concatenate(&recordings, args.gap_us);
     anyhow::ensure!(!events.is_empty(), "the recordings hold no events");
     let packing = Packing {
@@ -127,17 +144,38 @@ pub fn run(args: ReplayArgs) -> Result<()> {
                     std::thread::sleep(due - now);
                 }
             }
-            words.clear();
-            words.extend(chunk.iter().map(|e| {
-                let addr = args.camera.sensor().encode_address(RawDvs {
-                    raw_x: e.raw_x,
-                    raw_y: e.raw_y,
-                    on: e.on,
-                });
-                // jAER timestamps are int32 µs and wrap; the receiver unwraps them.
-                (addr, (e.t + shift + args.time_offset_us) as i32)
-            }));
-            format.encode(seq, &words, &mut buf);
+            match args.wire {
+                WireFormat::Jaer => {
+                    words.clear();
+                    words.extend(chunk.iter().map(|e| {
+                        let addr = sensor.encode_address(RawDvs {
+                            raw_x: e.raw_x,
+                            raw_y: e.raw_y,
+                            on: e.on,
+                        });
+                        // jAER timestamps are int32 µs and wrap; the receiver unwraps them.
+                        (addr, (e.t + shift + args.time_offset_us) as i32)
+                    }));
+                    format.encode(seq, &words, &mut buf);
+                }
+                WireFormat::Spif => {
+                    buf.clear();
+                    for e in chunk {
+                        // SPIF holds image coordinates, as libcaer gives them.
+                        let (x, y) = sensor.to_image(e.raw_x, e.raw_y).unwrap_or_default();
+                        let t = (e.t + shift + args.time_offset_us) as u32;
+                        spif::encode(
+                            &SpifEvent {
+                                x,
+                                y,
+                                on: e.on,
+                                t: Some(t),
+                            },
+                            &mut buf,
+                        );
+                    }
+                }
+            }
             match socket.send_to(&buf, args.to) {
                 Ok(_) => {
                     sent += 1;
