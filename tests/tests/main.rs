@@ -9,6 +9,7 @@ mod bench;
 mod bridge;
 mod crash;
 mod dataset;
+mod dv;
 mod faults;
 mod foxglove;
 mod framing;

@@ -271,27 +271,8 @@ impl Header {
                 rest.len() - 4
             )));
         }
-        let buf = &rest[..4 + size];
-        if !has_identifier(buf, b"IOHE") {
-            return Err(
-                "damaged header: its flatbuffer is not an Ioheader (identifier IOHE)".into(),
-            );
-        }
-        let ioheader = flatbuffers::size_prefixed_root::<Ioheader>(buf)
-            .map_err(|e| Malformed(format!("damaged header: {}", flatbuffer_error(&e))))?;
-        let code = ioheader.compression();
-        let compression = Compression::from_code(code).ok_or_else(|| {
-            format!(
-                "the header names compression {code}, which AEDAT 4.0 does not define \
-                 (0 none, 1–2 LZ4, 3–4 zstd)"
-            )
-        })?;
-        let description = ioheader
-            .description()
-            .ok_or("the header has no stream description")?;
-        let streams = parse_description(description)?;
+        let (compression, streams, table) = parse_ioheader(&rest[..4 + size])?;
         let data_start = MAGIC.len() + 4 + size;
-        let table = ioheader.file_data_position();
         let data_end = if table < 0 {
             bytes.len()
         } else if (table as u64) < data_start as u64 || table as u64 > bytes.len() as u64 {
@@ -313,6 +294,45 @@ impl Header {
     }
 }
 
+/// A size-prefixed `Ioheader` flatbuffer (with its 4-byte size): the packets' compression,
+/// the streams it describes and where the file data table is (-1: none). A file and DV's
+/// network stream both begin with one.
+pub(crate) fn parse_ioheader(buf: &[u8]) -> Result<(Compression, Vec<Stream>, i64), Malformed> {
+    if !has_identifier(buf, b"IOHE") {
+        return Err("damaged header: its flatbuffer is not an Ioheader (identifier IOHE)".into());
+    }
+    let ioheader = flatbuffers::size_prefixed_root::<Ioheader>(buf)
+        .map_err(|e| Malformed(format!("damaged header: {}", flatbuffer_error(&e))))?;
+    let code = ioheader.compression();
+    let compression = Compression::from_code(code).ok_or_else(|| {
+        format!(
+            "the header names compression {code}, which AEDAT 4.0 does not define \
+             (0 none, 1–2 LZ4, 3–4 zstd)"
+        )
+    })?;
+    let description = ioheader
+        .description()
+        .ok_or("the header has no stream description")?;
+    let streams = parse_description(description)?;
+    Ok((compression, streams, ioheader.file_data_position()))
+}
+
+/// The event stream a header describes (the lowest id of type `EVTS`) and its sensor.
+pub(crate) fn event_stream(streams: &[Stream]) -> Result<(i32, Sensor), Malformed> {
+    let stream = streams
+        .iter()
+        .filter(|s| s.type_identifier == "EVTS")
+        .min_by_key(|s| s.id)
+        .ok_or_else(|| {
+            format!(
+                "the stream has no events (typeIdentifier EVTS), only {}: evgest needs DVS \
+                 events",
+                describe_streams(streams)
+            )
+        })?;
+    Ok((stream.id, recorded_sensor(stream)?))
+}
+
 /// Whether a size-prefixed flatbuffer carries this file identifier (bytes 8..12).
 /// `flatbuffers::buffer_has_identifier` panics on a short buffer, so this checks by hand.
 fn has_identifier(buf: &[u8], ident: &[u8; 4]) -> bool {
@@ -326,7 +346,7 @@ fn flatbuffer_error(e: &InvalidFlatbuffer) -> String {
 
 /// Decompresses one packet, checks it is an event packet and appends its events as raw
 /// fields. `index` names the packet in errors.
-fn read_event_packet(
+pub(crate) fn read_event_packet(
     body: &[u8],
     compression: Compression,
     index: u64,
@@ -631,6 +651,14 @@ impl<'a> Follow<'a> for WireEvent {
     }
 }
 
+/// Test data of other modules' tests (DV's network stream).
+#[cfg(test)]
+pub(crate) mod tests_support {
+    pub fn network_bytes(xml: &str, packets: &[(i32, Vec<(i64, i16, i16, bool)>)]) -> Vec<u8> {
+        super::tests::network_bytes(xml, packets)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -728,6 +756,21 @@ mod tests {
             out.extend_from_slice(TABLE);
         }
         out
+    }
+
+    /// What DV's network output sends: the file less its first line (no data table).
+    pub(super) fn network_bytes(
+        xml: &str,
+        packets: &[(i32, Vec<(i64, i16, i16, bool)>)],
+    ) -> Vec<u8> {
+        let packets: Packets = packets
+            .iter()
+            .map(|(id, evs)| {
+                let evs: Vec<DvEvent> = evs.iter().map(|&(t, x, y, on)| ev(t, x, y, on)).collect();
+                (*id, event_packet(&evs))
+            })
+            .collect();
+        file(0, xml, &packets, false)[MAGIC.len()..].to_vec()
     }
 
     /// Stands for DV's file data table, which the reader never parses.

@@ -22,6 +22,9 @@ pub enum WireFormat {
     Jaer,
     /// AEStream's `output udp` (SPIF words, optional timestamps, no header); port 3333.
     Spif,
+    /// A TCP client of DV's event output or dv-processing's NetworkWriter (AEDAT 4.0
+    /// framing); the sensor comes from the stream's description; port 7777.
+    Dv,
 }
 
 /// jAER datagram layout options, as in jAER's AEUnicastOutput dialog.
@@ -58,6 +61,10 @@ pub struct ListenArgs {
     /// exposes the port to the network: add --allow-sender.
     #[arg(long, value_name = "ADDR:PORT")]
     pub bind: Option<SocketAddr>,
+    /// `--format dv`: where DV's TCP output (or a NetworkWriter) listens [default:
+    /// 127.0.0.1:7777]. acquire connects, and reconnects whenever the server goes away.
+    #[arg(long, value_name = "ADDR:PORT")]
+    pub connect: Option<SocketAddr>,
     /// Accept datagrams only from these IP addresses (repeatable); others are dropped and counted.
     #[arg(long = "allow-sender", value_name = "IP")]
     pub allow_sender: Vec<IpAddr>,
@@ -77,16 +84,33 @@ impl ListenArgs {
     pub fn bind(&self) -> SocketAddr {
         self.bind.unwrap_or_else(|| {
             let port = match self.format {
-                WireFormat::Jaer => evgest_formats::jaer::DEFAULT_PORT,
+                WireFormat::Jaer | WireFormat::Dv => evgest_formats::jaer::DEFAULT_PORT,
                 WireFormat::Spif => evgest_formats::spif::DEFAULT_PORT,
             };
             SocketAddr::from(([127, 0, 0, 1], port))
         })
     }
 
-    /// jAER's layout options mean nothing to a SPIF stream: refuse them by name; and a
-    /// sensor larger than jAER's address words hold cannot come in them.
+    /// Where `--format dv` connects.
+    pub fn connect(&self) -> SocketAddr {
+        self.connect.unwrap_or_else(|| {
+            SocketAddr::from(([127, 0, 0, 1], evgest_formats::dv_network::DEFAULT_PORT))
+        })
+    }
+
+    /// jAER's layout options mean nothing to a SPIF or DV stream: refuse them by name; a
+    /// sensor larger than jAER's address words hold cannot come in them; DV connects, the
+    /// others bind.
     pub fn check(&self) -> Result<()> {
+        match (self.format, self.bind.is_some(), self.connect.is_some()) {
+            (WireFormat::Dv, true, _) => {
+                bail!("--format dv connects to DV's output: give --connect ADDR:PORT, not --bind")
+            }
+            (WireFormat::Jaer | WireFormat::Spif, _, true) => {
+                bail!("--connect is for --format dv; jAER and SPIF datagrams come to --bind")
+            }
+            _ => {}
+        }
         let sensor = self.camera.sensor();
         if self.format == WireFormat::Jaer && !sensor.fits_jaer_words() {
             let (w, h) = sensor.layout().max_size();
@@ -99,12 +123,17 @@ impl ListenArgs {
             );
         }
         let j = &self.jaer;
-        if self.format == WireFormat::Spif
+        if self.format != WireFormat::Jaer
             && (j.no_sequence_number || j.timestamp_first || j.swap_bytes)
         {
             bail!(
                 "--no-sequence-number, --timestamp-first and --swap-bytes describe jAER \
-                 datagrams; SPIF (--format spif) has no such options: remove them"
+                 datagrams; --format {} has no such options: remove them",
+                if self.format == WireFormat::Spif {
+                    "spif"
+                } else {
+                    "dv"
+                }
             );
         }
         Ok(())
@@ -114,7 +143,7 @@ impl ListenArgs {
 evgest_pipeline::declare_stats! {
     /// acquire's counters, in wire order: `drop_*` are data lost, `skipped_*` are words
     /// that carry no DVS event.
-    enum Count {
+    pub(crate) enum Count {
         Datagrams = "datagrams",
         Events = "events",
         Batches = "batches",
@@ -141,6 +170,9 @@ evgest_pipeline::declare_stats! {
         TimeOutliers = "drop_time_outliers",
         MixedBase = "drop_mixed_time_base",
         TimeJumps = "time_jumps_confirmed",
+        Connections = "connections",
+        ConnectionsLost = "connections_lost",
+        SkippedPackets = "skipped_other_packets",
     }
 }
 
@@ -154,14 +186,14 @@ const RECV_TIMEOUT: Duration = Duration::from_millis(20);
 
 evgest_pipeline::declare_stats! {
     /// acquire's timed steps (and `cycle`).
-    enum Step {
+    pub(crate) enum Step {
         Decode = "decode",
         Publish = "publish",
     }
 }
 
-struct Acquire {
-    sensor: Sensor,
+pub(crate) struct Acquire {
+    pub(crate) sensor: Sensor,
     wire: WireFormat,
     format: DatagramFormat,
     allow: Vec<IpAddr>,
@@ -177,13 +209,47 @@ struct Acquire {
     /// Epoch and arrival of the first datagram of the SPIF batch being gathered.
     batch_epoch: u32,
     batch_recv_ns: u64,
-    events: Vec<Event>,
+    pub(crate) events: Vec<Event>,
     epoch_starts: Vec<usize>,
-    stats: StatsRecorder,
+    pub(crate) stats: StatsRecorder,
     sender: ipc::Sender<[Event], BatchHeader>,
 }
 
 impl Acquire {
+    pub(crate) fn new(args: &ListenArgs, sender: ipc::Sender<[Event], BatchHeader>) -> Acquire {
+        Acquire {
+            sensor: args.camera.sensor(),
+            wire: args.format,
+            format: args.jaer.format(),
+            allow: args.allow_sender.clone(),
+            sequence: SequenceTracker::default(),
+            held: Vec::new(),
+            held_recv_ns: 0,
+            time: StreamClock::default(),
+            stream_id: evgest_pipeline::wire::new_stream_id(),
+            batch_seq: 0,
+            lost_pending: 0,
+            batch_epoch: 0,
+            batch_recv_ns: 0,
+            events: Vec::with_capacity(evgest_formats::jaer::MAX_EVENTS_PER_DATAGRAM),
+            epoch_starts: Vec::new(),
+            stats: StatsRecorder::new::<Count, Step>(
+                StageId::ACQUIRE,
+                "acquire",
+                (Count::Events, Count::Batches),
+                args.ipc.stats_interval(),
+            ),
+            sender,
+        }
+    }
+
+    /// Publishes `self.events` (already decoded, in one time epoch) as one batch.
+    pub(crate) fn publish_decoded(&mut self, recv_ns: u64, epoch: u32) {
+        let n = self.events.len();
+        self.publish(0, recv_ns, epoch, 0..n);
+        self.events.clear();
+    }
+
     fn datagram(&mut self, buf: &[u8], from: SocketAddr, recv_ns: u64) {
         self.stats.add(Count::Datagrams, 1);
         if !self.allow.is_empty() && !self.allow.contains(&from.ip()) {
@@ -446,6 +512,9 @@ fn open_socket(args: &ListenArgs) -> Result<UdpSocket> {
 
 pub fn run(args: ListenArgs) -> Result<()> {
     args.check()?;
+    if args.format == WireFormat::Dv {
+        return crate::dv::run(args);
+    }
     let bind = args.bind();
     if !bind.ip().is_loopback() && args.allow_sender.is_empty() {
         eprintln!(
@@ -457,30 +526,7 @@ pub fn run(args: ListenArgs) -> Result<()> {
     let socket = open_socket(&args)?;
     let names = rt.names().clone();
     let sender = ipc::events_sender(rt.node(), &names)?;
-    let mut acq = Acquire {
-        sensor: args.camera.sensor(),
-        wire: args.format,
-        format: args.jaer.format(),
-        allow: args.allow_sender.clone(),
-        sequence: SequenceTracker::default(),
-        held: Vec::new(),
-        held_recv_ns: 0,
-        time: StreamClock::default(),
-        stream_id: evgest_pipeline::wire::new_stream_id(),
-        batch_seq: 0,
-        lost_pending: 0,
-        batch_epoch: 0,
-        batch_recv_ns: 0,
-        events: Vec::with_capacity(evgest_formats::jaer::MAX_EVENTS_PER_DATAGRAM),
-        epoch_starts: Vec::new(),
-        stats: StatsRecorder::new::<Count, Step>(
-            StageId::ACQUIRE,
-            "acquire",
-            (Count::Events, Count::Batches),
-            args.ipc.stats_interval(),
-        ),
-        sender,
-    };
+    let mut acq = Acquire::new(&args, sender);
     rt.ready(&format!(
         "udp {} ({:?}) → {}, sensor {}",
         socket.local_addr()?,

@@ -1,8 +1,10 @@
-//! `evgest-acquire`: jAER or AEStream (SPIF) UDP datagrams → event batches on `evgest/events`;
+//! `evgest-acquire`: jAER or AEStream (SPIF) UDP datagrams, or DV's TCP event output, →
+//! event batches on `evgest/events`;
 //! `evgest-acquire replay`: plays recordings over UDP exactly as jAER would send them;
 //! `evgest-acquire record`: writes the live event stream to AEDAT 2.0 files;
 //! `evgest-acquire takes` / `session` / `labels`: labelled recording at the bench.
 
+mod dv;
 mod kernel_drops;
 mod labelled;
 mod listen;

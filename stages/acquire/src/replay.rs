@@ -1,6 +1,6 @@
 //! Replays recordings over UDP as jAER's AEUnicastOutput would send them.
 
-use crate::listen::{FormatArgs, WireFormat};
+use crate::listen::FormatArgs;
 use anyhow::{Context, Result};
 use evgest_formats::pacing::{Packing, datagrams, due_after};
 use evgest_formats::recording::{concatenate, open_all};
@@ -11,6 +11,15 @@ use evgest_pipeline::runtime::Shutdown;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
+
+/// What the replayer sends.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SendFormat {
+    /// jAER's AEUnicastOutput datagrams.
+    Jaer,
+    /// AEStream's `output udp` SPIF words, with timestamps.
+    Spif,
+}
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct ReplayArgs {
@@ -54,7 +63,7 @@ pub struct ReplayArgs {
     /// udp` words with timestamps), which carries any sensor size; a sensor larger than
     /// jAER's address words hold (an IMX636's 720 rows) needs spif.
     #[arg(long = "as", value_enum, default_value = "jaer", value_name = "FORMAT")]
-    pub wire: WireFormat,
+    pub wire: SendFormat,
     #[command(flatten)]
     pub format: FormatArgs,
 }
@@ -66,7 +75,7 @@ pub fn run(args: ReplayArgs) -> Result<()> {
         args.speed
     );
     let sensor = args.camera.sensor();
-    if args.wire == WireFormat::Jaer && !sensor.fits_jaer_words() {
+    if args.wire == SendFormat::Jaer && !sensor.fits_jaer_words() {
         anyhow::bail!(
             "a {sensor} ({}×{}) does not fit jAER's address words (at most {}×{}): replay with \
              --as spif, and start acquire with --format spif --sensor {sensor}",
@@ -145,7 +154,7 @@ pub fn run(args: ReplayArgs) -> Result<()> {
                 }
             }
             match args.wire {
-                WireFormat::Jaer => {
+                SendFormat::Jaer => {
                     words.clear();
                     words.extend(chunk.iter().map(|e| {
                         let addr = sensor.encode_address(RawDvs {
@@ -158,7 +167,7 @@ pub fn run(args: ReplayArgs) -> Result<()> {
                     }));
                     format.encode(seq, &words, &mut buf);
                 }
-                WireFormat::Spif => {
+                SendFormat::Spif => {
                     buf.clear();
                     for e in chunk {
                         // SPIF holds image coordinates, as libcaer gives them.
