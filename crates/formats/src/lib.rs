@@ -13,7 +13,8 @@
 //!   unwraps 32-bit µs timestamps into a clock no single datagram can move; [`decode`]
 //!   runs a datagram through all of them into events. [`dv_network`] follows DV's TCP
 //!   event stream (AEDAT 4.0 framing), [`prophesee`] decodes EVT 2.0/3.0 words in any
-//!   packets (ROS 2 event packets carry EVT 3.0).
+//!   packets, and [`event_packet`] the payloads of ROS 2 event packets (`evt3`, `mono`,
+//!   `libcaer`, `libcaer_cmp`).
 //! - Files: [`recording`] opens `.npy` ([`npy`]), AEDAT 2.0 ([`aedat`], which also writes
 //!   what jAER reads), AEDAT 4.0 ([`aedat4`]) and Prophesee EVT 2.0/3.0 `.raw`
 //!   ([`prophesee`]) recordings as raw events; [`pacing`] cuts a
@@ -48,6 +49,7 @@ pub mod capture;
 pub mod decode;
 pub mod dv_network;
 pub mod event;
+pub mod event_packet;
 pub mod jaer;
 pub mod labels;
 pub mod mcap_events;

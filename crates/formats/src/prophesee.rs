@@ -322,6 +322,11 @@ impl Decoder {
         };
     }
 
+    /// Drops the bytes of a cut word (a packet format whose packets end on words).
+    pub fn discard_pending(&mut self) {
+        self.partial_len = 0;
+    }
+
     /// Bytes of a word still waiting for the rest of it.
     pub fn pending_bytes(&self) -> usize {
         self.partial_len

@@ -64,6 +64,156 @@ pub struct EventArray {
     pub events: Vec<DvsEvent>,
 }
 
+/// `event_camera_msgs/msg/EventPacket`: events packed in `encoding` (`evt3`, `mono`,
+/// `libcaer`, `libcaer_cmp`). Encoded by hand ([`EventPacket::encode`],
+/// [`EventPacket::decode`]), so the packed bytes are copied once, not one by one.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EventPacket {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub seq: u64,
+    pub time_base: u64,
+    pub encoding: String,
+    pub is_bigendian: bool,
+    pub events: Vec<u8>,
+}
+
+/// The largest packet [`EventPacket::decode`] takes (a metavision_driver packet holds a
+/// few hundred kilobytes; 64 MiB is far beyond any).
+pub const MAX_EVENT_PACKET_BYTES: usize = 64 << 20;
+
+/// Little-endian plain CDR written with alignment counted from the body's start.
+struct CdrWriter(Vec<u8>);
+
+impl CdrWriter {
+    fn align(&mut self, n: usize) {
+        let body = self.0.len() - CDR_LE.len();
+        self.0.resize(self.0.len() + (n - body % n) % n, 0);
+    }
+    fn u32(&mut self, v: u32) {
+        self.align(4);
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn u64(&mut self, v: u64) {
+        self.align(8);
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn string(&mut self, s: &str) {
+        self.u32(s.len() as u32 + 1);
+        self.0.extend_from_slice(s.as_bytes());
+        self.0.push(0);
+    }
+}
+
+/// The reverse, every read checked against the bytes there are.
+struct CdrReader<'a> {
+    body: &'a [u8],
+    pos: usize,
+}
+
+impl<'a> CdrReader<'a> {
+    fn take(&mut self, n: usize, what: &str) -> Result<&'a [u8], CdrError> {
+        let end = self.pos.checked_add(n).filter(|&e| e <= self.body.len());
+        let end = end.ok_or_else(|| {
+            CdrError::Decode(format!(
+                "{what}: needs {n} bytes at {}, the message has {}",
+                self.pos,
+                self.body.len()
+            ))
+        })?;
+        let bytes = &self.body[self.pos..end];
+        self.pos = end;
+        Ok(bytes)
+    }
+    fn align(&mut self, n: usize) {
+        self.pos += (n - self.pos % n) % n;
+    }
+    fn u32(&mut self, what: &str) -> Result<u32, CdrError> {
+        self.align(4);
+        Ok(u32::from_le_bytes(self.take(4, what)?.try_into().unwrap()))
+    }
+    fn i32(&mut self, what: &str) -> Result<i32, CdrError> {
+        Ok(self.u32(what)? as i32)
+    }
+    fn u64(&mut self, what: &str) -> Result<u64, CdrError> {
+        self.align(8);
+        Ok(u64::from_le_bytes(self.take(8, what)?.try_into().unwrap()))
+    }
+    fn string(&mut self, what: &str) -> Result<String, CdrError> {
+        let n = self.u32(what)? as usize;
+        let bytes = self.take(n, what)?;
+        let text = bytes.strip_suffix(&[0]).unwrap_or(bytes);
+        String::from_utf8(text.to_vec()).map_err(|_| CdrError::Decode(format!("{what}: not UTF-8")))
+    }
+}
+
+impl EventPacket {
+    /// Header + CDR body, as rmw_zenoh sends it.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter(Vec::with_capacity(
+            64 + self.encoding.len() + self.events.len(),
+        ));
+        w.0.extend_from_slice(&CDR_LE);
+        w.u32(self.header.stamp.sec as u32);
+        w.u32(self.header.stamp.nanosec);
+        w.string(&self.header.frame_id);
+        w.u32(self.height);
+        w.u32(self.width);
+        w.u64(self.seq);
+        w.u64(self.time_base);
+        w.string(&self.encoding);
+        w.0.push(self.is_bigendian as u8);
+        w.u32(self.events.len() as u32);
+        w.0.extend_from_slice(&self.events);
+        w.0
+    }
+
+    /// Reads one (untrusted: every length checked, at most [`MAX_EVENT_PACKET_BYTES`]).
+    pub fn decode(bytes: &[u8]) -> Result<EventPacket, CdrError> {
+        if bytes.len() < 4 || bytes[..4] != CDR_LE {
+            return Err(CdrError::Encapsulation(
+                bytes[..bytes.len().min(4)].to_vec(),
+            ));
+        }
+        if bytes.len() > MAX_EVENT_PACKET_BYTES {
+            return Err(CdrError::Decode(format!(
+                "{} bytes: larger than an event packet can be ({MAX_EVENT_PACKET_BYTES})",
+                bytes.len()
+            )));
+        }
+        let mut r = CdrReader {
+            body: &bytes[4..],
+            pos: 0,
+        };
+        let header = Header {
+            stamp: Time {
+                sec: r.i32("header.stamp.sec")?,
+                nanosec: r.u32("header.stamp.nanosec")?,
+            },
+            frame_id: r.string("header.frame_id")?,
+        };
+        let height = r.u32("height")?;
+        let width = r.u32("width")?;
+        let seq = r.u64("seq")?;
+        let time_base = r.u64("time_base")?;
+        let encoding = r.string("encoding")?;
+        let is_bigendian = r.take(1, "is_bigendian")?[0] != 0;
+        let n = r.u32("events")? as usize;
+        let events = r.take(n, "events")?.to_vec();
+        Ok(EventPacket {
+            header,
+            height,
+            width,
+            seq,
+            time_base,
+            encoding,
+            is_bigendian,
+            events,
+        })
+    }
+}
+
 /// `std_msgs/msg/String`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StringMsg {
@@ -108,6 +258,64 @@ pub fn decode<T: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<T, CdrError>
 
 #[cfg(test)]
 mod tests {
+    /// The same message through serde and the `cdr-encoding` crate, as a reference.
+    #[derive(serde::Serialize)]
+    struct SerdePacket {
+        header: super::Header,
+        height: u32,
+        width: u32,
+        seq: u64,
+        time_base: u64,
+        encoding: String,
+        is_bigendian: bool,
+        events: Vec<u8>,
+    }
+
+    #[test]
+    fn event_packets_encode_as_cdr_encoding_does_and_decode_back() {
+        for (frame_id, encoding, n) in [
+            ("", "evt3", 0),
+            ("cam", "mono", 5),
+            ("event_camera", "evt3", 1001),
+        ] {
+            let p = super::EventPacket {
+                header: super::Header {
+                    stamp: super::Time {
+                        sec: -3,
+                        nanosec: 7,
+                    },
+                    frame_id: frame_id.into(),
+                },
+                height: 720,
+                width: 1280,
+                seq: u64::MAX - 1,
+                time_base: 123_456_789,
+                encoding: encoding.into(),
+                is_bigendian: false,
+                events: (0..n).map(|i| i as u8).collect(),
+            };
+            let reference = super::encode(&SerdePacket {
+                header: p.header.clone(),
+                height: p.height,
+                width: p.width,
+                seq: p.seq,
+                time_base: p.time_base,
+                encoding: p.encoding.clone(),
+                is_bigendian: p.is_bigendian,
+                events: p.events.clone(),
+            })
+            .unwrap();
+            assert_eq!(p.encode(), reference, "{frame_id} {encoding} {n}");
+            assert_eq!(super::EventPacket::decode(&reference).unwrap(), p);
+            for cut in 0..reference.len() {
+                assert!(
+                    super::EventPacket::decode(&reference[..cut]).is_err(),
+                    "cut at {cut}"
+                );
+            }
+        }
+    }
+
     use super::*;
 
     #[test]

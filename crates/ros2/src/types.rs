@@ -17,11 +17,14 @@ pub enum FieldType {
     Uint16,
     Int32,
     Uint32,
+    Uint64,
     Float64,
     String,
     Nested(&'static MessageType),
     /// An unbounded sequence of a nested type (`Type[]`).
     NestedSequence(&'static MessageType),
+    /// `uint8[]`: packed bytes.
+    Uint8Sequence,
 }
 
 impl FieldType {
@@ -32,10 +35,12 @@ impl FieldType {
             FieldType::Uint16 => 5,
             FieldType::Int32 => 6,
             FieldType::Uint32 => 7,
+            FieldType::Uint64 => 9,
             FieldType::Float64 => 11,
             FieldType::String => 17,
             FieldType::Nested(_) => 1,
             FieldType::NestedSequence(_) => 1 + 144,
+            FieldType::Uint8Sequence => 3 + 144,
         }
     }
 
@@ -143,6 +148,8 @@ fn msg_text(t: &MessageType) -> String {
                 FieldType::Uint16 => "uint16".to_string(),
                 FieldType::Int32 => "int32".to_string(),
                 FieldType::Uint32 => "uint32".to_string(),
+                FieldType::Uint64 => "uint64".to_string(),
+                FieldType::Uint8Sequence => "uint8[]".to_string(),
                 FieldType::Float64 => "float64".to_string(),
                 FieldType::String => "string".to_string(),
                 FieldType::Nested(n) => n.name.replace("/msg/", "/"),
@@ -263,6 +270,46 @@ pub static DVS_EVENT_ARRAY: MessageType = MessageType {
     ],
 };
 
+/// `event_camera_msgs/msg/EventPacket` (ros-event-camera): a packet of events in one of
+/// `event_camera_codecs`' encodings, what libcaer_driver and metavision_driver publish.
+pub static EVENT_PACKET: MessageType = MessageType {
+    name: "event_camera_msgs/msg/EventPacket",
+    fields: &[
+        Field {
+            name: "header",
+            ty: FieldType::Nested(&HEADER),
+        },
+        Field {
+            name: "height",
+            ty: FieldType::Uint32,
+        },
+        Field {
+            name: "width",
+            ty: FieldType::Uint32,
+        },
+        Field {
+            name: "seq",
+            ty: FieldType::Uint64,
+        },
+        Field {
+            name: "time_base",
+            ty: FieldType::Uint64,
+        },
+        Field {
+            name: "encoding",
+            ty: FieldType::String,
+        },
+        Field {
+            name: "is_bigendian",
+            ty: FieldType::Bool,
+        },
+        Field {
+            name: "events",
+            ty: FieldType::Uint8Sequence,
+        },
+    ],
+};
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -318,6 +365,23 @@ mod tests {
         assert!(d.contains(
             "\nMSG: dvs_msgs/Event\nuint16 x\nuint16 y\nbuiltin_interfaces/Time ts\nbool polarity\n"
         ));
+    }
+
+    #[test]
+    fn the_event_packet_definition_is_event_camera_msgs() {
+        let d = EVENT_PACKET.ros2msg_definition();
+        assert!(d.starts_with(
+            "std_msgs/Header header\nuint32 height\nuint32 width\nuint64 seq\n\
+             uint64 time_base\nstring encoding\nbool is_bigendian\nuint8[] events\n"
+        ));
+        assert!(EVENT_PACKET.description_json().contains(
+            "{\"name\": \"events\", \"type\": {\"type_id\": 147, \"capacity\": 0, \
+             \"string_capacity\": 0, \"nested_type_name\": \"\"}}"
+        ));
+        assert_eq!(
+            EVENT_PACKET.dds_name(),
+            "event_camera_msgs::msg::dds_::EventPacket_"
+        );
     }
 
     #[test]
