@@ -30,6 +30,24 @@ pub fn skip_or_fail_without(tool: &str, install: &str) {
     eprintln!("SKIPPED: {tool} is not installed ({install})");
 }
 
+/// How to install the Python tools of the event-camera tests (faery, evt3, dv-processing,
+/// eclipse-zenoh, rosbags); `.ci/run` does it.
+pub const EVENTS_INSTALL: &str = "python3 -m venv V && V/bin/pip install faery==0.7.1 \
+    evt3==0.4.1 dv-processing==2.0.4 eclipse-zenoh==1.10.2 rosbags==0.11.9 numpy; \
+    EVGEST_EVENTS_PYTHON=V/bin/python";
+
+/// The Python with those tools (`EVGEST_EVENTS_PYTHON`); None after saying so (or failing
+/// under CI) when it is not given.
+pub fn events_python(what: &str) -> Option<PathBuf> {
+    match std::env::var_os("EVGEST_EVENTS_PYTHON") {
+        Some(p) => Some(PathBuf::from(p)),
+        None => {
+            skip_or_fail_without(&format!("{what} (EVGEST_EVENTS_PYTHON)"), EVENTS_INSTALL);
+            None
+        }
+    }
+}
+
 /// A bundled EDAT24 recording by class name.
 pub fn recording(class: &str) -> PathBuf {
     repo().join(format!("data/edat24/{class}/{class}_example_events.npy"))

@@ -8,22 +8,8 @@ use evgest_formats::sensor::Sensor;
 use evgest_pipeline::ipc;
 use evgest_pipeline::wire::Event;
 use evgest_tests::*;
-use std::path::PathBuf;
 use std::process::Command;
 use std::time::{Duration, Instant};
-
-const INSTALL: &str = "python3 -m venv V && V/bin/pip install faery==0.7.1 evt3==0.4.1 \
-                       dv-processing==2.0.4 numpy; EVGEST_EVENTS_PYTHON=V/bin/python";
-
-fn python() -> Option<PathBuf> {
-    match std::env::var_os("EVGEST_EVENTS_PYTHON") {
-        Some(p) => Some(PathBuf::from(p)),
-        None => {
-            skip_or_fail_without("dv-processing (EVGEST_EVENTS_PYTHON)", INSTALL);
-            None
-        }
-    }
-}
 
 /// The recording's events in image coordinates, as DV sends them.
 fn image_events(class: &str) -> Vec<(i64, u16, u16, u8)> {
@@ -39,7 +25,9 @@ fn image_events(class: &str) -> Vec<(i64, u16, u16, u8)> {
 
 #[test]
 fn dv_processing_network_writer_streams_every_event_and_reconnects() {
-    let Some(python) = python() else { return };
+    let Some(python) = events_python("dv-processing") else {
+        return;
+    };
     let prefix = unique_prefix("dv");
     let port = free_port().to_string();
     let common = [

@@ -10,6 +10,7 @@ mod bridge;
 mod crash;
 mod dataset;
 mod dv;
+mod event_packets;
 mod faults;
 mod foxglove;
 mod framing;

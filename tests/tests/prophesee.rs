@@ -9,23 +9,8 @@ use evgest_formats::recording::Recording;
 use evgest_formats::sensor::Sensor;
 use evgest_pipeline::training::resample::to_geometry;
 use evgest_tests::*;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
-
-const INSTALL: &str = "python3 -m venv V && V/bin/pip install faery==0.7.1 evt3==0.4.1 \
-                       dv-processing==2.0.4 numpy; EVGEST_EVENTS_PYTHON=V/bin/python";
-
-/// The Python with faery and evt3 (`EVGEST_EVENTS_PYTHON`); None after saying so (or
-/// failing under CI) when it is missing.
-fn python() -> Option<PathBuf> {
-    match std::env::var_os("EVGEST_EVENTS_PYTHON") {
-        Some(p) => Some(PathBuf::from(p)),
-        None => {
-            skip_or_fail_without("faery and evt3 (EVGEST_EVENTS_PYTHON)", INSTALL);
-            None
-        }
-    }
-}
 
 fn tool(python: &Path, args: &[&str]) -> String {
     let out = Command::new(python)
@@ -40,7 +25,9 @@ fn tool(python: &Path, args: &[&str]) -> String {
 
 #[test]
 fn faery_files_frame_exactly_as_the_recordings() {
-    let Some(python) = python() else { return };
+    let Some(python) = events_python("faery and evt3") else {
+        return;
+    };
     let dir = temp_dir("prophesee-faery");
     for class in ["idle", "pick", "place", "screw"] {
         let npy = recording(class);
@@ -75,7 +62,9 @@ fn faery_files_frame_exactly_as_the_recordings() {
 
 #[test]
 fn evgest_decodes_evt3_as_the_evt3_package_does() {
-    let Some(python) = python() else { return };
+    let Some(python) = events_python("faery and evt3") else {
+        return;
+    };
     let dir = temp_dir("prophesee-evt3");
     for class in ["pick", "screw"] {
         let raw = dir.join(format!("{class}.raw"));

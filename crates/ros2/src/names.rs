@@ -197,8 +197,32 @@ impl Node {
         ty: &MessageType,
         qos: Qos,
     ) -> String {
+        self.entity_token("MP", zid, entity_id, topic, ty, qos)
+    }
+
+    /// A subscription's liveliness token (`ros2 topic info` counts it).
+    pub fn subscription_token(
+        &self,
+        zid: &str,
+        entity_id: u32,
+        topic: &Topic,
+        ty: &MessageType,
+        qos: Qos,
+    ) -> String {
+        self.entity_token("MS", zid, entity_id, topic, ty, qos)
+    }
+
+    fn entity_token(
+        &self,
+        kind: &str,
+        zid: &str,
+        entity_id: u32,
+        topic: &Topic,
+        ty: &MessageType,
+        qos: Qos,
+    ) -> String {
         format!(
-            "@ros2_lv/{}/{zid}/{NODE_ID}/{entity_id}/MP/{}/{}/{}/{}/{}/{}/{}",
+            "@ros2_lv/{}/{zid}/{NODE_ID}/{entity_id}/{kind}/{}/{}/{}/{}/{}/{}/{}",
             self.domain_id,
             mangle(ENCLAVE),
             mangle(&self.namespace),
@@ -209,6 +233,31 @@ impl Node {
             qos.token_part()
         )
     }
+}
+
+/// The largest ROS domain id (ROS 2's documented range is 0–232).
+pub const MAX_DOMAIN_ID: u32 = 232;
+
+/// The ROS domain: the flag (`--ros-domain-id`), else `ROS_DOMAIN_ID` as ROS 2 nodes read
+/// it (unset or empty is 0); the message says what is wrong with a bad one.
+pub fn domain_id(flag: Option<u32>, env: Option<&str>) -> Result<u32, String> {
+    let id = match (flag, env.map(str::trim)) {
+        (Some(id), _) => id,
+        (None, None | Some("")) => 0,
+        (None, Some(v)) => v.parse().map_err(|_| {
+            format!(
+                "ROS_DOMAIN_ID='{v}' is not a domain id (0 to {MAX_DOMAIN_ID}); fix the \
+                 variable or pass --ros-domain-id"
+            )
+        })?,
+    };
+    if id > MAX_DOMAIN_ID {
+        return Err(format!(
+            "ROS 2 domain id {id} (--ros-domain-id or ROS_DOMAIN_ID): ids go from 0 to \
+             {MAX_DOMAIN_ID}"
+        ));
+    }
+    Ok(id)
 }
 
 #[cfg(test)]
@@ -233,6 +282,12 @@ mod tests {
         assert_eq!(
             node.publisher_token("aa11", 4, &status, &STRING, Qos::default()),
             "@ros2_lv/3/aa11/0/4/MP/%/%evgest%cell1/evgest_bridge/%other%status/\
+             std_msgs::msg::dds_::String_/\
+             RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18/::,10:,:,:,,"
+        );
+        assert_eq!(
+            node.subscription_token("aa11", 5, &status, &STRING, Qos::default()),
+            "@ros2_lv/3/aa11/0/5/MS/%/%evgest%cell1/evgest_bridge/%other%status/\
              std_msgs::msg::dds_::String_/\
              RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18/::,10:,:,:,,"
         );

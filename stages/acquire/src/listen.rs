@@ -25,6 +25,9 @@ pub enum WireFormat {
     /// A TCP client of DV's event output or dv-processing's NetworkWriter (AEDAT 4.0
     /// framing); the sensor comes from the stream's description; port 7777.
     Dv,
+    /// A ROS 2 subscription (rmw_zenoh) to `event_camera_msgs/msg/EventPacket` messages
+    /// (libcaer_driver, metavision_driver); the sensor comes from each packet.
+    Ros2,
 }
 
 /// jAER datagram layout options, as in jAER's AEUnicastOutput dialog.
@@ -76,6 +79,8 @@ pub struct ListenArgs {
     #[command(flatten)]
     pub jaer: FormatArgs,
     #[command(flatten)]
+    pub ros: crate::ros2_in::RosInArgs,
+    #[command(flatten)]
     pub ipc: IpcArgs,
 }
 
@@ -84,7 +89,9 @@ impl ListenArgs {
     pub fn bind(&self) -> SocketAddr {
         self.bind.unwrap_or_else(|| {
             let port = match self.format {
-                WireFormat::Jaer | WireFormat::Dv => evgest_formats::jaer::DEFAULT_PORT,
+                WireFormat::Jaer | WireFormat::Dv | WireFormat::Ros2 => {
+                    evgest_formats::jaer::DEFAULT_PORT
+                }
                 WireFormat::Spif => evgest_formats::spif::DEFAULT_PORT,
             };
             SocketAddr::from(([127, 0, 0, 1], port))
@@ -512,8 +519,10 @@ fn open_socket(args: &ListenArgs) -> Result<UdpSocket> {
 
 pub fn run(args: ListenArgs) -> Result<()> {
     args.check()?;
-    if args.format == WireFormat::Dv {
-        return crate::dv::run(args);
+    match args.format {
+        WireFormat::Dv => return crate::dv::run(args),
+        WireFormat::Ros2 => return crate::ros2_in::run(args),
+        WireFormat::Jaer | WireFormat::Spif => {}
     }
     let bind = args.bind();
     if !bind.ip().is_loopback() && args.allow_sender.is_empty() {

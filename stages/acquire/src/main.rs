@@ -1,5 +1,5 @@
-//! `evgest-acquire`: jAER or AEStream (SPIF) UDP datagrams, or DV's TCP event output, →
-//! event batches on `evgest/events`;
+//! `evgest-acquire`: jAER or AEStream (SPIF) UDP datagrams, DV's TCP event output or ROS 2
+//! event packets → event batches on `evgest/events`;
 //! `evgest-acquire replay`: plays recordings over UDP exactly as jAER would send them;
 //! `evgest-acquire record`: writes the live event stream to AEDAT 2.0 files;
 //! `evgest-acquire takes` / `session` / `labels`: labelled recording at the bench.
@@ -11,6 +11,7 @@ mod listen;
 mod loadgen;
 mod record;
 mod replay;
+mod ros2_in;
 
 use clap::{Parser, Subcommand};
 

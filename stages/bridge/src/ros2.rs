@@ -14,7 +14,7 @@
 //! its own samples, counted as `drop_ros2_put` when Zenoh refuses one.
 
 use crate::session::zenoh_error;
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use evgest_pipeline::wire::{Classification, RobotKind};
 use evgest_ros2::attachment::{Attachment, gid};
 use evgest_ros2::messages::{self, Header, ObjectHypothesis, StringMsg, Time};
@@ -24,9 +24,6 @@ use zenoh::Wait;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
-
-/// The largest ROS domain id (ROS 2's documented range is 0–232).
-const MAX_DOMAIN_ID: u32 = 232;
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct RosArgs {
@@ -69,26 +66,9 @@ pub fn namespace(args: &RosArgs, key_prefix: &str, cell: &str) -> String {
     }
 }
 
-/// Checks the ROS options; the node they describe.
-/// The domain: `--ros-domain-id`, else `ROS_DOMAIN_ID` as ROS 2 nodes read it (unset or
-/// empty is 0), else 0.
+/// The domain: `--ros-domain-id`, else `ROS_DOMAIN_ID` (see [`names::domain_id`]).
 pub fn domain_id(flag: Option<u32>, env: Option<&str>) -> Result<u32> {
-    let id = match (flag, env.map(str::trim)) {
-        (Some(id), _) => id,
-        (None, None | Some("")) => 0,
-        (None, Some(v)) => v.parse().map_err(|_| {
-            anyhow::anyhow!(
-                "ROS_DOMAIN_ID='{v}' is not a domain id (0 to {MAX_DOMAIN_ID}); fix the \
-                 variable or pass --ros-domain-id"
-            )
-        })?,
-    };
-    if id > MAX_DOMAIN_ID {
-        bail!(
-            "ROS 2 domain id {id} (--ros-domain-id or ROS_DOMAIN_ID): ids go from 0 to {MAX_DOMAIN_ID}"
-        );
-    }
-    Ok(id)
+    names::domain_id(flag, env).map_err(anyhow::Error::msg)
 }
 
 pub fn node(args: &RosArgs, key_prefix: &str, cell: &str) -> Result<Node> {

@@ -1,0 +1,277 @@
+//! `evgest-acquire --format ros2`: a ROS 2 subscription (over rmw_zenoh, without ROS) to
+//! an `event_camera_msgs/msg/EventPacket` topic, what libcaer_driver and metavision_driver
+//! publish, decoded ([`evgest_formats::event_packet`]: `evt3`, `mono`, `libcaer`,
+//! `libcaer_cmp`) and published as batches like every input.
+//!
+//! acquire joins the ROS 2 graph as the node `/evgest_acquire` with a subscription token,
+//! so `ros2 topic info` counts it, and subscribes to the topic's data key with any type hash
+//! (a publisher whose hash differs from the one computed here is still read, and said once).
+//! The sensor is each packet's `width × height`; a new encoding, geometry or a `seq` that
+//! goes back (a restarted driver) starts a new time epoch with a fresh decoder; a `seq` that
+//! jumps ahead counts the packets lost (`drop_udp_lost`: messages lost on the way); a packet
+//! that does not decode or has an encoding evgest does not read is dropped and counted
+//! (`drop_malformed`), with the reason said once.
+
+use crate::listen::{Acquire, Count, ListenArgs};
+use anyhow::{Context, Result, bail};
+use evgest_formats::event_packet::{Encoding, PacketDecoder};
+use evgest_formats::sensor::Sensor;
+use evgest_pipeline::ipc;
+use evgest_pipeline::runtime::{Cycle, StageRuntime};
+use evgest_pipeline::wire::now_ns;
+use evgest_ros2::messages::EventPacket;
+use evgest_ros2::names::{self, Node, Qos};
+use evgest_ros2::types::EVENT_PACKET;
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// How long one wait for a sample lasts before the loop checks for a signal and its stats.
+const RECV_TIMEOUT: Duration = Duration::from_millis(20);
+/// Samples Zenoh queues for acquire; when full, Zenoh holds the connection (back-pressure
+/// to the publisher) rather than drop.
+const QUEUE: usize = 1024;
+/// How long acquire waits between attempts to reach the Zenoh router.
+const RETRY: Duration = Duration::from_millis(500);
+
+/// The ROS 2 input's options.
+#[derive(clap::Args, Clone, Debug)]
+pub struct RosInArgs {
+    /// `--format ros2`: the EventPacket topic (metavision_driver's and libcaer_driver's
+    /// `~/events` under a node named `event_camera`).
+    #[arg(long, default_value = "/event_camera/events", value_name = "TOPIC")]
+    pub ros_topic: String,
+    /// `--format ros2`: the ROS domain id (0-232) [default: $ROS_DOMAIN_ID, else 0].
+    #[arg(long, value_name = "ID")]
+    pub ros_domain_id: Option<u32>,
+    /// `--format ros2`: the Zenoh router (or peer) to connect to, as a client: ROS 2's
+    /// `rmw_zenohd` listens on tcp/127.0.0.1:7447. Repeatable.
+    #[arg(
+        long = "zenoh-connect",
+        default_value = "tcp/127.0.0.1:7447",
+        value_name = "ENDPOINT"
+    )]
+    pub zenoh_connect: Vec<String>,
+}
+
+/// The stream of one publisher, as far as it has come.
+struct Stream {
+    decoder: PacketDecoder,
+    last_seq: u64,
+    epoch: u32,
+}
+
+fn zenoh_error(e: zenoh::Error) -> anyhow::Error {
+    anyhow::Error::from_boxed(e)
+}
+
+pub fn run(args: ListenArgs) -> Result<()> {
+    let ros = &args.ros;
+    let domain = names::domain_id(
+        ros.ros_domain_id,
+        std::env::var("ROS_DOMAIN_ID").ok().as_deref(),
+    )
+    .map_err(anyhow::Error::msg)?;
+    let node = Node::new(domain, "/", "evgest_acquire").map_err(|e| anyhow::anyhow!("{e}"))?;
+    let topic = node
+        .topic(&ros.ros_topic)
+        .map_err(|e| anyhow::anyhow!("--ros-topic '{}': {e}", ros.ros_topic))?;
+    let mut config = zenoh::Config::default();
+    let endpoints = serde_json::to_string(&ros.zenoh_connect)?;
+    for (key, value) in [
+        ("mode", "\"client\"".to_string()),
+        ("connect/endpoints", endpoints),
+        ("scouting/multicast/enabled", "false".to_string()),
+    ] {
+        config
+            .insert_json5(key, &value)
+            .map_err(zenoh_error)
+            .with_context(|| format!("Zenoh config '{key}' = {value}"))?;
+    }
+    let mut rt = StageRuntime::open("evgest-acquire", &args.ipc)?;
+    let names_ = rt.names().clone();
+    let sender = ipc::events_sender(rt.node(), &names_)?;
+    let mut acq = Acquire::new(&args, sender);
+    rt.ready(&format!(
+        "ros2 {} (event_camera_msgs/msg/EventPacket, domain {domain}) via {} → {}",
+        topic.as_str(),
+        ros.zenoh_connect.join(", "),
+        names_.events()
+    ));
+    // A client cannot open without its router: wait for it, saying so once.
+    let mut waiting_said = false;
+    let session = loop {
+        match zenoh::open(config.clone()).wait() {
+            Ok(s) => break s,
+            Err(e) if rt.running() => {
+                if !std::mem::replace(&mut waiting_said, true) {
+                    eprintln!(
+                        "evgest-acquire: no Zenoh router at {} ({e}); trying again every {} ms \
+                         (start rmw_zenohd or the camera driver's router, or pass \
+                         --zenoh-connect)",
+                        ros.zenoh_connect.join(", "),
+                        RETRY.as_millis()
+                    );
+                }
+                rt.stats_if_due(&mut acq.stats, 0);
+                std::thread::sleep(RETRY);
+            }
+            Err(_) => {
+                rt.stop(
+                    Some(&mut acq.stats),
+                    "stopped before a Zenoh router was found",
+                );
+                return Ok(());
+            }
+        }
+    };
+    eprintln!(
+        "evgest-acquire: connected to Zenoh at {}",
+        ros.zenoh_connect.join(", ")
+    );
+    let zid = session.zid().to_string();
+    let hash = EVENT_PACKET.hash();
+    let data_key = node.data_key(&topic, &EVENT_PACKET);
+    let any_hash = data_key
+        .strip_suffix(&hash)
+        .map(|k| format!("{k}*"))
+        .expect("a data key ends with its type hash");
+    let subscriber = session
+        .declare_subscriber(any_hash.clone())
+        .with(zenoh::handlers::FifoChannel::new(QUEUE))
+        .wait()
+        .map_err(zenoh_error)
+        .with_context(|| format!("subscribing to '{any_hash}'"))?;
+    let liveliness = session.liveliness();
+    let _tokens = [
+        node.node_token(&zid),
+        node.subscription_token(&zid, 1, &topic, &EVENT_PACKET, Qos::default()),
+    ]
+    .map(|key| liveliness.declare_token(key).wait());
+    let mut stream: Option<Stream> = None;
+    let mut next_epoch = 0u32;
+    let mut said = std::collections::BTreeSet::new();
+    let mut say_once = |what: &str, line: String| {
+        if said.insert(what.to_string()) {
+            eprintln!("evgest-acquire: {line}");
+        }
+    };
+    while rt.running() {
+        let sample = match subscriber.recv_timeout(RECV_TIMEOUT) {
+            Ok(Some(s)) => s,
+            Ok(None) => {
+                rt.stats_if_due(&mut acq.stats, 0);
+                continue;
+            }
+            Err(e) => bail!("the Zenoh subscription ended: {e}"),
+        };
+        let t0 = Instant::now();
+        let recv_ns = now_ns();
+        acq.stats.add(Count::Datagrams, 1);
+        if !sample.key_expr().as_str().ends_with(&hash) {
+            say_once(
+                "hash",
+                format!(
+                    "reading '{}', whose type hash is not the one computed here ({hash}): \
+                     check that it is event_camera_msgs/msg/EventPacket",
+                    sample.key_expr()
+                ),
+            );
+        }
+        let bytes = sample.payload().to_bytes();
+        let packet = match EventPacket::decode(&bytes) {
+            Ok(p) => p,
+            Err(e) => {
+                acq.stats.add(Count::Malformed, 1);
+                say_once(
+                    "cdr",
+                    format!("dropped an EventPacket that does not decode (drop_malformed): {e}"),
+                );
+                continue;
+            }
+        };
+        let Some(encoding) = Encoding::from_name(&packet.encoding) else {
+            acq.stats.add(Count::Malformed, 1);
+            say_once(
+                &format!("enc-{}", packet.encoding),
+                format!(
+                    "dropped packets of encoding '{}' (drop_malformed): evgest reads evt3, \
+                     mono, libcaer and libcaer_cmp",
+                    packet.encoding
+                ),
+            );
+            continue;
+        };
+        let sensor = match u16::try_from(packet.width)
+            .ok()
+            .zip(u16::try_from(packet.height).ok())
+            .map(|(w, h)| Sensor::of_size(w, h))
+        {
+            Some(Ok(s)) => s,
+            _ => {
+                acq.stats.add(Count::Malformed, 1);
+                say_once(
+                    "size",
+                    format!(
+                        "dropped packets of a {}×{} sensor (drop_malformed): not a size a \
+                         sensor can have",
+                        packet.width, packet.height
+                    ),
+                );
+                continue;
+            }
+        };
+        let fresh = match &stream {
+            None => true,
+            Some(s) if s.decoder.encoding() != encoding || s.decoder.sensor() != sensor => true,
+            Some(s) if packet.seq <= s.last_seq => {
+                acq.stats.add(Count::StreamRestarts, 1);
+                true
+            }
+            Some(s) => {
+                acq.stats.add(Count::Lost, packet.seq - s.last_seq - 1);
+                false
+            }
+        };
+        if fresh {
+            say_once(
+                &format!("stream-{encoding:?}-{sensor}"),
+                format!(
+                    "ROS 2 stream of a {}×{} camera, encoding {}",
+                    sensor.width(),
+                    sensor.height(),
+                    encoding.name()
+                ),
+            );
+            acq.sensor = sensor;
+            stream = Some(Stream {
+                decoder: PacketDecoder::new(encoding, sensor),
+                last_seq: packet.seq,
+                epoch: next_epoch,
+            });
+            next_epoch += 1;
+        }
+        let s = stream.as_mut().expect("set above");
+        s.last_seq = packet.seq;
+        let counts = s
+            .decoder
+            .decode(packet.time_base, &packet.events, &mut acq.events);
+        acq.stats.add(Count::Outside, counts.outside);
+        acq.stats.add(Count::External, counts.other);
+        acq.stats
+            .add(Count::Malformed, (counts.partial_bytes > 0) as u64);
+        acq.stats.add(Count::TimeOutliers, counts.no_state);
+        let epoch = s.epoch;
+        acq.publish_decoded(recv_ns, epoch);
+        let lag_us = t0.elapsed().as_micros() as i64;
+        rt.end_cycle(&mut acq.stats, Cycle { backlog: 0, lag_us }, t0);
+    }
+    let summary = format!(
+        "{} packets, {} events, {} lost, {} malformed",
+        acq.stats.get(Count::Datagrams),
+        acq.stats.get(Count::Events),
+        acq.stats.get(Count::Lost),
+        acq.stats.get(Count::Malformed)
+    );
+    rt.stop(Some(&mut acq.stats), &summary);
+    Ok(())
+}
