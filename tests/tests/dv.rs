@@ -55,6 +55,7 @@ fn dv_processing_network_writer_streams_every_event_and_reconnects() {
     };
     let frames_rx = ipc::frames_receiver(&node, &names).unwrap();
     let stats_rx = ipc::stats_receiver(&node, &names).unwrap();
+    let mut last_epoch = 0;
     for (k, class) in ["pick", "idle"].into_iter().enumerate() {
         let want = image_events(class);
         let sender = Command::new(&python)
@@ -94,22 +95,39 @@ fn dv_processing_network_writer_streams_every_event_and_reconnects() {
             got == want,
             "{class}: the events differ from the recording's"
         );
-        // Each connection is its own time epoch.
-        assert_eq!(epochs.into_iter().collect::<Vec<_>>(), vec![k as u32]);
+        // Each connection is its own time epoch: one for each recording, later for the
+        // later one. (A reconnection that lands while the dying server's listening socket
+        // still takes connections is accepted and reset at once: a connection of its own,
+        // counted and said, so the epochs need not be 0 and 1.)
+        assert_eq!(epochs.len(), 1, "{class}: one epoch\n{}", acquire.log());
+        let epoch = *epochs.first().unwrap();
+        assert!(
+            k == 0 || epoch > last_epoch,
+            "{class}: epoch {epoch} after {last_epoch}"
+        );
+        last_epoch = epoch;
     }
     // The pick connection's frames are the offline frames of the recording.
     // (All but its last, which the next connection's epoch closes.)
     let pick = frames.part(0..(n_frames - 1).min(frames.headers.len()));
     assert_same_frames(&pick, &offline.first(n_frames - 1), true);
     let deadline = Instant::now() + Duration::from_secs(5);
-    while latest_counter(&frames.stats, 1, "connections_lost") < 2 && Instant::now() < deadline {
+    let lost =
+        |stats: &[evgest_pipeline::wire::StageStats]| latest_counter(stats, 1, "connections_lost");
+    while lost(&frames.stats) < 2 && Instant::now() < deadline {
         while let Some(s) = stats_rx.subscriber.receive().unwrap() {
             frames.stats.push(*s.payload());
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    assert_eq!(latest_counter(&frames.stats, 1, "connections"), 2);
-    assert_eq!(latest_counter(&frames.stats, 1, "connections_lost"), 2);
+    let (made, lost) = (
+        latest_counter(&frames.stats, 1, "connections"),
+        lost(&frames.stats),
+    );
+    assert!(
+        made >= 2 && lost >= 2 && made - lost <= 1,
+        "{made} connections, {lost} lost"
+    );
     assert_eq!(latest_counter(&frames.stats, 1, "drop_malformed"), 0);
     let log = acquire.log();
     assert!(log.contains("no DV output at"), "the wait is said:\n{log}");
