@@ -22,9 +22,35 @@ class JsonDecoderFactory(DecoderFactory):
         return lambda data: json.loads(data)
 
 
+def mono_events(decoded):
+    """The events of an event_camera_msgs/msg/EventPacket in the mono encoding: 8-byte
+    little-endian words, dt ns in bits 0-31, x 32-47, y 48-62, polarity 63."""
+    data = bytes(decoded.events)
+    words = [int.from_bytes(data[i:i + 8], "little") for i in range(0, len(data) - 7, 8)]
+    return [((w >> 32) & 0xFFFF, (w >> 48) & 0x7FFF, (decoded.time_base + (w & 0xFFFFFFFF)) // 1000, w >> 63)
+            for w in words]
+
+
+def event_count(decoded):
+    if hasattr(decoded, "time_base"):  # event_camera_msgs/msg/EventPacket
+        assert decoded.encoding == "mono", decoded.encoding
+        return len(decoded.events) // 8
+    return len(decoded.events)  # dvs_msgs/msg/EventArray
+
+
 def plain(decoded):
     if isinstance(decoded, dict):
         return decoded
+    if hasattr(decoded, "time_base"):  # event_camera_msgs/msg/EventPacket (ROS 2 CDR)
+        e = mono_events(decoded)
+        return {
+            "width": decoded.width,
+            "height": decoded.height,
+            "encoding": decoded.encoding,
+            "seq": decoded.seq,
+            "events": len(e),
+            "first_event": list(e[0]) if e else None,
+        }
     if hasattr(decoded, "events"):  # dvs_msgs/msg/EventArray (ROS 2 CDR)
         e = decoded.events
         return {
@@ -56,7 +82,7 @@ def main(path):
             })
             t["count"] += 1
             if hasattr(decoded, "events"):
-                t["events"] = t.get("events", 0) + len(decoded.events)
+                t["events"] = t.get("events", 0) + event_count(decoded)
             t["log_times"].append(message.log_time)
             t.setdefault("first", plain(decoded))
             t["last"] = plain(decoded)

@@ -364,12 +364,13 @@ fn a_recording_with_events_plays_back_like_the_original() {
     std::thread::sleep(Duration::from_millis(300));
     drop(monitor.stop());
 
-    // The mcap package decodes every EventArray (ROS 2 CDR, from the file's ros2msg schema),
-    // and they hold every event acquire said it delivered.
+    // The mcap package decodes every EventPacket (ROS 2 CDR, from the file's ros2msg schema),
+    // and their mono words hold every event acquire said it delivered.
     let summary = check_mcap(&python, &file);
     let topics = &summary["topics"];
     let events = &topics["/evgest/events"];
-    assert_eq!(events["schema"], "dvs_msgs/msg/EventArray", "{events}");
+    assert_eq!(events["schema"], "event_camera_msgs/msg/EventPacket", "{events}");
+    assert_eq!(events["first"]["encoding"], "mono");
     assert_eq!(events["schema_encoding"], "ros2msg");
     assert_eq!(events["message_encoding"], "cdr");
     assert_eq!(events["first"]["width"], 240);

@@ -1,26 +1,53 @@
-//! Events from an MCAP recording: the `dvs_msgs/msg/EventArray` messages (CDR, `ros2msg`
-//! schema) of its event channel, as `evgest-monitor --record FILE.mcap --record-events`
-//! writes them (topic `/evgest/events`) and as ROS 2 event-camera drivers (rpg_dvs_ros)
-//! record them with `ros2 bag record -s mcap`. The events are in image coordinates, so each
+//! Events from an MCAP recording: the `event_camera_msgs/msg/EventPacket` messages (CDR,
+//! `ros2msg` schema; any encoding [`crate::event_packet`] reads) of its event channel, as
+//! `evgest-monitor --record FILE.mcap --record-events` writes them (topic `/evgest/events`,
+//! `mono` packets) and as `ros2 bag record -s mcap` keeps what libcaer_driver and
+//! metavision_driver publish; or the `dvs_msgs/msg/EventArray` messages of older evgest
+//! recordings and of the ROS 1 driver (rpg_dvs_ros). The events are in image coordinates, so each
 //! goes back to raw address fields through [`Sensor::to_raw`]; the sensor the arrays name must
 //! be the one given, and a recording holds at most [`crate::aedat4::MAX_EVENTS`] events.
 //! Other channels are ignored; with several event channels, `/evgest/events`
 //! is read, else the only one. Compressed chunks are refused with the way out.
 
+use crate::event::Event;
+use crate::event_packet::{Encoding, PacketDecoder};
 use crate::recording::{RawEvent, Recording, RecordingError};
 use crate::sensor::Sensor;
-use evgest_ros2::messages::{EventArray, decode};
-use evgest_ros2::types::DVS_EVENT_ARRAY;
+use evgest_ros2::messages::{EventArray, EventPacket, decode};
+use evgest_ros2::types::{DVS_EVENT_ARRAY, EVENT_PACKET};
+use std::collections::HashMap;
 use std::path::Path;
 
 /// The topic evgest records events on.
 pub const EVENTS_TOPIC: &str = "/evgest/events";
 
-fn is_event_channel(c: &mcap::Channel) -> bool {
-    c.message_encoding == "cdr"
-        && c.schema
-            .as_ref()
-            .is_some_and(|s| s.name == DVS_EVENT_ARRAY.name && s.encoding == "ros2msg")
+/// The event message a channel carries, if it carries one.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum EventMessage {
+    Packet,
+    Array,
+}
+
+fn event_channel(c: &mcap::Channel) -> Option<EventMessage> {
+    let s = c.schema.as_ref().filter(|s| s.encoding == "ros2msg")?;
+    if c.message_encoding != "cdr" {
+        return None;
+    }
+    if s.name == EVENT_PACKET.name {
+        Some(EventMessage::Packet)
+    } else if s.name == DVS_EVENT_ARRAY.name {
+        Some(EventMessage::Array)
+    } else {
+        None
+    }
+}
+
+/// One message's events (image coordinates) and the sensor size it names.
+struct Batch {
+    topic: String,
+    width: u32,
+    height: u32,
+    events: Vec<Event>,
 }
 
 /// Reads the events of an MCAP file.
@@ -42,7 +69,9 @@ pub fn read_bytes(bytes: &[u8], path: &Path, sensor: Sensor) -> Result<Recording
     let stream =
         mcap::MessageStream::new(bytes).map_err(|e| bad(format!("not an MCAP file ({e})")))?;
     let mut topics: Vec<String> = Vec::new();
-    let mut arrays: Vec<(String, EventArray)> = Vec::new();
+    let mut batches: Vec<Batch> = Vec::new();
+    let mut decoders: HashMap<String, PacketDecoder> = HashMap::new();
+    let mut held = 0usize;
     for (i, m) in stream.enumerate() {
         let m = m.map_err(|e| {
             let hint = if e.to_string().contains("ompression") {
@@ -53,25 +82,88 @@ pub fn read_bytes(bytes: &[u8], path: &Path, sensor: Sensor) -> Result<Recording
             };
             bad(format!("MCAP record {i} cannot be read ({e}){hint}"))
         })?;
-        if !is_event_channel(&m.channel) {
+        let Some(kind) = event_channel(&m.channel) else {
             continue;
-        }
+        };
         let topic = m.channel.topic.clone();
         if !topics.contains(&topic) {
             topics.push(topic.clone());
         }
-        let a = decode::<EventArray>(&m.data).map_err(|e| {
-            bad(format!(
-                "message {i} on {topic} is not a dvs_msgs/msg/EventArray ({e})"
-            ))
-        })?;
-        arrays.push((topic, a));
+        let batch = match kind {
+            EventMessage::Array => {
+                let a = decode::<EventArray>(&m.data).map_err(|e| {
+                    bad(format!(
+                        "message {i} on {topic} is not a dvs_msgs/msg/EventArray ({e})"
+                    ))
+                })?;
+                let events = a
+                    .events
+                    .iter()
+                    .map(|e| {
+                        let t = e.ts.sec as i64 * 1_000_000 + (e.ts.nanosec / 1000) as i64;
+                        Event::new(t, e.x, e.y, e.polarity)
+                    })
+                    .collect();
+                Batch {
+                    topic,
+                    width: a.width,
+                    height: a.height,
+                    events,
+                }
+            }
+            EventMessage::Packet => {
+                let p = EventPacket::decode(&m.data).map_err(|e| {
+                    bad(format!(
+                        "message {i} on {topic} is not an EventPacket ({e})"
+                    ))
+                })?;
+                let encoding = Encoding::from_name(&p.encoding).ok_or_else(|| {
+                    bad(format!(
+                        "message {i} on {topic} has encoding '{}'; evgest reads evt3, mono, \
+                         libcaer and libcaer_cmp",
+                        p.encoding
+                    ))
+                })?;
+                let packet_sensor = u16::try_from(p.width)
+                    .ok()
+                    .zip(u16::try_from(p.height).ok())
+                    .and_then(|(w, h)| Sensor::of_size(w, h).ok())
+                    .ok_or_else(|| {
+                        bad(format!(
+                            "message {i} on {topic} names a {}×{} sensor",
+                            p.width, p.height
+                        ))
+                    })?;
+                let decoder = decoders
+                    .entry(topic.clone())
+                    .or_insert_with(|| PacketDecoder::new(encoding, packet_sensor));
+                if decoder.encoding() != encoding || decoder.sensor() != packet_sensor {
+                    *decoder = PacketDecoder::new(encoding, packet_sensor);
+                }
+                let mut events = Vec::new();
+                decoder.decode(p.time_base, &p.events, &mut events);
+                Batch {
+                    topic,
+                    width: p.width,
+                    height: p.height,
+                    events,
+                }
+            }
+        };
+        held += batch.events.len();
+        if held > crate::aedat4::MAX_EVENTS {
+            return Err(bad(format!(
+                "more than {} events; split the recording (`mcap filter --start/--end`)",
+                crate::aedat4::MAX_EVENTS
+            )));
+        }
+        batches.push(batch);
     }
     let topic = match topics.as_slice() {
         [] => {
             return Err(bad(
-                "no event channel (dvs_msgs/msg/EventArray, CDR); record one with \
-                 evgest-monitor --record FILE.mcap --record-events"
+                "no event channel (event_camera_msgs/msg/EventPacket or dvs_msgs/msg/EventArray, \
+                 CDR); record one with evgest-monitor --record FILE.mcap --record-events"
                     .to_string(),
             ));
         }
@@ -86,24 +178,19 @@ pub fn read_bytes(bytes: &[u8], path: &Path, sensor: Sensor) -> Result<Recording
         }
     };
     let mut events = Vec::new();
-    for (t, a) in arrays.iter().filter(|(t, _)| *t == topic) {
-        if (a.width, a.height) != (sensor.width() as u32, sensor.height() as u32) {
+    for b in batches.iter().filter(|b| b.topic == topic) {
+        if (b.width, b.height) != (sensor.width() as u32, sensor.height() as u32) {
             return Err(bad(format!(
-                "{t} holds a {}×{} sensor's events, not the {}'s {}×{}; pass the right --sensor",
-                a.width,
-                a.height,
+                "{} holds a {}×{} sensor's events, not the {}'s {}×{}; pass the right --sensor",
+                b.topic,
+                b.width,
+                b.height,
                 sensor,
                 sensor.width(),
                 sensor.height()
             )));
         }
-        if events.len() + a.events.len() > crate::aedat4::MAX_EVENTS {
-            return Err(bad(format!(
-                "more than {} events; split the recording (`mcap filter --start/--end`)",
-                crate::aedat4::MAX_EVENTS
-            )));
-        }
-        for e in &a.events {
+        for e in &b.events {
             if e.x >= sensor.width() || e.y >= sensor.height() {
                 return Err(bad(format!(
                     "an event at x={} y={} lies outside the {}'s pixels",
@@ -111,12 +198,11 @@ pub fn read_bytes(bytes: &[u8], path: &Path, sensor: Sensor) -> Result<Recording
                 )));
             }
             let (raw_x, raw_y) = sensor.to_raw(e.x, e.y);
-            let t = e.ts.sec as i64 * 1_000_000 + (e.ts.nanosec / 1000) as i64;
             events.push(RawEvent {
-                t,
+                t: e.t,
                 raw_x,
                 raw_y,
-                on: e.polarity,
+                on: e.on != 0,
             });
         }
     }
@@ -317,6 +403,108 @@ mod tests {
             w.finish().unwrap();
         }
         out.into_inner()
+    }
+
+    /// An MCAP file with an EventPacket channel, each packet as given.
+    fn packet_file(packets: &[EventPacket]) -> Vec<u8> {
+        let mut out = std::io::Cursor::new(Vec::new());
+        {
+            let mut w = mcap::WriteOptions::new()
+                .compression(None)
+                .create(&mut out)
+                .unwrap();
+            let schema = w
+                .add_schema(
+                    EVENT_PACKET.name,
+                    "ros2msg",
+                    EVENT_PACKET.ros2msg_definition().as_bytes(),
+                )
+                .unwrap();
+            let ch = w
+                .add_channel(schema, EVENTS_TOPIC, "cdr", &BTreeMap::new())
+                .unwrap();
+            for (i, p) in packets.iter().enumerate() {
+                let header = mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: i as u32,
+                    log_time: i as u64,
+                    publish_time: i as u64,
+                };
+                w.write_to_known_channel(&header, &p.encode()).unwrap();
+            }
+            w.finish().unwrap();
+        }
+        out.into_inner()
+    }
+
+    #[test]
+    fn event_packets_of_every_written_encoding_come_back() {
+        use crate::event_packet::PacketEncoder;
+        let events: Vec<Event> = (0..5000)
+            .map(|i| {
+                Event::new(
+                    7_000 + i * 311,
+                    (i % 240) as u16,
+                    (i * 7 % 180) as u16,
+                    i % 2 == 0,
+                )
+            })
+            .collect();
+        for encoding in [Encoding::Evt3, Encoding::Mono] {
+            let mut enc = PacketEncoder::default();
+            let packets: Vec<EventPacket> = events
+                .chunks(700)
+                .enumerate()
+                .map(|(seq, chunk)| {
+                    let mut payload = Vec::new();
+                    let time_base = enc.encode(encoding, chunk, &mut payload);
+                    EventPacket {
+                        header: Header::default(),
+                        height: 180,
+                        width: 240,
+                        seq: seq as u64,
+                        time_base,
+                        encoding: encoding.name().into(),
+                        is_bigendian: false,
+                        events: payload,
+                    }
+                })
+                .collect();
+            let r = read_bytes(
+                &packet_file(&packets),
+                Path::new("p.mcap"),
+                Sensor::DAVIS240C,
+            )
+            .unwrap();
+            let back: Vec<Event> = r
+                .events
+                .iter()
+                .map(|e| {
+                    let (x, y) = Sensor::DAVIS240C.to_image(e.raw_x, e.raw_y).unwrap();
+                    Event::new(e.t, x, y, e.on)
+                })
+                .collect();
+            assert_eq!(back, events, "{encoding:?}");
+        }
+        let mut bad = EventPacket {
+            width: 240,
+            height: 180,
+            encoding: "bayer".into(),
+            ..EventPacket::default()
+        };
+        let e = read_bytes(
+            &packet_file(&[bad.clone()]),
+            Path::new("p.mcap"),
+            Sensor::DAVIS240C,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("encoding 'bayer'"), "{e}");
+        bad.encoding = "mono".into();
+        let e = read_bytes(&packet_file(&[bad]), Path::new("p.mcap"), Sensor::DAVIS346)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("pass the right --sensor"), "{e}");
     }
 
     fn array(events: &[(u16, u16, i64, bool)]) -> EventArray {

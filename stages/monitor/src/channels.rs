@@ -9,7 +9,7 @@
 //! | `/evgest/classification` | `evgest-classification/1` (JSON) | every classification, probabilities by class |
 //! | `/evgest/action`, `/evgest/next`, `/evgest/status` | `evgest-<kind>/1` (JSON) | what the bridges told robots |
 //! | `/evgest/stats/<stage>` | `evgest-stats` (JSON) | each stage's stats samples (lag, rates, counters) |
-//! | `/evgest/events` | `dvs_msgs/msg/EventArray` (ros2msg, CDR) | every event batch (recording with `--record-events` only) |
+//! | `/evgest/events` | `event_camera_msgs/msg/EventPacket` (ros2msg, CDR), `mono` | every event batch (recording with `--record-events` only) |
 //!
 //! Times: a message's log time is the wall clock (UNIX ns) when its stage produced it; the
 //! images' `timestamp` and the JSON's `window`/`t_us` fields are sensor time.
@@ -18,11 +18,12 @@
 //! stops alone, counted, while the live view goes on, and a slow viewer costs only its own
 //! messages (the server keeps a bounded queue per client and drops the oldest).
 
+use evgest_formats::event_packet::{Encoding, PacketEncoder};
 use evgest_pipeline::report::stats_json;
 use evgest_pipeline::wire::{BatchHeader, Classification, Event, Frame, RobotHeader, StageStats};
 use evgest_robot::payload::{ClassificationMsg, schema_file};
-use evgest_ros2::messages::{DvsEvent, EventArray, Header, Time};
-use evgest_ros2::types::DVS_EVENT_ARRAY;
+use evgest_ros2::messages::{EventPacket, Header, Time};
+use evgest_ros2::types::EVENT_PACKET;
 use foxglove::messages::{RawImage, Timestamp};
 use foxglove::{Channel, Context, PartialMetadata, RawChannel, Schema};
 use std::collections::HashMap;
@@ -98,13 +99,13 @@ impl Channels {
 
     /// Adds the event channel (a recording's option: events are too many for a live view).
     pub fn with_events(mut self) -> Channels {
-        let definition = DVS_EVENT_ARRAY.ros2msg_definition();
+        let definition = EVENT_PACKET.ros2msg_definition();
         let channel = self
             .ctx
             .channel_builder(evgest_formats::mcap_events::EVENTS_TOPIC)
             .message_encoding("cdr")
             .schema(Schema::new(
-                DVS_EVENT_ARRAY.name,
+                EVENT_PACKET.name,
                 "ros2msg",
                 definition.into_bytes(),
             ))
@@ -155,7 +156,7 @@ pub enum Message<'a> {
     /// A bridge's JSON as it went out (its header has the kind and the time).
     Robot(&'a RobotHeader, &'a [u8]),
     Stats(&'static str, Vec<u8>, u64),
-    /// A `dvs_msgs/msg/EventArray`, CDR-encoded.
+    /// An `event_camera_msgs/msg/EventPacket`, CDR-encoded.
     Events(Vec<u8>, u64),
 }
 
@@ -211,26 +212,25 @@ pub fn stats(s: &StageStats) -> Message<'static> {
     Message::Stats(s.stage.name(), json, s.produced_ns)
 }
 
-/// One event batch as a `dvs_msgs/msg/EventArray`: image coordinates, sensor time in each
-/// event, the arrival (wall clock) in the header.
+/// One event batch as an `event_camera_msgs/msg/EventPacket` in the `mono` encoding (each
+/// packet stands alone: its `time_base` is its first event's sensor time in ns, so a cut
+/// of the file still decodes), `seq` the batch's number, the arrival (wall clock) in the
+/// header.
 pub fn events(h: &BatchHeader, events: &[Event]) -> Option<Message<'static>> {
-    let array = EventArray {
+    let mut payload = Vec::new();
+    let time_base = PacketEncoder::default().encode(Encoding::Mono, events, &mut payload);
+    let packet = EventPacket {
         header: Header {
             stamp: Time::from_ns(h.recv_ns as i64),
             frame_id: "event_camera".into(),
         },
         height: h.sensor_height as u32,
         width: h.sensor_width as u32,
-        events: events
-            .iter()
-            .map(|e| DvsEvent {
-                x: e.x,
-                y: e.y,
-                ts: Time::from_ns(e.t.saturating_mul(1000)),
-                polarity: e.on != 0,
-            })
-            .collect(),
+        seq: h.batch_seq,
+        time_base,
+        encoding: Encoding::Mono.name().into(),
+        is_bigendian: false,
+        events: payload,
     };
-    let cdr = evgest_ros2::messages::encode(&array).ok()?;
-    Some(Message::Events(cdr, h.recv_ns))
+    Some(Message::Events(packet.encode(), h.recv_ns))
 }

@@ -62,7 +62,7 @@ struct WatchArgs {
     /// processing cycle of every stage as CSV (for `plot`).
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
-    /// With --record FILE.mcap: record every event too (dvs_msgs/msg/EventArray), so the file
+    /// With --record FILE.mcap: record every event too (event_camera_msgs/msg/EventPacket, mono), so the file
     /// plays back through `evgest-acquire replay` and `evgest-classifier offline`.
     #[arg(long, requires = "record")]
     record_events: bool,
