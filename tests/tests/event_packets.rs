@@ -23,8 +23,18 @@ fn tool(python: &std::path::Path, args: &[&str]) -> std::process::Child {
         .unwrap()
 }
 
+/// An event as compared here: time µs, x, y, polarity.
+type Ev = (i64, u16, u16, u8);
+
+/// What acquire published, its stats, and what the publishing tool said.
+struct Received {
+    events: Vec<Ev>,
+    stats: Vec<evgest_pipeline::wire::StageStats>,
+    said: String,
+}
+
 /// The recording's events in image coordinates, in packets of 1000 as the tool cuts them.
-fn image_events(class: &str) -> Vec<(i64, u16, u16, u8)> {
+fn image_events(class: &str) -> Vec<Ev> {
     let rec = Recording::open(&recording(class), Sensor::DAVIS240C).unwrap();
     rec.events
         .iter()
@@ -42,11 +52,7 @@ fn receive(
     encoding: &str,
     gap_at: Option<usize>,
     want: usize,
-) -> (
-    Vec<(i64, u16, u16, u8)>,
-    Vec<evgest_pipeline::wire::StageStats>,
-    String,
-) {
+) -> Received {
     let prefix = unique_prefix("ros2-in");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let acquire = Stage::start(
@@ -102,7 +108,11 @@ fn receive(
         st.push(*s.payload());
     }
     acquire.stop();
-    (got, st, output_text(&out))
+    Received {
+        events: got,
+        stats: st,
+        said: output_text(&out),
+    }
 }
 
 #[test]
@@ -112,7 +122,11 @@ fn every_encoding_brings_every_event() {
     };
     let want = image_events("pick");
     for encoding in ["evt3", "mono", "libcaer"] {
-        let (got, stats, said) = receive(&python, encoding, None, want.len());
+        let Received {
+            events: got,
+            stats,
+            said,
+        } = receive(&python, encoding, None, want.len());
         assert!(said.starts_with("sent "), "{encoding}: {said}");
         assert_eq!(got.len(), want.len(), "{encoding}: events ({said})");
         assert!(
@@ -137,7 +151,11 @@ fn a_lost_message_is_counted_and_the_rest_arrive() {
     let all = image_events("pick");
     // mono packets of 1000: packet 5 (events 5000..6000) is never sent.
     let want: Vec<_> = all[..5000].iter().chain(&all[6000..]).copied().collect();
-    let (got, stats, said) = receive(&python, "mono", Some(5), want.len());
+    let Received {
+        events: got,
+        stats,
+        said,
+    } = receive(&python, "mono", Some(5), want.len());
     assert!(said.contains(&format!("{} events", want.len())), "{said}");
     assert!(got == want, "the events around the lost message");
     assert_eq!(latest_counter(&stats, 1, "drop_udp_lost"), 1);
@@ -150,4 +168,58 @@ fn rosbags_computes_evgests_type_hash() {
     };
     let out = tool(&python, &["hash"]).wait_with_output().unwrap();
     assert_eq!(output_text(&out).trim(), EVENT_PACKET.hash());
+}
+
+/// ROS 2 event packets out: `evgest-bridge --ros2 --ros2-events` publishes a jAER camera's
+/// events on `events` as evt3 EventPackets; a subscriber of eclipse-zenoh and rosbags reads
+/// them and the `evt3` package decodes every event of the replayed recording.
+#[test]
+fn the_bridge_publishes_a_jaer_cameras_events_as_evt3_packets() {
+    let Some(python) = events_python("eclipse-zenoh, rosbags and evt3") else {
+        return;
+    };
+    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    let front = Front::start("ros2-out", &[], &[]);
+    let ipc = ["--ipc-prefix", front.prefix.as_str()];
+    let bridge = Stage::start(
+        "evgest-bridge",
+        &[&["--listen", &listen, "--ros2", "--ros2-events"][..], &ipc].concat(),
+    );
+    assert!(
+        bridge
+            .log()
+            .contains("events (event_camera_msgs/msg/EventPacket, evt3)")
+    );
+    let dir = temp_dir("ros2-out");
+    let out = dir.join("got.npy");
+    let subscriber = tool(
+        &python,
+        &[
+            "subscribe",
+            &listen,
+            "/evgest/cell1/events",
+            "6",
+            out.to_str().unwrap(),
+        ],
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    replay(&front.to, "1", &["pick"]);
+    let said = output_text(&subscriber.wait_with_output().unwrap());
+    assert!(said.contains("240x180, encoding evt3"), "{said}");
+    let got: ndarray::Array2<i64> = ndarray_npy::read_npy(&out).unwrap();
+    let want = image_events("pick");
+    assert_eq!(got.shape()[1], want.len(), "{said}");
+    // The evt3 package's times count from the stream's first time high: compare from there.
+    let (t0, w0) = (got[[2, 0]], want[0].0);
+    for (i, w) in want.iter().enumerate() {
+        let g = got.column(i);
+        assert_eq!(
+            (g[2] - t0, g[0] as u16, g[1] as u16, g[3] as u8),
+            (w.0 - w0, w.1, w.2, w.3),
+            "event {i}"
+        );
+    }
+    bridge.stop();
+    front.stop();
+    std::fs::remove_dir_all(dir).unwrap();
 }

@@ -369,7 +369,10 @@ fn a_recording_with_events_plays_back_like_the_original() {
     let summary = check_mcap(&python, &file);
     let topics = &summary["topics"];
     let events = &topics["/evgest/events"];
-    assert_eq!(events["schema"], "event_camera_msgs/msg/EventPacket", "{events}");
+    assert_eq!(
+        events["schema"], "event_camera_msgs/msg/EventPacket",
+        "{events}"
+    );
     assert_eq!(events["first"]["encoding"], "mono");
     assert_eq!(events["schema_encoding"], "ros2msg");
     assert_eq!(events["message_encoding"], "cdr");

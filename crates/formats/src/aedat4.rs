@@ -654,7 +654,10 @@ impl<'a> Follow<'a> for WireEvent {
 /// Test data of other modules' tests (DV's network stream).
 #[cfg(test)]
 pub(crate) mod tests_support {
-    pub fn network_bytes(xml: &str, packets: &[(i32, Vec<(i64, i16, i16, bool)>)]) -> Vec<u8> {
+    /// An event as DV gives it: t µs, x, y, ON.
+    pub type DvTuple = (i64, i16, i16, bool);
+
+    pub fn network_bytes(xml: &str, packets: &[(i32, Vec<DvTuple>)]) -> Vec<u8> {
         super::tests::network_bytes(xml, packets)
     }
 }
@@ -761,7 +764,7 @@ mod tests {
     /// What DV's network output sends: the file less its first line (no data table).
     pub(super) fn network_bytes(
         xml: &str,
-        packets: &[(i32, Vec<(i64, i16, i16, bool)>)],
+        packets: &[(i32, Vec<super::tests_support::DvTuple>)],
     ) -> Vec<u8> {
         let packets: Packets = packets
             .iter()

@@ -1,5 +1,6 @@
 //! The bridge's loop: classifications from iceoryx2 → JSON samples on Zenoh, a status
-//! sample once a second, stats like every stage.
+//! sample once a second, stats like every stage; with `--ros2-events`, the camera's event
+//! batches as ROS 2 event packets.
 
 use crate::keys::Keys;
 use crate::ros2::{self, Ros, RosArgs};
@@ -10,7 +11,9 @@ use evgest_pipeline::gaps::SequenceGaps;
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
-use evgest_pipeline::wire::{Classification, RobotHeader, RobotKind, StageId, now_ns};
+use evgest_pipeline::wire::{
+    BatchHeader, Classification, Event, RobotHeader, RobotKind, StageId, now_ns,
+};
 use evgest_robot::derive::{Derive, RawOnly, Validating};
 use evgest_robot::payload::{
     ClassificationMsg, Drops, LastSeen, Published, STATUS_SCHEMA, StatusMsg, ValidationCounts,
@@ -69,6 +72,8 @@ evgest_pipeline::declare_stats! {
         DropPut = "drop_zenoh_put",
         /// ROS 2 samples put (`--ros2`), all topics.
         PubRos2 = "published_ros2",
+        /// Event batches put as EventPacket (`--ros2-events`).
+        PubRos2Events = "published_ros2_events",
         DropRos2 = "drop_ros2_put",
         /// ROS 2 topics whose last subscriber went away (not a loss: no one listens).
         Ros2Lost = "ros2_subscribers_lost",
@@ -310,19 +315,27 @@ impl Bridge<'_> {
     }
 }
 
+/// What the bridge reads: classifications, and the camera's events with `--ros2-events`.
+pub struct Inputs {
+    classifications: ipc::Receiver<Classification, ()>,
+    events: Option<ipc::Receiver<[Event], BatchHeader>>,
+}
+
 impl Stage for Bridge<'_> {
-    type Inputs = ipc::Receiver<Classification, ()>;
+    type Inputs = Inputs;
     type Error = anyhow::Error;
 
     fn wake_on(input: &Self::Inputs) -> Vec<&ipc::Listener> {
-        vec![&input.listener]
+        std::iter::once(&input.classifications.listener)
+            .chain(input.events.as_ref().map(|e| &e.listener))
+            .collect()
     }
 
     fn cycle(&mut self, input: &Self::Inputs) -> Result<Cycle> {
         let mut backlog = 0u32;
         loop {
             let t0 = Instant::now();
-            let Some(sample) = input.receive()? else {
+            let Some(sample) = input.classifications.receive()? else {
                 break;
             };
             let c: Classification = *sample.payload();
@@ -330,6 +343,16 @@ impl Stage for Bridge<'_> {
             self.stats.time(Step::Read, t0.elapsed());
             backlog += 1;
             self.classification(c);
+        }
+        // Events after every waiting classification: they never delay one.
+        if let (Some(events), Some(ros)) = (&input.events, &mut self.ros) {
+            while let Some(sample) = events.receive()? {
+                if ros.events(sample.user_header(), sample.payload(), now_ns()) {
+                    self.stats.add(Count::PubRos2Events, 1);
+                } else {
+                    self.stats.add(Count::DropRos2, 1);
+                }
+            }
         }
         if self.last_status.elapsed() >= self.status_every {
             self.last_status = Instant::now();
@@ -383,7 +406,14 @@ pub fn run(args: Args) -> Result<()> {
         .transpose()?;
     let mut rt = StageRuntime::open("evgest-bridge", &args.ipc)?;
     let names = rt.names().clone();
-    let input = ipc::classifications_receiver(rt.node(), &names)?;
+    let input = Inputs {
+        classifications: ipc::classifications_receiver(rt.node(), &names)?,
+        events: args
+            .ros
+            .ros2_events
+            .then(|| ipc::events_receiver(rt.node(), &names))
+            .transpose()?,
+    };
     let recorder = ipc::robot_sender(rt.node(), &names)?;
     for ep in &built.exposed {
         eprintln!(
@@ -423,7 +453,10 @@ pub fn run(args: Args) -> Result<()> {
         .map_err(zenoh_error)
         .with_context(|| format!("declaring the liveliness token '{}'", keys.alive))?;
     let ros = ros_node
-        .map(|node| Ros::declare(&session, node, &args.ros.ros_frame_id))
+        .map(|node| {
+            let events = args.ros.ros2_events.then_some(args.ros.ros_events_encoding);
+            Ros::declare(&session, node, &args.ros.ros_frame_id, events)
+        })
         .transpose()?;
     let zid = session.zid().to_string();
     let (action_on, next_on) = derive.publishes();

@@ -10,16 +10,20 @@
 //! `std_msgs/msg/String` whose `data` is the same JSON as on the Zenoh keys (there are no
 //! standard ROS types for a validated action or a plan position). Each sample carries
 //! rmw_zenoh's attachment; the node and each publisher declare their liveliness tokens.
+//! With `--ros2-events`, the camera's events go out on `events` as
+//! `event_camera_msgs/msg/EventPacket` (evt3 by default, or mono), one packet per event
+//! batch, at low priority so they never hold up a classification.
 //! Puts never wait (congestion control drop): a slow or vanished ROS subscriber costs only
 //! its own samples, counted as `drop_ros2_put` when Zenoh refuses one.
 
 use crate::session::zenoh_error;
 use anyhow::{Context, Result};
-use evgest_pipeline::wire::{Classification, RobotKind};
+use evgest_formats::event_packet::{Encoding, PacketEncoder};
+use evgest_pipeline::wire::{BatchHeader, Classification, Event, RobotKind};
 use evgest_ros2::attachment::{Attachment, gid};
-use evgest_ros2::messages::{self, Header, ObjectHypothesis, StringMsg, Time};
+use evgest_ros2::messages::{self, EventPacket, Header, ObjectHypothesis, StringMsg, Time};
 use evgest_ros2::names::{self, Node, Qos};
-use evgest_ros2::types::{CLASSIFICATION, MessageType, STRING};
+use evgest_ros2::types::{CLASSIFICATION, EVENT_PACKET, MessageType, STRING};
 use zenoh::Wait;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Publisher;
@@ -44,6 +48,14 @@ pub struct RosArgs {
     /// The ROS domain id (0-232) [default: $ROS_DOMAIN_ID, else 0].
     #[arg(long, value_name = "ID", requires = "ros2")]
     pub ros_domain_id: Option<u32>,
+    /// Also publish the camera's events on `events` as `event_camera_msgs/msg/EventPacket`
+    /// (what libcaer_driver and metavision_driver publish), for `ros2 bag record` and
+    /// event_camera_renderer: any camera evgest reads, jAER and DV ones too.
+    #[arg(long, requires = "ros2")]
+    pub ros2_events: bool,
+    /// The encoding of those packets: evt3 (Prophesee's words, metavision_driver's) or mono.
+    #[arg(long, value_enum, default_value_t = EventsEncoding::Evt3, requires = "ros2_events")]
+    pub ros_events_encoding: EventsEncoding,
     /// `header.frame_id` of the classifications.
     #[arg(
         long,
@@ -52,6 +64,33 @@ pub struct RosArgs {
         requires = "ros2"
     )]
     pub ros_frame_id: String,
+}
+
+/// The encodings the bridge writes event packets in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EventsEncoding {
+    Evt3,
+    Mono,
+}
+
+impl EventsEncoding {
+    fn encoding(self) -> Encoding {
+        match self {
+            EventsEncoding::Evt3 => Encoding::Evt3,
+            EventsEncoding::Mono => Encoding::Mono,
+        }
+    }
+}
+
+/// The camera's events as packets on `events`.
+struct EventsOut<'s> {
+    publisher: RosPublisher<'s>,
+    encoding: Encoding,
+    encoder: PacketEncoder,
+    /// The stream and epoch the encoder's state belongs to.
+    stream: Option<(u64, u32)>,
+    seq: u64,
+    payload: Vec<u8>,
 }
 
 /// The namespace the flags give: `--ros-namespace`, or one made from the Zenoh keys.
@@ -131,11 +170,17 @@ pub struct Ros<'s> {
     action: RosPublisher<'s>,
     next: RosPublisher<'s>,
     status: RosPublisher<'s>,
+    events: Option<EventsOut<'s>>,
     _node_token: LivelinessToken,
 }
 
 impl<'s> Ros<'s> {
-    pub fn declare(session: &'s zenoh::Session, node: Node, frame_id: &str) -> Result<Ros<'s>> {
+    pub fn declare(
+        session: &'s zenoh::Session,
+        node: Node,
+        frame_id: &str,
+        events: Option<EventsEncoding>,
+    ) -> Result<Ros<'s>> {
         let zid = session.zid().to_string();
         let token = |key: String| -> Result<LivelinessToken> {
             session
@@ -168,11 +213,27 @@ impl<'s> Ros<'s> {
                 _token: token(liveliness)?,
             })
         };
+        let classification = publisher("classification", &CLASSIFICATION, Priority::Data)?;
+        let action = publisher("action", &STRING, Priority::InteractiveHigh)?;
+        let next = publisher("next", &STRING, Priority::InteractiveHigh)?;
+        let status = publisher("status", &STRING, Priority::DataLow)?;
+        let events = match events {
+            Some(e) => Some(EventsOut {
+                publisher: publisher("events", &EVENT_PACKET, Priority::DataLow)?,
+                encoding: e.encoding(),
+                encoder: PacketEncoder::default(),
+                stream: None,
+                seq: 0,
+                payload: Vec::new(),
+            }),
+            None => None,
+        };
         Ok(Ros {
-            classification: publisher("classification", &CLASSIFICATION, Priority::Data)?,
-            action: publisher("action", &STRING, Priority::InteractiveHigh)?,
-            next: publisher("next", &STRING, Priority::InteractiveHigh)?,
-            status: publisher("status", &STRING, Priority::DataLow)?,
+            classification,
+            action,
+            next,
+            status,
+            events,
             frame_id: frame_id.to_string(),
             node,
             _node_token: node_token,
@@ -183,23 +244,60 @@ impl<'s> Ros<'s> {
     pub fn describe(&self) -> String {
         format!(
             "ROS 2 domain {} node {}/{}: classification (vision_msgs/msg/Classification), \
-             action, next, status (std_msgs/msg/String)",
+             action, next, status (std_msgs/msg/String){}",
             self.node.domain_id,
             self.node.namespace.trim_end_matches('/'),
-            self.node.name
+            self.node.name,
+            self.events.as_ref().map_or(String::new(), |e| format!(
+                ", events (event_camera_msgs/msg/EventPacket, {})",
+                e.encoding.name()
+            ))
         )
+    }
+
+    /// Publishes one event batch as an EventPacket; false when it could not be put. A new
+    /// stream or epoch starts the encoder's state anew (evt3's time words).
+    pub fn events(&mut self, h: &BatchHeader, events: &[Event], now_ns: u64) -> bool {
+        let Some(out) = self.events.as_mut() else {
+            return true;
+        };
+        if out.stream != Some((h.stream_id, h.epoch)) {
+            out.encoder = PacketEncoder::default();
+            out.stream = Some((h.stream_id, h.epoch));
+        }
+        out.payload.clear();
+        let time_base = out.encoder.encode(out.encoding, events, &mut out.payload);
+        let packet = EventPacket {
+            header: Header {
+                stamp: Time::from_ns(h.recv_ns as i64),
+                frame_id: self.frame_id.clone(),
+            },
+            height: h.sensor_height as u32,
+            width: h.sensor_width as u32,
+            seq: out.seq,
+            time_base,
+            encoding: out.encoding.name().into(),
+            is_bigendian: false,
+            events: std::mem::take(&mut out.payload),
+        };
+        out.seq += 1;
+        let bytes = packet.encode();
+        out.payload = packet.events;
+        out.publisher.put(bytes, now_ns)
     }
 
     /// How many topics lost their last subscriber since the last call (a ROS controller
     /// that disconnected or died); the bridge looks once per status interval.
     pub fn lost_subscribers(&mut self) -> u64 {
         [
-            &mut self.classification,
-            &mut self.action,
-            &mut self.next,
-            &mut self.status,
+            Some(&mut self.classification),
+            Some(&mut self.action),
+            Some(&mut self.next),
+            Some(&mut self.status),
+            self.events.as_mut().map(|e| &mut e.publisher),
         ]
         .into_iter()
+        .flatten()
         .map(|p| p.lost_subscribers() as u64)
         .sum()
     }
@@ -265,6 +363,8 @@ mod tests {
             ros_namespace: ns.map(str::to_string),
             ros_node_name: "evgest_bridge".into(),
             ros_domain_id: Some(domain),
+            ros2_events: false,
+            ros_events_encoding: EventsEncoding::Evt3,
             ros_frame_id: "event_camera".into(),
         }
     }
