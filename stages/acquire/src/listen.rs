@@ -133,14 +133,14 @@ impl ListenArgs {
         if self.format != WireFormat::Jaer
             && (j.no_sequence_number || j.timestamp_first || j.swap_bytes)
         {
+            let (name, flag) = match self.format {
+                WireFormat::Spif => ("SPIF", "spif"),
+                WireFormat::Dv => ("DV's stream", "dv"),
+                _ => ("A ROS 2 event packet", "ros2"),
+            };
             bail!(
                 "--no-sequence-number, --timestamp-first and --swap-bytes describe jAER \
-                 datagrams; --format {} has no such options: remove them",
-                if self.format == WireFormat::Spif {
-                    "spif"
-                } else {
-                    "dv"
-                }
+                 datagrams; {name} (--format {flag}) has no such options: remove them"
             );
         }
         Ok(())
