@@ -129,7 +129,7 @@ fn an_hd_stream_runs_the_live_pipeline_with_the_offline_frames() {
     );
     let fit = &offline.meta["fit"];
     assert_eq!(fit["roi"], "160,0,960,720");
-    assert_eq!(fit["downscale"], 4);
+    assert_eq!(fit["scale"], "÷ 4");
 
     // jAER's words cannot hold 720 rows: acquire says so and names the way that can.
     let (code, text) = run_status("evgest-acquire", &["--sensor", "imx636"]);

@@ -4,12 +4,17 @@
 //! A model is trained at one geometry (the default model: a DAVIS240C's 240×180, the whole
 //! sensor). A camera of another size gives it frames of the same shape and a comparable
 //! event density when its events are first cropped to a region of the model's aspect ratio
-//! and then binned, `N×N` sensor pixels into one TBR pixel: since a TBR bit is "any event in
-//! the bin", binning is what a lower-resolution sensor seeing the same scene would record.
-//! [`Fit::resolve`] chooses both from what the user asked (`--roi x,y,w,h|auto|full`,
-//! `--downscale N|auto`) and the model's geometry; [`Fit::apply`] maps events, counting those
-//! outside the region. The fit for a camera of the model's own size is the identity, which
-//! [`Fit::apply`] passes through without copying.
+//! and then binned onto a coarser grid: since a TBR bit is "any event in the bin", binning is
+//! what a lower-resolution sensor seeing the same scene would record. [`Fit::resolve`]
+//! chooses both from what the user asked (`--roi x,y,w,h|auto|full`, `--downscale N|auto`)
+//! and the model's geometry: `N` bins `N×N` sensor pixels into one; `auto` keeps the
+//! region's own grid when it is within [`AUTO_TOLERANCE`]× of the model's on each side (a
+//! DAVIS346 for a 240×180 model), and otherwise maps the region onto the model's grid
+//! exactly (`N×N` bins where the ratio is a whole `N`, as 960×720 → 240×180; a rational
+//! scale where not, as 640×480 → 240×180, each TBR pixel taking 2 or 3 sensor columns).
+//! [`Fit::apply`] maps events, counting those outside the region. The fit for a camera of
+//! the model's own size is the identity, which [`Fit::apply`] passes through without
+//! copying.
 
 use evgest_formats::event::Event;
 
@@ -53,6 +58,19 @@ pub enum Downscale {
 
 /// The largest binning factor.
 pub const MAX_DOWNSCALE: u16 = 16;
+
+/// A region within this factor of the model's grid on each side keeps its own grid under
+/// `--downscale auto` (the classifier's tolerance for a frame's geometry is the same).
+pub const AUTO_TOLERANCE: f64 = 1.5;
+
+/// How the region's pixels become TBR pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Scale {
+    /// `N×N` sensor pixels into one (1: the region's own grid).
+    Bin(u16),
+    /// The region onto a `width × height` grid, each axis by its own rational factor.
+    To(u16, u16),
+}
 
 /// A fit that cannot be; the message says what is wrong.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -119,12 +137,12 @@ impl std::fmt::Display for Downscale {
     }
 }
 
-/// A resolved fit: the region, the factor, and the TBR grid they give.
+/// A resolved fit: the region, the scale, and the TBR grid they give.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Fit {
     sensor: (u16, u16),
     roi: Roi,
-    factor: u16,
+    scale: Scale,
 }
 
 impl Fit {
@@ -138,7 +156,7 @@ impl Fit {
                 width,
                 height,
             },
-            factor: 1,
+            scale: Scale::Bin(1),
         }
     }
 
@@ -164,18 +182,14 @@ impl Fit {
                 r
             }
         };
-        let factor = match downscale {
-            Downscale::Factor(n) => n,
-            Downscale::Auto => {
-                let ratio = (roi.width as f64 / model.0.max(1) as f64)
-                    .min(roi.height as f64 / model.1.max(1) as f64);
-                (ratio.round() as u16).clamp(1, MAX_DOWNSCALE)
-            }
+        let scale = match downscale {
+            Downscale::Factor(n) => Scale::Bin(n),
+            Downscale::Auto => auto_scale(roi, model),
         };
         Ok(Fit {
             sensor: (width, height),
             roi,
-            factor,
+            scale,
         })
     }
 
@@ -188,16 +202,16 @@ impl Fit {
         self.roi
     }
 
-    pub fn factor(&self) -> u16 {
-        self.factor
+    pub fn scale(&self) -> Scale {
+        self.scale
     }
 
-    /// The TBR grid: the region's size divided by the factor, rounded up.
+    /// The TBR grid: the region's size divided by the bin, rounded up, or the grid mapped to.
     pub fn output_size(&self) -> (u16, u16) {
-        (
-            self.roi.width.div_ceil(self.factor),
-            self.roi.height.div_ceil(self.factor),
-        )
+        match self.scale {
+            Scale::Bin(n) => (self.roi.width.div_ceil(n), self.roi.height.div_ceil(n)),
+            Scale::To(w, h) => (w, h),
+        }
     }
 
     /// Whether it passes events through unchanged.
@@ -209,7 +223,16 @@ impl Fit {
     #[inline]
     pub fn map(&self, x: u16, y: u16) -> Option<(u16, u16)> {
         let (dx, dy) = (x.wrapping_sub(self.roi.x), y.wrapping_sub(self.roi.y));
-        (dx < self.roi.width && dy < self.roi.height).then(|| (dx / self.factor, dy / self.factor))
+        if dx >= self.roi.width || dy >= self.roi.height {
+            return None;
+        }
+        Some(match self.scale {
+            Scale::Bin(n) => (dx / n, dy / n),
+            Scale::To(w, h) => (
+                (dx as u32 * w as u32 / self.roi.width as u32) as u16,
+                (dy as u32 * h as u32 / self.roi.height as u32) as u16,
+            ),
+        })
     }
 
     /// The events of `input` inside the region, on the TBR grid: `input` itself for the
@@ -229,12 +252,12 @@ impl Fit {
         (scratch, outside)
     }
 
-    /// The command-line options that give this fit, for messages.
-    pub fn cli_args(&self) -> String {
-        format!(
-            "--roi {},{},{},{} --downscale {}",
-            self.roi.x, self.roi.y, self.roi.width, self.roi.height, self.factor
-        )
+    /// The scale in words: `÷ 4`, `→ 240×180`.
+    pub fn describe_scale(&self) -> String {
+        match self.scale {
+            Scale::Bin(n) => format!("÷ {n}"),
+            Scale::To(w, h) => format!("→ {w}×{h}"),
+        }
     }
 
     /// A line for a start-up message: `1280×720 → roi 160,0,960,720 ÷ 4 → 240×180`.
@@ -244,16 +267,28 @@ impl Fit {
             return format!("{}×{} (the sensor's own grid)", w, h);
         }
         format!(
-            "{}×{} → roi {},{},{},{} ÷ {} → {w}×{h}",
+            "{}×{} → roi {} {} → {w}×{h}",
             self.sensor.0,
             self.sensor.1,
-            self.roi.x,
-            self.roi.y,
-            self.roi.width,
-            self.roi.height,
-            self.factor
+            self.roi,
+            self.describe_scale()
         )
     }
+}
+
+/// `--downscale auto`: the region's own grid within [`AUTO_TOLERANCE`] of the model's, else
+/// the model's grid (as whole bins where the ratio is whole on both axes).
+fn auto_scale(roi: Roi, (mw, mh): (u16, u16)) -> Scale {
+    let (mw, mh) = (mw.max(1), mh.max(1));
+    let ratio = (roi.width as f64 / mw as f64).min(roi.height as f64 / mh as f64);
+    if ratio <= AUTO_TOLERANCE {
+        return Scale::Bin(1);
+    }
+    let whole = roi.width / mw;
+    if roi.width % mw == 0 && roi.height % mh == 0 && roi.height / mh == whole {
+        return Scale::Bin(whole.min(MAX_DOWNSCALE));
+    }
+    Scale::To(mw.min(roi.width), mh.min(roi.height))
 }
 
 /// The largest centred region of `model`'s aspect ratio; the whole sensor when the two
@@ -299,7 +334,7 @@ mod tests {
             ((240, 180), (240, 180), (0, 0, 240, 180)),
             ((346, 260), (346, 260), (0, 0, 346, 260)),
             ((128, 128), (128, 96), (0, 16, 128, 96)),
-            ((640, 480), (214, 160), (0, 0, 640, 480)),
+            ((640, 480), (240, 180), (0, 0, 640, 480)),
             ((1280, 720), (240, 180), (160, 0, 960, 720)),
             ((320, 320), (320, 240), (0, 40, 320, 240)),
         ];
@@ -318,9 +353,11 @@ mod tests {
             );
         }
         assert!(auto(240, 180).is_identity());
+        assert_eq!(auto(1280, 720).scale(), Scale::Bin(4));
+        assert_eq!(auto(640, 480).scale(), Scale::To(240, 180));
         assert_eq!(
-            auto(1280, 720).cli_args(),
-            "--roi 160,0,960,720 --downscale 4"
+            auto(1280, 720).describe(),
+            "1280×720 → roi 160,0,960,720 ÷ 4 → 240×180"
         );
     }
 
@@ -378,5 +415,15 @@ mod tests {
         let f = Fit::resolve((1280, 720), RoiChoice::Full, Downscale::Factor(3), MODEL).unwrap();
         assert_eq!(f.output_size(), (427, 240));
         assert_eq!(f.map(1279, 719), Some((426, 239)));
+        // A rational scale: 640 columns onto 240, every pixel inside, each TBR column 2 or 3
+        // sensor columns wide.
+        let f = auto(640, 480);
+        let mut widths = [0u32; 240];
+        for x in 0..640 {
+            let (tx, ty) = f.map(x, 479).unwrap();
+            assert_eq!(ty, 179);
+            widths[tx as usize] += 1;
+        }
+        assert!(widths.iter().all(|&w| w == 2 || w == 3), "{widths:?}");
     }
 }

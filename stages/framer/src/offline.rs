@@ -53,7 +53,7 @@ pub fn run(args: OfflineArgs) -> Result<()> {
     write_npy(args.out.join("frames.npy"), &values).context("writing frames.npy")?;
     let meta = serde_json::json!({
         "sensor": sensor.name(),
-        "fit": {"roi": fit.roi().to_string(), "downscale": fit.factor()},
+        "fit": {"roi": fit.roi().to_string(), "scale": fit.describe_scale(), "grid": [w, h]},
         "tbr": tbr,
         "accumulation": accumulation,
         "channel_order": args.frame.channel_order,
