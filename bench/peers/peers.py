@@ -10,7 +10,9 @@ recording, and numpy's vectorised TBR accumulation of the whole recording; then 
 evgest's numbers for the same steps from the criterion run just made (DIR/<group>/<bench>/
 new/estimates.json, median) and prints one table of ratios. The numpy decoder is checked
 against the recording (every coordinate and timestamp) before it is timed; evgest's frame
-path is checked bit for bit against OpenCV by its own tests (crates/frames).
+path is checked bit for bit against OpenCV by its own tests (crates/frames). And the evt3
+package and faery decoding the EVT 3.0 file the criterion run wrote (evgest's decoding of
+it equals the evt3 package's, tests/tests/prophesee.rs).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import argparse
 import json
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -141,6 +144,24 @@ def main():
         evg = criterion(args.criterion, f"datagram_decode/full/{n}")
         rows.append((f"jAER datagram decode, {n} events", "M events/s", None if evg is None else n / evg / 1e6,
                      n / np_s / 1e6, f"numpy {np.__version__} frombuffer + shifts", "rate"))
+
+    # 5. EVT 3.0 decode of a whole 1280x720 file (the bench recording as an IMX636 would see
+    # it, written by evgest's EVT 3.0 writer in the criterion run), by the two Rust-backed
+    # Python decoders a Prophesee user picks, on the same bytes.
+    raw = Path(os.environ.get("EVGEST_EVT3_BENCH_FILE", Path(tempfile.gettempdir()) / "evgest-evt3-bench.raw"))
+    if raw.is_file():
+        import evt3  # noqa: PLC0415
+        import faery  # noqa: PLC0415
+
+        n = len(evt3.decode_file(str(raw)))
+        assert len(faery.events_stream_from_file(raw).to_array()) == n, "faery and evt3 agree on the count"
+        e3_s = median_time(lambda: evt3.decode_file(str(raw)), max(5, args.repeat // 5))
+        fa_s = median_time(lambda: faery.events_stream_from_file(raw).to_array(), max(5, args.repeat // 5))
+        (peer_s, who) = min((e3_s, f"evt3 {evt3.__version__} decode_file"), (fa_s, f"faery {faery.__version__}"))
+        evg = criterion(args.criterion, f"evt3_decode/file/{n}")
+        rows.append((f"EVT 3.0 file decode, 1280x720, {n} events", "M events/s",
+                     None if evg is None else n / evg / 1e6, n / peer_s / 1e6,
+                     f"{who} (the faster; evt3 {n / e3_s / 1e6:.0f}, faery {n / fa_s / 1e6:.0f} M events/s)", "rate"))
 
     scale = {"ms": 1e3, "µs": 1e6}
     print("| step | evgest | peer, same input, same run | peer | evgest's ratio |")

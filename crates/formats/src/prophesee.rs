@@ -260,6 +260,30 @@ impl DecodeCounts {
     }
 }
 
+/// "Not set yet" for the EVT 3.0 row and vector base (real ones have 11 bits).
+const UNSET: u16 = u16::MAX;
+
+/// The EVT 3.0 decoder's state while a loop runs.
+struct Evt3State {
+    y: u16,
+    base: u16,
+    base_on: bool,
+    high: Option<u64>,
+    wraps: u64,
+    low: u64,
+    /// The current time, µs (meaningless while `high` is `None`).
+    t: i64,
+}
+
+impl Evt3State {
+    #[inline(always)]
+    fn retime(&mut self, offset: i64) {
+        self.t = self.high.map_or(0, |h| {
+            (((self.wraps * EVT3_HIGH_RANGE + h) << 12) | self.low) as i64 + offset
+        });
+    }
+}
+
 /// Time high units that make EVT 3.0's (12 bits) and EVT 2.0's (28 bits) wrap.
 const EVT3_HIGH_RANGE: u64 = 1 << 12;
 const EVT2_HIGH_RANGE: u64 = 1 << 28;
@@ -366,11 +390,171 @@ impl Decoder {
             }
             EvtVersion::Evt3 => {
                 let (words, _) = bytes.as_chunks::<2>();
-                out.reserve(words.len());
-                for w in words {
-                    self.evt3(u16::from_le_bytes(*w), out);
+                self.evt3_words(words, out);
+            }
+        }
+    }
+
+    /// The EVT 3.0 loop. The words a stream is mostly made of (`EVT_ADDR_Y`, `EVT_ADDR_X`,
+    /// `EVT_TIME_LOW`) take a path without data-dependent branches: each writes a candidate
+    /// event into `out`'s reserved capacity and keeps it only when it is an event inside the
+    /// sensor with a known time and row (a mispredicted branch per word was most of the cost:
+    /// 117 M events/s before, on the bench file). Every other word takes the general path
+    /// ([`Decoder::evt3_general`]). The state lives in locals and is written back at the end;
+    /// the result equals word-by-word decoding (`fast_path_equals_the_reference` below).
+    fn evt3_words(&mut self, words: &[[u8; 2]], out: &mut Vec<Event>) {
+        let (width, height) = (self.sensor.width(), self.sensor.height());
+        let mut st = Evt3State {
+            y: self.y.unwrap_or(UNSET),
+            base: self.base_x.unwrap_or(UNSET),
+            base_on: self.base_on,
+            high: self.time_high,
+            wraps: self.wraps,
+            low: self.time_low,
+            t: 0,
+        };
+        st.retime(self.offset);
+        // The hot state as plain locals (a struct whose address the general path takes
+        // would live in memory, and the row's store-to-load chain cost 5 cycles a word).
+        let (mut y, mut t, mut timed) = (st.y, st.t, st.high.is_some());
+        let high_part = |st: &Evt3State| st.t - st.low as i64;
+        let mut t_high = high_part(&st);
+        let mut c = self.counts;
+        // The fast path's count, in a register too (added to `c` at the end).
+        let mut outside = 0u64;
+        let before = out.len();
+        out.reserve(words.len());
+        let (mut len, mut cap, mut ptr) = (out.len(), out.capacity(), out.as_mut_ptr());
+        // Word types of the fast path: 0 (row), 2 (event), 6 (time low).
+        const FAST: u16 = (1 << 0x0) | (1 << 0x2) | (1 << 0x6);
+        // The fast path also needs a known time and row: until the stream has given both
+        // (its first words), every word takes the general path.
+        let mut ready = timed && y != UNSET;
+        for (i, w) in words.iter().enumerate() {
+            let w = u16::from_le_bytes(*w);
+            let (ty, p) = (w >> 12, w & 0x0FFF);
+            if ready && (FAST >> ty) & 1 == 1 {
+                let v = p & 0x7FF;
+                t = if ty == 0x6 { t_high + p as i64 } else { t };
+                y = if ty == 0x0 { v } else { y };
+                let is_x = ty == 0x2;
+                let keep = is_x & (v < width) & (y < height);
+                debug_assert!(len < cap);
+                // SAFETY: `len < cap`: the capacity was reserved for one event per word of
+                // this loop (the general path reserves its own), and `len` grows by at most
+                // one per word.
+                unsafe {
+                    ptr.add(len).write(Event {
+                        t,
+                        x: v,
+                        y,
+                        on: (p >> 11) as u8,
+                        _pad: [0; 3],
+                    })
+                };
+                len += keep as usize;
+                outside += (is_x & !keep) as u64;
+                if ty == 0x6 {
+                    st.low = p as u64;
+                }
+            } else {
+                // SAFETY: the first `len` slots are written events.
+                unsafe { out.set_len(len) };
+                st.y = y;
+                st.t = t;
+                self.evt3_general(&mut st, ty, p, &mut c, out);
+                (y, t, timed, t_high) = (st.y, st.t, st.high.is_some(), high_part(&st));
+                ready = timed && y != UNSET;
+                out.reserve(words.len() - i);
+                (len, cap, ptr) = (out.len(), out.capacity(), out.as_mut_ptr());
+            }
+        }
+        let _ = cap;
+        // SAFETY: as above.
+        unsafe { out.set_len(len) };
+        c.events += (out.len() - before) as u64;
+        c.outside += outside;
+        self.counts = c;
+        st.y = y;
+        self.y = (st.y != UNSET).then_some(st.y);
+        self.base_x = (st.base != UNSET).then_some(st.base);
+        self.base_on = st.base_on;
+        self.time_high = st.high;
+        self.wraps = st.wraps;
+        self.time_low = st.low;
+    }
+
+    /// Any EVT 3.0 word, one at a time: every word but a row, a single event or a time
+    /// low, and those too until the stream has given a time and a row.
+    #[cold]
+    fn evt3_general(
+        &self,
+        s: &mut Evt3State,
+        ty: u16,
+        p: u16,
+        c: &mut DecodeCounts,
+        out: &mut Vec<Event>,
+    ) {
+        let (width, height) = (self.sensor.width(), self.sensor.height());
+        match ty {
+            0x0 => s.y = p & 0x7FF,
+            0x2 => {
+                let x = p & 0x7FF;
+                if s.y == UNSET {
+                    c.without_address += 1;
+                } else if s.high.is_none() {
+                    c.before_time += 1;
+                } else if x < width && s.y < height {
+                    out.push(Event::new(s.t, x, s.y, p & 0x800 != 0));
+                } else {
+                    c.outside += 1;
                 }
             }
+            0x6 => {
+                s.low = p as u64;
+                s.retime(self.offset);
+            }
+            0x3 => {
+                s.base = p & 0x7FF;
+                s.base_on = p & 0x800 != 0;
+            }
+            0x4 | 0x5 => {
+                let (span, mut m) = if ty == 0x4 { (12, p) } else { (8, p & 0xFF) };
+                if s.base == UNSET || s.y == UNSET {
+                    c.without_address += m.count_ones() as u64;
+                    return;
+                }
+                if s.high.is_none() {
+                    c.before_time += m.count_ones() as u64;
+                } else {
+                    out.reserve(12);
+                    while m != 0 {
+                        let x = s.base.saturating_add(m.trailing_zeros() as u16);
+                        if x < width && s.y < height {
+                            out.push(Event::new(s.t, x, s.y, s.base_on));
+                        } else {
+                            c.outside += 1;
+                        }
+                        m &= m - 1;
+                    }
+                }
+                s.base = s.base.saturating_add(span).min(UNSET - 1);
+            }
+            0x8 => {
+                let h = p as u64;
+                if let Some(last) = s.high
+                    && h < last
+                    && last - h > EVT3_HIGH_RANGE / 2
+                {
+                    s.wraps += 1;
+                    c.time_wraps += 1;
+                }
+                s.high = Some(h);
+                s.low = 0;
+                s.retime(self.offset);
+            }
+            0xA => c.triggers += 1,
+            _ => c.other_words += 1,
         }
     }
 
@@ -419,58 +603,6 @@ impl Decoder {
             _ => self.counts.other_words += 1,
         }
     }
-
-    #[inline]
-    fn evt3_time(&self) -> Option<i64> {
-        self.time_high
-            .map(|h| (((self.wraps * EVT3_HIGH_RANGE + h) << 12) | self.time_low) as i64)
-    }
-
-    #[inline]
-    fn evt3(&mut self, w: u16, out: &mut Vec<Event>) {
-        let payload = w & 0x0FFF;
-        match w >> 12 {
-            0x0 => self.y = Some(payload & 0x7FF),
-            0x2 => match self.y {
-                Some(y) => self.emit(
-                    self.evt3_time(),
-                    payload & 0x7FF,
-                    y,
-                    payload & 0x800 != 0,
-                    out,
-                ),
-                None => self.counts.without_address += 1,
-            },
-            0x3 => {
-                self.base_x = Some(payload & 0x7FF);
-                self.base_on = payload & 0x800 != 0;
-            }
-            kind @ (0x4 | 0x5) => {
-                let width = if kind == 0x4 { 12 } else { 8 };
-                let mask = if kind == 0x4 { payload } else { payload & 0xFF };
-                match (self.base_x, self.y) {
-                    (Some(base), Some(y)) => {
-                        let (t, on) = (self.evt3_time(), self.base_on);
-                        let mut m = mask;
-                        while m != 0 {
-                            let i = m.trailing_zeros() as u16;
-                            self.emit(t, base.saturating_add(i), y, on, out);
-                            m &= m - 1;
-                        }
-                        self.base_x = Some(base.saturating_add(width));
-                    }
-                    _ => self.counts.without_address += mask.count_ones() as u64,
-                }
-            }
-            0x6 => self.time_low = payload as u64,
-            0x8 => {
-                self.set_time_high(payload as u64, EVT3_HIGH_RANGE);
-                self.time_low = 0;
-            }
-            0xA => self.counts.triggers += 1,
-            _ => self.counts.other_words += 1,
-        }
-    }
 }
 
 /// The events of a `.raw` file: its header, its events in image coordinates, what was
@@ -497,7 +629,7 @@ pub enum RawError {
 
 /// Decodes a whole `.raw` file held in memory (see [`parse_reader`]).
 pub fn parse_file(bytes: &[u8], sensor: Sensor) -> Result<RawFile, Malformed> {
-    parse_reader(bytes, sensor).map_err(|e| match e {
+    parse_reader(bytes, sensor, bytes.len()).map_err(|e| match e {
         RawError::Malformed(m) => m,
         RawError::Io(e) => Malformed(e.to_string()),
     })
@@ -506,8 +638,13 @@ pub fn parse_file(bytes: &[u8], sensor: Sensor) -> Result<RawFile, Malformed> {
 /// Decodes a `.raw` file from `input`, a chunk at a time, so memory holds its events and
 /// one chunk, never the file: at most [`crate::aedat4::MAX_EVENTS`] events, else an error.
 /// When the header names a size, `sensor` must have it; when it names none, `sensor`'s is
-/// taken.
-pub fn parse_reader(mut input: impl std::io::Read, sensor: Sensor) -> Result<RawFile, RawError> {
+/// taken. `size_hint` (the file's length, 0 if unknown) lets the events be reserved at once
+/// (a word per event, at most the cap) rather than grown and copied.
+pub fn parse_reader(
+    mut input: impl std::io::Read,
+    sensor: Sensor,
+    size_hint: usize,
+) -> Result<RawFile, RawError> {
     let mut first = Vec::with_capacity(CHUNK_BYTES);
     (&mut input)
         .take((MAX_HEADER_BYTES + CHUNK_BYTES) as u64)
@@ -527,7 +664,8 @@ pub fn parse_reader(mut input: impl std::io::Read, sensor: Sensor) -> Result<Raw
         .into());
     }
     let mut decoder = Decoder::new(header.version, sensor).with_time_offset(header.t0 as i64);
-    let mut events = Vec::new();
+    let words = size_hint.saturating_sub(header.data_start) / header.version.word_bytes();
+    let mut events = Vec::with_capacity(words.min(crate::aedat4::MAX_EVENTS));
     let too_many = || {
         Malformed(format!(
             "more than {} events: too long to hold in memory; cut the recording into \
@@ -573,7 +711,8 @@ pub fn read(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
         source,
     };
     let file = std::fs::File::open(path).map_err(io)?;
-    let file = match parse_reader(std::io::BufReader::new(file), sensor) {
+    let size = file.metadata().map_or(0, |m| m.len() as usize);
+    let file = match parse_reader(std::io::BufReader::new(file), sensor, size) {
         Ok(f) => f,
         Err(RawError::Io(e)) => return Err(io(e)),
         Err(RawError::Malformed(m)) => return Err(RecordingError::format(path, m)),
@@ -871,6 +1010,97 @@ mod tests {
             vec![(0, 1, 0, 1), (5, 2, 0, 0), (71, 1279, 719, 1)]
         );
         assert_eq!(d.counts.triggers, 1);
+    }
+
+    /// EVT 3.0 decoded word by word, the plainest way: what the fast loop must equal.
+    fn reference_evt3(words: &[u16], sensor: Sensor) -> (Vec<Event>, DecodeCounts) {
+        let (mut y, mut base, mut on, mut high, mut wraps, mut low) =
+            (None::<u16>, None::<u16>, false, None::<u64>, 0u64, 0u64);
+        let (mut out, mut c) = (Vec::new(), DecodeCounts::default());
+        let mut emit = |t: Option<i64>, x: u16, y: u16, on: bool, c: &mut DecodeCounts| match t {
+            None => c.before_time += 1,
+            Some(t) if x < sensor.width() && y < sensor.height() => {
+                c.events += 1;
+                out.push(Event::new(t, x, y, on))
+            }
+            Some(_) => c.outside += 1,
+        };
+        for &w in words {
+            let p = w & 0xFFF;
+            let t = high.map(|h: u64| (((wraps * EVT3_HIGH_RANGE + h) << 12) | low) as i64);
+            match w >> 12 {
+                0 => y = Some(p & 0x7FF),
+                2 => match y {
+                    Some(y) => emit(t, p & 0x7FF, y, p & 0x800 != 0, &mut c),
+                    None => c.without_address += 1,
+                },
+                3 => {
+                    base = Some(p & 0x7FF);
+                    on = p & 0x800 != 0;
+                }
+                k @ (4 | 5) => {
+                    let (span, mask) = if k == 4 { (12, p) } else { (8, p & 0xFF) };
+                    match (base, y) {
+                        (Some(b), Some(y)) => {
+                            for i in 0..span {
+                                if mask & (1 << i) != 0 {
+                                    emit(t, b.saturating_add(i), y, on, &mut c);
+                                }
+                            }
+                            base = Some(b.saturating_add(span));
+                        }
+                        _ => c.without_address += mask.count_ones() as u64,
+                    }
+                }
+                6 => low = p as u64,
+                8 => {
+                    if high.is_some_and(|last| {
+                        (p as u64) < last && last - p as u64 > EVT3_HIGH_RANGE / 2
+                    }) {
+                        wraps += 1;
+                        c.time_wraps += 1;
+                    }
+                    high = Some(p as u64);
+                    low = 0;
+                }
+                0xA => c.triggers += 1,
+                _ => c.other_words += 1,
+            }
+        }
+        (out, c)
+    }
+
+    #[test]
+    fn fast_path_equals_the_reference() {
+        // Random words, weighted towards the stream's usual ones, on a small sensor so that
+        // outside events are common too; and every word type alone.
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for round in 0..200 {
+            let words: Vec<u16> = (0..2000)
+                .map(|_| {
+                    let r = next();
+                    let ty = [0u16, 2, 2, 2, 6, 6, 3, 4, 5, 8, 0xA, 0xE, 1][(r % 13) as usize];
+                    (ty << 12)
+                        | ((r >> 8) as u16 & 0x0FFF) % if round % 2 == 0 { 0x1000 } else { 700 }
+                })
+                .collect();
+            let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+            let sensor = Sensor::custom(640, 480).unwrap();
+            let mut d = Decoder::new(EvtVersion::Evt3, sensor);
+            let mut out = vec![];
+            for chunk in bytes.chunks(1 + round * 37 % 900) {
+                d.decode(chunk, &mut out);
+            }
+            let (want, counts) = reference_evt3(&words, sensor);
+            assert_eq!(out, want, "round {round}");
+            assert_eq!(d.counts, counts, "round {round}");
+        }
     }
 
     #[test]

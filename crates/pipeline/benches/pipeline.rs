@@ -398,9 +398,81 @@ fn window_assembly(c: &mut Criterion) {
     g.finish();
 }
 
+/// Where the EVT 3.0 bench file is written, for the peers to decode the same bytes
+/// (`bench/peers/peers.py`).
+fn evt3_bench_file() -> std::path::PathBuf {
+    std::env::var_os("EVGEST_EVT3_BENCH_FILE")
+        .map(Into::into)
+        .unwrap_or_else(|| std::env::temp_dir().join("evgest-evt3-bench.raw"))
+}
+
+/// A whole EVT 3.0 `.raw` file decoded: the bench recording as an IMX636 (1280×720) would
+/// record the scene (16 events per DAVIS event), written by evgest's writer, to events.
+fn evt3_decode(c: &mut Criterion) {
+    use evgest_formats::prophesee::{RawWriter, parse_file};
+    let rec = recording();
+    let hd =
+        evgest_pipeline::training::resample::to_geometry(&rec.events, SENSOR, Sensor::IMX636, 1);
+    let mut w = RawWriter::new(Vec::new(), Sensor::IMX636, &[]).unwrap();
+    w.events(&hd).unwrap();
+    let bytes = w.finish().unwrap();
+    std::fs::write(evt3_bench_file(), &bytes).unwrap();
+    let sensor = black_box(Sensor::IMX636);
+    assert_eq!(parse_file(&bytes, sensor).unwrap().events.len(), hd.len());
+    let mut g = c.benchmark_group("evt3_decode");
+    g.throughput(Throughput::Elements(hd.len() as u64));
+    g.bench_with_input(BenchmarkId::new("file", hd.len()), &bytes, |b, bytes| {
+        b.iter(|| black_box(parse_file(black_box(bytes), sensor).unwrap().events.len()))
+    });
+    // The words alone, into a buffer that holds them already: the decoder's own cost.
+    let start = evgest_formats::prophesee::parse_header(&bytes)
+        .unwrap()
+        .data_start;
+    let mut out = Vec::with_capacity(hd.len());
+    g.bench_with_input(
+        BenchmarkId::new("words", hd.len()),
+        &bytes[start..],
+        |b, words| {
+            b.iter(|| {
+                out.clear();
+                let mut d = evgest_formats::prophesee::Decoder::new(
+                    evgest_formats::prophesee::EvtVersion::Evt3,
+                    sensor,
+                );
+                d.decode(black_box(words), &mut out);
+                black_box(out.len())
+            })
+        },
+    );
+    // The same words as a live stream takes them: 64 KiB packets, each packet's events
+    // handed on (and the buffer reused) before the next, as acquire publishes a batch.
+    let mut packet_events = Vec::with_capacity(1 << 16);
+    g.bench_with_input(
+        BenchmarkId::new("packets", hd.len()),
+        &bytes[start..],
+        |b, words| {
+            b.iter(|| {
+                let mut d = evgest_formats::prophesee::Decoder::new(
+                    evgest_formats::prophesee::EvtVersion::Evt3,
+                    sensor,
+                );
+                let mut n = 0;
+                for packet in black_box(words).chunks(1 << 16) {
+                    packet_events.clear();
+                    d.decode(packet, &mut packet_events);
+                    n += packet_events.len();
+                }
+                black_box(n)
+            })
+        },
+    );
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = config();
-    targets = datagram_decode, spif_decode, tbr_accumulation, frame_processing, window_assembly
+    targets = datagram_decode, spif_decode, tbr_accumulation, frame_processing, window_assembly,
+        evt3_decode
 }
 criterion_main!(benches);
