@@ -50,6 +50,7 @@ pub mod decode;
 pub mod dv_network;
 pub mod event;
 pub mod event_packet;
+pub mod huge;
 pub mod jaer;
 pub mod labels;
 pub mod mcap_events;

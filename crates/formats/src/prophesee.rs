@@ -665,7 +665,7 @@ pub fn parse_reader(
     }
     let mut decoder = Decoder::new(header.version, sensor).with_time_offset(header.t0 as i64);
     let words = size_hint.saturating_sub(header.data_start) / header.version.word_bytes();
-    let mut events = Vec::with_capacity(words.min(crate::aedat4::MAX_EVENTS));
+    let mut events = crate::huge::with_capacity(words.min(crate::aedat4::MAX_EVENTS));
     let too_many = || {
         Malformed(format!(
             "more than {} events: too long to hold in memory; cut the recording into \
@@ -1086,8 +1086,8 @@ mod tests {
                 .map(|_| {
                     let r = next();
                     let ty = [0u16, 2, 2, 2, 6, 6, 3, 4, 5, 8, 0xA, 0xE, 1][(r % 13) as usize];
-                    (ty << 12)
-                        | ((r >> 8) as u16 & 0x0FFF) % if round % 2 == 0 { 0x1000 } else { 700 }
+                    let limit = if round % 2 == 0 { 0x1000 } else { 700 };
+                    (ty << 12) | (((r >> 8) as u16 & 0x0FFF) % limit)
                 })
                 .collect();
             let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();

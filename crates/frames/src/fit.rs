@@ -285,7 +285,7 @@ fn auto_scale(roi: Roi, (mw, mh): (u16, u16)) -> Scale {
         return Scale::Bin(1);
     }
     let whole = roi.width / mw;
-    if roi.width % mw == 0 && roi.height % mh == 0 && roi.height / mh == whole {
+    if roi.width.is_multiple_of(mw) && roi.height.is_multiple_of(mh) && roi.height / mh == whole {
         return Scale::Bin(whole.min(MAX_DOWNSCALE));
     }
     Scale::To(mw.min(roi.width), mh.min(roi.height))

@@ -44,6 +44,16 @@ pub struct LoadArgs {
     pub seed: u64,
     #[command(flatten)]
     pub format: FormatArgs,
+    /// Publish ROS 2 EventPackets of EVT 3.0 words instead (a Prophesee camera behind
+    /// metavision_driver), as a Zenoh peer listening on this endpoint, for
+    /// `evgest-acquire --format ros2 --zenoh-connect ENDPOINT`: one packet per 4 096 µs of
+    /// sensor time (one EVT 3.0 time-high step), uniform rate only; puts wait for the
+    /// subscriber (congestion control block), so the rate reached is what it takes in.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub ros2_listen: Option<String>,
+    /// With --ros2-listen: the topic.
+    #[arg(long, default_value = "/event_camera/events", value_name = "TOPIC")]
+    pub ros_topic: String,
 }
 
 /// Is the generator sending at `t` seconds into the run, and at what multiple of the rate?
@@ -62,6 +72,9 @@ fn gain(pattern: Pattern, t: f64) -> f64 {
 
 pub fn run(args: LoadArgs) -> Result<()> {
     anyhow::ensure!(args.rate > 0.0, "--rate {} must be positive", args.rate);
+    if let Some(endpoint) = &args.ros2_listen {
+        return ros2_evt3(&args, endpoint);
+    }
     let per = args
         .events_per_datagram
         .clamp(1, evgest_formats::jaer::MAX_EVENTS_PER_DATAGRAM);
@@ -144,6 +157,137 @@ pub fn run(args: LoadArgs) -> Result<()> {
     eprintln!(
         "evgest-acquire loadgen: sent {sent_events} events in {datagrams} datagrams in {secs:.2} s ({:.2} Mev/s; {errors} send errors)",
         sent_events as f64 / secs / 1e6
+    );
+    Ok(())
+}
+
+/// Sensor time one ROS 2 packet covers: one EVT 3.0 time-high step.
+const PACKET_US: u64 = 4096;
+/// Distinct packet bodies, cycled (only their time-high word is rewritten).
+const BODIES: usize = 16;
+
+/// `--ros2-listen`: EVT 3.0 EventPackets at `--rate` on Zenoh.
+fn ros2_evt3(args: &LoadArgs, endpoint: &str) -> Result<()> {
+    use evgest_formats::event::Event;
+    use evgest_formats::prophesee::Evt3Encoder;
+    use evgest_ros2::messages::{EventPacket, Header, Time};
+    use evgest_ros2::names::Node;
+    use evgest_ros2::types::EVENT_PACKET;
+    use zenoh::Wait;
+    anyhow::ensure!(
+        args.pattern == Pattern::Uniform,
+        "--ros2-listen sends a uniform rate; leave out --pattern"
+    );
+    let shutdown = Shutdown::install()?;
+    let sensor = args.camera.sensor();
+    let per = ((args.rate * PACKET_US as f64 / 1e6).round() as usize).max(1);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+    // Each body: `per` events at random pixels spread evenly over one time-high step, its
+    // first word the time high (rewritten per packet).
+    let bodies: Vec<Vec<u8>> = (0..BODIES)
+        .map(|_| {
+            let events: Vec<Event> = (0..per)
+                .map(|k| {
+                    let t = (k as u64 * PACKET_US / per as u64) as i64;
+                    let (x, y) = (
+                        rng.random_range(0..sensor.width()),
+                        rng.random_range(0..sensor.height()),
+                    );
+                    Event::new(t, x, y, rng.random())
+                })
+                .collect();
+            let mut body = Vec::new();
+            Evt3Encoder::default().encode(&events, &mut body);
+            assert_eq!(
+                u16::from_le_bytes([body[0], body[1]]),
+                0x8000,
+                "starts with its time high"
+            );
+            body
+        })
+        .collect();
+    let mut config = zenoh::Config::default();
+    for (key, value) in [
+        ("mode", "\"peer\"".to_string()),
+        ("listen/endpoints", serde_json::to_string(&[endpoint])?),
+        ("scouting/multicast/enabled", "false".to_string()),
+    ] {
+        config
+            .insert_json5(key, &value)
+            .map_err(|e| anyhow::anyhow!("Zenoh config '{key}': {e}"))?;
+    }
+    let session = zenoh::open(config)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("opening Zenoh on {endpoint}: {e}"))?;
+    let node = Node::new(0, "/", "evgest_loadgen").map_err(|e| anyhow::anyhow!("{e}"))?;
+    let topic = node
+        .topic(&args.ros_topic)
+        .map_err(|e| anyhow::anyhow!("--ros-topic: {e}"))?;
+    let publisher = session
+        .declare_publisher(node.data_key(&topic, &EVENT_PACKET))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("declaring the publisher: {e}"))?;
+    eprintln!(
+        "evgest-acquire loadgen: {:.1} Mev/s of EVT 3.0 ({per} events, {} bytes a packet, one per {PACKET_US} µs) \
+         on {endpoint} {}; waiting for a subscriber",
+        args.rate / 1e6,
+        bodies[0].len(),
+        topic.as_str()
+    );
+    while !publisher
+        .matching_status()
+        .wait()
+        .is_ok_and(|m| m.matching())
+    {
+        if shutdown.requested() {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    let start = Instant::now();
+    let (mut sent, mut late_max) = (0u64, Duration::ZERO);
+    let mut packet = EventPacket {
+        header: Header {
+            stamp: Time::default(),
+            frame_id: "loadgen".into(),
+        },
+        height: sensor.height() as u32,
+        width: sensor.width() as u32,
+        encoding: "evt3".into(),
+        ..EventPacket::default()
+    };
+    let total = (args.duration_s * 1e6 / PACKET_US as f64) as u64;
+    for i in 0..total {
+        if shutdown.requested() {
+            break;
+        }
+        let due = start + Duration::from_micros(i * PACKET_US);
+        match due.checked_duration_since(Instant::now()) {
+            Some(wait) => std::thread::sleep(wait),
+            None => late_max = late_max.max(due.elapsed()),
+        }
+        packet.seq = i;
+        packet.header.stamp = Time::from_ns(evgest_pipeline::wire::now_ns() as i64);
+        packet.events.clear();
+        packet
+            .events
+            .extend_from_slice(&bodies[i as usize % BODIES]);
+        let high = 0x8000u16 | (i & 0xFFF) as u16;
+        packet.events[..2].copy_from_slice(&high.to_le_bytes());
+        publisher
+            .put(packet.encode())
+            .wait()
+            .map_err(|e| anyhow::anyhow!("put: {e}"))?;
+        sent += per as u64;
+    }
+    let secs = start.elapsed().as_secs_f64();
+    eprintln!(
+        "evgest-acquire loadgen: sent {sent} events in {secs:.2} s ({:.1} Mev/s); at most \
+         {:.1} ms behind the schedule",
+        sent as f64 / secs / 1e6,
+        late_max.as_secs_f64() * 1e3
     );
     Ok(())
 }
