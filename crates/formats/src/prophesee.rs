@@ -260,6 +260,39 @@ impl DecodeCounts {
     }
 }
 
+/// Writes one event in two 8-byte stores (the struct's fields one by one took five): its
+/// time, then x, y and polarity as `Event`'s `#[repr(C)]` layout puts them on a
+/// little-endian machine (bytes 8–9, 10–11, 12; the padding zero).
+///
+/// # Safety
+/// `slot` must be valid for writing one `Event`.
+#[inline(always)]
+unsafe fn write_event(slot: *mut Event, t: i64, x: u16, y: u16, on: u8) {
+    #[cfg(target_endian = "little")]
+    {
+        let words = slot.cast::<u64>();
+        // SAFETY: `Event` is 16 bytes, aligned to 8, with `t` first (checked by the
+        // layout assertions below); the caller gives a writable slot.
+        unsafe {
+            words.write(t as u64);
+            words
+                .add(1)
+                .write(x as u64 | (y as u64) << 16 | (on as u64) << 32);
+        }
+    }
+    #[cfg(not(target_endian = "little"))]
+    // SAFETY: as the caller promises.
+    unsafe {
+        slot.write(Event::new(t, x, y, on != 0))
+    };
+}
+
+const _: () = {
+    assert!(std::mem::size_of::<Event>() == 16 && std::mem::align_of::<Event>() == 8);
+    assert!(std::mem::offset_of!(Event, t) == 0 && std::mem::offset_of!(Event, x) == 8);
+    assert!(std::mem::offset_of!(Event, y) == 10 && std::mem::offset_of!(Event, on) == 12);
+};
+
 /// "Not set yet" for the EVT 3.0 row and vector base (real ones have 11 bits).
 const UNSET: u16 = u16::MAX;
 
@@ -443,15 +476,7 @@ impl Decoder {
                 // SAFETY: `len < cap`: the capacity was reserved for one event per word of
                 // this loop (the general path reserves its own), and `len` grows by at most
                 // one per word.
-                unsafe {
-                    ptr.add(len).write(Event {
-                        t,
-                        x: v,
-                        y,
-                        on: (p >> 11) as u8,
-                        _pad: [0; 3],
-                    })
-                };
+                unsafe { write_event(ptr.add(len), t, v, y, (p >> 11) as u8) };
                 len += keep as usize;
                 outside += (is_x & !keep) as u64;
                 if ty == 0x6 {
