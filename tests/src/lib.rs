@@ -48,6 +48,24 @@ pub fn events_python(what: &str) -> Option<PathBuf> {
     }
 }
 
+/// An event as the event-camera tests compare it: time µs, x, y, polarity (1 = ON).
+pub type ImageEvent = (i64, u16, u16, u8);
+
+/// A bundled recording's events in image coordinates (as DV, ROS 2 drivers and Prophesee
+/// tools give them), in order.
+pub fn image_events(class: &str) -> Vec<ImageEvent> {
+    use evgest_formats::sensor::Sensor;
+    let rec =
+        evgest_formats::recording::Recording::open(&recording(class), Sensor::DAVIS240C).unwrap();
+    rec.events
+        .iter()
+        .map(|e| {
+            let (x, y) = Sensor::DAVIS240C.to_image(e.raw_x, e.raw_y).unwrap();
+            (e.t, x, y, e.on as u8)
+        })
+        .collect()
+}
+
 /// A bundled EDAT24 recording by class name.
 pub fn recording(class: &str) -> PathBuf {
     repo().join(format!("data/edat24/{class}/{class}_example_events.npy"))

@@ -3,25 +3,11 @@
 //! bundled recordings: every event arrives identical, the frames are the offline frames,
 //! and a server that goes away and comes back is reconnected to and counted.
 
-use evgest_formats::recording::Recording;
-use evgest_formats::sensor::Sensor;
 use evgest_pipeline::ipc;
 use evgest_pipeline::wire::Event;
 use evgest_tests::*;
 use std::process::Command;
 use std::time::{Duration, Instant};
-
-/// The recording's events in image coordinates, as DV sends them.
-fn image_events(class: &str) -> Vec<(i64, u16, u16, u8)> {
-    let rec = Recording::open(&recording(class), Sensor::DAVIS240C).unwrap();
-    rec.events
-        .iter()
-        .map(|e| {
-            let (x, y) = Sensor::DAVIS240C.to_image(e.raw_x, e.raw_y).unwrap();
-            (e.t, x, y, e.on as u8)
-        })
-        .collect()
-}
 
 #[test]
 fn dv_processing_network_writer_streams_every_event_and_reconnects() {
@@ -62,7 +48,7 @@ fn dv_processing_network_writer_streams_every_event_and_reconnects() {
             .arg(repo().join("tests/tools/dv_send.py"))
             .args([port.as_str(), recording(class).to_str().unwrap()])
             .output();
-        let mut got: Vec<(i64, u16, u16, u8)> = Vec::new();
+        let mut got: Vec<ImageEvent> = Vec::new();
         let mut epochs = std::collections::BTreeSet::new();
         let deadline = Instant::now() + Duration::from_secs(30);
         while got.len() < want.len() && Instant::now() < deadline {

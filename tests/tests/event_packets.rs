@@ -4,8 +4,6 @@
 //! serialised by rosbags' CDR serialiser and put by eclipse-zenoh. Every event arrives
 //! identical, in each encoding; a lost message is counted; rosbags' type hash is evgest's.
 
-use evgest_formats::recording::Recording;
-use evgest_formats::sensor::Sensor;
 use evgest_pipeline::ipc;
 use evgest_pipeline::wire::Event;
 use evgest_ros2::types::EVENT_PACKET;
@@ -23,26 +21,11 @@ fn tool(python: &std::path::Path, args: &[&str]) -> std::process::Child {
         .unwrap()
 }
 
-/// An event as compared here: time µs, x, y, polarity.
-type Ev = (i64, u16, u16, u8);
-
 /// What acquire published, its stats, and what the publishing tool said.
 struct Received {
-    events: Vec<Ev>,
+    events: Vec<ImageEvent>,
     stats: Vec<evgest_pipeline::wire::StageStats>,
     said: String,
-}
-
-/// The recording's events in image coordinates, in packets of 1000 as the tool cuts them.
-fn image_events(class: &str) -> Vec<Ev> {
-    let rec = Recording::open(&recording(class), Sensor::DAVIS240C).unwrap();
-    rec.events
-        .iter()
-        .map(|e| {
-            let (x, y) = Sensor::DAVIS240C.to_image(e.raw_x, e.raw_y).unwrap();
-            (e.t, x, y, e.on as u8)
-        })
-        .collect()
 }
 
 /// acquire subscribed to the topic through the test's Zenoh peer; the events it publishes

@@ -127,14 +127,7 @@ pub fn parse(bytes: &[u8], sensor: Sensor) -> Result<Parsed, Malformed> {
             )
         })?;
     let recorded = recorded_sensor(events_stream)?;
-    if !recorded.same_size(sensor) {
-        return Err(Malformed(format!(
-            "recorded with a {}×{} camera: pass --sensor {} (not {sensor})",
-            recorded.width(),
-            recorded.height(),
-            recorded.name()
-        )));
-    }
+    crate::recording::check_recorded_size(recorded, sensor)?;
     let mut parsed = Parsed {
         events: Vec::new(),
         sensor,

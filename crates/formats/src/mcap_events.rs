@@ -364,8 +364,9 @@ mod tests {
     use evgest_ros2::messages::{DvsEvent, Header, Time, encode};
     use std::collections::BTreeMap;
 
-    /// An MCAP file with one event channel (and an unrelated one), written by the mcap crate.
-    fn file(arrays: &[EventArray]) -> Vec<u8> {
+    /// An MCAP file with one event channel of `schema`'s messages (already CDR) and an
+    /// unrelated JSON channel beside it, written by the mcap crate.
+    fn mcap_file(schema: &evgest_ros2::types::MessageType, messages: &[Vec<u8>]) -> Vec<u8> {
         let mut out = std::io::Cursor::new(Vec::new());
         {
             let mut w = mcap::WriteOptions::new()
@@ -374,9 +375,9 @@ mod tests {
                 .unwrap();
             let schema = w
                 .add_schema(
-                    DVS_EVENT_ARRAY.name,
+                    schema.name,
                     "ros2msg",
-                    DVS_EVENT_ARRAY.ros2msg_definition().as_bytes(),
+                    schema.ros2msg_definition().as_bytes(),
                 )
                 .unwrap();
             let events = w
@@ -385,15 +386,14 @@ mod tests {
             let other = w
                 .add_channel(0, "/other", "json", &BTreeMap::new())
                 .unwrap();
-            for (i, a) in arrays.iter().enumerate() {
+            for (i, m) in messages.iter().enumerate() {
                 let header = mcap::records::MessageHeader {
                     channel_id: events,
                     sequence: i as u32,
                     log_time: i as u64,
                     publish_time: i as u64,
                 };
-                w.write_to_known_channel(&header, &encode(a).unwrap())
-                    .unwrap();
+                w.write_to_known_channel(&header, m).unwrap();
                 let header = mcap::records::MessageHeader {
                     channel_id: other,
                     ..header
@@ -405,36 +405,16 @@ mod tests {
         out.into_inner()
     }
 
-    /// An MCAP file with an EventPacket channel, each packet as given.
+    /// A file of `dvs_msgs/msg/EventArray` messages.
+    fn file(arrays: &[EventArray]) -> Vec<u8> {
+        let cdr: Vec<Vec<u8>> = arrays.iter().map(|a| encode(a).unwrap()).collect();
+        mcap_file(&DVS_EVENT_ARRAY, &cdr)
+    }
+
+    /// A file of `event_camera_msgs/msg/EventPacket` messages.
     fn packet_file(packets: &[EventPacket]) -> Vec<u8> {
-        let mut out = std::io::Cursor::new(Vec::new());
-        {
-            let mut w = mcap::WriteOptions::new()
-                .compression(None)
-                .create(&mut out)
-                .unwrap();
-            let schema = w
-                .add_schema(
-                    EVENT_PACKET.name,
-                    "ros2msg",
-                    EVENT_PACKET.ros2msg_definition().as_bytes(),
-                )
-                .unwrap();
-            let ch = w
-                .add_channel(schema, EVENTS_TOPIC, "cdr", &BTreeMap::new())
-                .unwrap();
-            for (i, p) in packets.iter().enumerate() {
-                let header = mcap::records::MessageHeader {
-                    channel_id: ch,
-                    sequence: i as u32,
-                    log_time: i as u64,
-                    publish_time: i as u64,
-                };
-                w.write_to_known_channel(&header, &p.encode()).unwrap();
-            }
-            w.finish().unwrap();
-        }
-        out.into_inner()
+        let cdr: Vec<Vec<u8>> = packets.iter().map(EventPacket::encode).collect();
+        mcap_file(&EVENT_PACKET, &cdr)
     }
 
     #[test]

@@ -679,15 +679,7 @@ pub fn parse_reader(
         Some((w, h)) => Sensor::of_size(w, h).map_err(|e| Malformed(e.to_string()))?,
         None => sensor,
     };
-    if !recorded.same_size(sensor) {
-        return Err(Malformed(format!(
-            "recorded with a {}×{} camera: pass --sensor {} (not {sensor})",
-            recorded.width(),
-            recorded.height(),
-            recorded.name()
-        ))
-        .into());
-    }
+    crate::recording::check_recorded_size(recorded, sensor)?;
     let mut decoder = Decoder::new(header.version, sensor).with_time_offset(header.t0 as i64);
     let words = size_hint.saturating_sub(header.data_start) / header.version.word_bytes();
     let mut events = crate::huge::with_capacity(words.min(crate::aedat4::MAX_EVENTS));

@@ -74,6 +74,20 @@ impl From<&str> for Malformed {
     }
 }
 
+/// A file that states its camera's size must have been recorded with `given`'s: else the
+/// message names the sensor to pass (files that say their size: `.aedat4`, `.raw`).
+pub(crate) fn check_recorded_size(recorded: Sensor, given: Sensor) -> Result<(), Malformed> {
+    if recorded.same_size(given) {
+        return Ok(());
+    }
+    Err(Malformed(format!(
+        "recorded with a {}×{} camera: pass --sensor {} (not {given})",
+        recorded.width(),
+        recorded.height(),
+        recorded.name()
+    )))
+}
+
 impl Recording {
     /// Reads a `.npy`, `.aedat`, `.aedat4`, `.raw` or `.mcap` recording, chosen by the file
     /// extension.

@@ -206,16 +206,7 @@ fn ros2_evt3(args: &LoadArgs, endpoint: &str) -> Result<()> {
             body
         })
         .collect();
-    let mut config = zenoh::Config::default();
-    for (key, value) in [
-        ("mode", "\"peer\"".to_string()),
-        ("listen/endpoints", serde_json::to_string(&[endpoint])?),
-        ("scouting/multicast/enabled", "false".to_string()),
-    ] {
-        config
-            .insert_json5(key, &value)
-            .map_err(|e| anyhow::anyhow!("Zenoh config '{key}': {e}"))?;
-    }
+    let config = crate::ros2_in::zenoh_config("peer", "listen/endpoints", &[endpoint.to_string()])?;
     let session = zenoh::open(config)
         .wait()
         .map_err(|e| anyhow::anyhow!("opening Zenoh on {endpoint}: {e}"))?;

@@ -64,6 +64,28 @@ fn zenoh_error(e: zenoh::Error) -> anyhow::Error {
     anyhow::Error::from_boxed(e)
 }
 
+/// A Zenoh session's configuration as acquire and its load generator open one: `mode`
+/// (`client`, `peer`), the endpoints under `endpoints_key` (`connect/endpoints`,
+/// `listen/endpoints`), multicast scouting off (only the endpoints named are reached).
+pub(crate) fn zenoh_config(
+    mode: &str,
+    endpoints_key: &str,
+    endpoints: &[String],
+) -> Result<zenoh::Config> {
+    let mut config = zenoh::Config::default();
+    for (key, value) in [
+        ("mode", serde_json::to_string(mode)?),
+        (endpoints_key, serde_json::to_string(endpoints)?),
+        ("scouting/multicast/enabled", "false".to_string()),
+    ] {
+        config
+            .insert_json5(key, &value)
+            .map_err(zenoh_error)
+            .with_context(|| format!("Zenoh config '{key}' = {value}"))?;
+    }
+    Ok(config)
+}
+
 pub fn run(args: ListenArgs) -> Result<()> {
     let ros = &args.ros;
     let domain = names::domain_id(
@@ -75,18 +97,7 @@ pub fn run(args: ListenArgs) -> Result<()> {
     let topic = node
         .topic(&ros.ros_topic)
         .map_err(|e| anyhow::anyhow!("--ros-topic '{}': {e}", ros.ros_topic))?;
-    let mut config = zenoh::Config::default();
-    let endpoints = serde_json::to_string(&ros.zenoh_connect)?;
-    for (key, value) in [
-        ("mode", "\"client\"".to_string()),
-        ("connect/endpoints", endpoints),
-        ("scouting/multicast/enabled", "false".to_string()),
-    ] {
-        config
-            .insert_json5(key, &value)
-            .map_err(zenoh_error)
-            .with_context(|| format!("Zenoh config '{key}' = {value}"))?;
-    }
+    let config = zenoh_config("client", "connect/endpoints", &ros.zenoh_connect)?;
     let mut rt = StageRuntime::open("evgest-acquire", &args.ipc)?;
     let names_ = rt.names().clone();
     let sender = ipc::events_sender(rt.node(), &names_)?;
