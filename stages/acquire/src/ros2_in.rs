@@ -19,7 +19,7 @@ use evgest_formats::sensor::Sensor;
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, StageRuntime};
 use evgest_pipeline::wire::now_ns;
-use evgest_ros2::messages::EventPacket;
+use evgest_ros2::messages::{EventPacket, MAX_EVENT_PACKET_BYTES};
 use evgest_ros2::names::{self, Node, Qos};
 use evgest_ros2::types::EVENT_PACKET;
 use std::time::{Duration, Instant};
@@ -28,8 +28,11 @@ use zenoh::Wait;
 /// How long one wait for a sample lasts before the loop checks for a signal and its stats.
 const RECV_TIMEOUT: Duration = Duration::from_millis(20);
 /// Samples Zenoh queues for acquire; when full, Zenoh holds the connection (back-pressure
-/// to the publisher) rather than drop.
-const QUEUE: usize = 1024;
+/// to the publisher) rather than drop. With messages of at most [`MAX_EVENT_PACKET_BYTES`]
+/// (Zenoh drops larger ones while reassembling them), what a publisher can make acquire
+/// hold is bounded: 16 queued + 1 being reassembled = 1.1 GiB at worst; a metavision_driver
+/// packet is a few hundred kilobytes, the 150 M events/s load generator's 2.4 MB.
+const QUEUE: usize = 16;
 /// How long acquire waits between attempts to reach the Zenoh router.
 const RETRY: Duration = Duration::from_millis(500);
 
@@ -97,7 +100,14 @@ pub fn run(args: ListenArgs) -> Result<()> {
     let topic = node
         .topic(&ros.ros_topic)
         .map_err(|e| anyhow::anyhow!("--ros-topic '{}': {e}", ros.ros_topic))?;
-    let config = zenoh_config("client", "connect/endpoints", &ros.zenoh_connect)?;
+    let mut config = zenoh_config("client", "connect/endpoints", &ros.zenoh_connect)?;
+    config
+        .insert_json5(
+            "transport/link/rx/max_message_size",
+            &MAX_EVENT_PACKET_BYTES.to_string(),
+        )
+        .map_err(zenoh_error)
+        .context("Zenoh config transport/link/rx/max_message_size")?;
     let mut rt = StageRuntime::open("evgest-acquire", &args.ipc)?;
     let names_ = rt.names().clone();
     let sender = ipc::events_sender(rt.node(), &names_)?;
