@@ -33,6 +33,7 @@
 use crate::event::Event;
 use crate::recording::{Malformed, RawEvent, Recording, RecordingError};
 use crate::sensor::Sensor;
+use std::hint::select_unpredictable;
 use std::io::Read;
 use std::path::Path;
 
@@ -260,14 +261,21 @@ impl DecodeCounts {
     }
 }
 
+/// An EVT 3.0 event word and a row as `Event`'s bytes 8–15 on a little-endian machine
+/// (`#[repr(C)]`: x in 8–9, y in 10–11, polarity in 12, the padding zero): `row16` is the
+/// row shifted into place, x and polarity come from the word's bits 0–10 and 11.
+#[inline(always)]
+fn event_tail(word: u16, row16: u64) -> u64 {
+    (word & 0x7FF) as u64 | row16 | ((word & 0x800) as u64) << 21
+}
+
 /// Writes one event in two 8-byte stores (the struct's fields one by one took five): its
-/// time, then x, y and polarity as `Event`'s `#[repr(C)]` layout puts them on a
-/// little-endian machine (bytes 8–9, 10–11, 12; the padding zero).
+/// time, then its [`event_tail`].
 ///
 /// # Safety
 /// `slot` must be valid for writing one `Event`.
 #[inline(always)]
-unsafe fn write_event(slot: *mut Event, t: i64, x: u16, y: u16, on: u8) {
+unsafe fn write_event(slot: *mut Event, t: i64, tail: u64) {
     #[cfg(target_endian = "little")]
     {
         let words = slot.cast::<u64>();
@@ -275,15 +283,18 @@ unsafe fn write_event(slot: *mut Event, t: i64, x: u16, y: u16, on: u8) {
         // layout assertions below); the caller gives a writable slot.
         unsafe {
             words.write(t as u64);
-            words
-                .add(1)
-                .write(x as u64 | (y as u64) << 16 | (on as u64) << 32);
+            words.add(1).write(tail);
         }
     }
     #[cfg(not(target_endian = "little"))]
     // SAFETY: as the caller promises.
     unsafe {
-        slot.write(Event::new(t, x, y, on != 0))
+        slot.write(Event::new(
+            t,
+            tail as u16,
+            (tail >> 16) as u16,
+            (tail >> 32) & 1 != 0,
+        ))
     };
 }
 
@@ -321,6 +332,85 @@ impl Evt3State {
 const EVT3_HIGH_RANGE: u64 = 1 << 12;
 const EVT2_HIGH_RANGE: u64 = 1 << 28;
 
+/// Each 11-bit EVT 3.0 row address's width: the sensor's, or 0 for a row outside it.
+type RowWidths = [u16; 1 << 11];
+
+/// The state [`evt3_fast_run`] carries from word to word.
+#[derive(Clone, Copy)]
+struct FastRun {
+    /// The next word.
+    i: usize,
+    /// Events in the output.
+    len: usize,
+    /// The time, µs.
+    t: i64,
+    /// The row, shifted to where an event's bytes hold it ([`event_tail`]).
+    row16: u64,
+    /// The row's width: the sensor's, or 0 for a row outside it.
+    row: u16,
+}
+
+/// The EVT 3.0 words a stream is mostly made of, from `run.i` on, until a word of another
+/// kind (or the end): rows (type 0) and events (type 2) without data-dependent branches,
+/// and time lows (type 6, one word in 30 in a busy scene), which leave the loop and come
+/// back. Each word writes a candidate event at `out.add(run.len)`, kept (`len` grown)
+/// only when it is an event inside the row, and the row inside the sensor. Its own
+/// function so that its state lives in registers (inside the caller's loop, the count and
+/// the row's width were kept on the stack).
+///
+/// # Safety
+/// `out` must be valid for writing `words.len() - run.i` events after `run.len`.
+#[inline(never)]
+unsafe fn evt3_fast_run(
+    words: &[[u8; 2]],
+    out: *mut Event,
+    t_high: i64,
+    row_widths: &RowWidths,
+    run: FastRun,
+) -> FastRun {
+    let FastRun {
+        mut i,
+        mut len,
+        mut t,
+        mut row16,
+        mut row,
+    } = run;
+    while let Some(w) = words.get(i) {
+        let w = u16::from_le_bytes(*w);
+        if w & 0xD000 != 0 {
+            if w >> 12 == 0x6 {
+                t = t_high + (w & 0x0FFF) as i64;
+                i += 1;
+                continue;
+            }
+            break;
+        }
+        let v = w & 0x7FF;
+        // Selects, not branches: whether a row or an event comes next is as good as
+        // random in a busy scene (LLVM made `if`s of these a branch that missed on a
+        // quarter of the words).
+        let is_row = w & 0x2000 == 0;
+        row16 = select_unpredictable(is_row, (v as u64) << 16, row16);
+        let v_width = row_widths[v as usize];
+        row = select_unpredictable(is_row, v_width, row);
+        // An event word less its type is its x (its polarity bit cleared); a row less an
+        // event's type wraps far above any width.
+        let keep = (w & 0xF7FF).wrapping_sub(0x2000) < row;
+        // SAFETY: one slot per word from `run.i` on, as the caller promises; `len` grows by
+        // at most one per word.
+        unsafe { write_event(out.add(len), t, event_tail(w, row16)) };
+        len += keep as usize;
+        i += 1;
+    }
+    FastRun {
+        i,
+        len,
+        t,
+        row16,
+        row,
+    }
+}
+
 /// A streaming EVT 2.0 / 3.0 decoder: feed it words in any packets, get events in image
 /// coordinates with µs time that never wraps.
 #[derive(Clone, Debug)]
@@ -337,6 +427,8 @@ pub struct Decoder {
     base_on: bool,
     /// Added to every time (a file's `% t0`).
     offset: i64,
+    /// EVT 3.0: each 11-bit row address's width, the sensor's or 0 outside it.
+    row_widths: std::sync::Arc<RowWidths>,
     /// Bytes of a word cut at a packet's end, kept for the next packet.
     partial: [u8; 4],
     partial_len: usize,
@@ -355,6 +447,13 @@ impl Decoder {
             base_x: None,
             base_on: false,
             offset: 0,
+            row_widths: std::sync::Arc::new(std::array::from_fn(|y| {
+                if y < sensor.height() as usize {
+                    sensor.width()
+                } else {
+                    0
+                }
+            })),
             partial: [0; 4],
             partial_len: 0,
             counts: DecodeCounts::default(),
@@ -429,14 +528,13 @@ impl Decoder {
     }
 
     /// The EVT 3.0 loop. The words a stream is mostly made of (`EVT_ADDR_Y`, `EVT_ADDR_X`,
-    /// `EVT_TIME_LOW`) take a path without data-dependent branches: each writes a candidate
-    /// event into `out`'s reserved capacity and keeps it only when it is an event inside the
-    /// sensor with a known time and row (a mispredicted branch per word was most of the cost:
-    /// 117 M events/s before, on the bench file). Every other word takes the general path
-    /// ([`Decoder::evt3_general`]). The state lives in locals and is written back at the end;
-    /// the result equals word-by-word decoding (`fast_path_equals_the_reference` below).
+    /// `EVT_TIME_LOW`) go through [`evt3_fast_run`] once the stream has given a time and a
+    /// row; every other word takes the general path ([`Decoder::evt3_general`]). The state
+    /// lives in locals and is written back at the end; the result equals word-by-word
+    /// decoding (`fast_path_equals_the_reference` below). On the bench file (IMX636, 3.5 M
+    /// events): 117 M events/s with a branch per word, 131 M without, 320 M with the
+    /// selects LLVM kept as branches made selects and the run in a function of its own.
     fn evt3_words(&mut self, words: &[[u8; 2]], out: &mut Vec<Event>) {
-        let (width, height) = (self.sensor.width(), self.sensor.height());
         let mut st = Evt3State {
             y: self.y.unwrap_or(UNSET),
             base: self.base_x.unwrap_or(UNSET),
@@ -449,58 +547,62 @@ impl Decoder {
         st.retime(self.offset);
         // The hot state as plain locals (a struct whose address the general path takes
         // would live in memory, and the row's store-to-load chain cost 5 cycles a word).
-        let (mut y, mut t, mut timed) = (st.y, st.t, st.high.is_some());
+        // The time low is not one of them: it is always `t - t_high`.
+        let (mut y, mut t) = (st.y, st.t);
         let high_part = |st: &Evt3State| st.t - st.low as i64;
         let mut t_high = high_part(&st);
+        let rows = &*self.row_widths;
         let mut c = self.counts;
-        // The fast path's count, in a register too (added to `c` at the end).
-        let mut outside = 0u64;
+        // What the general path took of the events and event words (the rest of those
+        // words took the fast path, whose events outside the sensor are counted from them).
+        let (mut general_x, mut general_events) = (0u64, 0usize);
         let before = out.len();
         out.reserve(words.len());
         let (mut len, mut cap, mut ptr) = (out.len(), out.capacity(), out.as_mut_ptr());
-        // Word types of the fast path: 0 (row), 2 (event), 6 (time low).
-        const FAST: u16 = (1 << 0x0) | (1 << 0x2) | (1 << 0x6);
-        // The fast path also needs a known time and row: until the stream has given both
-        // (its first words), every word takes the general path.
-        let mut ready = timed && y != UNSET;
-        for (i, w) in words.iter().enumerate() {
-            let w = u16::from_le_bytes(*w);
-            let (ty, p) = (w >> 12, w & 0x0FFF);
-            if ready && (FAST >> ty) & 1 == 1 {
-                let v = p & 0x7FF;
-                t = if ty == 0x6 { t_high + p as i64 } else { t };
-                y = if ty == 0x0 { v } else { y };
-                let is_x = ty == 0x2;
-                let keep = is_x & (v < width) & (y < height);
-                debug_assert!(len < cap);
-                // SAFETY: `len < cap`: the capacity was reserved for one event per word of
-                // this loop (the general path reserves its own), and `len` grows by at most
-                // one per word.
-                unsafe { write_event(ptr.add(len), t, v, y, (p >> 11) as u8) };
-                len += keep as usize;
-                outside += (is_x & !keep) as u64;
-                if ty == 0x6 {
-                    st.low = p as u64;
+        let n = words.len();
+        let mut i = 0;
+        while i < n {
+            // The fast path needs a known time and row: until the stream has given both
+            // (its first words), every word takes the general path.
+            if st.high.is_some() && y != UNSET {
+                let run = FastRun {
+                    i,
+                    len,
+                    t,
+                    row16: (y as u64) << 16,
+                    row: rows[y as usize & 0x7FF],
+                };
+                debug_assert!(cap - len >= n - i);
+                // SAFETY: `cap - len >= n - i`: the capacity was reserved for one event per
+                // word still to come (the general path reserves its own).
+                let run = unsafe { evt3_fast_run(words, ptr, t_high, rows, run) };
+                (i, len, t, y) = (run.i, run.len, run.t, (run.row16 >> 16) as u16);
+                if i == n {
+                    break;
                 }
-            } else {
-                // SAFETY: the first `len` slots are written events.
-                unsafe { out.set_len(len) };
-                st.y = y;
-                st.t = t;
-                self.evt3_general(&mut st, ty, p, &mut c, out);
-                (y, t, timed, t_high) = (st.y, st.t, st.high.is_some(), high_part(&st));
-                ready = timed && y != UNSET;
-                out.reserve(words.len() - i);
-                (len, cap, ptr) = (out.len(), out.capacity(), out.as_mut_ptr());
             }
+            let w = u16::from_le_bytes(words[i]);
+            // SAFETY: the first `len` slots are written events.
+            unsafe { out.set_len(len) };
+            (st.y, st.t, st.low) = (y, t, (t - t_high) as u64);
+            general_x += (w >> 12 == 0x2) as u64;
+            self.evt3_general(&mut st, w >> 12, w & 0x0FFF, &mut c, out);
+            general_events += out.len() - len;
+            (y, t, t_high) = (st.y, st.t, high_part(&st));
+            i += 1;
+            out.reserve(n - i);
+            (len, cap, ptr) = (out.len(), out.capacity(), out.as_mut_ptr());
         }
         let _ = cap;
         // SAFETY: as above.
         unsafe { out.set_len(len) };
-        c.events += (out.len() - before) as u64;
-        c.outside += outside;
+        let events = out.len() - before;
+        c.events += events as u64;
+        // Event words are a byte's high nibble of 2 in the little-endian word's second byte.
+        let x_words = words.iter().filter(|w| w[1] >> 4 == 0x2).count() as u64;
+        c.outside += x_words - general_x - (events - general_events) as u64;
         self.counts = c;
-        st.y = y;
+        (st.y, st.low) = (y, (t - t_high) as u64);
         self.y = (st.y != UNSET).then_some(st.y);
         self.base_x = (st.base != UNSET).then_some(st.base);
         self.base_on = st.base_on;

@@ -406,10 +406,10 @@ fn evt3_bench_file() -> std::path::PathBuf {
         .unwrap_or_else(|| std::env::temp_dir().join("evgest-evt3-bench.raw"))
 }
 
-/// A whole EVT 3.0 `.raw` file decoded: the bench recording as an IMX636 (1280×720) would
+/// A whole EVT 3.0 `.raw` file decoded, from disk: the bench recording as an IMX636 (1280×720) would
 /// record the scene (16 events per DAVIS event), written by evgest's writer, to events.
 fn evt3_decode(c: &mut Criterion) {
-    use evgest_formats::prophesee::{RawWriter, parse_file};
+    use evgest_formats::prophesee::{RawWriter, parse_file, parse_reader};
     let rec = recording();
     let hd =
         evgest_pipeline::training::resample::to_geometry(&rec.events, SENSOR, Sensor::IMX636, 1);
@@ -421,8 +421,15 @@ fn evt3_decode(c: &mut Criterion) {
     assert_eq!(parse_file(&bytes, sensor).unwrap().events.len(), hd.len());
     let mut g = c.benchmark_group("evt3_decode");
     g.throughput(Throughput::Elements(hd.len() as u64));
-    g.bench_with_input(BenchmarkId::new("file", hd.len()), &bytes, |b, bytes| {
-        b.iter(|| black_box(parse_file(black_box(bytes), sensor).unwrap().events.len()))
+    // From the file on disk to its events, as the peers are timed (`bench/peers/peers.py`).
+    let path = evt3_bench_file();
+    g.bench_with_input(BenchmarkId::new("file", hd.len()), &path, |b, path| {
+        b.iter(|| {
+            let file = std::fs::File::open(path).unwrap();
+            let size = file.metadata().unwrap().len() as usize;
+            let raw = parse_reader(file, sensor, size).unwrap();
+            black_box(raw.events.len())
+        })
     });
     // The words alone, into a buffer that holds them already: the decoder's own cost.
     let start = evgest_formats::prophesee::parse_header(&bytes)
