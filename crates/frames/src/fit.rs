@@ -235,23 +235,6 @@ impl Fit {
         })
     }
 
-    /// The events of `input` inside the region, on the TBR grid: `input` itself for the
-    /// identity, else `scratch` refilled. The second value counts events outside the region.
-    pub fn apply<'a>(&self, input: &'a [Event], scratch: &'a mut Vec<Event>) -> (&'a [Event], u64) {
-        if self.is_identity() {
-            return (input, 0);
-        }
-        scratch.clear();
-        scratch.reserve(input.len());
-        scratch.extend(
-            input
-                .iter()
-                .filter_map(|e| self.map(e.x, e.y).map(|(x, y)| Event { x, y, ..*e })),
-        );
-        let outside = (input.len() - scratch.len()) as u64;
-        (scratch, outside)
-    }
-
     /// The scale in words: `÷ 4`, `→ 240×180`.
     pub fn describe_scale(&self) -> String {
         match self.scale {
@@ -273,6 +256,64 @@ impl Fit {
             self.roi,
             self.describe_scale()
         )
+    }
+}
+
+/// A [`Fit`] as two lookup tables, one a column, one a row (the fit is separable), so an
+/// event is mapped without a division or a branch: the crop of a 1280×720 camera drops a
+/// quarter of the events at random, and a branch on it missed that often (the framer spent
+/// two thirds of its time mapping at 130 M events/s).
+#[derive(Clone, Debug)]
+pub struct FitMap {
+    identity: bool,
+    /// TBR column per sensor column; the last entry, [`OUTSIDE`], stands for every column
+    /// at or past the region's right edge.
+    columns: Vec<u16>,
+    rows: Vec<u16>,
+}
+
+/// A table entry for a sensor column or row outside the region.
+const OUTSIDE: u16 = u16::MAX;
+
+impl FitMap {
+    pub fn new(fit: &Fit) -> FitMap {
+        let roi = fit.roi;
+        let axis = |end: u16, coordinate: &dyn Fn(u16) -> Option<u16>| -> Vec<u16> {
+            (0..end)
+                .map(|v| coordinate(v).unwrap_or(OUTSIDE))
+                .chain([OUTSIDE])
+                .collect()
+        };
+        FitMap {
+            identity: fit.is_identity(),
+            columns: axis(roi.x + roi.width, &|x| fit.map(x, roi.y).map(|(c, _)| c)),
+            rows: axis(roi.y + roi.height, &|y| fit.map(roi.x, y).map(|(_, r)| r)),
+        }
+    }
+
+    /// The events of `input` inside the region, on the TBR grid: `input` itself for the
+    /// identity, else `scratch` refilled. The second value counts events outside the region.
+    pub fn apply<'a>(&self, input: &'a [Event], scratch: &'a mut Vec<Event>) -> (&'a [Event], u64) {
+        if self.identity {
+            return (input, 0);
+        }
+        let (columns, rows) = (&self.columns[..], &self.rows[..]);
+        let (last_column, last_row) = (columns.len() - 1, rows.len() - 1);
+        scratch.clear();
+        scratch.reserve(input.len());
+        let out = scratch.as_mut_ptr();
+        let mut len = 0;
+        for e in input {
+            let x = columns[(e.x as usize).min(last_column)];
+            let y = rows[(e.y as usize).min(last_row)];
+            // SAFETY: `len` < `input.len()` <= the capacity reserved; each event writes its
+            // slot and keeps it only when inside (`len` grows by at most one an event).
+            unsafe { out.add(len).write(Event { x, y, ..*e }) };
+            len += ((x != OUTSIDE) & (y != OUTSIDE)) as usize;
+        }
+        // SAFETY: the first `len` slots are written events.
+        unsafe { scratch.set_len(len) };
+        (scratch, (input.len() - len) as u64)
     }
 }
 
@@ -372,15 +413,56 @@ mod tests {
             Event::new(5, 1120, 10, true),  // right of it
         ];
         let mut scratch = vec![];
-        let (out, outside) = f.apply(&input, &mut scratch);
+        let (out, outside) = FitMap::new(&f).apply(&input, &mut scratch);
         assert_eq!(
             out.iter().map(|e| (e.t, e.x, e.y)).collect::<Vec<_>>(),
             vec![(1, 0, 0), (2, 0, 0), (3, 239, 179)]
         );
         assert_eq!(outside, 2);
         let id = Fit::identity(240, 180);
-        let (same, none) = id.apply(&input, &mut scratch);
+        let (same, none) = FitMap::new(&id).apply(&input, &mut scratch);
         assert_eq!((same.as_ptr(), none), (input.as_ptr(), 0));
+    }
+
+    #[test]
+    fn the_tables_map_every_pixel_as_the_fit_does() {
+        let fits = [
+            auto(1280, 720),
+            auto(640, 480),
+            auto(346, 260),
+            auto(320, 320),
+            Fit::resolve(
+                (640, 480),
+                RoiChoice::Rect(Roi {
+                    x: 7,
+                    y: 11,
+                    width: 300,
+                    height: 200,
+                }),
+                Downscale::Factor(3),
+                (240, 180),
+            )
+            .unwrap(),
+        ];
+        for f in fits {
+            let (w, h) = f.sensor();
+            // Every pixel, and but for the identity (which passes events through unseen)
+            // coordinates past the sensor's edges: never from a stage, but never a panic
+            // or an event either.
+            let past = if f.is_identity() { 0 } else { 3 };
+            let input: Vec<Event> = (0..w + past)
+                .flat_map(|x| (0..h + past).map(move |y| Event::new(x as i64, x, y, true)))
+                .chain((past > 0).then(|| Event::new(0, u16::MAX, u16::MAX, false)))
+                .collect();
+            let want: Vec<Event> = input
+                .iter()
+                .filter_map(|e| f.map(e.x, e.y).map(|(x, y)| Event { x, y, ..*e }))
+                .collect();
+            let mut scratch = vec![];
+            let (got, outside) = FitMap::new(&f).apply(&input, &mut scratch);
+            assert!(got == &want[..], "{}", f.describe());
+            assert_eq!(outside as usize, input.len() - want.len());
+        }
     }
 
     #[test]

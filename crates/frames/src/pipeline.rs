@@ -3,7 +3,7 @@
 
 use crate::accumulate::Accumulation;
 use crate::colormap::ChannelOrder;
-use crate::fit::Fit;
+use crate::fit::{Fit, FitMap};
 use crate::model_input::FRAME_VALUES;
 use crate::model_input::FrameProcessor;
 use crate::tbr::{GreyFrame, TbrFramer, TbrParams};
@@ -23,6 +23,7 @@ pub fn image_event(sensor: Sensor, e: &RawEvent) -> Option<Event> {
 #[derive(Debug)]
 pub struct FramePipeline {
     fit: Fit,
+    map: FitMap,
     fitted: Vec<Event>,
     cropped: u64,
     tbr: TbrFramer,
@@ -57,6 +58,7 @@ impl FramePipeline {
         let (width, height) = fit.output_size();
         FramePipeline {
             fit,
+            map: FitMap::new(&fit),
             fitted: Vec::new(),
             cropped: 0,
             tbr: TbrFramer::with_accumulation(params, accumulation, width, height),
@@ -86,7 +88,7 @@ impl FramePipeline {
     /// spent on Jet + resize + normalise).
     pub fn push(&mut self, events: &[Event], emit: &mut dyn FnMut(&GreyFrame, &[f32], Duration)) {
         let mut fitted = std::mem::take(&mut self.fitted);
-        let (events, cropped) = self.fit.apply(events, &mut fitted);
+        let (events, cropped) = self.map.apply(events, &mut fitted);
         self.cropped += cropped;
         self.run(|tbr, e| tbr.push(events, e), emit);
         self.fitted = fitted;

@@ -171,6 +171,17 @@ impl EventPacket {
 
     /// Reads one (untrusted: every length checked, at most [`MAX_EVENT_PACKET_BYTES`]).
     pub fn decode(bytes: &[u8]) -> Result<EventPacket, CdrError> {
+        let (packet, events) = EventPacket::decode_borrowed(bytes)?;
+        Ok(EventPacket {
+            events: events.to_vec(),
+            ..packet
+        })
+    }
+
+    /// Reads one as [`EventPacket::decode`] does, but lends its packed events from `bytes`
+    /// rather than copying them (the returned packet's `events` is empty): a live
+    /// subscriber's way, where a copy of megabytes a packet is most of what it costs.
+    pub fn decode_borrowed(bytes: &[u8]) -> Result<(EventPacket, &[u8]), CdrError> {
         if bytes.len() < 4 || bytes[..4] != CDR_LE {
             return Err(CdrError::Encapsulation(
                 bytes[..bytes.len().min(4)].to_vec(),
@@ -200,8 +211,8 @@ impl EventPacket {
         let encoding = r.string("encoding")?;
         let is_bigendian = r.take(1, "is_bigendian")?[0] != 0;
         let n = r.u32("events")? as usize;
-        let events = r.take(n, "events")?.to_vec();
-        Ok(EventPacket {
+        let events = r.take(n, "events")?;
+        let packet = EventPacket {
             header,
             height,
             width,
@@ -209,8 +220,9 @@ impl EventPacket {
             time_base,
             encoding,
             is_bigendian,
-            events,
-        })
+            events: Vec::new(),
+        };
+        Ok((packet, events))
     }
 }
 

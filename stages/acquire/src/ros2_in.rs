@@ -170,6 +170,9 @@ pub fn run(args: ListenArgs) -> Result<()> {
     .map(|key| liveliness.declare_token(key).wait());
     let mut stream: Option<Stream> = None;
     let mut next_epoch = 0u32;
+    // A message Zenoh delivers in fragments is joined here, in a buffer kept from one
+    // message to the next (a fresh one a packet cost a page fault per 4 KiB of it).
+    let mut reassembled = Vec::new();
     let mut said = std::collections::BTreeSet::new();
     let mut say_once = |what: &str, line: String| {
         if said.insert(what.to_string()) {
@@ -198,8 +201,8 @@ pub fn run(args: ListenArgs) -> Result<()> {
                 ),
             );
         }
-        let bytes = sample.payload().to_bytes();
-        let packet = match EventPacket::decode(&bytes) {
+        let bytes = contiguous(sample.payload(), &mut reassembled);
+        let (packet, packed) = match EventPacket::decode_borrowed(bytes) {
             Ok(p) => p,
             Err(e) => {
                 acq.stats.add(Count::Malformed, 1);
@@ -273,9 +276,7 @@ pub fn run(args: ListenArgs) -> Result<()> {
         }
         let s = stream.as_mut().expect("set above");
         s.last_seq = packet.seq;
-        let counts = s
-            .decoder
-            .decode(packet.time_base, &packet.events, &mut acq.events);
+        let counts = s.decoder.decode(packet.time_base, packed, &mut acq.events);
         acq.stats.add(Count::Outside, counts.outside);
         acq.stats.add(Count::External, counts.other);
         acq.stats
@@ -295,4 +296,21 @@ pub fn run(args: ListenArgs) -> Result<()> {
     );
     rt.stop(Some(&mut acq.stats), &summary);
     Ok(())
+}
+
+/// A message's bytes in one piece: the payload itself when Zenoh delivered it in one slice,
+/// else its slices copied into `buf` (cleared first, its capacity kept).
+fn contiguous<'a>(payload: &'a zenoh::bytes::ZBytes, buf: &'a mut Vec<u8>) -> &'a [u8] {
+    let mut slices = payload.slices();
+    match (slices.next(), slices.next()) {
+        (None, _) => &[],
+        (Some(only), None) => only,
+        (Some(first), Some(second)) => {
+            buf.clear();
+            buf.extend_from_slice(first);
+            buf.extend_from_slice(second);
+            slices.for_each(|s| buf.extend_from_slice(s));
+            buf
+        }
+    }
 }
