@@ -335,6 +335,20 @@ const EVT2_HIGH_RANGE: u64 = 1 << 28;
 /// Each 11-bit EVT 3.0 row address's width: the sensor's, or 0 for a row outside it.
 type RowWidths = [u16; 1 << 11];
 
+/// How many of `words` are single events (`EVT_ADDR_X`: 2 in the high nibble of the
+/// little-endian word's second byte), counted in 16-bit lanes a block at a time (so the
+/// loop is vectorised: counted into 64 bits a word, it took a tenth of acquire's time).
+fn evt3_event_words(words: &[[u8; 2]]) -> u64 {
+    words
+        .chunks(u16::MAX as usize)
+        .map(|block| {
+            block
+                .iter()
+                .fold(0u16, |n, w| n + (w[1] >> 4 == 0x2) as u16) as u64
+        })
+        .sum()
+}
+
 /// The state [`evt3_fast_run`] carries from word to word.
 #[derive(Clone, Copy)]
 struct FastRun {
@@ -598,8 +612,7 @@ impl Decoder {
         unsafe { out.set_len(len) };
         let events = out.len() - before;
         c.events += events as u64;
-        // Event words are a byte's high nibble of 2 in the little-endian word's second byte.
-        let x_words = words.iter().filter(|w| w[1] >> 4 == 0x2).count() as u64;
+        let x_words = evt3_event_words(words);
         c.outside += x_words - general_x - (events - general_events) as u64;
         self.counts = c;
         (st.y, st.low) = (y, (t - t_high) as u64);
