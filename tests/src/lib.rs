@@ -48,6 +48,24 @@ pub fn events_python(what: &str) -> Option<PathBuf> {
     }
 }
 
+/// How to give the tests the Zenoh client that Jazzy's rmw_zenoh 0.2.5 vendors.
+pub const ZENOH_1_4_INSTALL: &str = "python3 -m venv V && V/bin/pip install eclipse-zenoh==1.4.0; EVGEST_ZENOH_1_4_PYTHON=V/bin/python";
+
+/// The Python with eclipse-zenoh 1.4.0 (`EVGEST_ZENOH_1_4_PYTHON`); None after saying so
+/// (or failing under CI) when it is not given.
+pub fn zenoh_1_4_python(what: &str) -> Option<PathBuf> {
+    match std::env::var_os("EVGEST_ZENOH_1_4_PYTHON") {
+        Some(p) => Some(PathBuf::from(p)),
+        None => {
+            skip_or_fail_without(
+                &format!("{what} (EVGEST_ZENOH_1_4_PYTHON)"),
+                ZENOH_1_4_INSTALL,
+            );
+            None
+        }
+    }
+}
+
 /// An event as the event-camera tests compare it: time µs, x, y, polarity (1 = ON).
 pub type ImageEvent = (i64, u16, u16, u8);
 

@@ -373,15 +373,26 @@ fn bad_cells_endpoints_and_configs_fail_at_start_with_the_reason() {
     let listen = format!("tcp/{}", held.local_addr().unwrap());
     let err = with(&["--listen", &listen]);
     assert!(err.contains("opening the Zenoh session"), "{err}");
-    // A non-loopback listener is allowed, with a warning (the bridge then starts normally).
+    // A non-loopback listener that lets anyone in is refused, saying what to set; with
+    // --allow-plain-network (an isolated lab network) it starts, with a warning.
     let port = free_port();
     let all = format!("tcp/0.0.0.0:{port}");
+    let err = with(&["--listen", &all]);
+    assert!(
+        err.contains("beyond loopback anyone who reaches the port")
+            && err.contains("--zenoh-users"),
+        "{err}"
+    );
     let bridge = Stage::start(
         "evgest-bridge",
-        &[&["--listen", all.as_str()][..], &ipc].concat(),
+        &[
+            &["--listen", all.as_str(), "--allow-plain-network"][..],
+            &ipc,
+        ]
+        .concat(),
     );
     assert!(
-        bridge.log().contains("warning: listening on tcp/0.0.0.0"),
+        bridge.log().contains("warning: listening on tcp/0.0.0.0:"),
         "{}",
         bridge.log()
     );

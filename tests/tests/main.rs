@@ -30,3 +30,4 @@ mod spif;
 mod swap;
 mod systemd;
 mod validation;
+mod zenoh_security;

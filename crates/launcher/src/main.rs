@@ -1,6 +1,7 @@
 //! `evgest`: run a cell without systemd. `evgest up CELL.toml` starts its stages and
 //! supervises them; `evgest status CELL` and `evgest down CELL` talk to it.
 
+mod certs;
 mod control;
 mod policy;
 mod up;
@@ -22,6 +23,8 @@ struct Cli {
 enum Command {
     /// Start a cell's stages from its cell file and supervise them until Ctrl-C, SIGTERM or `evgest down`.
     Up(up::UpArgs),
+    /// Make a cell's TLS certificates: its authority, its bridge's, one per robot controller.
+    Certs(certs::CertsArgs),
     /// Each stage of a running cell: state, pid, restarts.
     Status {
         /// The cell (its name, or its cell file).
@@ -45,6 +48,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Up(args) => up::run(args),
+        Command::Certs(args) => certs::run(args).map(|()| 0),
         Command::Status { cell, wait, run } => status(&cell, wait, &run),
         Command::Down { cell, run } => {
             let name = up::cell_name(Path::new(&cell));

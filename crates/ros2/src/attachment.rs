@@ -40,13 +40,16 @@ impl Attachment {
     }
 }
 
-/// A publisher's GID: 16 bytes that name it, taken from the SHA-256 of its liveliness
-/// token (rmw_zenoh hashes the token too, with XXH3; subscribers only pass the GID on to
-/// the application as the message's publisher).
+/// A publisher's GID as rmw_zenoh makes it (`Entity::Entity` in its
+/// `liveliness_utils.cpp`): the XXH3-128 of the publisher's liveliness token, its low
+/// 64 bits then its high 64 bits, each in the machine's (little-endian) order. So
+/// `ros2 topic info -v` and a subscriber's `message_info.publisher_gid` agree on it.
 pub fn gid(token: &str) -> [u8; GID_LEN] {
-    use sha2::Digest;
-    let digest = sha2::Sha256::digest(token.as_bytes());
-    digest[..GID_LEN].try_into().expect("SHA-256 is 32 bytes")
+    let hash = twox_hash::XxHash3_128::oneshot(token.as_bytes());
+    let mut gid = [0u8; GID_LEN];
+    gid[..8].copy_from_slice(&(hash as u64).to_le_bytes());
+    gid[8..].copy_from_slice(&((hash >> 64) as u64).to_le_bytes());
+    gid
 }
 
 #[cfg(test)]
@@ -73,5 +76,14 @@ mod tests {
     fn gids_differ_per_publisher_and_stay_the_same_for_one() {
         assert_eq!(gid("a"), gid("a"));
         assert_ne!(gid("a"), gid("b"));
+    }
+
+    #[test]
+    fn a_gid_is_xxh3_128_low_half_first() {
+        // XXH3-128 of no bytes, from xxHash's own test vectors: high 99aa06d3014798d8,
+        // low 6001c324468d497f.
+        let mut want = 0x6001_c324_468d_497fu64.to_le_bytes().to_vec();
+        want.extend(0x99aa_06d3_0147_98d8u64.to_le_bytes());
+        assert_eq!(gid("").to_vec(), want);
     }
 }

@@ -77,6 +77,9 @@ evgest_pipeline::declare_stats! {
         DropRos2 = "drop_ros2_put",
         /// ROS 2 topics whose last subscriber went away (not a loss: no one listens).
         Ros2Lost = "ros2_subscribers_lost",
+        /// Samples another Zenoh participant put on this cell's keys that reached the
+        /// bridge: none while access control is on (it drops them where they enter).
+        RemotePuts = "remote_puts",
         /// Derived samples a recorder (the monitor's `--record`/`--foxglove`) did not get.
         DropRecorder = "drop_recorder_queue",
         DropGaps = "drop_ipc_gaps",
@@ -214,9 +217,46 @@ struct Bridge<'s> {
     gaps: Gaps,
     last_seen: Option<Classification>,
     stats: StatsRecorder,
+    /// Puts on the cell's keys from other participants (see [`Count::RemotePuts`]).
+    remote_puts:
+        zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    remote_puts_said: bool,
+    /// In client mode: the routers it connects to, and whether one was up at the last look.
+    routers: Option<(Vec<String>, bool)>,
 }
 
 impl Bridge<'_> {
+    /// Counts the remote puts that reached the bridge, saying the first; says when the
+    /// router comes and goes.
+    fn watch_session(&mut self) {
+        while let Ok(Some(s)) = self.remote_puts.try_recv() {
+            self.stats.add(Count::RemotePuts, 1);
+            if !std::mem::replace(&mut self.remote_puts_said, true) {
+                eprintln!(
+                    "evgest-bridge: warning: another participant put on '{}' (counted as \
+                     remote_puts): robots subscribed here may take it for the bridge's; turn \
+                     access control on (leave out --no-access-control)",
+                    s.key_expr()
+                );
+            }
+        }
+        if let Some((endpoints, up)) = &mut self.routers {
+            let now_up = self.session.info().routers_zid().wait().count() > 0;
+            if now_up != *up {
+                *up = now_up;
+                eprintln!(
+                    "evgest-bridge: {} the Zenoh router at {}",
+                    if now_up {
+                        "connected to"
+                    } else {
+                        "no longer connected to; trying again,"
+                    },
+                    endpoints.join(", ")
+                );
+            }
+        }
+    }
+
     fn status(&self, state: &'static str) -> StatusMsg {
         let (id, stats, now) = (&self.identity, &self.stats, now_ns());
         StatusMsg {
@@ -356,6 +396,7 @@ impl Stage for Bridge<'_> {
         }
         if self.last_status.elapsed() >= self.status_every {
             self.last_status = Instant::now();
+            self.watch_session();
             self.put_status("running");
             if let Some(ros) = &mut self.ros {
                 self.stats.add(Count::Ros2Lost, ros.lost_subscribers());
@@ -389,15 +430,48 @@ impl Stage for Bridge<'_> {
 /// (and by `--check-config`).
 pub fn check(args: &Args) -> Result<()> {
     let keys = Keys::new(&args.key_prefix, &args.cell)?;
-    session::build(&args.zenoh)?;
+    session::build(&args.zenoh, &session_context(args, &keys)?.as_context())?;
     derive(args, &keys)?;
     Ok(())
+}
+
+/// The bridge's keys and ROS 2 domain, as the session's security needs them.
+struct SessionContext {
+    cell_keys: String,
+    ros_domain: Option<u32>,
+}
+
+impl SessionContext {
+    fn as_context(&self) -> session::Scope<'_> {
+        session::Scope {
+            cell_keys: &self.cell_keys,
+            ros_domain: self.ros_domain,
+        }
+    }
+}
+
+fn session_context(args: &Args, keys: &Keys) -> Result<SessionContext> {
+    let ros_domain = args
+        .ros
+        .ros2
+        .then(|| {
+            ros2::domain_id(
+                args.ros.ros_domain_id,
+                std::env::var("ROS_DOMAIN_ID").ok().as_deref(),
+            )
+        })
+        .transpose()?;
+    Ok(SessionContext {
+        cell_keys: format!("{}/{}", args.key_prefix, keys.cell),
+        ros_domain,
+    })
 }
 
 pub fn run(args: Args) -> Result<()> {
     // Everything that can be refused is checked before anything is opened.
     let keys = Keys::new(&args.key_prefix, &args.cell)?;
-    let built = session::build(&args.zenoh)?;
+    let cx = session_context(&args, &keys)?;
+    let built = session::build(&args.zenoh, &cx.as_context())?;
     let derive = derive(&args, &keys)?;
     let ros_node = args
         .ros
@@ -415,13 +489,8 @@ pub fn run(args: Args) -> Result<()> {
             .transpose()?,
     };
     let recorder = ipc::robot_sender(rt.node(), &names)?;
-    for ep in &built.exposed {
-        eprintln!(
-            "evgest-bridge: warning: listening on {ep}, not only loopback: anyone who reaches \
-             this host can subscribe to (and publish on) this Zenoh session; on an untrusted \
-             network restrict it with access control in a --zenoh-config, or listen on a \
-             private interface only"
-        );
+    for w in &built.warnings {
+        eprintln!("evgest-bridge: warning: {w}");
     }
     let session = zenoh::open(built.config)
         .wait()
@@ -459,11 +528,29 @@ pub fn run(args: Args) -> Result<()> {
         })
         .transpose()?;
     let zid = session.zid().to_string();
+    let remote_puts = session
+        .declare_subscriber(format!("{}/**", cx.cell_keys))
+        .allowed_origin(zenoh::sample::Locality::Remote)
+        .with(zenoh::handlers::FifoChannel::new(64))
+        .wait()
+        .map_err(zenoh_error)
+        .context("subscribing to the cell's keys (to count remote puts)")?;
+    let routers = (built.mode == "client").then(|| {
+        let up = session.info().routers_zid().wait().count() > 0;
+        if !up {
+            eprintln!(
+                "evgest-bridge: no Zenoh router at {} yet; trying again in the background \
+                 (start rmw_zenohd, `ros2 run rmw_zenoh_cpp rmw_zenohd`, or pass --connect)",
+                built.connect.join(", ")
+            );
+        }
+        (built.connect.clone(), up)
+    });
     let (action_on, next_on) = derive.publishes();
     let status_every = Duration::from_millis(args.status_interval_ms.max(10));
     let ready = format!(
         "{} → zenoh {}/{}/{{classification,action,next,status}}, {} mode, listen {:?}, \
-         connect {:?}, multicast scouting {}, action {}, next {}, zid {zid}{}",
+         connect {:?}, multicast scouting {}, {}, action {}, next {}, zid {zid}{}",
         names.classifications(),
         args.key_prefix,
         keys.cell,
@@ -475,6 +562,7 @@ pub fn run(args: Args) -> Result<()> {
         } else {
             "off"
         },
+        built.security,
         if action_on { "on" } else { "off" },
         if next_on { "on" } else { "off" },
         ros.as_ref()
@@ -499,6 +587,9 @@ pub fn run(args: Args) -> Result<()> {
         status_seq: 0,
         gaps: Gaps::default(),
         last_seen: None,
+        remote_puts,
+        remote_puts_said: false,
+        routers,
         stats: StatsRecorder::new::<Count, Step>(
             StageId::BRIDGE,
             &keys.cell,

@@ -3,9 +3,16 @@
 //!
 //! Defaults are for one machine, like acquire's UDP socket: peer mode, listening on
 //! `tcp/127.0.0.1:7447` only, multicast scouting off (it would announce the bridge to the
-//! whole LAN on 224.0.0.224:7446). Anything else is named explicitly: `--listen` on another
-//! interface (with a warning), `--connect` to a router or to peers, `--multicast-scouting`.
-//! With `--zenoh-config FILE` the file decides everything the flags leave unset.
+//! whole LAN on 224.0.0.224:7446), access control on ([`crate::access`]). With `--ros2` the
+//! default is what ROS 2 users run: a client of the `rmw_zenohd` router at
+//! `tcp/127.0.0.1:7447`, binding no port. Anything else is named explicitly: `--listen`,
+//! `--connect`, `--mode`, `--multicast-scouting`.
+//!
+//! Beyond loopback a listener must authenticate who connects: TLS with client certificates
+//! (`--tls-certificate`, `--tls-private-key`, `--tls-root-ca`; a `tls/` endpoint) or Zenoh's
+//! user/password (`--zenoh-users`); else the bridge refuses to start, saying what to set
+//! (`--allow-plain-network` for an isolated lab network). With `--zenoh-config FILE` the
+//! file decides everything the flags leave unset (its own `access_control` included).
 
 use anyhow::{Context, Result, bail};
 use std::net::IpAddr;
@@ -17,7 +24,11 @@ use zenoh::config::EndPoint;
 pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
 
 /// Transports this build has (the `zenoh` crate's `transport_*` features in Cargo.toml).
-const PROTOCOLS: &[&str] = &["tcp"];
+const PROTOCOLS: &[&str] = &["tcp", "tls"];
+
+/// Where ROS 2's router listens (rmw_zenoh's default router configuration), and where a
+/// bridge with `--ros2` connects by default.
+pub const ROS2_ROUTER: &str = "tcp/127.0.0.1:7447";
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Mode {
@@ -57,6 +68,45 @@ pub struct ZenohArgs {
     /// ...); the flags above override it.
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
+    /// TLS: this bridge's certificate (PEM), presented to whoever connects to its `tls/`
+    /// endpoints and to the routers it connects to (`evgest certs` makes one).
+    #[arg(long, value_name = "FILE", requires = "tls_private_key")]
+    pub tls_certificate: Option<PathBuf>,
+    /// TLS: the private key of --tls-certificate (PEM, owner-only).
+    #[arg(long, value_name = "FILE", requires = "tls_certificate")]
+    pub tls_private_key: Option<PathBuf>,
+    /// TLS: the authority (PEM) whose certificates this bridge trusts: robot controllers'
+    /// client certificates, and routers' when connecting.
+    #[arg(long, value_name = "FILE")]
+    pub tls_root_ca: Option<PathBuf>,
+    /// TLS without client certificates: anyone may connect to the `tls/` endpoints (then
+    /// authenticate them with --zenoh-users).
+    #[arg(long)]
+    pub tls_no_client_auth: bool,
+    /// Zenoh user/password authentication of whoever connects: a file of `user:password`
+    /// lines (owner-only).
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_users: Option<PathBuf>,
+    /// The `user:password` this bridge gives the router it connects to (a file of one line,
+    /// owner-only).
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_credentials: Option<PathBuf>,
+    /// Turn access control off: any remote may put on the cell's keys, and robots would
+    /// act on what it says. For tests of a cell on one machine only.
+    #[arg(long)]
+    pub no_access_control: bool,
+    /// Listen beyond loopback without authenticating who connects (an isolated lab
+    /// network): anyone who reaches the port receives the classifications.
+    #[arg(long)]
+    pub allow_plain_network: bool,
+}
+
+/// What the access control and ROS 2 defaults need to know of the bridge.
+pub struct Scope<'a> {
+    /// `<prefix>/<cell>`: the keys the bridge speaks for.
+    pub cell_keys: &'a str,
+    /// The ROS 2 domain with `--ros2`.
+    pub ros_domain: Option<u32>,
 }
 
 /// A checked configuration and what it says, for the ready line and the status samples.
@@ -66,8 +116,10 @@ pub struct Built {
     pub listen: Vec<String>,
     pub connect: Vec<String>,
     pub multicast_scouting: bool,
-    /// Non-loopback listening endpoints (warned about at start).
-    pub exposed: Vec<String>,
+    /// What the session's security is, in words (the ready line).
+    pub security: String,
+    /// Lines to say at start (exposure without encryption).
+    pub warnings: Vec<String>,
 }
 
 /// Parses an endpoint and refuses what this build cannot use, naming the option.
@@ -141,8 +193,29 @@ fn insert(config: &mut zenoh::Config, key: &str, value: serde_json::Value) -> Re
         .with_context(|| format!("Zenoh config '{key}' = {value}"))
 }
 
+/// A file of secrets must be readable by its owner alone.
+fn check_private(option: &str, path: &std::path::Path) -> Result<()> {
+    use std::os::unix::fs::PermissionsExt;
+    let meta = std::fs::metadata(path).with_context(|| format!("{option} {}", path.display()))?;
+    let mode = meta.permissions().mode() & 0o777;
+    if mode & 0o077 != 0 {
+        bail!(
+            "{option} {}: readable by others (mode {mode:o}); it holds secrets: chmod 600 it",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+fn check_readable(option: &str, path: &std::path::Path) -> Result<String> {
+    if !path.is_file() {
+        bail!("{option} {}: no such file", path.display());
+    }
+    Ok(path.display().to_string())
+}
+
 /// Builds the session configuration.
-pub fn build(args: &ZenohArgs) -> Result<Built> {
+pub fn build(args: &ZenohArgs, cx: &Scope) -> Result<Built> {
     let listen: Vec<EndPoint> = args
         .listen
         .iter()
@@ -160,8 +233,21 @@ pub fn build(args: &ZenohArgs) -> Result<Built> {
         None => zenoh::Config::default(),
     };
     let from_file = args.zenoh_config.is_some();
+    // ROS 2 users run a router: with --ros2 and nothing said, be its client.
+    let ros2_client = cx.ros_domain.is_some()
+        && !from_file
+        && args.mode.is_none()
+        && listen.is_empty()
+        && connect.is_empty();
     if let Some(mode) = args.mode {
         insert(&mut config, "mode", mode.as_str().into())?;
+    } else if ros2_client {
+        insert(&mut config, "mode", "client".into())?;
+        insert(
+            &mut config,
+            "connect/endpoints",
+            serde_json::json!([ROS2_ROUTER]),
+        )?;
     } else if !from_file {
         insert(&mut config, "mode", "peer".into())?;
     }
@@ -197,6 +283,20 @@ pub fn build(args: &ZenohArgs) -> Result<Built> {
         .ok()
         .and_then(|j| serde_json::from_str::<bool>(&j).ok())
         .unwrap_or(true);
+    if mode == "client" {
+        // A client opens while its router is down and keeps trying: the bridge says so
+        // and runs (its counters, its recorder) rather than exiting.
+        insert(
+            &mut config,
+            "connect/exit_on_failure",
+            serde_json::json!({"client": false}),
+        )?;
+        insert(
+            &mut config,
+            "connect/timeout_ms",
+            serde_json::json!({"client": -1}),
+        )?;
+    }
     let connect = get_strings(&config, "connect/endpoints");
     if mode == "client" && connect.is_empty() && !multicast_scouting {
         bail!(
@@ -210,19 +310,150 @@ pub fn build(args: &ZenohArgs) -> Result<Built> {
     } else {
         get_strings(&config, "listen/endpoints")
     };
-    let exposed = listen
+    let exposed: Vec<String> = listen
         .iter()
         .filter(|s| EndPoint::from_str(s).map_or(true, |ep| !is_loopback(&ep)))
         .cloned()
         .collect();
+    let (security, warnings) = secure(&mut config, args, cx, &listen, &connect, &exposed)?;
     Ok(Built {
         config,
         mode,
         listen,
         connect,
         multicast_scouting,
-        exposed,
+        security,
+        warnings,
     })
+}
+
+/// TLS, user/password authentication and access control, and the check that no listener
+/// beyond loopback lets anyone in unauthenticated.
+fn secure(
+    config: &mut zenoh::Config,
+    args: &ZenohArgs,
+    cx: &Scope,
+    listen: &[String],
+    connect: &[String],
+    exposed: &[String],
+) -> Result<(String, Vec<String>)> {
+    let is_tls = |s: &String| s.starts_with("tls/");
+    let mut said = Vec::new();
+    let mut warnings = Vec::new();
+    let tls_used = listen.iter().chain(connect).any(is_tls);
+    let mtls = tls_used && args.tls_certificate.is_some() && !args.tls_no_client_auth;
+    if let (Some(cert), Some(key)) = (&args.tls_certificate, &args.tls_private_key) {
+        let cert = check_readable("--tls-certificate", cert)?;
+        check_private("--tls-private-key", key)?;
+        let key = check_readable("--tls-private-key", key)?;
+        for side in ["listen", "connect"] {
+            insert(
+                config,
+                &format!("transport/link/tls/{side}_certificate"),
+                cert.clone().into(),
+            )?;
+            insert(
+                config,
+                &format!("transport/link/tls/{side}_private_key"),
+                key.clone().into(),
+            )?;
+        }
+    } else if listen.iter().any(is_tls) {
+        bail!(
+            "--listen on tls/ needs this bridge's certificate: --tls-certificate FILE --tls-private-key FILE (`evgest certs --cell CELL --out DIR` makes them)"
+        );
+    }
+    if let Some(ca) = &args.tls_root_ca {
+        let ca = check_readable("--tls-root-ca", ca)?;
+        insert(config, "transport/link/tls/root_ca_certificate", ca.into())?;
+    } else if mtls && listen.iter().any(is_tls) {
+        bail!(
+            "TLS with client certificates needs the authority that signed them: --tls-root-ca FILE (or --tls-no-client-auth with --zenoh-users)"
+        );
+    }
+    if tls_used {
+        insert(config, "transport/link/tls/enable_mtls", mtls.into())?;
+        said.push(if mtls {
+            "TLS with client certificates"
+        } else {
+            "TLS"
+        });
+    }
+    if let Some(users) = &args.zenoh_users {
+        check_private("--zenoh-users", users)?;
+        let text = std::fs::read_to_string(users)
+            .with_context(|| format!("--zenoh-users {}", users.display()))?;
+        let bad = text.lines().enumerate().find(|(_, l)| {
+            !l.trim().is_empty()
+                && l.split_once(':')
+                    .is_none_or(|(u, p)| u.trim().is_empty() || p.trim().is_empty())
+        });
+        if let Some((n, _)) = bad {
+            bail!(
+                "--zenoh-users {} line {}: not `user:password`",
+                users.display(),
+                n + 1
+            );
+        }
+        insert(
+            config,
+            "transport/auth/usrpwd/dictionary_file",
+            users.display().to_string().into(),
+        )?;
+        said.push("user/password");
+    }
+    if let Some(file) = &args.zenoh_credentials {
+        check_private("--zenoh-credentials", file)?;
+        let text = std::fs::read_to_string(file)
+            .with_context(|| format!("--zenoh-credentials {}", file.display()))?;
+        let Some((user, password)) = text.trim().split_once(':') else {
+            bail!(
+                "--zenoh-credentials {}: not one line `user:password`",
+                file.display()
+            );
+        };
+        insert(config, "transport/auth/usrpwd/user", user.trim().into())?;
+        insert(
+            config,
+            "transport/auth/usrpwd/password",
+            password.trim().into(),
+        )?;
+    }
+    let authenticated = |ep: &String| (is_tls(ep) && mtls) || args.zenoh_users.is_some();
+    if let Some(open) = exposed.iter().find(|ep| !authenticated(ep))
+        && !args.allow_plain_network
+    {
+        bail!(
+            "--listen {open}: beyond loopback anyone who reaches the port would receive this cell's classifications; authenticate who connects with TLS client certificates (a tls/ endpoint with --tls-certificate, --tls-private-key, --tls-root-ca) or --zenoh-users FILE, or listen on loopback; on an isolated lab network --allow-plain-network"
+        );
+    }
+    for ep in exposed.iter().filter(|ep| !is_tls(ep)) {
+        warnings.push(format!(
+            "listening on {ep} without TLS: what the bridge sends can be read on the network (use a tls/ endpoint)"
+        ));
+    }
+    let file_acl = config
+        .get_json("access_control/enabled")
+        .ok()
+        .and_then(|j| serde_json::from_str::<bool>(&j).ok())
+        .unwrap_or(false);
+    if args.no_access_control {
+        said.push("access control OFF");
+        warnings.push(
+            "access control is off (--no-access-control): any remote may put on this cell's keys, and a robot would act on it"
+                .into(),
+        );
+    } else if file_acl && args.zenoh_config.is_some() {
+        said.push("access control from --zenoh-config");
+    } else {
+        insert(
+            config,
+            "access_control",
+            crate::access::rules(cx.cell_keys, cx.ros_domain),
+        )?;
+        said.push("access control: remotes may only subscribe");
+    }
+    Ok((said.join(", "), warnings))
 }
 
 #[cfg(test)]
@@ -237,28 +468,47 @@ mod tests {
             multicast_scouting: false,
             no_multicast_scouting: false,
             zenoh_config: None,
+            tls_certificate: None,
+            tls_private_key: None,
+            tls_root_ca: None,
+            tls_no_client_auth: false,
+            zenoh_users: None,
+            zenoh_credentials: None,
+            no_access_control: false,
+            allow_plain_network: true,
         }
+    }
+
+    const CX: Scope = Scope {
+        cell_keys: "evgest/cell1",
+        ros_domain: None,
+    };
+
+    fn build_plain(a: &ZenohArgs) -> Result<Built> {
+        build(a, &CX)
     }
 
     #[test]
     fn defaults_are_loopback_peer_without_multicast() {
-        let b = build(&args(&[], &[])).unwrap();
+        let b = build_plain(&args(&[], &[])).unwrap();
         assert_eq!(b.mode, "peer");
         assert_eq!(b.listen, vec![DEFAULT_LISTEN.to_string()]);
         assert!(b.connect.is_empty());
         assert!(!b.multicast_scouting);
-        assert!(b.exposed.is_empty());
+        assert!(b.warnings.is_empty());
+        assert_eq!(b.security, "access control: remotes may only subscribe");
     }
 
     #[test]
     fn flags_are_applied_and_exposure_is_seen() {
-        let b = build(&args(
+        let b = build_plain(&args(
             &["tcp/0.0.0.0:7447", "tcp/[::1]:7448", "tcp/localhost:7449"],
             &["tcp/192.168.1.10:7447"],
         ))
         .unwrap();
         assert_eq!(b.listen.len(), 3);
-        assert_eq!(b.exposed, vec!["tcp/0.0.0.0:7447".to_string()]);
+        assert_eq!(b.warnings.len(), 1);
+        assert!(b.warnings[0].contains("tcp/0.0.0.0:7447 without TLS"));
         assert_eq!(b.connect, vec!["tcp/192.168.1.10:7447".to_string()]);
     }
 
@@ -271,10 +521,13 @@ mod tests {
             ("tcp/127.0.0.1:99999", "not a number"),
             ("tcp/:7447", "no host"),
         ] {
-            let e = build(&args(&[ep], &[])).err().unwrap().to_string();
+            let e = build_plain(&args(&[ep], &[])).err().unwrap().to_string();
             assert!(e.contains("--listen") && e.contains(why), "{ep}: {e}");
         }
-        let e = build(&args(&[], &["nonsense"])).err().unwrap().to_string();
+        let e = build_plain(&args(&[], &["nonsense"]))
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("--connect 'nonsense'"), "{e}");
     }
 
@@ -282,14 +535,14 @@ mod tests {
     fn client_mode_needs_a_router() {
         let mut a = args(&[], &[]);
         a.mode = Some(Mode::Client);
-        let e = build(&a).err().unwrap().to_string();
+        let e = build_plain(&a).err().unwrap().to_string();
         assert!(e.contains("--connect"), "{e}");
         a.connect = vec!["tcp/127.0.0.1:7447".into()];
-        let b = build(&a).unwrap();
+        let b = build_plain(&a).unwrap();
         assert_eq!(b.mode, "client");
         assert!(b.listen.is_empty());
         a.listen = vec!["tcp/127.0.0.1:7448".into()];
-        assert!(build(&a).is_err());
+        assert!(build_plain(&a).is_err());
     }
 
     #[test]
@@ -304,18 +557,108 @@ mod tests {
         .unwrap();
         let mut a = args(&[], &[]);
         a.zenoh_config = Some(path.clone());
-        let b = build(&a).unwrap();
+        let b = build_plain(&a).unwrap();
         assert_eq!(b.listen, vec!["tcp/127.0.0.1:7550".to_string()]);
         assert!(b.multicast_scouting);
         a.no_multicast_scouting = true;
         a.listen = vec!["tcp/127.0.0.1:7551".into()];
-        let b = build(&a).unwrap();
+        let b = build_plain(&a).unwrap();
         assert_eq!(b.listen, vec!["tcp/127.0.0.1:7551".to_string()]);
         assert!(!b.multicast_scouting);
         std::fs::write(&path, "{ mode: 'peer', nonsense_key: 1 }").unwrap();
         a.listen.clear();
-        let e = format!("{:#}", build(&a).err().unwrap());
+        let e = format!("{:#}", build_plain(&a).err().unwrap());
         assert!(e.contains("--zenoh-config"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn unauthenticated_exposure_is_refused_with_what_to_set() {
+        let mut a = args(&["tcp/0.0.0.0:7447"], &[]);
+        a.allow_plain_network = false;
+        let e = build_plain(&a).err().unwrap().to_string();
+        assert!(
+            e.contains("--listen tcp/0.0.0.0:7447") && e.contains("--zenoh-users"),
+            "{e}"
+        );
+        // Loopback needs nothing.
+        a.listen = vec!["tcp/127.0.0.1:7447".into()];
+        assert!(build_plain(&a).is_ok());
+        a.listen = vec!["tls/0.0.0.0:7447".into()];
+        let e = build_plain(&a).err().unwrap().to_string();
+        assert!(e.contains("--tls-certificate"), "{e}");
+    }
+
+    #[test]
+    fn tls_files_are_checked_and_secrets_must_be_owner_only() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = std::env::temp_dir().join(format!("evgest-bridge-tls-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (cert, key, ca) = (dir.join("b.pem"), dir.join("b.key"), dir.join("ca.pem"));
+        for f in [&cert, &key, &ca] {
+            std::fs::write(f, "-----BEGIN-----").unwrap();
+        }
+        std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o644)).unwrap();
+        let mut a = args(&["tls/0.0.0.0:7447"], &[]);
+        a.allow_plain_network = false;
+        a.tls_certificate = Some(cert.clone());
+        a.tls_private_key = Some(key.clone());
+        let e = build_plain(&a).err().unwrap().to_string();
+        assert!(
+            e.contains("readable by others") && e.contains("chmod 600"),
+            "{e}"
+        );
+        std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
+        let e = build_plain(&a).err().unwrap().to_string();
+        assert!(e.contains("--tls-root-ca"), "{e}");
+        a.tls_root_ca = Some(ca.clone());
+        let b = build_plain(&a).unwrap();
+        assert!(
+            b.security.starts_with("TLS with client certificates"),
+            "{}",
+            b.security
+        );
+        assert!(b.warnings.is_empty(), "{:?}", b.warnings);
+        let mtls = b.config.get_json("transport/link/tls/enable_mtls").unwrap();
+        assert_eq!(mtls, "true");
+        // Without client certificates, TLS alone authenticates no one.
+        a.tls_no_client_auth = true;
+        let e = build_plain(&a).err().unwrap().to_string();
+        assert!(e.contains("authenticate who connects"), "{e}");
+        let users = dir.join("users");
+        std::fs::write(&users, "robot1:secret\nnot a line\n").unwrap();
+        std::fs::set_permissions(&users, std::fs::Permissions::from_mode(0o600)).unwrap();
+        a.zenoh_users = Some(users.clone());
+        let e = build_plain(&a).err().unwrap().to_string();
+        assert!(e.contains("line 2"), "{e}");
+        std::fs::write(&users, "robot1:secret\n").unwrap();
+        let b = build_plain(&a).unwrap();
+        assert_eq!(
+            b.security,
+            "TLS, user/password, access control: remotes may only subscribe"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn with_ros2_the_bridge_is_a_client_of_the_router_and_binds_nothing() {
+        let cx = Scope {
+            cell_keys: "evgest/cell1",
+            ros_domain: Some(0),
+        };
+        let b = build(&args(&[], &[]), &cx).unwrap();
+        assert_eq!(b.mode, "client");
+        assert_eq!(b.connect, vec![ROS2_ROUTER.to_string()]);
+        assert!(b.listen.is_empty());
+        let acl = b.config.get_json("access_control/rules").unwrap();
+        assert!(acl.contains("@ros2_lv/0/**"), "{acl}");
+        // Said otherwise, as said.
+        let b = build(&args(&["tcp/127.0.0.1:7500"], &[]), &cx).unwrap();
+        assert_eq!(b.mode, "peer");
+        let mut off = args(&[], &[]);
+        off.no_access_control = true;
+        let b = build(&off, &CX).unwrap();
+        assert!(b.config.get_json("access_control/enabled").unwrap() == "false");
+        assert!(b.warnings[0].contains("access control is off"));
     }
 }
