@@ -33,7 +33,7 @@ pub fn skip_or_fail_without(tool: &str, install: &str) {
 /// How to install the Python tools of the event-camera tests (faery, evt3, dv-processing,
 /// eclipse-zenoh, rosbags); `.ci/run` does it.
 pub const EVENTS_INSTALL: &str = "python3 -m venv V && V/bin/pip install faery==0.7.1 \
-    evt3==0.4.1 dv-processing==2.0.4 eclipse-zenoh==1.10.2 rosbags==0.11.9 numpy; \
+    evt3==0.4.1 dv-processing==2.0.4 eclipse-zenoh==1.10.2 rosbags==0.11.9 xxhash==4.1.0 numpy; \
     EVGEST_EVENTS_PYTHON=V/bin/python";
 
 /// The Python with those tools (`EVGEST_EVENTS_PYTHON`); None after saying so (or failing

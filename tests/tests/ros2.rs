@@ -213,3 +213,95 @@ fn a_hiroz_subscriber_discovers_and_decodes_the_bridges_ros2_topics() {
     }
     assert!(latest.counter("published_ros2").unwrap() > 40);
 }
+
+/// The bridge beside ROS 2's router: with `--ros2` it is a client of the router (started
+/// after it here, as a user may), binding no port; the hiroz subscriber and the JSON robot
+/// example both reach it through the router; and the GID in its samples' attachments is
+/// rmw_zenoh's, the XXH3-128 of its liveliness token, as computed by the PyPI `xxhash`
+/// package from the token eclipse-zenoh finds in the graph.
+#[test]
+fn the_bridge_is_a_client_of_the_ros_router_and_its_gids_are_rmw_zenohs() {
+    if !listener_built() {
+        return skip_or_fail_without(LISTENER, BUILD_LISTENER);
+    }
+    let Some(python) = events_python("eclipse-zenoh and xxhash") else {
+        return;
+    };
+    let router = format!("tcp/127.0.0.1:{}", free_port());
+    let front = Front::start("ros2-router", &[], &[]);
+    let ipc = ["--ipc-prefix", front.prefix.as_str()];
+    let _classifier = Stage::start("evgest-classifier", &ipc);
+    let bridge = Stage::start(
+        "evgest-bridge",
+        &[
+            &["--ros2", "--connect", &router][..],
+            &["--status-interval-ms", "200"],
+            &ipc,
+        ]
+        .concat(),
+    );
+    let log = bridge.log();
+    assert!(
+        log.contains(&format!("no Zenoh router at {router} yet")),
+        "{log}"
+    );
+    let tool = |args: &[&str]| {
+        Stage::start_tool(
+            python.to_str().unwrap(),
+            &[
+                &[repo().join("tests/tools/ros2_router.py").to_str().unwrap()][..],
+                args,
+            ]
+            .concat(),
+        )
+    };
+    let _router = tool(&["router", &router]);
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while !bridge.log().contains("connected to the Zenoh router") {
+        assert!(Instant::now() < deadline, "{}", bridge.log());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while !bridge.log().contains("client mode, listen [], connect [") {
+        assert!(Instant::now() < deadline, "binds no port: {}", bridge.log());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let json = Stage::start(
+        "examples/robot_subscriber",
+        &["--connect", &router, "--key", "evgest/cell1/classification"],
+    );
+    let ros = Stage::start(
+        LISTENER,
+        &["--connect", &router, "--count", "10", "--timeout-s", "60"],
+    );
+    let gid = std::thread::spawn({
+        let (python, router) = (python.clone(), router.clone());
+        move || {
+            let out = std::process::Command::new(&python)
+                .arg(repo().join("tests/tools/ros2_router.py"))
+                .args(["gid", &router, "/evgest/cell1/classification", "40"])
+                .output()
+                .unwrap();
+            output_text(&out)
+        }
+    });
+    std::thread::sleep(Duration::from_secs(2));
+    replay(&front.to, "1", &["pick", "screw"]);
+    ros.wait_for_topic(
+        "/evgest/cell1/classification",
+        10,
+        Duration::from_secs(60),
+        || format!("bridge:\n{}", bridge.log()),
+    );
+    let said = gid.join().unwrap();
+    let line: Value = said
+        .lines()
+        .find_map(|l| serde_json::from_str(l).ok())
+        .unwrap_or_else(|| panic!("{said}"));
+    assert_eq!(line["attachment_len"], 33, "{line}");
+    assert_eq!(line["attachment_gid"], line["xxh3_gid"], "{line}");
+    assert!(
+        !json.stdout_lines().is_empty(),
+        "the JSON keys reach the robot example through the router"
+    );
+}

@@ -435,6 +435,53 @@ pub fn check(args: &Args) -> Result<()> {
     Ok(())
 }
 
+/// How often a client looks for its router again.
+const ROUTER_RETRY: Duration = Duration::from_millis(500);
+
+/// Opens the session. A client cannot open without its router: it waits for one, saying
+/// so once, and says it is ready meanwhile (so a cell's other stages start); `None` when
+/// a stop was asked for first.
+fn open_session(rt: &mut StageRuntime, built: &session::Built) -> Result<Option<zenoh::Session>> {
+    let mut said = false;
+    loop {
+        match zenoh::open(built.config.clone()).wait() {
+            Ok(s) => {
+                if said {
+                    eprintln!(
+                        "evgest-bridge: connected to the Zenoh router at {}",
+                        built.connect.join(", ")
+                    );
+                }
+                return Ok(Some(s));
+            }
+            Err(e) if built.mode == "client" => {
+                if !std::mem::replace(&mut said, true) {
+                    eprintln!(
+                        "evgest-bridge: no Zenoh router at {} yet ({e}); trying again every \
+                         {} ms (start it: `ros2 run rmw_zenoh_cpp rmw_zenohd`, or name \
+                         another with --connect)",
+                        built.connect.join(", "),
+                        ROUTER_RETRY.as_millis()
+                    );
+                    rt.ready(&format!(
+                        "waiting for the Zenoh router at {}",
+                        built.connect.join(", ")
+                    ));
+                }
+                if !rt.running() {
+                    return Ok(None);
+                }
+                std::thread::sleep(ROUTER_RETRY);
+            }
+            Err(e) => {
+                return Err(zenoh_error(e)).with_context(|| {
+                    format!("opening the Zenoh session (listen {:?})", built.listen)
+                });
+            }
+        }
+    }
+}
+
 /// The bridge's keys and ROS 2 domain, as the session's security needs them.
 struct SessionContext {
     cell_keys: String,
@@ -492,10 +539,9 @@ pub fn run(args: Args) -> Result<()> {
     for w in &built.warnings {
         eprintln!("evgest-bridge: warning: {w}");
     }
-    let session = zenoh::open(built.config)
-        .wait()
-        .map_err(zenoh_error)
-        .with_context(|| format!("opening the Zenoh session (listen {:?})", built.listen))?;
+    let Some(session) = open_session(&mut rt, &built)? else {
+        return Ok(());
+    };
     let declare = |key: &str, priority: Priority| {
         session
             .declare_publisher(key.to_string())
@@ -535,17 +581,7 @@ pub fn run(args: Args) -> Result<()> {
         .wait()
         .map_err(zenoh_error)
         .context("subscribing to the cell's keys (to count remote puts)")?;
-    let routers = (built.mode == "client").then(|| {
-        let up = session.info().routers_zid().wait().count() > 0;
-        if !up {
-            eprintln!(
-                "evgest-bridge: no Zenoh router at {} yet; trying again in the background \
-                 (start rmw_zenohd, `ros2 run rmw_zenoh_cpp rmw_zenohd`, or pass --connect)",
-                built.connect.join(", ")
-            );
-        }
-        (built.connect.clone(), up)
-    });
+    let routers = (built.mode == "client").then(|| (built.connect.clone(), true));
     let (action_on, next_on) = derive.publishes();
     let status_every = Duration::from_millis(args.status_interval_ms.max(10));
     let ready = format!(

@@ -233,21 +233,21 @@ pub fn build(args: &ZenohArgs, cx: &Scope) -> Result<Built> {
         None => zenoh::Config::default(),
     };
     let from_file = args.zenoh_config.is_some();
-    // ROS 2 users run a router: with --ros2 and nothing said, be its client.
-    let ros2_client = cx.ros_domain.is_some()
-        && !from_file
-        && args.mode.is_none()
-        && listen.is_empty()
-        && connect.is_empty();
+    // ROS 2 users run a router: with --ros2 and no mode or listener said, be its client
+    // (of rmw_zenohd's default endpoint unless --connect names another).
+    let ros2_client =
+        cx.ros_domain.is_some() && !from_file && args.mode.is_none() && listen.is_empty();
     if let Some(mode) = args.mode {
         insert(&mut config, "mode", mode.as_str().into())?;
     } else if ros2_client {
         insert(&mut config, "mode", "client".into())?;
-        insert(
-            &mut config,
-            "connect/endpoints",
-            serde_json::json!([ROS2_ROUTER]),
-        )?;
+        if connect.is_empty() {
+            insert(
+                &mut config,
+                "connect/endpoints",
+                serde_json::json!([ROS2_ROUTER]),
+            )?;
+        }
     } else if !from_file {
         insert(&mut config, "mode", "peer".into())?;
     }
@@ -283,20 +283,6 @@ pub fn build(args: &ZenohArgs, cx: &Scope) -> Result<Built> {
         .ok()
         .and_then(|j| serde_json::from_str::<bool>(&j).ok())
         .unwrap_or(true);
-    if mode == "client" {
-        // A client opens while its router is down and keeps trying: the bridge says so
-        // and runs (its counters, its recorder) rather than exiting.
-        insert(
-            &mut config,
-            "connect/exit_on_failure",
-            serde_json::json!({"client": false}),
-        )?;
-        insert(
-            &mut config,
-            "connect/timeout_ms",
-            serde_json::json!({"client": -1}),
-        )?;
-    }
     let connect = get_strings(&config, "connect/endpoints");
     if mode == "client" && connect.is_empty() && !multicast_scouting {
         bail!(
