@@ -4,6 +4,7 @@
 // FileDescriptorSet, JSON as JSON), one JSON line each.
 //
 //   node client.js ws://127.0.0.1:8765 --count 20 --timeout-s 60
+//   EVGEST_WS_CA=ca.pem EVGEST_WS_CERT=c.pem EVGEST_WS_KEY=c.key node client.js wss://HOST:PORT --until-ready
 //
 // Exit 0 after --count classification messages, 2 on timeout, 1 on an error.
 "use strict";
@@ -23,8 +24,18 @@ const count = opt("--count", 20);
 const stall = args.includes("--stall");
 const timeoutS = opt("--timeout-s", 60);
 
+// --until-ready: exit 0 once the server said who it is (a connection test).
+const untilReady = args.includes("--until-ready");
+// wss:// through the monitor's TLS gate: the authority to trust and a client certificate,
+// from the environment (EVGEST_WS_CA, EVGEST_WS_CERT, EVGEST_WS_KEY, PEM files).
+const fs = require("fs");
+const tls = {};
+for (const [k, v] of [["ca", "EVGEST_WS_CA"], ["cert", "EVGEST_WS_CERT"], ["key", "EVGEST_WS_KEY"]]) {
+  if (process.env[v]) tls[k] = fs.readFileSync(process.env[v]);
+}
+
 // The Foxglove SDK's server speaks the "foxglove.sdk.v1" subprotocol.
-const ws = new WebSocket(url, ["foxglove.sdk.v1"]);
+const ws = new WebSocket(url, ["foxglove.sdk.v1"], tls);
 const client = new FoxgloveClient({ ws });
 const subs = new Map();
 const td = new TextDecoder();
@@ -35,7 +46,10 @@ setTimeout(() => {
   process.exit(2);
 }, timeoutS * 1000);
 
-client.on("serverInfo", (info) => console.error(`foxglove client: ready (server ${info.name})`));
+client.on("serverInfo", (info) => {
+  console.error(`foxglove client: ready (server ${info.name})`);
+  if (untilReady) process.exit(0);
+});
 client.on("advertise", (channels) => {
   console.log(JSON.stringify({
     advertise: channels.map((c) => ({

@@ -9,6 +9,7 @@ mod sinks;
 mod state;
 mod trace_csv;
 mod tui;
+mod web_gate;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -69,9 +70,19 @@ struct WatchArgs {
     /// Serve the session live over the Foxglove WebSocket protocol (e.g. 127.0.0.1:8765).
     #[arg(long, value_name = "ADDR")]
     foxglove: Option<std::net::SocketAddr>,
-    /// Serve Prometheus metrics at http://ADDR/metrics (e.g. 127.0.0.1:9898).
+    /// Serve Prometheus metrics at http://ADDR/metrics (e.g. 127.0.0.1:9898); beyond
+    /// loopback only with --prometheus-web-config (https).
     #[arg(long, value_name = "ADDR")]
     prometheus: Option<std::net::SocketAddr>,
+    /// TLS and basic auth for --prometheus: a Prometheus exporter web configuration
+    /// (tls_server_config, basic_auth_users with bcrypt hashes).
+    #[arg(long, value_name = "FILE", requires = "prometheus")]
+    prometheus_web_config: Option<PathBuf>,
+    /// TLS and authentication for --foxglove (wss://), in the same format: client
+    /// certificates (client_auth_type RequireAndVerifyClientCert) for the Foxglove app, or
+    /// basic_auth_users for scripted clients.
+    #[arg(long, value_name = "FILE", requires = "foxglove")]
+    foxglove_web_config: Option<PathBuf>,
     /// Stop after this many seconds (default: until Ctrl-C).
     #[arg(long, value_name = "S")]
     duration_s: Option<f64>,
@@ -401,7 +412,31 @@ fn watch(args: WatchArgs) -> Result<()> {
         .as_deref()
         .map(|p| sinks::Recording::create(p, args.record_events))
         .transpose()?;
-    let live = args.foxglove.map(sinks::LiveView::start).transpose()?;
+    let read_web = |p: &Option<PathBuf>| p.as_deref().map(web_gate::WebConfig::read).transpose();
+    let (prometheus_web, foxglove_web) = (
+        read_web(&args.prometheus_web_config)?,
+        read_web(&args.foxglove_web_config)?,
+    );
+    if let Some(addr) = args.prometheus {
+        web_gate::check_exposure(
+            "Prometheus metrics",
+            addr,
+            prometheus_web.as_ref(),
+            "--prometheus-web-config",
+        )?;
+    }
+    if let Some(addr) = args.foxglove {
+        web_gate::check_exposure(
+            "the Foxglove live view",
+            addr,
+            foxglove_web.as_ref(),
+            "--foxglove-web-config",
+        )?;
+    }
+    let live = args
+        .foxglove
+        .map(|addr| sinks::LiveView::start(addr, foxglove_web.clone()))
+        .transpose()?;
     let counts = sinks_on.then(|| {
         StatsRecorder::new::<Count, Step>(
             StageId::MONITOR,
@@ -411,19 +446,34 @@ fn watch(args: WatchArgs) -> Result<()> {
         )
     });
     let state = Arc::new(Mutex::new(state::State::default()));
+    let mut metrics_url = None;
     if let Some(addr) = args.prometheus {
-        metrics::serve(addr, Arc::clone(&state))?;
+        metrics_url = Some(
+            match prometheus_web
+                .clone()
+                .filter(|w| w.tls_server_config.is_some())
+            {
+                Some(web) => {
+                    let backend = metrics::serve("127.0.0.1:0".parse()?, Arc::clone(&state))?;
+                    let gate = web_gate::Gate::start(addr, backend, web)?;
+                    format!("https://{}/metrics", gate.addr)
+                }
+                None => format!(
+                    "http://{}/metrics",
+                    metrics::serve(addr, Arc::clone(&state))?
+                ),
+            },
+        );
     }
     let mut ready = format!("watching {}/*", args.ipc.ipc_prefix);
     if let Some(p) = &mcap_path {
         ready.push_str(&format!(", recording MCAP to {}", p.display()));
     }
-    if let (Some(addr), Some(live)) = (args.foxglove, &live) {
-        ready.push_str(&format!(
-            ", Foxglove live view on ws://{}:{}",
-            addr.ip(),
-            live.port
-        ));
+    if let Some(live) = &live {
+        ready.push_str(&format!(", Foxglove live view on {}", live.url));
+    }
+    if let Some(url) = &metrics_url {
+        ready.push_str(&format!(", Prometheus metrics on {url}"));
     }
     let mut monitor = Monitor {
         args,

@@ -199,13 +199,20 @@ pub fn exposition(state: &State) -> String {
     out
 }
 
-/// Serves `/metrics` from a thread until the process ends.
-pub fn serve(addr: std::net::SocketAddr, state: Arc<Mutex<State>>) -> anyhow::Result<()> {
+/// Serves `/metrics` from a thread until the process ends; the address it listens on.
+pub fn serve(
+    addr: std::net::SocketAddr,
+    state: Arc<Mutex<State>>,
+) -> anyhow::Result<std::net::SocketAddr> {
     let server = tiny_http::Server::http(addr).map_err(|e| {
         anyhow::anyhow!(
             "cannot serve Prometheus metrics on {addr}: {e}; pass another --prometheus address"
         )
     })?;
+    let bound = server
+        .server_addr()
+        .to_ip()
+        .ok_or_else(|| anyhow::anyhow!("the metrics server has no IP address"))?;
     std::thread::spawn(move || {
         for request in server.incoming_requests() {
             let response = if request.url() == "/metrics" {
@@ -223,7 +230,7 @@ pub fn serve(addr: std::net::SocketAddr, state: Arc<Mutex<State>>) -> anyhow::Re
             let _ = request.respond(response);
         }
     });
-    Ok(())
+    Ok(bound)
 }
 
 #[cfg(test)]

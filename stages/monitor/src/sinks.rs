@@ -162,18 +162,35 @@ pub struct LiveView {
     pub channels: Channels,
     pub clients: Arc<ClientCounter>,
     pub port: u16,
+    /// Where viewers connect: `ws://` on loopback, `wss://` through the TLS gate.
+    pub url: String,
     handle: Option<foxglove::WebSocketServerHandle>,
 }
 
 impl LiveView {
-    pub fn start(addr: SocketAddr) -> Result<LiveView> {
-        if !addr.ip().is_loopback() {
-            eprintln!(
-                "evgest-monitor: warning: serving the Foxglove live view on {addr}, not only \
-                 loopback: anyone who reaches this host sees the camera's frames; on an \
-                 untrusted network bind 127.0.0.1 and tunnel (ssh -L 8765:127.0.0.1:8765)"
-            );
+    /// Serves on `addr`, or with a web configuration's TLS on a loopback port behind a
+    /// [`crate::web_gate::Gate`] on `addr` (the exposure was checked before).
+    pub fn start(addr: SocketAddr, web: Option<crate::web_gate::WebConfig>) -> Result<LiveView> {
+        let web = web.filter(|w| w.tls_server_config.is_some());
+        let serve_on: SocketAddr = if web.is_some() {
+            "127.0.0.1:0".parse()?
+        } else {
+            addr
+        };
+        let mut live = LiveView::serve(serve_on, addr)?;
+        if let Some(web) = web {
+            let gate = crate::web_gate::Gate::start(
+                addr,
+                SocketAddr::from(([127, 0, 0, 1], live.port)),
+                web,
+            )?;
+            live.port = gate.addr.port();
+            live.url = format!("wss://{}", gate.addr);
         }
+        Ok(live)
+    }
+
+    fn serve(addr: SocketAddr, asked: SocketAddr) -> Result<LiveView> {
         let ctx = foxglove::Context::new();
         let clients = Arc::new(ClientCounter::default());
         let handle = ctx
@@ -185,7 +202,7 @@ impl LiveView {
             .start_blocking()
             .map_err(|e| {
                 anyhow::anyhow!(
-                    "cannot serve the Foxglove live view on {addr}: {e}; pass another \
+                    "cannot serve the Foxglove live view on {asked}: {e}; pass another \
                      --foxglove address"
                 )
             })?;
@@ -193,6 +210,7 @@ impl LiveView {
             channels: Channels::new(ctx),
             clients,
             port: handle.port(),
+            url: format!("ws://{}:{}", addr.ip(), handle.port()),
             handle: Some(handle),
         })
     }
