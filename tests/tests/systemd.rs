@@ -244,3 +244,70 @@ fn the_classifier_keeps_beating_while_it_reloads_its_model() {
         "a heartbeat gap of {longest:?} (the watchdog period is 100 ms)"
     );
 }
+
+/// How to give the test a Debian root file system to boot (made from Debian's packages).
+const NSPAWN_INSTALL: &str = "apt-get install debootstrap systemd-container && debootstrap \
+    --variant=minbase --include=systemd,systemd-sysv,dbus trixie ROOT http://deb.debian.org/debian; \
+    EVGEST_NSPAWN_ROOT=ROOT (and EVGEST_DEB, the package)";
+
+/// The package's units under a real systemd as PID 1 (systemd-nspawn --boot of a Debian
+/// root made by debootstrap): all five stages active as notify services with their 5 s
+/// watchdog, as the evgest user, without capabilities, with no_new_privs and a seccomp
+/// filter, sharing one RuntimeDirectory; SIGKILL restarts the framer and SIGSTOP makes the
+/// watchdog restart the classifier.
+#[test]
+fn the_cell_runs_under_systemd_as_pid_1() {
+    let (Some(root), Some(deb)) = (
+        std::env::var_os("EVGEST_NSPAWN_ROOT"),
+        std::env::var_os("EVGEST_DEB"),
+    ) else {
+        return skip_or_fail_without("a Debian root to boot (EVGEST_NSPAWN_ROOT)", NSPAWN_INSTALL);
+    };
+    let out = Command::new(repo().join("deploy/nspawn/boot-check.sh"))
+        .arg(&root)
+        .arg(&deb)
+        .output()
+        .unwrap();
+    let report = output_text(&out);
+    assert!(out.status.success(), "{report}");
+    assert!(report.contains("pid1 systemd systemd"), "{report}");
+    for stage in ["acquire", "framer", "classifier", "bridge", "monitor"] {
+        let line = report
+            .lines()
+            .find(|l| l.starts_with(&format!("unit {stage} ")))
+            .unwrap_or_else(|| panic!("{report}"));
+        for want in [
+            "state=active/running",
+            "type=notify",
+            "watchdog=5s",
+            "user=evgest",
+            "nonewprivs=1",
+            "seccomp=2",
+            "capeff=0000000000000000",
+        ] {
+            assert!(line.contains(want), "{stage}: {want} in {line}");
+        }
+    }
+    assert!(report.contains("runtime_dir evgest 755"), "{report}");
+    let field = |line: &str, key: &str| {
+        line.split_whitespace()
+            .find_map(|w| w.strip_prefix(&format!("{key}=")).map(str::to_string))
+            .unwrap()
+    };
+    for (what, restart) in [
+        (
+            "sigkill framer",
+            "Main process exited, code=killed, status=9/KILL",
+        ),
+        (
+            "sigstop classifier",
+            "evgest-classifier@cell1.service: Watchdog timeout",
+        ),
+    ] {
+        let line = report.lines().find(|l| l.starts_with(what)).unwrap();
+        assert_ne!(field(line, "was"), field(line, "now"), "{line}");
+        assert_eq!(field(line, "restarts"), "1", "{line}");
+        assert_eq!(field(line, "state"), "active", "{line}");
+        assert!(report.contains(restart), "{report}");
+    }
+}
