@@ -5,6 +5,7 @@
 
 mod accumulate;
 mod aedat4;
+mod arm64;
 mod bench;
 mod bridge;
 mod crash;

@@ -305,3 +305,115 @@ fn the_bridge_is_a_client_of_the_ros_router_and_its_gids_are_rmw_zenohs() {
         "the JSON keys reach the robot example through the router"
     );
 }
+
+/// The bridge inside a ROS 2 system secured as rmw_zenoh's `zenoh_security_tools` secures
+/// it: a router that takes TLS with client certificates only (eclipse-zenoh, configured as
+/// the tool configures `rmw_zenohd`); the bridge connects with its certificate of the
+/// system's authority, and a ROS-side subscriber with its own certificate receives the
+/// classification topic through the router, GID and all. Without a certificate the bridge
+/// reaches no router.
+#[test]
+fn the_bridge_joins_a_tls_secured_ros_router() {
+    let Some(python) = events_python("eclipse-zenoh and xxhash") else {
+        return;
+    };
+    let dir = temp_dir("ros2-tls");
+    let out = dir.join("certs").display().to_string();
+    let said = run(
+        "evgest",
+        &[
+            "certs", "--cell", "cell1", "--out", &out, "--robot", "router", "--robot", "ros-node",
+        ],
+    );
+    assert!(said.contains("certificate authority"), "{said}");
+    let c = |f: &str| dir.join("certs").join(f).display().to_string();
+    let router = format!("tls/127.0.0.1:{}", free_port());
+    let script = repo().join("tests/tools/ros2_router.py");
+    let _router = Stage::start_tool(
+        python.to_str().unwrap(),
+        &[
+            script.to_str().unwrap(),
+            "router",
+            &router,
+            "--ca",
+            &c("ca.pem"),
+            "--cert",
+            &c("evgest-bridge-cell1.pem"),
+            "--key",
+            &c("evgest-bridge-cell1.key"),
+        ],
+    );
+    let front = Front::start("ros2-tls", &[], &[]);
+    let ipc = ["--ipc-prefix", front.prefix.as_str()];
+    let _classifier = Stage::start("evgest-classifier", &ipc);
+    let bridge = Stage::start(
+        "evgest-bridge",
+        &[
+            &["--ros2", "--connect", &router][..],
+            &["--tls-certificate", &c("robot-router.pem")],
+            &["--tls-private-key", &c("robot-router.key")],
+            &["--tls-root-ca", &c("ca.pem")],
+            &ipc,
+        ]
+        .concat(),
+    );
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while !bridge.log().contains("client mode, listen [], connect [") {
+        assert!(Instant::now() < deadline, "{}", bridge.log());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(
+        bridge.log().contains("TLS with client certificates"),
+        "{}",
+        bridge.log()
+    );
+    let gid = std::thread::spawn({
+        let (python, router, ca, cert, key) = (
+            python.clone(),
+            router.clone(),
+            c("ca.pem"),
+            c("robot-ros-node.pem"),
+            c("robot-ros-node.key"),
+        );
+        move || {
+            let out = std::process::Command::new(&python)
+                .arg(repo().join("tests/tools/ros2_router.py"))
+                .args(["gid", &router, "/evgest/cell1/classification", "40"])
+                .args(["--ca", &ca, "--cert", &cert, "--key", &key])
+                .output()
+                .unwrap();
+            output_text(&out)
+        }
+    });
+    std::thread::sleep(Duration::from_secs(2));
+    replay(&front.to, "1", &["pick"]);
+    let said = gid.join().unwrap();
+    let line: Value = said
+        .lines()
+        .find_map(|l| serde_json::from_str(l).ok())
+        .unwrap_or_else(|| panic!("{said}"));
+    assert_eq!(line["attachment_gid"], line["xxh3_gid"], "{line}");
+    bridge.stop();
+    // Without its certificate the bridge reaches no router (and says it waits for one).
+    let prefix = unique_prefix("ros2-tls-none");
+    let bare = Stage::start(
+        "evgest-bridge",
+        &[
+            "--ros2",
+            "--connect",
+            &router,
+            "--tls-root-ca",
+            &c("ca.pem"),
+            "--ipc-prefix",
+            &prefix,
+        ],
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    let log = bare.log();
+    assert!(
+        log.contains("no Zenoh router at") && !log.contains("connected to the Zenoh router"),
+        "{log}"
+    );
+    bare.stop();
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -15,18 +15,42 @@ fn acquire_listens_on_loopback_unless_told_otherwise() {
         "{help}"
     );
     let port = free_port();
+    let any = format!("0.0.0.0:{port}");
+    let prefix = unique_prefix("bind");
+    // Beyond loopback without naming the camera's host: refused, saying what to set.
+    let (code, err) = run_status("evgest-acquire", &["--bind", &any, "--ipc-prefix", &prefix]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains(&format!("--bind {any}: beyond loopback any host"))
+            && err.contains("--allow-sender IP"),
+        "{err}"
+    );
+    let named = Stage::start(
+        "evgest-acquire",
+        &[
+            "--bind",
+            &any,
+            "--allow-sender",
+            "127.0.0.1",
+            "--ipc-prefix",
+            &prefix,
+        ],
+    );
+    assert!(!named.log().contains("warning"), "{}", named.log());
+    named.stop();
     let open = Stage::start(
         "evgest-acquire",
         &[
             "--bind",
-            &format!("0.0.0.0:{port}"),
+            &any,
+            "--allow-any-sender",
             "--ipc-prefix",
-            &unique_prefix("bind"),
+            &prefix,
         ],
     );
     assert!(
         open.log()
-            .contains("accepts datagrams from the network; restrict senders with --allow-sender"),
+            .contains("accepts datagrams from any host (--allow-any-sender)"),
         "{}",
         open.log()
     );

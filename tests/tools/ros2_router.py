@@ -1,9 +1,11 @@
 """A Zenoh router as ROS 2's rmw_zenohd runs one, and a reader of rmw_zenoh's publisher GIDs,
 written with eclipse-zenoh and the PyPI xxhash package (tests/tests/ros2.rs).
 
-    ros2_router.py router ENDPOINT
-        a router listening on ENDPOINT (rmw_zenohd's defaults otherwise) until killed.
-    ros2_router.py gid ENDPOINT TOPIC SECONDS
+    ros2_router.py router ENDPOINT [--ca F --cert F --key F]
+        a router listening on ENDPOINT (rmw_zenohd's defaults otherwise) until killed; with
+        the TLS options, as rmw_zenoh's zenoh_security_tools configures the router: TLS with
+        client certificates (enable_mtls), the certificates of the ROS keystore's authority.
+    ros2_router.py gid ENDPOINT TOPIC SECONDS [--ca F --cert F --key F]
         finds the publisher of TOPIC (a ROS name such as /evgest/cell1/classification) among
         the liveliness tokens, receives one of its samples and prints one JSON line: the
         token, its XXH3-128 as rmw_zenoh makes a GID (low 64 bits first, little-endian) and
@@ -18,23 +20,39 @@ import xxhash
 import zenoh
 
 
-def conf(mode, key, endpoint):
+def conf(mode, key, endpoint, tls):
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(mode))
     c.insert_json5(key, json.dumps([endpoint]))
     c.insert_json5("scouting/multicast/enabled", "false")
+    if tls:
+        side = "listen" if mode == "router" else "connect"
+        for k, v in [
+            ("root_ca_certificate", tls["ca"]),
+            (f"{side}_certificate", tls["cert"]),
+            (f"{side}_private_key", tls["key"]),
+            ("enable_mtls", True),
+            # zenoh_security_tools turns name verification off (enclave certificates name
+            # nodes, not hosts).
+            ("verify_name_on_connect", False),
+        ]:
+            c.insert_json5(f"transport/link/tls/{k}", json.dumps(v))
     return c
+
+
+def options(args):
+    return {args[i].lstrip("-"): args[i + 1] for i in range(0, len(args), 2)}
 
 
 def main():
     cmd, endpoint = sys.argv[1], sys.argv[2]
     if cmd == "router":
-        session = zenoh.open(conf("router", "listen/endpoints", endpoint))
+        session = zenoh.open(conf("router", "listen/endpoints", endpoint, options(sys.argv[3:])))
         print(f"ros2_router: ready (a Zenoh router on {endpoint})", file=sys.stderr, flush=True)
         while True:
             time.sleep(1)
     topic, seconds = sys.argv[3], float(sys.argv[4])
-    session = zenoh.open(conf("client", "connect/endpoints", endpoint))
+    session = zenoh.open(conf("client", "connect/endpoints", endpoint, options(sys.argv[5:])))
     mangled = topic.replace("/", "%")
     end = time.time() + seconds
     token = None

@@ -68,9 +68,15 @@ pub struct ListenArgs {
     /// 127.0.0.1:7777]. acquire connects, and reconnects whenever the server goes away.
     #[arg(long, value_name = "ADDR:PORT")]
     pub connect: Option<SocketAddr>,
-    /// Accept datagrams only from these IP addresses (repeatable); others are dropped and counted.
+    /// Accept datagrams only from these IP addresses (repeatable); others are dropped and
+    /// counted. A --bind beyond loopback needs it (or --allow-any-sender).
     #[arg(long = "allow-sender", value_name = "IP")]
     pub allow_sender: Vec<IpAddr>,
+    /// Accept datagrams from anyone on a --bind beyond loopback (a camera network of its
+    /// own): jAER and SPIF have no authentication, so any host that reaches the port
+    /// feeds the classifier.
+    #[arg(long, conflicts_with = "allow_sender")]
+    pub allow_any_sender: bool,
     #[command(flatten)]
     pub camera: SensorArgs,
     /// Kernel receive buffer to ask for, bytes (absorbs bursts while a batch is published).
@@ -117,6 +123,17 @@ impl ListenArgs {
                 bail!("--connect is for --format dv; jAER and SPIF datagrams come to --bind")
             }
             _ => {}
+        }
+        if matches!(self.format, WireFormat::Jaer | WireFormat::Spif) {
+            let bind = self.bind();
+            if !bind.ip().is_loopback() && self.allow_sender.is_empty() && !self.allow_any_sender {
+                bail!(
+                    "--bind {bind}: beyond loopback any host that reaches the port would feed \
+                     the classifier (jAER and SPIF datagrams carry no authentication): name \
+                     the camera's host with --allow-sender IP, or --allow-any-sender on a \
+                     camera network of its own"
+                );
+            }
         }
         let sensor = self.camera.sensor();
         if self.format == WireFormat::Jaer && !sensor.fits_jaer_words() {
@@ -525,10 +542,10 @@ pub fn run(args: ListenArgs) -> Result<()> {
         WireFormat::Jaer | WireFormat::Spif => {}
     }
     let bind = args.bind();
-    if !bind.ip().is_loopback() && args.allow_sender.is_empty() {
+    if !bind.ip().is_loopback() && args.allow_any_sender {
         eprintln!(
-            "evgest-acquire: warning: listening on {bind} accepts datagrams from the network; \
-             restrict senders with --allow-sender"
+            "evgest-acquire: warning: listening on {bind} accepts datagrams from any host \
+             (--allow-any-sender)"
         );
     }
     let mut rt = StageRuntime::open("evgest-acquire", &args.ipc)?;
