@@ -161,14 +161,15 @@ fn aarch64_stages_under_qemu_classify_the_recordings_live() {
         Stage::start_tool("qemu-aarch64", &all)
     };
     let ipc = ["--ipc-prefix", prefix.as_str()];
-    let _acquire = start(&bins[0], &[&["--bind", udp.as_str()][..], &ipc].concat());
-    let _framer = start(&bins[1], &ipc);
-    let _classifier = start(&bins[2], &ipc);
+    let acquire = start(&bins[0], &[&["--bind", udp.as_str()][..], &ipc].concat());
+    let framer = start(&bins[1], &ipc);
+    let classifier = start(&bins[2], &[&["--when-behind", "queue"][..], &ipc].concat());
     let monitor = start(
         &bins[3],
         &[&["--json", "--stats-interval-ms", "500"][..], &ipc].concat(),
     );
-    // Half real time: what emulation keeps up with here (the classifier's inference runs
+    // A fifth of real time, with every window classified (`--when-behind queue`, its queue
+    // bounded): what emulation keeps up with on 2 shared cores (the classifier's inference runs
     // some ten times slower under qemu).
     let t0 = Instant::now();
     let recs = recordings();
@@ -178,34 +179,47 @@ fn aarch64_stages_under_qemu_classify_the_recordings_live() {
     ]
     .concat()
     .into_iter()
-    .chain(["--to", udp.as_str(), "--speed", "0.5"])
+    .chain(["--to", udp.as_str(), "--speed", "0.2"])
     .collect();
     run_arm(&bins[0], &replay_args);
     let replayed = t0.elapsed();
-    // Every classification the stream holds, then the final stats.
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let classifications = || {
-        monitor
-            .json_lines()
-            .iter()
-            .filter(|v| v["type"] == "classification")
-            .count()
-    };
-    let mut last = 0;
-    loop {
-        std::thread::sleep(Duration::from_secs(2));
-        let n = classifications();
-        if n > 0 && n == last {
-            break;
-        }
-        last = n;
-        assert!(
-            Instant::now() < deadline,
-            "classifications kept coming for 60 s"
-        );
-    }
-    assert!(last >= 20, "{last} classifications:\n{}", monitor.log());
+    // The framer's idle beat keeps the classifier classifying after the replay: give the
+    // last windows of the recordings time to come through emulation, then read.
+    std::thread::sleep(Duration::from_secs(8));
     let lines = monitor.json_lines();
+    let labels: std::collections::BTreeSet<String> = lines
+        .iter()
+        .filter(|v| v["type"] == "classification")
+        .filter_map(|v| v["label"].as_str().map(str::to_string))
+        .collect();
+    let last = lines
+        .iter()
+        .filter(|v| v["type"] == "classification")
+        .count();
+    // Offline, the four recordings make 41 windows at stride 2.
+    assert!(last >= 30, "{last} classifications:\n{}", monitor.log());
+    assert!(
+        labels.len() >= 3,
+        "the recordings' gestures, classified: {labels:?}"
+    );
+    // Each stage's resident memory under emulation (qemu's own code cache included).
+    let rss = |s: &Stage| {
+        std::fs::read_to_string(format!("/proc/{}/status", s.pid()))
+            .ok()
+            .and_then(|t| {
+                t.lines()
+                    .find(|l| l.starts_with("VmRSS:"))
+                    .map(|l| l.split_whitespace().nth(1).unwrap_or("?").to_string())
+            })
+            .unwrap_or_default()
+    };
+    eprintln!(
+        "arm64 RSS under qemu, kB: acquire {}, framer {}, classifier {}, monitor {}",
+        rss(&acquire),
+        rss(&framer),
+        rss(&classifier),
+        rss(&monitor)
+    );
     let mut drops = Vec::new();
     for stage in ["acquire", "framer", "classifier"] {
         let s = lines
@@ -221,7 +235,8 @@ fn aarch64_stages_under_qemu_classify_the_recordings_live() {
     }
     assert!(drops.is_empty(), "dropped under emulation: {drops:?}");
     eprintln!(
-        "arm64 live under qemu: {last} classifications, nothing dropped, replayed at 0.5x in {:.1} s",
+        "arm64 live under qemu: {last} classifications ({labels:?}), nothing dropped, replayed \
+         at 0.2x in {:.1} s",
         replayed.as_secs_f64()
     );
 }

@@ -190,3 +190,62 @@ const STAGES_AND_LAUNCHER: [&str; 6] = [
     "evgest-bridge",
     "evgest-monitor",
 ];
+
+/// The arm64 package (`cargo deb -p evgest --target aarch64-unknown-linux-gnu`, path in
+/// `EVGEST_DEB_ARM64`): the same files as the amd64 one, its control data for arm64, and
+/// aarch64 executables inside.
+#[test]
+fn the_arm64_package_holds_what_the_amd64_one_does_built_for_arm64() {
+    let (Some(amd64), Some(arm64)) = (
+        std::env::var_os("EVGEST_DEB").filter(|d| !d.is_empty()),
+        std::env::var_os("EVGEST_DEB_ARM64").filter(|d| !d.is_empty()),
+    ) else {
+        return skip_or_fail_without(
+            "EVGEST_DEB and EVGEST_DEB_ARM64 (both packages)",
+            "cargo deb -p evgest --target aarch64-unknown-linux-gnu --no-build --strip, then \
+             EVGEST_DEB_ARM64=target/debian/evgest_*_arm64.deb",
+        );
+    };
+    let (amd64, arm64) = (amd64.to_str().unwrap(), arm64.to_str().unwrap());
+    let files = |deb: &str| -> Vec<String> {
+        ok("dpkg-deb", &["-c", deb])
+            .lines()
+            .filter_map(|l| l.split_whitespace().nth(5).map(str::to_string))
+            .collect()
+    };
+    assert_eq!(
+        files(amd64),
+        files(arm64),
+        "the same files in both packages"
+    );
+    let field = |deb: &str, name: &str| ok("dpkg-deb", &["-f", deb, name]).trim().to_string();
+    assert_eq!(field(arm64, "Architecture"), "arm64");
+    assert_eq!(field(amd64, "Architecture"), "amd64");
+    assert_eq!(field(arm64, "Package"), field(amd64, "Package"));
+    assert_eq!(field(arm64, "Version"), field(amd64, "Version"));
+    assert!(
+        field(arm64, "Depends").contains("adduser"),
+        "{}",
+        field(arm64, "Depends")
+    );
+    // Its executables are aarch64 ELF files (e_machine 0xB7).
+    let dir = temp_dir("deb-arm64");
+    ok("dpkg-deb", &["-x", arm64, dir.to_str().unwrap()]);
+    for b in [
+        "evgest",
+        "evgest-acquire",
+        "evgest-framer",
+        "evgest-classifier",
+        "evgest-bridge",
+        "evgest-monitor",
+    ] {
+        let elf = std::fs::read(dir.join("usr/bin").join(b)).unwrap();
+        assert_eq!(&elf[..4], b"\x7fELF", "{b}");
+        assert_eq!(
+            u16::from_le_bytes([elf[18], elf[19]]),
+            0xB7,
+            "{b} is not aarch64"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

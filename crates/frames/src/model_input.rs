@@ -94,6 +94,7 @@ fn normalize_by_table(src: &[u8], out: &mut [f32], max: u8) {
 /// `v / m` as `q₀ = v·r` (`r = 1/m` rounded) corrected by the residual `v − q₀·m`, which a
 /// fused multiply-add computes exactly: `q₀ + (v − q₀·m)·r`. Usually the correctly rounded
 /// quotient; [`normalize_avx2`] checks that it is for every value before using it.
+#[cfg(target_arch = "x86_64")]
 #[inline(always)]
 fn by_reciprocal(v: f32, m: f32, r: f32) -> f32 {
     let q0 = v * r;

@@ -263,6 +263,7 @@ impl Resizer {
 /// the compiler does not find the multiply-high itself.
 fn vertical_row(h0: &[i16], h1: &[i16], b0: i16, b1: i16, out: &mut [u8]) {
     assert!(h0.len() >= out.len() && h1.len() >= out.len());
+    #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]
     {
@@ -287,9 +288,15 @@ fn vertical_row(h0: &[i16], h1: &[i16], b0: i16, b1: i16, out: &mut [u8]) {
             done += 8;
         }
     }
+    vertical_row_portable(&h0[done..], &h1[done..], b0, b1, &mut out[done..]);
+}
+
+/// [`vertical_row`] one value at a time, on any CPU: the tail of the x86-64 path, and the
+/// whole row elsewhere (aarch64); 16-bit sums wrap as SSE2's `paddw` does.
+fn vertical_row_portable(h0: &[i16], h1: &[i16], b0: i16, b1: i16, out: &mut [u8]) {
     let mul_hi = |h: i16, b: i16| ((h as i32 * b as i32) >> 16) as i16;
-    for ((o, &v0), &v1) in out[done..].iter_mut().zip(&h0[done..]).zip(&h1[done..]) {
-        let v = mul_hi(v0, b0) + mul_hi(v1, b1) + 2;
+    for ((o, &v0), &v1) in out.iter_mut().zip(h0).zip(h1) {
+        let v = mul_hi(v0, b0).wrapping_add(mul_hi(v1, b1)).wrapping_add(2);
         *o = (v >> 2).clamp(0, 255) as u8;
     }
 }
@@ -297,6 +304,31 @@ fn vertical_row(h0: &[i16], h1: &[i16], b0: i16, b1: i16, out: &mut [u8]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_vector_and_portable_vertical_rows_agree_on_every_kind_of_input() {
+        // Whichever path this CPU takes (SSE2 on x86-64, the portable loop elsewhere), the
+        // same bytes as the portable loop, for rows of every length around the 8-wide
+        // blocks and 16-bit values across their whole range (sums that wrap included).
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state as i16
+        };
+        for len in 0..40 {
+            for _ in 0..50 {
+                let h0: Vec<i16> = (0..len).map(|_| next()).collect();
+                let h1: Vec<i16> = (0..len).map(|_| next()).collect();
+                let (b0, b1) = (next(), next());
+                let (mut fast, mut portable) = (vec![0u8; len], vec![0u8; len]);
+                vertical_row(&h0, &h1, b0, b1, &mut fast);
+                vertical_row_portable(&h0, &h1, b0, b1, &mut portable);
+                assert_eq!(fast, portable, "len {len}");
+            }
+        }
+    }
 
     #[test]
     fn resizing_through_the_table_equals_colouring_then_resizing() {
