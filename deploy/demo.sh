@@ -22,7 +22,7 @@ default_cell=deploy/cells/demo.toml
 [ "${EVGEST_STRIDE:-2}" = 1 ] && default_cell=deploy/cells/demo-stride1.toml
 cell=${EVGEST_CELL:-$default_cell}
 speed=${EVGEST_SPEED:-1}
-name=$(basename "$cell" .toml)
+name=$(basename "$cell" .toml) # as `evgest up` names it: the file name without .toml
 run=$(mktemp -d "${TMPDIR:-/tmp}/evgest-demo.XXXXXX")
 
 echo "building (cargo build --release) ..." >&2
@@ -60,7 +60,11 @@ root_args=()
 loop_args=()
 [ "${EVGEST_LOOP:-0}" = 1 ] && loop_args=(--loop)
 (
-    "$bin/evgest" status "$name" --run-dir "$run" --wait 120 >/dev/null || exit 0
+    if ! "$bin/evgest" status "$name" --run-dir "$run" --wait 120 >/dev/null 2>"$run/status.log"; then
+        # Stopped before it was up (Ctrl-C), or not up in 120 s: say which, replay nothing.
+        [ -s "$run/status.log" ] && echo "demo: the cell did not come up: $(cat "$run/status.log")" >&2
+        exit 0
+    fi
     [ -x "$bin/examples/robot_subscriber" ] && [ "${EVGEST_ZENOH:-}" != off ] &&
         echo "robot side: $bin/examples/robot_subscriber --connect ${EVGEST_ZENOH:-tcp/127.0.0.1:7447} --key 'evgest/cell1/**'" >&2
     "$bin/evgest-acquire" replay data/edat24/{idle,pick,place,screw}/*_events.npy \
@@ -68,7 +72,10 @@ loop_args=()
     sleep 1.5 # the last frames close on the wall clock; let their classifications arrive
     "$bin/evgest" down "$name" --run-dir "$run" >/dev/null
 ) &
+feeder=$!
 "$bin/evgest" up "$cell" --run-dir "$run" "${root_args[@]}" "${set_args[@]}" || status=$?
+# The cell is down (or never came up): the feeder has nothing left to wait for.
+kill "$feeder" 2>/dev/null
 wait
 echo "logs of each stage: $run/$name" >&2
 exit "${status:-0}"

@@ -231,14 +231,7 @@ fn the_arm64_package_holds_what_the_amd64_one_does_built_for_arm64() {
     // Its executables are aarch64 ELF files (e_machine 0xB7).
     let dir = temp_dir("deb-arm64");
     ok("dpkg-deb", &["-x", arm64, dir.to_str().unwrap()]);
-    for b in [
-        "evgest",
-        "evgest-acquire",
-        "evgest-framer",
-        "evgest-classifier",
-        "evgest-bridge",
-        "evgest-monitor",
-    ] {
+    for b in STAGES_AND_LAUNCHER {
         let elf = std::fs::read(dir.join("usr/bin").join(b)).unwrap();
         assert_eq!(&elf[..4], b"\x7fELF", "{b}");
         assert_eq!(

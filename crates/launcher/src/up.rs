@@ -137,12 +137,16 @@ impl RunDir {
     }
 }
 
-/// A cell's name: its file's stem, or the name itself.
+/// A cell's name: its file's name without `.toml`, or the name itself, so `evgest up
+/// my.cell.toml` and `evgest status my.cell` name the same cell (a stem would have cut
+/// `my.cell` to `my`).
 pub fn cell_name(cell: &Path) -> String {
-    cell.file_stem().map_or_else(
+    let name = cell.file_name().map_or_else(
         || cell.display().to_string(),
         |s| s.to_string_lossy().into_owned(),
-    )
+    );
+    name.strip_suffix(".toml")
+        .map_or(name.clone(), str::to_string)
 }
 
 /// Where one stage is in its life.
@@ -713,4 +717,22 @@ fn status_text(
 /// A line of the launcher's own, on stderr.
 fn say(message: &str) {
     eprintln!("evgest up: {message}");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cell_is_named_by_its_file_without_toml_whatever_dots_it_has() {
+        for (given, name) in [
+            ("/etc/evgest/cell1.toml", "cell1"),
+            ("cell1", "cell1"),
+            ("/tmp/x/my.cell.toml", "my.cell"),
+            ("my.cell", "my.cell"),
+            ("line-2.cell_3.toml", "line-2.cell_3"),
+        ] {
+            assert_eq!(cell_name(Path::new(given)), name, "{given}");
+        }
+    }
 }
