@@ -92,7 +92,62 @@ impl Tui {
 
     /// Draws one frame; returns true when the user asked to quit (q, Esc, Ctrl-C).
     pub fn draw(&mut self, state: &State) -> Result<bool> {
-        self.terminal.draw(|f| {
+        self.terminal.draw(|f| render(f, state))?;
+        while event::poll(Duration::ZERO)? {
+            if let Event::Key(k) = event::read()? {
+                let ctrl_c =
+                    k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL);
+                if ctrl_c || matches!(k.code, KeyCode::Char('q') | KeyCode::Esc) {
+                    return Ok(true);
+                }
+            }
+        }
+        Ok(false)
+    }
+}
+
+/// The picture's width beside the rest, which keeps at least [`LEFT_MIN`] columns: full
+/// (62) on a wide terminal, narrower down to [`PICTURE_MIN`], and none below that (at
+/// 80 columns, a laptop terminal's first size, the stages and classification need them).
+const PICTURE_FULL: u16 = 62;
+const PICTURE_MIN: u16 = 24;
+const LEFT_MIN: u16 = 72;
+
+fn picture_width(total: u16) -> u16 {
+    let room = total.saturating_sub(LEFT_MIN);
+    if room >= PICTURE_MIN {
+        room.min(PICTURE_FULL)
+    } else {
+        0
+    }
+}
+
+/// As many whole `entries` as fit in `width` columns, two spaces apart, and `…` when some
+/// were left out: a step's name is never cut in the middle.
+fn whole_entries(entries: &[String], width: usize) -> String {
+    let mut out = String::new();
+    for (i, e) in entries.iter().enumerate() {
+        let sep = if out.is_empty() { 0 } else { 2 };
+        let more = i + 1 < entries.len();
+        let need = out.chars().count() + sep + e.chars().count() + if more { 2 } else { 0 };
+        if need > width {
+            if !out.is_empty() || width >= 1 {
+                out.push_str(if out.is_empty() { "…" } else { " …" });
+            }
+            return out;
+        }
+        if sep > 0 {
+            out.push_str("  ");
+        }
+        out.push_str(e);
+    }
+    out
+}
+
+/// The whole view into `f`'s area.
+fn render(f: &mut ratatui::Frame, state: &State) {
+    {
+        {
             let names: Vec<String> = state
                 .latest
                 .map(|c| {
@@ -102,14 +157,34 @@ impl Tui {
                 })
                 .unwrap_or_default();
             let n_classes = names.len().max(1) as u16;
+            // Each stage's name in full; its step timings in a column of their own when at
+            // least [`STEPS_INLINE`] columns are left for them, else on a line below it.
+            let name_of = |s: &evgest_pipeline::wire::StageStats| {
+                format!("{} {}", s.stage.name(), s.instance.as_str())
+            };
+            let name_width = state
+                .stages
+                .values()
+                .map(|s| name_of(s).chars().count())
+                .chain([5])
+                .max()
+                .unwrap_or(5)
+                .min(32);
+            let inner_width = (f.area().width as usize).saturating_sub(2);
+            let fixed = name_width + FIXED_COLUMNS + COLUMNS.len();
+            let steps_inline = inner_width.saturating_sub(fixed) >= STEPS_INLINE;
+            let per_stage = if steps_inline { 1 } else { 2 };
             let [stages_area, middle, help] = Layout::vertical([
-                Constraint::Length(state.stages.len() as u16 + 3),
+                Constraint::Length(state.stages.len() as u16 * per_stage + 3),
                 Constraint::Min(n_classes + 5),
                 Constraint::Length(1),
             ])
             .areas(f.area());
-            let [left, picture_area] =
-                Layout::horizontal([Constraint::Min(40), Constraint::Length(62)]).areas(middle);
+            let [left, picture_area] = Layout::horizontal([
+                Constraint::Min(0),
+                Constraint::Length(picture_width(middle.width)),
+            ])
+            .areas(middle);
             let [class_area, timeline_area, _] = Layout::vertical([
                 Constraint::Length(n_classes + 2),
                 Constraint::Length(3),
@@ -122,8 +197,10 @@ impl Tui {
             };
             let block = Block::default().borders(Borders::ALL).title(title);
             let inner = block.inner(picture_area);
-            f.render_widget(block, picture_area);
-            if let Some((w, h, pixels, _)) = &state.picture {
+            if picture_area.width > 0 {
+                f.render_widget(block, picture_area);
+            }
+            if let Some((w, h, pixels, _)) = state.picture.as_ref().filter(|_| inner.width > 0) {
                 f.render_widget(
                     Paragraph::new(picture(
                         pixels,
@@ -136,77 +213,98 @@ impl Tui {
                 );
             }
             let bottleneck = state.bottleneck();
-            let rows = state.stages.iter().map(|(key, s)| {
-                let steps: Vec<String> = s
-                    .timings()
+            let block = Block::default()
+                .borders(Borders::ALL)
+                .title(" evgest: stages (red = saturating) ");
+            let bold = Style::default().add_modifier(Modifier::BOLD);
+            let fields = |s: &evgest_pipeline::wire::StageStats| {
+                [
+                    s.pid.to_string(),
+                    format!("{:.0}", s.rate_in),
+                    format!("{:.0}", s.rate_out),
+                    s.backlog.to_string(),
+                    format!("{:.1}", s.lag_us as f64 / 1e3),
+                    evgest_pipeline::report::total_drops(s).to_string(),
+                ]
+            };
+            let steps_of = |s: &evgest_pipeline::wire::StageStats| -> Vec<String> {
+                s.timings()
                     .iter()
                     .filter(|t| t.count > 0)
                     .map(|t| format!("{} {:.0}/{:.0}µs", t.name.as_str(), t.p50_us, t.p99_us))
-                    .collect();
-                let style = if Some(*key) == bottleneck {
+                    .collect()
+            };
+            let style_of = |key: &(u32, u32)| {
+                if Some(*key) == bottleneck {
                     Style::default().fg(Color::Red).add_modifier(Modifier::BOLD)
                 } else {
                     Style::default()
+                }
+            };
+            const HEADER: [&str; 7] = [
+                "pid",
+                "in/s",
+                "out/s",
+                "backlog",
+                "lag ms",
+                "drops",
+                "steps p50/p99",
+            ];
+            if steps_inline {
+                let steps_width = inner_width - fixed;
+                let rows = state.stages.iter().map(|(key, s)| {
+                    let mut cells = vec![Cell::from(name_of(s))];
+                    cells.extend(fields(s).into_iter().map(Cell::from));
+                    cells.push(Cell::from(whole_entries(&steps_of(s), steps_width)));
+                    Row::new(cells).style(style_of(key))
+                });
+                let widths = std::iter::once(Constraint::Length(name_width as u16))
+                    .chain(COLUMNS.iter().map(|&w| Constraint::Length(w)))
+                    .chain([Constraint::Min(0)]);
+                let table = Table::new(rows, widths)
+                    .header(Row::new(std::iter::once("stage").chain(HEADER)).style(bold))
+                    .block(block);
+                f.render_widget(table, stages_area);
+            } else {
+                // Narrow: the numbers on one line, the steps on the next, each whole.
+                let row = |name: &str, f: &[String]| {
+                    let mut line = format!("{name:<name_width$}");
+                    for (v, w) in f.iter().zip(COLUMNS) {
+                        line.push_str(&format!(" {v:>w$}", w = w as usize));
+                    }
+                    line
                 };
-                Row::new(vec![
-                    Cell::from(format!("{} {}", s.stage.name(), s.instance.as_str())),
-                    Cell::from(s.pid.to_string()),
-                    Cell::from(format!("{:.0}", s.rate_in)),
-                    Cell::from(format!("{:.0}", s.rate_out)),
-                    Cell::from(s.backlog.to_string()),
-                    Cell::from(format!("{:.1}", s.lag_us as f64 / 1e3)),
-                    Cell::from(evgest_pipeline::report::total_drops(s).to_string()),
-                    Cell::from(steps.join("  ")),
-                ])
-                .style(style)
-            });
-            let table = Table::new(
-                rows,
-                [
-                    Constraint::Length(24),
-                    Constraint::Length(8),
-                    Constraint::Length(9),
-                    Constraint::Length(9),
-                    Constraint::Length(8),
-                    Constraint::Length(9),
-                    Constraint::Length(7),
-                    Constraint::Min(20),
-                ],
-            )
-            .header(
-                Row::new([
-                    "stage",
-                    "pid",
-                    "in/s",
-                    "out/s",
-                    "backlog",
-                    "lag ms",
-                    "drops",
-                    "steps p50/p99",
-                ])
-                .style(Style::default().add_modifier(Modifier::BOLD)),
-            )
-            .block(
-                Block::default()
-                    .borders(Borders::ALL)
-                    .title(" evgest: stages (red = saturating) "),
-            );
-            f.render_widget(table, stages_area);
+                let header: Vec<String> = HEADER[..6].iter().map(|h| h.to_string()).collect();
+                let mut lines = vec![Line::styled(row("stage", &header), bold)];
+                for (key, s) in &state.stages {
+                    lines.push(Line::styled(row(&name_of(s), &fields(s)), style_of(key)));
+                    lines.push(Line::styled(
+                        format!("  {}", whole_entries(&steps_of(s), inner_width - 2)),
+                        style_of(key),
+                    ));
+                }
+                f.render_widget(Paragraph::new(lines).block(block), stages_area);
+            }
 
-            let block = Block::default()
+            // The model's name below, so the title keeps the times at 80 columns.
+            let mut block = Block::default()
                 .borders(Borders::ALL)
                 .title(match &state.latest {
                     Some(c) => format!(
-                        " {} — frames {}..{}, inference {:.1} ms, latency {:.1} ms, model {} ",
+                        " {} · frames {}..{} · inference {:.1} ms · latency {:.1} ms ",
                         c.label_name(),
                         c.first_frame,
                         c.last_frame,
                         c.inference_us as f64 / 1e3,
                         c.latency_us as f64 / 1e3,
-                        c.model.as_str()
                     ),
                     None => " waiting for the first classification ".to_string(),
                 });
+            if let Some(c) = &state.latest {
+                block = block.title_bottom(
+                    Line::from(format!(" model {} ", c.model.as_str())).right_aligned(),
+                );
+            }
             let inner = block.inner(class_area);
             f.render_widget(block, class_area);
             if let Some(c) = &state.latest {
@@ -243,19 +341,16 @@ impl Tui {
                 timeline_area,
             );
             f.render_widget(Paragraph::new(" q / Esc / Ctrl-C: quit"), help);
-        })?;
-        while event::poll(Duration::ZERO)? {
-            if let Event::Key(k) = event::read()? {
-                let ctrl_c =
-                    k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL);
-                if ctrl_c || matches!(k.code, KeyCode::Char('q') | KeyCode::Esc) {
-                    return Ok(true);
-                }
-            }
         }
-        Ok(false)
     }
 }
+
+/// The stage table's fixed columns after the stage's name: pid, in/s, out/s, backlog,
+/// lag ms, drops.
+const COLUMNS: [u16; 6] = [7, 8, 7, 7, 6, 5];
+const FIXED_COLUMNS: usize = 7 + 8 + 7 + 7 + 6 + 5;
+/// The fewest columns the step timings take in the table; fewer, and they go below.
+const STEPS_INLINE: usize = 40;
 
 #[cfg(test)]
 mod tests {
@@ -280,5 +375,125 @@ mod tests {
             .filter(|s| s.style.fg == Some(hot) || s.style.bg == Some(hot))
             .count();
         assert_eq!(lit, 1, "the one event shows as one half-cell");
+    }
+
+    evgest_pipeline::declare_stats! {
+        enum TestCounts {
+            In = "in",
+            Out = "out",
+        }
+    }
+
+    evgest_pipeline::declare_stats! {
+        enum TestSteps {
+            Receive = "receive",
+            Decode = "decode",
+            Publish = "publish",
+            CreateFrame = "create_frame",
+        }
+    }
+
+    /// The view at `cols × rows`, as text, one string a row.
+    fn rendered(state: &State, cols: u16, rows: u16) -> Vec<String> {
+        let mut t = ratatui::Terminal::new(ratatui::backend::TestBackend::new(cols, rows)).unwrap();
+        t.draw(|f| render(f, state)).unwrap();
+        let b = t.backend().buffer().clone();
+        (0..rows)
+            .map(|y| (0..cols).map(|x| b[(x, y)].symbol().to_string()).collect())
+            .collect()
+    }
+
+    fn busy_state() -> State {
+        use evgest_pipeline::wire::StageId;
+        let mut state = State::default();
+        for stage in [
+            StageId::ACQUIRE,
+            StageId::FRAMER,
+            StageId::CLASSIFIER,
+            StageId::BRIDGE,
+            StageId::MONITOR,
+        ] {
+            let mut r = evgest_pipeline::stats::StatsRecorder::new::<TestCounts, TestSteps>(
+                stage,
+                "evgest-cell1",
+                (TestCounts::In, TestCounts::Out),
+                Duration::from_secs(1),
+            );
+            for (step, us) in [
+                (TestSteps::Receive, 1234),
+                (TestSteps::Decode, 87),
+                (TestSteps::Publish, 3),
+                (TestSteps::CreateFrame, 45),
+            ] {
+                r.time(step, Duration::from_micros(us));
+            }
+            state.stats(r.snapshot(0, 100));
+        }
+        let mut c = evgest_robot::payload::fixture::classification(7, 1, 0.93);
+        c.latency_us = 11_900;
+        state.classification(c);
+        state.picture = Some((240, 180, vec![3; 240 * 180], 42));
+        state
+    }
+
+    #[test]
+    fn nothing_that_matters_is_cut_or_overprinted_at_80_by_24() {
+        let state = busy_state();
+        for (cols, rows) in [(80, 24), (100, 30), (140, 40)] {
+            let view = rendered(&state, cols, rows);
+            let text = view.join("\n");
+            // The classification's title keeps its times, the model its line.
+            assert!(
+                text.contains("pick · frames 14..28 · inference 12.0 ms · latency 11.9 ms"),
+                "{cols}×{rows}:\n{text}"
+            );
+            assert!(
+                text.contains("model evgest-default"),
+                "{cols}×{rows}:\n{text}"
+            );
+            // The timeline's legend, whole.
+            assert!(
+                text.contains("timeline, newest right: █ idle █ pick █ place █ screw"),
+                "{cols}×{rows}:\n{text}"
+            );
+            // Every line with step timings: whole `name p50/p99µs` entries, and at its end
+            // either the last entry or an ellipsis for those that did not fit.
+            let known = ["receive", "decode", "publish", "create_frame", "cycle"];
+            let mut step_lines = 0;
+            for line in view.iter().filter(|l| l.contains("µs")) {
+                step_lines += 1;
+                let body = line.trim_matches(|c| c == '│' || c == ' ');
+                for piece in body.split("  ").filter(|p| p.ends_with("µs")) {
+                    let mut words = piece.split_whitespace().rev();
+                    let (nums, name) = (words.next().unwrap(), words.next().unwrap_or(""));
+                    assert!(
+                        known.contains(&name) && nums.contains('/'),
+                        "{cols}×{rows}: a cut step {piece:?} in {line:?}"
+                    );
+                }
+                assert!(
+                    body.ends_with("µs") || body.ends_with('…'),
+                    "{cols}×{rows}: {line:?}"
+                );
+            }
+            assert_eq!(
+                step_lines, 5,
+                "{cols}×{rows}: every stage's steps are shown\n{text}"
+            );
+            // Every stage's name, whole.
+            for stage in ["acquire", "framer", "classifier", "bridge", "monitor"] {
+                assert!(
+                    text.contains(&format!("{stage} evgest-cell1")),
+                    "{cols}×{rows}: {stage}"
+                );
+            }
+        }
+        // At 80 columns the picture gives way; wider, it is drawn.
+        assert!(!rendered(&state, 80, 24).join("").contains("TBR frame 42"));
+        assert!(
+            rendered(&state, 140, 40)
+                .join("")
+                .contains("TBR frame 42 (240×180)")
+        );
     }
 }
