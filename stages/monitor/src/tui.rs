@@ -131,7 +131,7 @@ fn whole_entries(entries: &[String], width: usize) -> String {
         let more = i + 1 < entries.len();
         let need = out.chars().count() + sep + e.chars().count() + if more { 2 } else { 0 };
         if need > width {
-            if !out.is_empty() || width >= 1 {
+            if width > 0 {
                 out.push_str(if out.is_empty() { "…" } else { " …" });
             }
             return out;
@@ -146,209 +146,213 @@ fn whole_entries(entries: &[String], width: usize) -> String {
 
 /// The whole view into `f`'s area.
 fn render(f: &mut ratatui::Frame, state: &State) {
-    {
-        {
-            let names: Vec<String> = state
-                .latest
-                .map(|c| {
-                    (0..c.n_classes as usize)
-                        .map(|i| c.class_names[i].as_str().to_string())
-                        .collect()
-                })
-                .unwrap_or_default();
-            let n_classes = names.len().max(1) as u16;
-            // Each stage's name in full; its step timings in a column of their own when at
-            // least [`STEPS_INLINE`] columns are left for them, else on a line below it.
-            let name_of = |s: &evgest_pipeline::wire::StageStats| {
-                format!("{} {}", s.stage.name(), s.instance.as_str())
-            };
-            let name_width = state
-                .stages
-                .values()
-                .map(|s| name_of(s).chars().count())
-                .chain([5])
-                .max()
-                .unwrap_or(5)
-                .min(32);
-            let inner_width = (f.area().width as usize).saturating_sub(2);
-            let fixed = name_width + FIXED_COLUMNS + COLUMNS.len();
-            let steps_inline = inner_width.saturating_sub(fixed) >= STEPS_INLINE;
-            let per_stage = if steps_inline { 1 } else { 2 };
-            let [stages_area, middle, help] = Layout::vertical([
-                Constraint::Length(state.stages.len() as u16 * per_stage + 3),
-                Constraint::Min(n_classes + 5),
-                Constraint::Length(1),
-            ])
-            .areas(f.area());
-            let [left, picture_area] = Layout::horizontal([
-                Constraint::Min(0),
-                Constraint::Length(picture_width(middle.width)),
-            ])
-            .areas(middle);
-            let [class_area, timeline_area, _] = Layout::vertical([
-                Constraint::Length(n_classes + 2),
-                Constraint::Length(3),
-                Constraint::Min(0),
-            ])
-            .areas(left);
-            let title = match &state.picture {
-                Some((w, h, _, i)) => format!(" TBR frame {i} ({w}×{h}) "),
-                None => " TBR frame: waiting ".to_string(),
-            };
-            let block = Block::default().borders(Borders::ALL).title(title);
-            let inner = block.inner(picture_area);
-            if picture_area.width > 0 {
-                f.render_widget(block, picture_area);
+    let names: Vec<String> = state
+        .latest
+        .map(|c| {
+            (0..c.n_classes as usize)
+                .map(|i| c.class_names[i].as_str().to_string())
+                .collect()
+        })
+        .unwrap_or_default();
+    let n_classes = names.len().max(1) as u16;
+    // Each stage's name in full; its step timings in a column of their own when at
+    // least [`STEPS_INLINE`] columns are left for them, else on a line below it.
+    let name_of = |s: &evgest_pipeline::wire::StageStats| {
+        format!("{} {}", s.stage.name(), s.instance.as_str())
+    };
+    let name_width = state
+        .stages
+        .values()
+        .map(|s| name_of(s).chars().count())
+        .chain([5])
+        .max()
+        .map_or(5, |w| w.min(32));
+    let inner_width = (f.area().width as usize).saturating_sub(2);
+    let fixed = name_width + FIXED_COLUMNS + COLUMNS.len();
+    let steps_inline = inner_width.saturating_sub(fixed) >= STEPS_INLINE;
+    let per_stage = if steps_inline { 1 } else { 2 };
+    let [stages_area, middle, help] = Layout::vertical([
+        Constraint::Length(state.stages.len() as u16 * per_stage + 3),
+        Constraint::Min(n_classes + 5),
+        Constraint::Length(1),
+    ])
+    .areas(f.area());
+    let [left, picture_area] = Layout::horizontal([
+        Constraint::Min(0),
+        Constraint::Length(picture_width(middle.width)),
+    ])
+    .areas(middle);
+    let [class_area, timeline_area, _] = Layout::vertical([
+        Constraint::Length(n_classes + 2),
+        Constraint::Length(3),
+        Constraint::Min(0),
+    ])
+    .areas(left);
+    let title = match &state.picture {
+        Some((w, h, _, i)) => format!(" TBR frame {i} ({w}×{h}) "),
+        None => " TBR frame: waiting ".to_string(),
+    };
+    let block = Block::default().borders(Borders::ALL).title(title);
+    let inner = block.inner(picture_area);
+    if picture_area.width > 0 {
+        f.render_widget(block, picture_area);
+    }
+    if let Some((w, h, pixels, _)) = state.picture.as_ref().filter(|_| inner.width > 0) {
+        f.render_widget(
+            Paragraph::new(picture(
+                pixels,
+                *w as usize,
+                *h as usize,
+                inner.width as usize,
+                inner.height as usize,
+            )),
+            inner,
+        );
+    }
+    let bottleneck = state.bottleneck();
+    let block = Block::default()
+        .borders(Borders::ALL)
+        .title(" evgest: stages (red = saturating) ");
+    let bold = Style::default().add_modifier(Modifier::BOLD);
+    let fields = |s: &evgest_pipeline::wire::StageStats| {
+        [
+            s.pid.to_string(),
+            format!("{:.0}", s.rate_in),
+            format!("{:.0}", s.rate_out),
+            s.backlog.to_string(),
+            format!("{:.1}", s.lag_us as f64 / 1e3),
+            evgest_pipeline::report::total_drops(s).to_string(),
+        ]
+    };
+    let steps_of = |s: &evgest_pipeline::wire::StageStats| -> Vec<String> {
+        s.timings()
+            .iter()
+            .filter(|t| t.count > 0)
+            .map(|t| format!("{} {:.0}/{:.0}µs", t.name.as_str(), t.p50_us, t.p99_us))
+            .collect()
+    };
+    let style_of = |key: &(u32, u32)| {
+        if Some(*key) == bottleneck {
+            Style::default().fg(Color::Red).add_modifier(Modifier::BOLD)
+        } else {
+            Style::default()
+        }
+    };
+    const HEADER: [&str; 7] = [
+        "pid",
+        "in/s",
+        "out/s",
+        "backlog",
+        "lag ms",
+        "drops",
+        "steps p50/p99",
+    ];
+    if steps_inline {
+        let steps_width = inner_width - fixed;
+        let rows = state.stages.iter().map(|(key, s)| {
+            let mut cells = vec![Cell::from(name_of(s))];
+            cells.extend(fields(s).into_iter().map(Cell::from));
+            cells.push(Cell::from(whole_entries(&steps_of(s), steps_width)));
+            Row::new(cells).style(style_of(key))
+        });
+        let widths = std::iter::once(Constraint::Length(name_width as u16))
+            .chain(COLUMNS.iter().map(|&w| Constraint::Length(w)))
+            .chain([Constraint::Min(0)]);
+        let table = Table::new(rows, widths)
+            .header(Row::new(std::iter::once("stage").chain(HEADER)).style(bold))
+            .block(block);
+        f.render_widget(table, stages_area);
+    } else {
+        // Narrow: the numbers on one line, the steps on the next, each whole.
+        let row = |name: &str, f: &[String]| {
+            let mut line = format!("{name:<name_width$}");
+            for (v, w) in f.iter().zip(COLUMNS) {
+                line.push_str(&format!(" {v:>w$}", w = w as usize));
             }
-            if let Some((w, h, pixels, _)) = state.picture.as_ref().filter(|_| inner.width > 0) {
-                f.render_widget(
-                    Paragraph::new(picture(
-                        pixels,
-                        *w as usize,
-                        *h as usize,
-                        inner.width as usize,
-                        inner.height as usize,
-                    )),
-                    inner,
-                );
-            }
-            let bottleneck = state.bottleneck();
-            let block = Block::default()
-                .borders(Borders::ALL)
-                .title(" evgest: stages (red = saturating) ");
-            let bold = Style::default().add_modifier(Modifier::BOLD);
-            let fields = |s: &evgest_pipeline::wire::StageStats| {
-                [
-                    s.pid.to_string(),
-                    format!("{:.0}", s.rate_in),
-                    format!("{:.0}", s.rate_out),
-                    s.backlog.to_string(),
-                    format!("{:.1}", s.lag_us as f64 / 1e3),
-                    evgest_pipeline::report::total_drops(s).to_string(),
-                ]
-            };
-            let steps_of = |s: &evgest_pipeline::wire::StageStats| -> Vec<String> {
-                s.timings()
-                    .iter()
-                    .filter(|t| t.count > 0)
-                    .map(|t| format!("{} {:.0}/{:.0}µs", t.name.as_str(), t.p50_us, t.p99_us))
-                    .collect()
-            };
-            let style_of = |key: &(u32, u32)| {
-                if Some(*key) == bottleneck {
-                    Style::default().fg(Color::Red).add_modifier(Modifier::BOLD)
-                } else {
-                    Style::default()
-                }
-            };
-            const HEADER: [&str; 7] = [
-                "pid",
-                "in/s",
-                "out/s",
-                "backlog",
-                "lag ms",
-                "drops",
-                "steps p50/p99",
-            ];
-            if steps_inline {
-                let steps_width = inner_width - fixed;
-                let rows = state.stages.iter().map(|(key, s)| {
-                    let mut cells = vec![Cell::from(name_of(s))];
-                    cells.extend(fields(s).into_iter().map(Cell::from));
-                    cells.push(Cell::from(whole_entries(&steps_of(s), steps_width)));
-                    Row::new(cells).style(style_of(key))
-                });
-                let widths = std::iter::once(Constraint::Length(name_width as u16))
-                    .chain(COLUMNS.iter().map(|&w| Constraint::Length(w)))
-                    .chain([Constraint::Min(0)]);
-                let table = Table::new(rows, widths)
-                    .header(Row::new(std::iter::once("stage").chain(HEADER)).style(bold))
-                    .block(block);
-                f.render_widget(table, stages_area);
-            } else {
-                // Narrow: the numbers on one line, the steps on the next, each whole.
-                let row = |name: &str, f: &[String]| {
-                    let mut line = format!("{name:<name_width$}");
-                    for (v, w) in f.iter().zip(COLUMNS) {
-                        line.push_str(&format!(" {v:>w$}", w = w as usize));
-                    }
-                    line
-                };
-                let header: Vec<String> = HEADER[..6].iter().map(|h| h.to_string()).collect();
-                let mut lines = vec![Line::styled(row("stage", &header), bold)];
-                for (key, s) in &state.stages {
-                    lines.push(Line::styled(row(&name_of(s), &fields(s)), style_of(key)));
-                    lines.push(Line::styled(
-                        format!("  {}", whole_entries(&steps_of(s), inner_width - 2)),
-                        style_of(key),
-                    ));
-                }
-                f.render_widget(Paragraph::new(lines).block(block), stages_area);
-            }
-
-            // The model's name below, so the title keeps the times at 80 columns.
-            let mut block = Block::default()
-                .borders(Borders::ALL)
-                .title(match &state.latest {
-                    Some(c) => format!(
-                        " {} · frames {}..{} · inference {:.1} ms · latency {:.1} ms ",
-                        c.label_name(),
-                        c.first_frame,
-                        c.last_frame,
-                        c.inference_us as f64 / 1e3,
-                        c.latency_us as f64 / 1e3,
-                    ),
-                    None => " waiting for the first classification ".to_string(),
-                });
-            if let Some(c) = &state.latest {
-                block = block.title_bottom(
-                    Line::from(format!(" model {} ", c.model.as_str())).right_aligned(),
-                );
-            }
-            let inner = block.inner(class_area);
-            f.render_widget(block, class_area);
-            if let Some(c) = &state.latest {
-                let rows = Layout::vertical(vec![Constraint::Length(1); c.n_classes as usize])
-                    .split(inner);
-                for (i, p) in c.probabilities().iter().enumerate() {
-                    let name = c.class_names[i].as_str();
-                    let g = Gauge::default()
-                        .gauge_style(Style::default().fg(colour_of(name, &names)))
-                        .ratio(p.clamp(0.0, 1.0) as f64)
-                        .label(format!("{name:>8} {p:.2}"));
-                    f.render_widget(g, rows[i]);
-                }
-            }
-            // One coloured cell per classification; the title is the colour legend.
-            let spans: Vec<Span> = state
-                .timeline
-                .iter()
-                .map(|(l, _)| Span::styled("█", Style::default().fg(colour_of(l, &names))))
-                .collect();
-            let mut legend = vec![Span::raw(" timeline, newest right: ")];
-            for n in &names {
-                legend.push(Span::styled(
-                    format!("█ {n} "),
-                    Style::default().fg(colour_of(n, &names)),
-                ));
-            }
-            f.render_widget(
-                Paragraph::new(Line::from(spans)).block(
-                    Block::default()
-                        .borders(Borders::ALL)
-                        .title(Line::from(legend)),
+            line
+        };
+        let header: Vec<String> = HEADER[..6].iter().map(|h| h.to_string()).collect();
+        let mut lines = vec![Line::styled(row("stage", &header), bold)];
+        for (key, s) in &state.stages {
+            lines.push(Line::styled(row(&name_of(s), &fields(s)), style_of(key)));
+            lines.push(Line::styled(
+                format!(
+                    "  {}",
+                    whole_entries(&steps_of(s), inner_width.saturating_sub(2))
                 ),
-                timeline_area,
-            );
-            f.render_widget(Paragraph::new(" q / Esc / Ctrl-C: quit"), help);
+                style_of(key),
+            ));
+        }
+        f.render_widget(Paragraph::new(lines).block(block), stages_area);
+    }
+
+    // The model's name below, so the title keeps the times at 80 columns.
+    let mut block = Block::default()
+        .borders(Borders::ALL)
+        .title(match &state.latest {
+            Some(c) => format!(
+                " {} · frames {}..{} · inference {:.1} ms · latency {:.1} ms ",
+                c.label_name(),
+                c.first_frame,
+                c.last_frame,
+                c.inference_us as f64 / 1e3,
+                c.latency_us as f64 / 1e3,
+            ),
+            None => " waiting for the first classification ".to_string(),
+        });
+    if let Some(c) = &state.latest {
+        block =
+            block.title_bottom(Line::from(format!(" model {} ", c.model.as_str())).right_aligned());
+    }
+    let inner = block.inner(class_area);
+    f.render_widget(block, class_area);
+    if let Some(c) = &state.latest {
+        let rows = Layout::vertical(vec![Constraint::Length(1); c.n_classes as usize]).split(inner);
+        for (i, p) in c.probabilities().iter().enumerate() {
+            let name = c.class_names[i].as_str();
+            let g = Gauge::default()
+                .gauge_style(Style::default().fg(colour_of(name, &names)))
+                .ratio(p.clamp(0.0, 1.0) as f64)
+                .label(format!("{name:>8} {p:.2}"));
+            f.render_widget(g, rows[i]);
         }
     }
+    // One coloured cell per classification; the title is the colour legend.
+    let spans: Vec<Span> = state
+        .timeline
+        .iter()
+        .map(|(l, _)| Span::styled("█", Style::default().fg(colour_of(l, &names))))
+        .collect();
+    let mut legend = vec![Span::raw(" timeline, newest right: ")];
+    for n in &names {
+        legend.push(Span::styled(
+            format!("█ {n} "),
+            Style::default().fg(colour_of(n, &names)),
+        ));
+    }
+    f.render_widget(
+        Paragraph::new(Line::from(spans)).block(
+            Block::default()
+                .borders(Borders::ALL)
+                .title(Line::from(legend)),
+        ),
+        timeline_area,
+    );
+    f.render_widget(Paragraph::new(" q / Esc / Ctrl-C: quit"), help);
 }
 
 /// The stage table's fixed columns after the stage's name: pid, in/s, out/s, backlog,
 /// lag ms, drops.
 const COLUMNS: [u16; 6] = [7, 8, 7, 7, 6, 5];
-const FIXED_COLUMNS: usize = 7 + 8 + 7 + 7 + 6 + 5;
+/// Their sum.
+const FIXED_COLUMNS: usize = {
+    let (mut sum, mut i) = (0, 0);
+    while i < COLUMNS.len() {
+        sum += COLUMNS[i] as usize;
+        i += 1;
+    }
+    sum
+};
 /// The fewest columns the step timings take in the table; fewer, and they go below.
 const STEPS_INLINE: usize = 40;
 
