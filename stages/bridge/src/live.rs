@@ -430,7 +430,7 @@ impl Stage for Bridge<'_> {
 /// (and by `--check-config`).
 pub fn check(args: &Args) -> Result<()> {
     let keys = Keys::new(&args.key_prefix, &args.cell)?;
-    session::build(&args.zenoh, &session_context(args, &keys)?.as_context())?;
+    session::build(&args.zenoh, &scope(args, &keys)?)?;
     derive(args, &keys)?;
     Ok(())
 }
@@ -483,21 +483,7 @@ fn open_session(rt: &mut StageRuntime, built: &session::Built) -> Result<Option<
 }
 
 /// The bridge's keys and ROS 2 domain, as the session's security needs them.
-struct SessionContext {
-    cell_keys: String,
-    ros_domain: Option<u32>,
-}
-
-impl SessionContext {
-    fn as_context(&self) -> session::Scope<'_> {
-        session::Scope {
-            cell_keys: &self.cell_keys,
-            ros_domain: self.ros_domain,
-        }
-    }
-}
-
-fn session_context(args: &Args, keys: &Keys) -> Result<SessionContext> {
+fn scope(args: &Args, keys: &Keys) -> Result<session::Scope> {
     let ros_domain = args
         .ros
         .ros2
@@ -508,7 +494,7 @@ fn session_context(args: &Args, keys: &Keys) -> Result<SessionContext> {
             )
         })
         .transpose()?;
-    Ok(SessionContext {
+    Ok(session::Scope {
         cell_keys: format!("{}/{}", args.key_prefix, keys.cell),
         ros_domain,
     })
@@ -517,8 +503,8 @@ fn session_context(args: &Args, keys: &Keys) -> Result<SessionContext> {
 pub fn run(args: Args) -> Result<()> {
     // Everything that can be refused is checked before anything is opened.
     let keys = Keys::new(&args.key_prefix, &args.cell)?;
-    let cx = session_context(&args, &keys)?;
-    let built = session::build(&args.zenoh, &cx.as_context())?;
+    let cx = scope(&args, &keys)?;
+    let built = session::build(&args.zenoh, &cx)?;
     let derive = derive(&args, &keys)?;
     let ros_node = args
         .ros

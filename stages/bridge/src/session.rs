@@ -102,9 +102,9 @@ pub struct ZenohArgs {
 }
 
 /// What the access control and ROS 2 defaults need to know of the bridge.
-pub struct Scope<'a> {
+pub struct Scope {
     /// `<prefix>/<cell>`: the keys the bridge speaks for.
-    pub cell_keys: &'a str,
+    pub cell_keys: String,
     /// The ROS 2 domain with `--ros2`.
     pub ros_domain: Option<u32>,
 }
@@ -435,7 +435,7 @@ fn secure(
         insert(
             config,
             "access_control",
-            crate::access::rules(cx.cell_keys, cx.ros_domain),
+            crate::access::rules(&cx.cell_keys, cx.ros_domain),
         )?;
         said.push("access control: remotes may only subscribe");
     }
@@ -465,13 +465,15 @@ mod tests {
         }
     }
 
-    const CX: Scope = Scope {
-        cell_keys: "evgest/cell1",
-        ros_domain: None,
-    };
+    fn plain_scope() -> Scope {
+        Scope {
+            cell_keys: "evgest/cell1".into(),
+            ros_domain: None,
+        }
+    }
 
     fn build_plain(a: &ZenohArgs) -> Result<Built> {
-        build(a, &CX)
+        build(a, &plain_scope())
     }
 
     #[test]
@@ -629,7 +631,7 @@ mod tests {
     #[test]
     fn with_ros2_the_bridge_is_a_client_of_the_router_and_binds_nothing() {
         let cx = Scope {
-            cell_keys: "evgest/cell1",
+            cell_keys: "evgest/cell1".into(),
             ros_domain: Some(0),
         };
         let b = build(&args(&[], &[]), &cx).unwrap();
@@ -643,7 +645,7 @@ mod tests {
         assert_eq!(b.mode, "peer");
         let mut off = args(&[], &[]);
         off.no_access_control = true;
-        let b = build(&off, &CX).unwrap();
+        let b = build(&off, &plain_scope()).unwrap();
         assert!(b.config.get_json("access_control/enabled").unwrap() == "false");
         assert!(b.warnings[0].contains("access control is off"));
     }
