@@ -435,7 +435,7 @@ fn watch(args: WatchArgs) -> Result<()> {
     }
     let live = args
         .foxglove
-        .map(|addr| sinks::LiveView::start(addr, foxglove_web.clone()))
+        .map(|addr| sinks::LiveView::start(addr, foxglove_web))
         .transpose()?;
     let counts = sinks_on.then(|| {
         StatsRecorder::new::<Count, Step>(
@@ -448,22 +448,11 @@ fn watch(args: WatchArgs) -> Result<()> {
     let state = Arc::new(Mutex::new(state::State::default()));
     let mut metrics_url = None;
     if let Some(addr) = args.prometheus {
-        metrics_url = Some(
-            match prometheus_web
-                .clone()
-                .filter(|w| w.tls_server_config.is_some())
-            {
-                Some(web) => {
-                    let backend = metrics::serve("127.0.0.1:0".parse()?, Arc::clone(&state))?;
-                    let gate = web_gate::Gate::start(addr, backend, web)?;
-                    format!("https://{}/metrics", gate.addr)
-                }
-                None => format!(
-                    "http://{}/metrics",
-                    metrics::serve(addr, Arc::clone(&state))?
-                ),
-            },
-        );
+        let served = web_gate::serve(addr, prometheus_web, |on| {
+            metrics::serve(on, Arc::clone(&state))
+        })?;
+        let scheme = if served.tls { "https" } else { "http" };
+        metrics_url = Some(format!("{scheme}://{}/metrics", served.addr));
     }
     let mut ready = format!("watching {}/*", args.ipc.ipc_prefix);
     if let Some(p) = &mcap_path {

@@ -171,22 +171,20 @@ impl LiveView {
     /// Serves on `addr`, or with a web configuration's TLS on a loopback port behind a
     /// [`crate::web_gate::Gate`] on `addr` (the exposure was checked before).
     pub fn start(addr: SocketAddr, web: Option<crate::web_gate::WebConfig>) -> Result<LiveView> {
-        let web = web.filter(|w| w.tls_server_config.is_some());
-        let serve_on: SocketAddr = if web.is_some() {
-            "127.0.0.1:0".parse()?
-        } else {
-            addr
-        };
-        let mut live = LiveView::serve(serve_on, addr)?;
-        if let Some(web) = web {
-            let gate = crate::web_gate::Gate::start(
-                addr,
-                SocketAddr::from(([127, 0, 0, 1], live.port)),
-                web,
-            )?;
-            live.port = gate.addr.port();
-            live.url = format!("wss://{}", gate.addr);
-        }
+        let mut live = None;
+        let served = crate::web_gate::serve(addr, web, |on| {
+            let l = LiveView::serve(on, addr)?;
+            let bound = SocketAddr::new(on.ip(), l.port);
+            live = Some(l);
+            Ok(bound)
+        })?;
+        let mut live = live.expect("started by serve");
+        live.port = served.addr.port();
+        live.url = format!(
+            "{}://{}",
+            if served.tls { "wss" } else { "ws" },
+            served.addr
+        );
         Ok(live)
     }
 
@@ -210,7 +208,7 @@ impl LiveView {
             channels: Channels::new(ctx),
             clients,
             port: handle.port(),
-            url: format!("ws://{}:{}", addr.ip(), handle.port()),
+            url: String::new(), // set by `start`, which knows whether a gate serves it
             handle: Some(handle),
         })
     }

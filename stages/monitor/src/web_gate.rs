@@ -74,6 +74,14 @@ impl WebConfig {
                 path.display()
             )
         })?;
+        if c.tls_server_config.is_none() {
+            bail!(
+                "{}: no tls_server_config: evgest serves a web configuration over TLS only \
+                 (without it, basic_auth_users would send passwords in the clear, and would be \
+                 left unchecked)",
+                path.display()
+            );
+        }
         let dir = path.parent().unwrap_or(Path::new("."));
         if let Some(t) = &mut c.tls_server_config {
             for p in [&mut t.cert_file, &mut t.key_file]
@@ -141,6 +149,38 @@ pub fn check_exposure(
     )
 }
 
+/// Where a server ended up: the address its clients connect to, and whether that is the
+/// TLS gate's.
+pub struct Served {
+    pub addr: SocketAddr,
+    pub tls: bool,
+}
+
+/// Starts a server with `start` (which listens on the address it is given and returns the
+/// one it bound): on `addr` itself, or, with a web configuration, on an ephemeral loopback
+/// port behind a [`Gate`] on `addr`. The one way the Prometheus endpoint and the Foxglove
+/// live view are put behind their gate.
+pub fn serve(
+    addr: SocketAddr,
+    web: Option<WebConfig>,
+    start: impl FnOnce(SocketAddr) -> Result<SocketAddr>,
+) -> Result<Served> {
+    match web {
+        None => Ok(Served {
+            addr: start(addr)?,
+            tls: false,
+        }),
+        Some(web) => {
+            let backend = start(SocketAddr::from(([127, 0, 0, 1], 0)))?;
+            let gate = Gate::start(addr, backend, web)?;
+            Ok(Served {
+                addr: gate.addr,
+                tls: true,
+            })
+        }
+    }
+}
+
 /// A TLS and authentication gate on an exposed address in front of a loopback server.
 pub struct Gate {
     pub addr: SocketAddr,
@@ -175,7 +215,7 @@ impl Gate {
                         };
                         let (acceptor, users) = (acceptor.clone(), Arc::clone(&users));
                         tokio::spawn(async move {
-                            if let Err(e) = serve(tcp, acceptor, &users, backend).await {
+                            if let Err(e) = admit(tcp, acceptor, &users, backend).await {
                                 eprintln!("evgest-monitor: {addr}: refused {peer}: {e:#}");
                             }
                         });
@@ -222,7 +262,7 @@ fn server_config(t: &TlsServerConfig) -> Result<rustls::ServerConfig> {
         .context("the certificate and key do not go together")
 }
 
-async fn serve(
+async fn admit(
     tcp: tokio::net::TcpStream,
     acceptor: tokio_rustls::TlsAcceptor,
     users: &BTreeMap<String, String>,
@@ -381,5 +421,28 @@ mod tests {
             ..tls
         });
         assert!(check_exposure("metrics", exposed, Some(&w), "--x").is_ok());
+    }
+
+    #[test]
+    fn a_web_configuration_without_tls_is_refused_rather_than_its_users_ignored() {
+        let dir = std::env::temp_dir().join(format!("evgest-web-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("web.yml");
+        let hash = bcrypt::hash("s3cret", 4).unwrap();
+        std::fs::write(
+            &file,
+            format!("basic_auth_users:\n  prometheus: '{hash}'\n"),
+        )
+        .unwrap();
+        let e = format!("{:#}", WebConfig::read(&file).unwrap_err());
+        assert!(e.contains("no tls_server_config"), "{e}");
+        std::fs::write(
+            &file,
+            "tls_server_config:\n  cert_file: c.pem\n  key_file: c.key\n",
+        )
+        .unwrap();
+        let c = WebConfig::read(&file).unwrap();
+        assert_eq!(c.tls_server_config.unwrap().cert_file, dir.join("c.pem"));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
