@@ -214,6 +214,29 @@ fn a_hiroz_subscriber_discovers_and_decodes_the_bridges_ros2_topics() {
     assert!(latest.counter("published_ros2").unwrap() > 40);
 }
 
+/// `tests/tools/ros2_router.py gid` on `router` in a thread: the classification topic's
+/// publisher token as eclipse-zenoh finds it in the graph, its XXH3-128 by the PyPI
+/// `xxhash` package and the GID in one of its samples' attachments, as one JSON object.
+fn classification_gid(
+    python: &std::path::Path,
+    router: &str,
+    extra: Vec<String>,
+) -> std::thread::JoinHandle<Value> {
+    let (python, router) = (python.to_path_buf(), router.to_string());
+    std::thread::spawn(move || {
+        let out = std::process::Command::new(&python)
+            .arg(repo().join("tests/tools/ros2_router.py"))
+            .args(["gid", &router, "/evgest/cell1/classification", "40"])
+            .args(&extra)
+            .output()
+            .unwrap();
+        let said = output_text(&out);
+        said.lines()
+            .find_map(|l| serde_json::from_str(l).ok())
+            .unwrap_or_else(|| panic!("{said}"))
+    })
+}
+
 /// The bridge beside ROS 2's router: with `--ros2` it is a client of the router (started
 /// after it here, as a user may), binding no port; the hiroz subscriber and the JSON robot
 /// example both reach it through the router; and the GID in its samples' attachments is
@@ -274,17 +297,7 @@ fn the_bridge_is_a_client_of_the_ros_router_and_its_gids_are_rmw_zenohs() {
         LISTENER,
         &["--connect", &router, "--count", "10", "--timeout-s", "60"],
     );
-    let gid = std::thread::spawn({
-        let (python, router) = (python.clone(), router.clone());
-        move || {
-            let out = std::process::Command::new(&python)
-                .arg(repo().join("tests/tools/ros2_router.py"))
-                .args(["gid", &router, "/evgest/cell1/classification", "40"])
-                .output()
-                .unwrap();
-            output_text(&out)
-        }
-    });
+    let gid = classification_gid(&python, &router, vec![]);
     std::thread::sleep(Duration::from_secs(2));
     replay(&front.to, "1", &["pick", "screw"]);
     ros.wait_for_topic(
@@ -293,11 +306,7 @@ fn the_bridge_is_a_client_of_the_ros_router_and_its_gids_are_rmw_zenohs() {
         Duration::from_secs(60),
         || format!("bridge:\n{}", bridge.log()),
     );
-    let said = gid.join().unwrap();
-    let line: Value = said
-        .lines()
-        .find_map(|l| serde_json::from_str(l).ok())
-        .unwrap_or_else(|| panic!("{said}"));
+    let line = gid.join().unwrap();
     assert_eq!(line["attachment_len"], 33, "{line}");
     assert_eq!(line["attachment_gid"], line["xxh3_gid"], "{line}");
     assert!(
@@ -367,31 +376,28 @@ fn the_bridge_joins_a_tls_secured_ros_router() {
         "{}",
         bridge.log()
     );
-    let gid = std::thread::spawn({
-        let (python, router, ca, cert, key) = (
-            python.clone(),
-            router.clone(),
-            c("ca.pem"),
-            c("robot-ros-node.pem"),
-            c("robot-ros-node.key"),
-        );
-        move || {
-            let out = std::process::Command::new(&python)
-                .arg(repo().join("tests/tools/ros2_router.py"))
-                .args(["gid", &router, "/evgest/cell1/classification", "40"])
-                .args(["--ca", &ca, "--cert", &cert, "--key", &key])
-                .output()
-                .unwrap();
-            output_text(&out)
-        }
-    });
+    let tls = [
+        "--ca",
+        "ca.pem",
+        "--cert",
+        "robot-ros-node.pem",
+        "--key",
+        "robot-ros-node.key",
+    ];
+    let tls = tls
+        .iter()
+        .map(|a| {
+            if a.starts_with("--") {
+                a.to_string()
+            } else {
+                c(a)
+            }
+        })
+        .collect();
+    let gid = classification_gid(&python, &router, tls);
     std::thread::sleep(Duration::from_secs(2));
     replay(&front.to, "1", &["pick"]);
-    let said = gid.join().unwrap();
-    let line: Value = said
-        .lines()
-        .find_map(|l| serde_json::from_str(l).ok())
-        .unwrap_or_else(|| panic!("{said}"));
+    let line = gid.join().unwrap();
     assert_eq!(line["attachment_gid"], line["xxh3_gid"], "{line}");
     bridge.stop();
     // Without its certificate the bridge reaches no router (and says it waits for one).
