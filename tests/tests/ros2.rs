@@ -376,24 +376,14 @@ fn the_bridge_joins_a_tls_secured_ros_router() {
         "{}",
         bridge.log()
     );
-    let tls = [
-        "--ca",
-        "ca.pem",
-        "--cert",
-        "robot-ros-node.pem",
-        "--key",
-        "robot-ros-node.key",
+    let tls = vec![
+        "--ca".into(),
+        c("ca.pem"),
+        "--cert".into(),
+        c("robot-ros-node.pem"),
+        "--key".into(),
+        c("robot-ros-node.key"),
     ];
-    let tls = tls
-        .iter()
-        .map(|a| {
-            if a.starts_with("--") {
-                a.to_string()
-            } else {
-                c(a)
-            }
-        })
-        .collect();
     let gid = classification_gid(&python, &router, tls);
     std::thread::sleep(Duration::from_secs(2));
     replay(&front.to, "1", &["pick"]);
