@@ -2,7 +2,7 @@
 //! it is ready, and stops them with SIGTERM (checking they exit cleanly).
 
 use evgest_pipeline::ipc;
-use evgest_pipeline::wire::{FrameHeader, StageStats};
+use evgest_wire::{FrameHeader, StageStats};
 use std::io::{BufRead, BufReader};
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
@@ -535,7 +535,7 @@ pub fn counter(r: &Received, stage: u32, name: &str) -> u64 {
     latest_counter(&r.stats, stage, name)
 }
 
-/// The newest stats sample of `stage` (a [`StageId`](evgest_pipeline::wire::StageId)'s
+/// The newest stats sample of `stage` (a [`StageId`](evgest_wire::StageId)'s
 /// number) among samples in the order they came.
 pub fn latest_stats(stats: &[StageStats], stage: u32) -> Option<&StageStats> {
     stats.iter().rev().find(|s| s.stage.0 == stage)

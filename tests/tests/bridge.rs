@@ -2,8 +2,8 @@
 //! Zenoh over TCP on loopback → the `robot_subscriber` example in another process, on a
 //! real recording. Every payload must match its JSON Schema (`crates/robot/schema/`).
 
-use evgest_pipeline::wire::StageId;
 use evgest_tests::*;
+use evgest_wire::StageId;
 use serde_json::Value;
 use std::collections::HashMap;
 use std::process::{Command, Stdio};
@@ -42,15 +42,13 @@ fn percentile(v: &mut [f64], p: f64) -> f64 {
 /// The last stats sample of each bridge (by instance = cell) under `prefix`.
 fn bridge_stats(
     prefix: &str,
-    until: impl Fn(&HashMap<String, evgest_pipeline::wire::StageStats>) -> bool,
-) -> HashMap<String, evgest_pipeline::wire::StageStats> {
+    until: impl Fn(&HashMap<String, evgest_wire::StageStats>) -> bool,
+) -> HashMap<String, evgest_wire::StageStats> {
     let r = collect(prefix, |r| until(&latest(&r.stats)));
     latest(&r.stats)
 }
 
-fn latest(
-    stats: &[evgest_pipeline::wire::StageStats],
-) -> HashMap<String, evgest_pipeline::wire::StageStats> {
+fn latest(stats: &[evgest_wire::StageStats]) -> HashMap<String, evgest_wire::StageStats> {
     stats
         .iter()
         .filter(|s| s.stage == StageId::BRIDGE)

@@ -3,8 +3,8 @@
 //! the dead process left is cleaned.
 
 use evgest_pipeline::ipc;
-use evgest_pipeline::wire::{Classification, Frame};
 use evgest_tests::*;
+use evgest_wire::{Classification, Frame};
 use std::process::Child;
 use std::time::{Duration, Instant};
 
@@ -100,7 +100,7 @@ impl Drop for Pipeline {
 struct Watch {
     frames: ipc::Receiver<Frame, ()>,
     classes: ipc::Receiver<Classification, ()>,
-    stats: ipc::Receiver<evgest_pipeline::wire::StageStats, ()>,
+    stats: ipc::Receiver<evgest_wire::StageStats, ()>,
     _node: iceoryx2::node::Node<ipc::Service>,
 }
 

@@ -4,8 +4,8 @@
 //! and a server that goes away and comes back is reconnected to and counted.
 
 use evgest_pipeline::ipc;
-use evgest_pipeline::wire::Event;
 use evgest_tests::*;
+use evgest_wire::Event;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -98,8 +98,7 @@ fn dv_processing_network_writer_streams_every_event_and_reconnects() {
     let pick = frames.part(0..(n_frames - 1).min(frames.headers.len()));
     assert_same_frames(&pick, &offline.first(n_frames - 1), true);
     let deadline = Instant::now() + Duration::from_secs(5);
-    let lost =
-        |stats: &[evgest_pipeline::wire::StageStats]| latest_counter(stats, 1, "connections_lost");
+    let lost = |stats: &[evgest_wire::StageStats]| latest_counter(stats, 1, "connections_lost");
     while lost(&frames.stats) < 2 && Instant::now() < deadline {
         while let Some(s) = stats_rx.subscriber.receive().unwrap() {
             frames.stats.push(*s.payload());

@@ -5,9 +5,9 @@
 //! identical, in each encoding; a lost message is counted; rosbags' type hash is evgest's.
 
 use evgest_pipeline::ipc;
-use evgest_pipeline::wire::Event;
 use evgest_ros2::types::EVENT_PACKET;
 use evgest_tests::*;
+use evgest_wire::Event;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -24,7 +24,7 @@ fn tool(python: &std::path::Path, args: &[&str]) -> std::process::Child {
 /// What acquire published, its stats, and what the publishing tool said.
 struct Received {
     events: Vec<ImageEvent>,
-    stats: Vec<evgest_pipeline::wire::StageStats>,
+    stats: Vec<evgest_wire::StageStats>,
     said: String,
 }
 

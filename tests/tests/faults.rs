@@ -4,8 +4,8 @@
 
 use evgest_formats::sensor::{RawDvs, Sensor};
 use evgest_pipeline::ipc;
-use evgest_pipeline::wire::{Classification, StageStats};
 use evgest_tests::*;
+use evgest_wire::{Classification, StageStats};
 use std::net::UdpSocket;
 use std::path::Path;
 use std::time::{Duration, Instant};

@@ -6,8 +6,8 @@
 //! second client stalls (stops reading). Then a recording runs out of disk: it stops,
 //! counted, while the live view and the pipeline go on.
 
-use evgest_pipeline::wire::StageId;
 use evgest_tests::*;
+use evgest_wire::StageId;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -3,8 +3,8 @@
 //! refused), and once the load drops the pipeline is back to real time.
 
 use evgest_pipeline::ipc;
-use evgest_pipeline::wire::{Classification, StageStats};
 use evgest_tests::*;
+use evgest_wire::{Classification, StageStats};
 use std::time::{Duration, Instant};
 
 fn rss_kb(pid: u32) -> u64 {

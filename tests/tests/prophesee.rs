@@ -7,7 +7,7 @@
 use evgest_formats::prophesee::{RawWriter, parse_file};
 use evgest_formats::recording::Recording;
 use evgest_formats::sensor::Sensor;
-use evgest_pipeline::training::resample::to_geometry;
+use evgest_model::training::resample::to_geometry;
 use evgest_tests::*;
 use std::path::Path;
 use std::process::Command;

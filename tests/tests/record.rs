@@ -5,8 +5,8 @@
 use evgest_formats::jaer::DatagramFormat;
 use evgest_formats::recording::{RawEvent, Recording};
 use evgest_formats::sensor::Sensor;
-use evgest_pipeline::wire::{StageId, StageStats};
 use evgest_tests::*;
+use evgest_wire::{StageId, StageStats};
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 use std::time::Duration;

@@ -7,8 +7,8 @@
 //! Then the ROS subscriber disconnects: the JSON consumer loses nothing and the bridge
 //! counts the lost subscriber.
 
-use evgest_pipeline::wire::StageId;
 use evgest_tests::*;
+use evgest_wire::StageId;
 use serde_json::Value;
 use std::collections::HashMap;
 use std::time::{Duration, Instant};

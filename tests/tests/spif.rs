@@ -58,10 +58,7 @@ fn receive(p: &Front, events: u64, send: impl FnOnce() + Send + 'static) -> Rece
 
 /// AEStream's timed output (as captured, or altered) sent in one burst, as AEStream sends a
 /// file: what the framer made of it and acquire's stats, with nothing lost to the kernel.
-fn burst_timed(
-    p: &Front,
-    datagrams: Vec<Vec<u8>>,
-) -> (Received, evgest_pipeline::wire::StageStats) {
+fn burst_timed(p: &Front, datagrams: Vec<Vec<u8>>) -> (Received, evgest_wire::StageStats) {
     let to = p.to.clone();
     let live = receive(p, EVENTS + AESTREAM_REPEATED_TAIL, move || {
         let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -74,7 +71,7 @@ fn burst_timed(
     (live, acq)
 }
 
-fn acquire_stats(live: &Received) -> evgest_pipeline::wire::StageStats {
+fn acquire_stats(live: &Received) -> evgest_wire::StageStats {
     *latest_stats(&live.stats, 1).expect("acquire stats")
 }
 

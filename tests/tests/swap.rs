@@ -3,13 +3,13 @@
 //! stream has no gap; SIGHUP reloads a model in place and a bad model keeps the old one.
 
 use evgest_pipeline::ipc;
-use evgest_pipeline::wire::Classification;
 use evgest_tests::*;
+use evgest_wire::Classification;
 use std::time::{Duration, Instant};
 
 struct Classifications {
     rx: ipc::Receiver<Classification, ()>,
-    frames: ipc::Receiver<evgest_pipeline::wire::Frame, ()>,
+    frames: ipc::Receiver<evgest_wire::Frame, ()>,
     _node: iceoryx2::node::Node<ipc::Service>,
     seen: Vec<Classification>,
     frame_indices: Vec<u64>,

@@ -68,7 +68,7 @@ impl Feed {
             let mut seq = 0;
             while !flag.load(std::sync::atomic::Ordering::Relaxed) {
                 let mut c = classification(seq, (seq % 4) as usize, 0.9);
-                c.produced_ns = evgest_pipeline::wire::now_ns();
+                c.produced_ns = evgest_wire::now_ns();
                 out.send_value(c);
                 seq += 1;
                 std::thread::sleep(Duration::from_millis(20));

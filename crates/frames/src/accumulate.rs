@@ -95,7 +95,7 @@ impl std::str::FromStr for Mode {
     }
 }
 
-/// Wire tags of [`FrameHeader::accumulation`](crate::wire::FrameHeader::accumulation).
+/// Wire tags of `evgest_wire::FrameHeader::accumulation`.
 const TAG_TIME: u8 = 0;
 const TAG_COUNT: u8 = 1;
 const TAG_AREA: u8 = 2;

@@ -22,8 +22,9 @@
 use crate::control::{self, Request};
 use crate::policy::{Policy, StartLimit, UNITS};
 use anyhow::{Context, Result, bail};
-use evgest_pipeline::cell::{CellFile, StageName};
+use evgest_pipeline::cell::CellFile;
 use evgest_pipeline::ipc::IPC_ROOT_ENV;
+use evgest_wire::StageName;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::{Pid, User};
 use std::fs::File;
@@ -261,7 +262,7 @@ pub fn run(args: UpArgs) -> Result<u8> {
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     // iceoryx2's folder: the file's `ipc_root`, else the run folder's.
     let ipc_root = file
-        .path_setting(evgest_pipeline::cell::COMMON_SECTION, "ipc_root")
+        .path_setting(evgest_wire::COMMON_SECTION, "ipc_root")
         .unwrap_or_else(|| args.run.path().join("iceoryx2"));
     std::fs::create_dir_all(&ipc_root)?;
     if let Some(u) = &user {

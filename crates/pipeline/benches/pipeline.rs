@@ -15,8 +15,8 @@ use evgest_frames::model_input::{FrameProcessor, normalize_by_max};
 use evgest_frames::resize::Resizer;
 use evgest_frames::tbr::{GreyFrame, TbrFramer, TbrParams};
 use evgest_frames::{OfflineFrames, frame_events, image_event};
-use evgest_pipeline::window::{SlidingWindow, WindowSpec};
-use evgest_pipeline::wire::{Event, FRAME_CHANNELS, FRAME_SIDE, FRAME_VALUES};
+use evgest_model::window::{SlidingWindow, WindowSpec};
+use evgest_wire::{Event, FRAME_CHANNELS, FRAME_SIDE, FRAME_VALUES};
 use std::hint::black_box;
 use std::path::Path;
 use std::time::Duration;
@@ -411,8 +411,7 @@ fn evt3_bench_file() -> std::path::PathBuf {
 fn evt3_decode(c: &mut Criterion) {
     use evgest_formats::prophesee::{RawWriter, parse_file, parse_reader};
     let rec = recording();
-    let hd =
-        evgest_pipeline::training::resample::to_geometry(&rec.events, SENSOR, Sensor::IMX636, 1);
+    let hd = evgest_model::training::resample::to_geometry(&rec.events, SENSOR, Sensor::IMX636, 1);
     let mut w = RawWriter::new(Vec::new(), Sensor::IMX636, &[]).unwrap();
     w.events(&hd).unwrap();
     let bytes = w.finish().unwrap();

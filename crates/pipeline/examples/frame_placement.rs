@@ -7,7 +7,7 @@
 //! `cargo run --release -p evgest-pipeline --example frame_placement`
 
 use evgest_pipeline::ipc::{self, Names};
-use evgest_pipeline::wire::{FRAME_VALUES, Frame, FrameHeader, MAX_TBR_PIXELS};
+use evgest_wire::{FRAME_VALUES, Frame, FrameHeader, MAX_TBR_PIXELS};
 use std::time::Instant;
 
 const FRAMES: usize = 20_000;

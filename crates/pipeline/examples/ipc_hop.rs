@@ -6,7 +6,7 @@
 //! `cargo run --release -p evgest-pipeline --example ipc_hop [-- EVENTS]`
 
 use evgest_pipeline::ipc::{self, Names};
-use evgest_pipeline::wire::{BatchHeader, Event};
+use evgest_wire::{BatchHeader, Event};
 use std::time::{Duration, Instant};
 
 const STEPS: [&str; 6] = [

@@ -32,64 +32,7 @@ use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use toml::de::{DeTable, DeValue};
 
-/// The stages of a cell, in the order they start (each waits for the one before to be
-/// ready); the monitor comes last because it is what the operator sees.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum StageName {
-    Acquire,
-    Framer,
-    Classifier,
-    Bridge,
-    Monitor,
-}
-
-impl StageName {
-    pub const ALL: [StageName; 5] = [
-        StageName::Acquire,
-        StageName::Framer,
-        StageName::Classifier,
-        StageName::Bridge,
-        StageName::Monitor,
-    ];
-
-    /// Its section of the cell file.
-    pub fn section(self) -> &'static str {
-        match self {
-            StageName::Acquire => "acquire",
-            StageName::Framer => "framer",
-            StageName::Classifier => "classifier",
-            StageName::Bridge => "bridge",
-            StageName::Monitor => "monitor",
-        }
-    }
-
-    /// Its executable's name.
-    pub fn binary(self) -> &'static str {
-        match self {
-            StageName::Acquire => "evgest-acquire",
-            StageName::Framer => "evgest-framer",
-            StageName::Classifier => "evgest-classifier",
-            StageName::Bridge => "evgest-bridge",
-            StageName::Monitor => "evgest-monitor",
-        }
-    }
-}
-
-/// The section every stage reads besides its own: the options of [`crate::runtime::IpcArgs`].
-pub const COMMON_SECTION: &str = "cell";
-
-/// The robot side of the file, read by `evgest-robot`'s config (the bridge and
-/// `evgest-classifier offline`): a top-level `plan` and the `[validation]` and `[plan]`
-/// sections. Stages other than the bridge leave them alone.
-pub const ROBOT_SECTIONS: [&str; 2] = ["validation", "plan"];
-
-/// Every section a cell file may have.
-pub fn sections() -> Vec<&'static str> {
-    let mut all = vec![COMMON_SECTION];
-    all.extend(StageName::ALL.iter().map(|s| s.section()));
-    all.extend(ROBOT_SECTIONS);
-    all
-}
+use evgest_wire::{COMMON_SECTION, StageName};
 
 // The options a stage's service mode adds for the cell file (a plain comment: clap would
 // take a doc comment of a flattened struct for the stage's own description).
@@ -176,7 +119,7 @@ impl CellFile {
             line,
             message,
         };
-        let known = sections();
+        let known = evgest_wire::cell_sections();
         let mut top = Section {
             name: String::new(),
             settings: Vec::new(),

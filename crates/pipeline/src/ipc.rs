@@ -6,7 +6,7 @@
 //! no safe overflow and `DiscardData`, so a full or dead subscriber never blocks a publisher;
 //! what was not delivered is counted by the sender (iceoryx2 keeps no drop counters).
 
-use crate::wire::{
+use evgest_wire::{
     BatchHeader, Classification, Event, Frame, RobotHeader, StageStats, TraceRecord,
 };
 use iceoryx2::port::listener::Listener as IceoryxListener;

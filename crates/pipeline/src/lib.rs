@@ -1,23 +1,25 @@
-//! The pipeline's shared parts: what crosses between the stage processes and how a stage
-//! process runs. Formats live in `evgest-formats`, frame making in `evgest-frames`, the
-//! robot side in `evgest-robot`; this crate is where iceoryx2 comes in.
+//! How evgest's stage processes run and talk: this crate is where iceoryx2 comes in.
+//! What crosses between the processes is defined in `evgest-wire`, formats live in
+//! `evgest-formats`, frame making in `evgest-frames`, the model contract in `evgest-model`,
+//! the robot side in `evgest-robot`.
 //!
 //! How the parts connect:
-//! - [`wire`] defines, once, every type that crosses a process boundary (`#[repr(C)]`,
-//!   fixed size, checked for padding) and [`ipc`] opens their shared-memory services with
-//!   one QoS table, so every process agrees.
+//! - [`ipc`] opens the shared-memory services of `evgest-wire`'s types with one QoS table,
+//!   so every process agrees.
 //! - [`runtime`] is the stage runtime: [`runtime::StageRuntime`] owns signals, the node,
 //!   the WaitSet, the systemd watchdog, stats, trace and stopping; a stage implements
 //!   [`runtime::Stage`] and holds only what it does with a sample.
 //! - [`stats`] declares a stage's counters and timings once ([`declare_stats!`]) and says
 //!   which are drops ([`stats::is_drop`]); [`report`] writes samples as JSON.
-//! - [`window`] is the classifier's sliding window, [`model`] the contract a model's sidecar
-//!   states, [`training`] the windows and splits of a training set.
+//! - [`cell`] reads the cell file (one TOML file for every stage of a robot cell) into each
+//!   stage's options; [`camera`] declares the camera options every event reader shares.
+//! - [`gaps`] counts what a numbered stream lost; [`late_grace`] is how long a stage waits
+//!   for a late sample before it moves on.
 //!
 //! ```
 //! use evgest_pipeline::ipc::{self, Names};
 //! use evgest_pipeline::stats::StatsRecorder;
-//! use evgest_pipeline::wire::StageId;
+//! use evgest_wire::StageId;
 //! use std::time::Duration;
 //!
 //! evgest_pipeline::declare_stats! { enum Count { Frames = "frames" } }
@@ -43,10 +45,6 @@ pub mod cell;
 pub mod gaps;
 pub mod ipc;
 pub mod late_grace;
-pub mod model;
 pub mod report;
 pub mod runtime;
 pub mod stats;
-pub mod training;
-pub mod window;
-pub mod wire;

@@ -1,7 +1,7 @@
 //! Machine-readable forms of what crosses the pipeline: one JSON object per sample, as the
 //! monitor's `--json` writes them (one per line) for scripts and tests.
 
-use crate::wire::{Classification, StageStats};
+use evgest_wire::{Classification, StageStats};
 use serde_json::{Map, Value, json};
 
 /// A stats sample as JSON: `{"type":"stats","stage":...,"counters":{...},"timings":{...}}`.

@@ -10,7 +10,7 @@
 //! ```
 //! use evgest_pipeline::declare_stats;
 //! use evgest_pipeline::stats::StatsRecorder;
-//! use evgest_pipeline::wire::StageId;
+//! use evgest_wire::StageId;
 //!
 //! declare_stats! {
 //!     /// What the stage counts.
@@ -30,7 +30,7 @@
 //! assert_eq!(sample.timings()[1].name.as_str(), "cycle");
 //! ```
 
-use crate::wire::{
+use evgest_wire::{
     Counter, MAX_COUNTERS, MAX_TIMINGS, Name, StageId, StageStats, Timing, TraceRecord, now_ns,
 };
 use std::time::{Duration, Instant};

@@ -1,6 +1,6 @@
 //! The robot-side configuration: validation parameters and the assembly plan.
 //!
-//! Part of the cell file (`evgest_pipeline::cell`), read by `evgest-bridge --config` and
+//! Part of the cell file (`evgest_pipeline::cell` parses it), read by `evgest-bridge --config` and
 //! `evgest-classifier offline --config`, so what was evaluated offline is what runs beside
 //! the robot; the stages' sections of the file are left to the stages:
 //!
@@ -55,7 +55,7 @@ impl Config {
     pub fn parse(text: &str, dir: &Path) -> Result<Config, ConfigError> {
         let file: File = toml::from_str(text).map_err(ConfigError::Toml)?;
         // A cell file holds the stages' sections too: theirs to check, not this config's.
-        let sections = evgest_pipeline::cell::sections();
+        let sections = evgest_wire::cell_sections();
         if let Some(key) = file.stages.keys().find(|k| !sections.contains(&k.as_str())) {
             return Err(ConfigError::Unknown(key.clone(), sections.join("], [")));
         }

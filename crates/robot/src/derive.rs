@@ -6,7 +6,7 @@
 use crate::payload::{ACTION_SCHEMA, ActionMsg, NEXT_SCHEMA, NextMsg, Source};
 use crate::plan::{Plan, PlanTracker, Progress};
 use crate::validate::{ValidationConfig, Validator};
-use evgest_pipeline::wire::Classification;
+use evgest_wire::Classification;
 
 /// The payloads one classification gives, besides the raw one.
 #[derive(Debug, Default)]
@@ -240,7 +240,7 @@ impl Derive for Validating {
 mod tests {
     use super::*;
     use crate::payload::tests::classification;
-    use evgest_pipeline::wire::Name;
+    use evgest_wire::Name;
 
     fn plan() -> Plan {
         Plan {

@@ -4,7 +4,7 @@
 //! A new optional field keeps the major version; removing or changing a field bumps it.
 
 use crate::plan::Progress;
-use evgest_pipeline::wire::Classification;
+use evgest_wire::Classification;
 use serde::Serialize;
 use serde::ser::SerializeMap;
 
@@ -265,7 +265,7 @@ pub struct StatusMsg {
 /// bridge's and the monitor's).
 #[doc(hidden)]
 pub mod fixture {
-    use evgest_pipeline::wire::{Classification, MAX_CLASSES, Name};
+    use evgest_wire::{Classification, MAX_CLASSES, Name};
 
     /// A classification as the classifier makes it.
     pub fn classification(seq: u64, label: usize, p: f32) -> Classification {

@@ -16,7 +16,7 @@ use anyhow::Result;
 use evgest_formats::dv_network::NetworkStream;
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, StageRuntime};
-use evgest_pipeline::wire::now_ns;
+use evgest_wire::now_ns;
 use std::io::Read;
 use std::net::TcpStream;
 use std::time::{Duration, Instant};

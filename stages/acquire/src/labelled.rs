@@ -23,15 +23,15 @@ use evgest_formats::labels::{self, Labelled};
 use evgest_formats::npy;
 use evgest_formats::recording::{RawEvent, Recording};
 use evgest_formats::sensor::Sensor;
+use evgest_model::training::bench::{
+    Command, LabelTrack, Stretch, key_command, key_help, next_take, parse_command, take_paths,
+};
 use evgest_pipeline::camera::SensorArgs;
 use evgest_pipeline::gaps::SequenceGaps;
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime};
 use evgest_pipeline::stats::StatsRecorder;
-use evgest_pipeline::training::bench::{
-    Command, LabelTrack, Stretch, key_command, key_help, next_take, parse_command, take_paths,
-};
-use evgest_pipeline::wire::{BatchHeader, Event, StageId};
+use evgest_wire::{BatchHeader, Event, StageId};
 use std::io::{IsTerminal, Write};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};

@@ -11,7 +11,7 @@ use evgest_pipeline::camera::SensorArgs;
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, IpcArgs, StageRuntime};
 use evgest_pipeline::stats::StatsRecorder;
-use evgest_pipeline::wire::{BatchHeader, Event, StageId, now_ns};
+use evgest_wire::{BatchHeader, Event, StageId, now_ns};
 use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
@@ -250,7 +250,7 @@ impl Acquire {
             held: Vec::new(),
             held_recv_ns: 0,
             time: StreamClock::default(),
-            stream_id: evgest_pipeline::wire::new_stream_id(),
+            stream_id: evgest_wire::new_stream_id(),
             batch_seq: 0,
             lost_pending: 0,
             batch_epoch: 0,

@@ -260,7 +260,7 @@ fn ros2_evt3(args: &LoadArgs, endpoint: &str) -> Result<()> {
             None => late_max = late_max.max(due.elapsed()),
         }
         packet.seq = i;
-        packet.header.stamp = Time::from_ns(evgest_pipeline::wire::now_ns() as i64);
+        packet.header.stamp = Time::from_ns(evgest_wire::now_ns() as i64);
         packet.events.clear();
         packet
             .events

@@ -48,13 +48,13 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    let cli = evgest_pipeline::cell::parse_args::<Cli>(
-        evgest_pipeline::cell::StageName::Acquire,
-        |cli: &Cli| match &cli.command {
-            None => cli.listen.check().map_err(|e| format!("{e:#}")),
-            Some(_) => Ok(()),
-        },
-    );
+    let cli =
+        evgest_pipeline::cell::parse_args::<Cli>(evgest_wire::StageName::Acquire, |cli: &Cli| {
+            match &cli.command {
+                None => cli.listen.check().map_err(|e| format!("{e:#}")),
+                Some(_) => Ok(()),
+            }
+        });
     let result = match cli.command {
         Some(Command::Replay(args)) => replay::run(args),
         Some(Command::Loadgen(args)) => loadgen::run(args),

@@ -19,7 +19,7 @@ use evgest_pipeline::gaps::SequenceGaps;
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
-use evgest_pipeline::wire::{BatchHeader, Event, StageId};
+use evgest_wire::{BatchHeader, Event, StageId};
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -78,7 +78,7 @@ pub fn file_name(out: &Path, k: u32) -> PathBuf {
 /// What a file holds: one unbroken stream of one acquire, one sensor, one time epoch.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Stream {
-    /// The acquire run ([`evgest_pipeline::wire::BatchHeader::stream_id`]).
+    /// The acquire run ([`evgest_wire::BatchHeader::stream_id`]).
     id: u64,
     sensor: Sensor,
     epoch: u32,

@@ -18,10 +18,10 @@ use evgest_formats::event_packet::{Encoding, PacketDecoder};
 use evgest_formats::sensor::Sensor;
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, StageRuntime};
-use evgest_pipeline::wire::now_ns;
 use evgest_ros2::messages::{EventPacket, MAX_EVENT_PACKET_BYTES};
 use evgest_ros2::names::{self, Node, Qos};
 use evgest_ros2::types::EVENT_PACKET;
+use evgest_wire::now_ns;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 

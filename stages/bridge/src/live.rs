@@ -11,13 +11,11 @@ use evgest_pipeline::gaps::SequenceGaps;
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
-use evgest_pipeline::wire::{
-    BatchHeader, Classification, Event, RobotHeader, RobotKind, StageId, now_ns,
-};
 use evgest_robot::derive::{Derive, RawOnly, Validating};
 use evgest_robot::payload::{
     ClassificationMsg, Drops, LastSeen, Published, STATUS_SCHEMA, StatusMsg, ValidationCounts,
 };
+use evgest_wire::{BatchHeader, Classification, Event, RobotHeader, RobotKind, StageId, now_ns};
 use serde::Serialize;
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -315,7 +313,7 @@ impl Bridge<'_> {
         let header = RobotHeader {
             kind,
             _reserved: 0,
-            cell: evgest_pipeline::wire::Name::new(&self.identity.cell),
+            cell: evgest_wire::Name::new(&self.identity.cell),
             t_us,
             published_ns: now,
         };
@@ -643,7 +641,7 @@ mod tests {
         // The classifier restarted: its sequence starts over.
         assert_eq!(g.push(&classification(0, 0, 0.9)), 0);
         let mut other = classification(9, 0, 0.9);
-        other.model = evgest_pipeline::wire::Name::new("other-model");
+        other.model = evgest_wire::Name::new("other-model");
         assert_eq!(g.push(&other), 0);
         assert_eq!(g.push(&classification(1, 0, 0.9)), 0);
     }

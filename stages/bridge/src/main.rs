@@ -7,7 +7,8 @@ mod live;
 mod ros2;
 mod session;
 
-use evgest_pipeline::cell::{CellFile, StageName};
+use evgest_pipeline::cell::CellFile;
+use evgest_wire::StageName;
 
 fn main() -> std::process::ExitCode {
     let args = evgest_pipeline::cell::parse_args::<live::Args>(StageName::Bridge, |args| {

@@ -19,11 +19,11 @@
 use crate::session::zenoh_error;
 use anyhow::{Context, Result};
 use evgest_formats::event_packet::{Encoding, PacketEncoder};
-use evgest_pipeline::wire::{BatchHeader, Classification, Event, RobotKind};
 use evgest_ros2::attachment::{Attachment, gid};
 use evgest_ros2::messages::{self, EventPacket, Header, ObjectHypothesis, StringMsg, Time};
 use evgest_ros2::names::{self, Node, Qos};
 use evgest_ros2::types::{CLASSIFICATION, EVENT_PACKET, MessageType, STRING};
+use evgest_wire::{BatchHeader, Classification, Event, RobotKind};
 use zenoh::Wait;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Publisher;

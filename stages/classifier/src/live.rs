@@ -11,11 +11,12 @@ use crate::network::{InferenceMode, Network, argmax};
 use crate::stream::WindowKey;
 use anyhow::{Context, Result};
 use evgest_frames::colormap::ChannelOrder;
+use evgest_model::frame_fit::MisfitKind;
+use evgest_model::window::{SlidingWindow, WindowSpec};
 use evgest_pipeline::ipc;
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
-use evgest_pipeline::window::{SlidingWindow, WindowSpec};
-use evgest_pipeline::wire::{
+use evgest_wire::{
     Classification, FRAME_VALUES, Frame, FrameHeader, MAX_CLASSES, Name, StageId, now_ns,
 };
 use std::path::PathBuf;
@@ -96,80 +97,12 @@ struct Held {
     values: Box<[f32]>,
 }
 
-/// Why a frame does not fit a model: the counter it is dropped under and what to do.
-struct Misfit {
-    counter: Count,
-    why: String,
-}
-
-/// Whether a frame was made as the model's training frames were: the accumulation, and
-/// the TBR bins and period (the period only matters to time accumulation).
-fn misfit(net: &Network, h: &FrameHeader) -> Option<Misfit> {
-    let card = &net.card;
-    let want = card.accumulation;
-    let got = h.accumulation();
-    if got != Some(want) {
-        let got = got.map_or_else(
-            || format!("an unknown accumulation (tag {})", h.accumulation),
-            |a| a.describe(),
-        );
-        return Some(Misfit {
-            counter: Count::AccumulationMismatch,
-            why: format!(
-                "the frames are accumulated by {got}, but model '{}' was trained on frames \
-                 accumulated by {}; start the framer with {} (or load a model trained on these \
-                 frames)",
-                card.name,
-                want.describe(),
-                want.cli_args()
-            ),
-        });
+/// The counter a frame that does not fit the model is dropped under.
+fn misfit_counter(kind: MisfitKind) -> Count {
+    match kind {
+        MisfitKind::Accumulation => Count::AccumulationMismatch,
+        MisfitKind::Tbr => Count::TbrMismatch,
     }
-    let tbr = card.tbr;
-    let period_differs = want.is_time() && h.tbr_period_us != tbr.period_us;
-    if period_differs || h.tbr_bins != tbr.bins {
-        return Some(Misfit {
-            counter: Count::TbrMismatch,
-            why: format!(
-                "the frames are TBR T = {} µs, N = {}, but model '{}' was trained on T = {} µs, \
-                 N = {}; start the framer with --period-us {} --bins {} (or load a model trained \
-                 on these frames)",
-                h.tbr_period_us,
-                h.tbr_bins,
-                card.name,
-                tbr.period_us,
-                tbr.bins,
-                tbr.period_us,
-                tbr.bins
-            ),
-        });
-    }
-    None
-}
-
-/// Whether a frame's TBR grid is far from the one the model was trained on (classified all
-/// the same, but less well): what to set on the framer so they fit.
-fn geometry_note(net: &Network, h: &FrameHeader) -> Option<String> {
-    let want = net.card.geometry();
-    if want.suits(h.tbr_width, h.tbr_height) {
-        return None;
-    }
-    Some(format!(
-        "the frames are made on a {}×{} TBR grid, but model '{}' was trained on {want}; start \
-         the framer with --model-geometry {}x{} (and --roi auto --downscale auto, the \
-         defaults, to fit the camera to it){}",
-        h.tbr_width,
-        h.tbr_height,
-        net.card.name,
-        want.width,
-        want.height,
-        if (h.tbr_width as u32) * (h.tbr_height as u32) < (want.width as u32) * (want.height as u32)
-        {
-            "; a camera with fewer pixels than that cannot be fitted up: expect lower accuracy"
-        } else {
-            ""
-        }
-    ))
 }
 
 /// A model with everything derived from its sidecar; replaced as a whole on reload.
@@ -305,7 +238,10 @@ struct Classifier {
 impl Classifier {
     /// Puts a finished reload in place, if the new model fits the frames being received.
     fn reload(&mut self, loaded: Result<Loaded>) {
-        let fits = |new: &Loaded| match self.last_header.as_ref().and_then(|h| misfit(&new.net, h))
+        let fits = |new: &Loaded| match self
+            .last_header
+            .as_ref()
+            .and_then(|h| new.net.card.misfit(h))
         {
             Some(m) => Err(anyhow::anyhow!(
                 "it does not fit the frames being received: {}",
@@ -338,18 +274,19 @@ impl Classifier {
     /// does not (false).
     fn read(&mut self, f: &Frame) -> bool {
         self.last_header = Some(f.header);
-        if let Some(m) = misfit(&self.model.net, &f.header) {
-            self.stats.add(m.counter, 1);
-            if !std::mem::replace(&mut self.warned[m.counter as usize], true) {
+        if let Some(m) = self.model.net.card.misfit(&f.header) {
+            let counter = misfit_counter(m.kind);
+            self.stats.add(counter, 1);
+            if !std::mem::replace(&mut self.warned[counter as usize], true) {
                 eprintln!(
                     "evgest-classifier: dropping frames: {}; counted as {}",
                     m.why,
-                    m.counter.name()
+                    counter.name()
                 );
             }
             return false;
         }
-        if let Some(why) = geometry_note(&self.model.net, &f.header) {
+        if let Some(why) = self.model.net.card.geometry_note(&f.header) {
             self.stats.add(Count::OtherGeometry, 1);
             if !std::mem::replace(&mut self.warned[Count::OtherGeometry as usize], true) {
                 eprintln!(

@@ -36,7 +36,7 @@ enum Command {
 
 fn main() -> std::process::ExitCode {
     let cli = evgest_pipeline::cell::parse_args::<Cli>(
-        evgest_pipeline::cell::StageName::Classifier,
+        evgest_wire::StageName::Classifier,
         |cli: &Cli| match &cli.command {
             None => live::check(&cli.live).map_err(|e| format!("{e:#}")),
             Some(_) => Ok(()),

@@ -6,8 +6,8 @@
 //! number of classes. Running only fills the input tensor and reads the probabilities.
 
 use crate::stream::{StreamCache, StreamParts, WindowKey};
-use evgest_pipeline::model::{OutputKind, Sidecar, SidecarError};
-use evgest_pipeline::wire::{FRAME_CHANNELS, FRAME_SIDE, FRAME_VALUES};
+use evgest_model::sidecar::{OutputKind, Sidecar, SidecarError};
+use evgest_wire::{FRAME_CHANNELS, FRAME_SIDE, FRAME_VALUES};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use tract_onnx::prelude::*;

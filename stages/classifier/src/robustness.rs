@@ -16,11 +16,11 @@ use evgest_formats::sensor::Sensor;
 use evgest_frames::fit::{Downscale, Fit, RoiChoice};
 use evgest_frames::frame_events_fitted;
 use evgest_frames::model_input::empty_frame;
+use evgest_model::training::augment::{Augment, DEFAULT_PERTURBATIONS};
+use evgest_model::training::corpus::Corpus;
+use evgest_model::training::resample::to_geometry;
+use evgest_model::training::{Short, time_cut, window_frames, windows};
 use evgest_pipeline::camera::SensorArgs;
-use evgest_pipeline::training::augment::{Augment, DEFAULT_PERTURBATIONS};
-use evgest_pipeline::training::corpus::Corpus;
-use evgest_pipeline::training::resample::to_geometry;
-use evgest_pipeline::training::{Short, time_cut, window_frames, windows};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -52,7 +52,7 @@ pub struct RobustnessArgs {
     #[command(flatten)]
     pub camera: SensorArgs,
     /// Also test the recordings as another camera would have recorded the same scene:
-    /// their events mapped to its geometry (`evgest_pipeline::training::resample`: sub-pixel
+    /// their events mapped to its geometry (`evgest_model::training::resample`: sub-pixel
     /// jitter, event density scaled with the pixels), then fitted to each model as the
     /// framer's `--roi auto --downscale auto` would. A row `camera=NAME` each; repeat.
     #[arg(long = "as-camera", value_name = "SENSOR")]

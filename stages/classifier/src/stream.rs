@@ -16,8 +16,8 @@
 //! segment, a channel order) drops everything kept, and kept steps older than the window's
 //! first frame are dropped as it slides, so at most a window's worth is held per level.
 
-use evgest_pipeline::model::StreamSpec;
-use evgest_pipeline::wire::{FRAME_CHANNELS, FRAME_SIDE, FRAME_VALUES};
+use evgest_model::sidecar::StreamSpec;
+use evgest_wire::{FRAME_CHANNELS, FRAME_SIDE, FRAME_VALUES};
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;

@@ -7,13 +7,13 @@ use evgest_formats::npy::F32Writer;
 use evgest_formats::recording::{RawEvent, Recording};
 use evgest_frames::frame_events_fitted;
 use evgest_frames::model_input::empty_frame;
-use evgest_pipeline::camera::SensorArgs;
-use evgest_pipeline::training::augment::{Augment, AugmentRanges};
-use evgest_pipeline::training::corpus::Corpus;
-use evgest_pipeline::training::{
+use evgest_model::training::augment::{Augment, AugmentRanges};
+use evgest_model::training::corpus::Corpus;
+use evgest_model::training::{
     Short, Split, WindowAt, subset, test_count, time_cut, window_frames, windows,
 };
-use evgest_pipeline::wire::{FRAME_SIDE, FRAME_VALUES};
+use evgest_pipeline::camera::SensorArgs;
+use evgest_wire::{FRAME_SIDE, FRAME_VALUES};
 use indicatif::{ProgressBar, ProgressStyle};
 use ndarray::Array1;
 use ndarray_npy::write_npy;

@@ -13,9 +13,7 @@ use evgest_pipeline::ipc;
 use evgest_pipeline::late_grace::{GraceMode, LateGrace};
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime, lag_us};
 use evgest_pipeline::stats::StatsRecorder;
-use evgest_pipeline::wire::{
-    BatchHeader, Event, Frame, FrameHeader, MAX_TBR_PIXELS, StageId, now_ns,
-};
+use evgest_wire::{BatchHeader, Event, Frame, FrameHeader, MAX_TBR_PIXELS, StageId, now_ns};
 use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Clone, Debug)]

@@ -14,7 +14,7 @@ use evgest_frames::colormap::ChannelOrder;
 use evgest_frames::fit::Fit;
 use evgest_frames::tbr::TbrParams;
 use evgest_pipeline::camera::FitArgs;
-use evgest_pipeline::wire::MAX_TBR_PIXELS;
+use evgest_wire::MAX_TBR_PIXELS;
 
 #[derive(Parser)]
 #[command(
@@ -125,19 +125,19 @@ impl FrameArgs {
 }
 
 fn main() -> std::process::ExitCode {
-    let cli = evgest_pipeline::cell::parse_args::<Cli>(
-        evgest_pipeline::cell::StageName::Framer,
-        |cli: &Cli| match &cli.command {
-            None => cli
-                .live
-                .frame
-                .tbr()
-                .and(cli.live.frame.accumulation())
-                .map(|_| ())
-                .map_err(|e| format!("{e:#}")),
-            Some(_) => Ok(()),
-        },
-    );
+    let cli =
+        evgest_pipeline::cell::parse_args::<Cli>(evgest_wire::StageName::Framer, |cli: &Cli| {
+            match &cli.command {
+                None => cli
+                    .live
+                    .frame
+                    .tbr()
+                    .and(cli.live.frame.accumulation())
+                    .map(|_| ())
+                    .map_err(|e| format!("{e:#}")),
+                Some(_) => Ok(()),
+            }
+        });
     let result = match cli.command {
         Some(Command::Offline(args)) => offline::run(args),
         Some(Command::Dataset(args)) => dataset::run(args),

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use evgest_formats::recording::{concatenate, open_all};
 use evgest_frames::frame_events_fitted;
 use evgest_pipeline::camera::SensorArgs;
-use evgest_pipeline::wire::FRAME_SIDE;
+use evgest_wire::FRAME_SIDE;
 use ndarray::{Array3, Array4};
 use ndarray_npy::write_npy;
 use std::path::PathBuf;

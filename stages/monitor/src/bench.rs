@@ -5,7 +5,7 @@
 use anyhow::{Context, Result, bail};
 use evgest_pipeline::ipc;
 use evgest_pipeline::report::total_drops;
-use evgest_pipeline::wire::StageStats;
+use evgest_wire::StageStats;
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
@@ -135,7 +135,7 @@ struct Pipeline {
     procs: Vec<Proc>,
     feeder: Child,
     input: Vec<String>,
-    classes: ipc::Receiver<evgest_pipeline::wire::Classification, ()>,
+    classes: ipc::Receiver<evgest_wire::Classification, ()>,
     stats: ipc::Receiver<StageStats, ()>,
     cpu0: Vec<f64>,
     latencies: Vec<u64>,

@@ -20,10 +20,10 @@
 
 use evgest_formats::event_packet::{Encoding, PacketEncoder};
 use evgest_pipeline::report::stats_json;
-use evgest_pipeline::wire::{BatchHeader, Classification, Event, Frame, RobotHeader, StageStats};
 use evgest_robot::payload::{ClassificationMsg, schema_file};
 use evgest_ros2::messages::{EventPacket, Header, Time};
 use evgest_ros2::types::EVENT_PACKET;
+use evgest_wire::{BatchHeader, Classification, Event, Frame, RobotHeader, StageStats};
 use foxglove::messages::{RawImage, Timestamp};
 use foxglove::{Channel, Context, PartialMetadata, RawChannel, Schema};
 use std::collections::HashMap;
@@ -180,7 +180,7 @@ pub fn tbr_image(f: &Frame) -> Option<Message<'static>> {
 /// The 64×64 Jet frame the model sees, in the framer's channel order.
 pub fn model_image(f: &Frame) -> Message<'static> {
     let h = &f.header;
-    let side = evgest_pipeline::wire::FRAME_SIDE as u32;
+    let side = evgest_wire::FRAME_SIDE as u32;
     let rgb: Vec<u8> = f
         .values
         .iter()

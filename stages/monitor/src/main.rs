@@ -18,7 +18,7 @@ use evgest_pipeline::ipc;
 use evgest_pipeline::report::{classification_json, stats_json};
 use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime};
 use evgest_pipeline::stats::StatsRecorder;
-use evgest_pipeline::wire::{
+use evgest_wire::{
     BatchHeader, Classification, Event, Frame, RobotHeader, StageId, StageStats, TraceRecord,
 };
 use std::io::{IsTerminal, Write};
@@ -98,10 +98,8 @@ enum View {
 }
 
 fn main() -> std::process::ExitCode {
-    let cli = evgest_pipeline::cell::parse_args::<Cli>(
-        evgest_pipeline::cell::StageName::Monitor,
-        |_: &Cli| Ok(()),
-    );
+    let cli =
+        evgest_pipeline::cell::parse_args::<Cli>(evgest_wire::StageName::Monitor, |_: &Cli| Ok(()));
     let result = match cli.command {
         Some(Command::Plot(args)) => plot::run(args),
         Some(Command::Bench(args)) => bench::run(args),

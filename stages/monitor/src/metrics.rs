@@ -32,7 +32,7 @@ impl Histogram {
 }
 
 /// How a gauge is read off a stage's stats.
-type Gauge = fn(&evgest_pipeline::wire::StageStats) -> f64;
+type Gauge = fn(&evgest_wire::StageStats) -> f64;
 
 fn esc(v: &str) -> String {
     v.replace('\\', "\\\\")
@@ -52,7 +52,7 @@ fn histogram(out: &mut String, name: &str, labels: &str, h: &Histogram) {
 /// The exposition of everything the monitor knows.
 pub fn exposition(state: &State) -> String {
     let mut out = String::new();
-    let stage_labels = |s: &evgest_pipeline::wire::StageStats| {
+    let stage_labels = |s: &evgest_wire::StageStats| {
         format!(
             "stage=\"{}\",instance=\"{}\",pid=\"{}\"",
             s.stage.name(),

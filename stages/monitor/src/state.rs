@@ -2,7 +2,7 @@
 
 use crate::metrics::Histogram;
 use evgest_pipeline::report::total_drops;
-use evgest_pipeline::wire::{Classification, Frame, StageStats, TraceRecord, now_ns};
+use evgest_wire::{Classification, Frame, StageStats, TraceRecord, now_ns};
 use std::collections::{BTreeMap, VecDeque};
 use std::fmt::Write;
 use std::time::Duration;

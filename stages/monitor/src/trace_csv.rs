@@ -3,7 +3,7 @@
 //! different steps share one file. `evgest-monitor plot` reads it back.
 
 use anyhow::{Context, Result};
-use evgest_pipeline::wire::TraceRecord;
+use evgest_wire::TraceRecord;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 

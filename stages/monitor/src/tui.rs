@@ -157,9 +157,8 @@ fn render(f: &mut ratatui::Frame, state: &State) {
     let n_classes = names.len().max(1) as u16;
     // Each stage's name in full; its step timings in a column of their own when at
     // least [`STEPS_INLINE`] columns are left for them, else on a line below it.
-    let name_of = |s: &evgest_pipeline::wire::StageStats| {
-        format!("{} {}", s.stage.name(), s.instance.as_str())
-    };
+    let name_of =
+        |s: &evgest_wire::StageStats| format!("{} {}", s.stage.name(), s.instance.as_str());
     let name_width = state
         .stages
         .values()
@@ -214,7 +213,7 @@ fn render(f: &mut ratatui::Frame, state: &State) {
         .borders(Borders::ALL)
         .title(" evgest: stages (red = saturating) ");
     let bold = Style::default().add_modifier(Modifier::BOLD);
-    let fields = |s: &evgest_pipeline::wire::StageStats| {
+    let fields = |s: &evgest_wire::StageStats| {
         [
             s.pid.to_string(),
             format!("{:.0}", s.rate_in),
@@ -224,7 +223,7 @@ fn render(f: &mut ratatui::Frame, state: &State) {
             evgest_pipeline::report::total_drops(s).to_string(),
         ]
     };
-    let steps_of = |s: &evgest_pipeline::wire::StageStats| -> Vec<String> {
+    let steps_of = |s: &evgest_wire::StageStats| -> Vec<String> {
         s.timings()
             .iter()
             .filter(|t| t.count > 0)
@@ -408,7 +407,7 @@ mod tests {
     }
 
     fn busy_state() -> State {
-        use evgest_pipeline::wire::StageId;
+        use evgest_wire::StageId;
         let mut state = State::default();
         for stage in [
             StageId::ACQUIRE,

@@ -20,7 +20,7 @@
 //! use evgest_pipeline::ipc::{self, Receiver};
 //! use evgest_pipeline::runtime::{Cycle, IpcArgs, Stage, StageRuntime};
 //! use evgest_pipeline::stats::StatsRecorder;
-//! use evgest_pipeline::wire::{Classification, StageId};
+//! use evgest_wire::{Classification, StageId};
 //! use evgest_pipeline::declare_stats;
 //!
 //! declare_stats! { enum Count { Received = "classifications" } }
@@ -64,7 +64,7 @@ pub use lifecycle::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stoppi
 
 use crate::ipc::{self, IpcError, Names, StageOutputs};
 use crate::stats::StatsRecorder;
-use crate::wire::now_ns;
+use evgest_wire::now_ns;
 use iceoryx2::node::Node;
 use iceoryx2::prelude::CallbackProgression;
 use std::time::{Duration, Instant};
@@ -317,7 +317,7 @@ impl StageRuntime {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::wire::{StageId, StageStats};
+    use evgest_wire::{StageId, StageStats};
 
     crate::declare_stats! { enum Count { Received = "samples", Missing = "drop_missing" } }
     crate::declare_stats! { enum Step { Read = "read_queue" } }

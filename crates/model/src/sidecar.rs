@@ -217,11 +217,11 @@ impl Sidecar {
         if self.name.is_empty() {
             return invalid("name is empty".into());
         }
-        if self.classes.is_empty() || self.classes.len() > crate::wire::MAX_CLASSES {
+        if self.classes.is_empty() || self.classes.len() > evgest_wire::MAX_CLASSES {
             return invalid(format!(
                 "classes: {} given, 1..={} supported",
                 self.classes.len(),
-                crate::wire::MAX_CLASSES
+                evgest_wire::MAX_CLASSES
             ));
         }
         if let Err(e) = self.window_spec().validate() {

@@ -5,7 +5,11 @@
 //! it. (The stages still copy into and out of samples; docs/ARCHITECTURE.md lists where.) Times: `*_ns` are wall-clock UNIX-epoch
 //! nanoseconds (comparable across processes); `t_*` are sensor µs.
 
-use iceoryx2::prelude::ZeroCopySend;
+#[cfg(feature = "zero-copy")]
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+mod stage_names;
+pub use stage_names::{COMMON_SECTION, ROBOT_SECTIONS, StageName, cell_sections};
 
 /// The model frame's geometry (64×64×3, HWC), defined where frames are made.
 pub use evgest_frames::model_input::{FRAME_CHANNELS, FRAME_SIDE, FRAME_VALUES};
@@ -19,7 +23,8 @@ pub const MAX_CLASSES: usize = 16;
 pub const NAME_LEN: usize = 32;
 
 /// A short UTF-8 name in a fixed buffer, zero-padded.
-#[derive(Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct Name(pub [u8; NAME_LEN]);
 
@@ -58,7 +63,8 @@ impl std::fmt::Debug for Name {
 pub use evgest_formats::event::Event;
 
 /// Header of an event batch (`evgest/events`); the payload is a slice of [`Event`].
-#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct BatchHeader {
     /// Batches published since acquire started.
@@ -80,7 +86,8 @@ pub struct BatchHeader {
 }
 
 /// A TBR frame as the model sees it, plus the grey TBR image it came from (`evgest/frames`).
-#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[derive(Clone, Copy, Debug)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct FrameHeader {
     pub index: u64,
@@ -130,7 +137,8 @@ impl FrameHeader {
 }
 
 /// One frame sample: header, 64×64×3 f32 HWC in [0, 1], and the grey TBR image.
-#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[derive(Clone, Copy, Debug)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct Frame {
     pub header: FrameHeader,
@@ -148,7 +156,8 @@ impl Frame {
 }
 
 /// A classification of one window (`evgest/classifications`).
-#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[derive(Clone, Copy, Debug)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct Classification {
     /// Frame indices of the window, inclusive.
@@ -188,7 +197,8 @@ impl Classification {
 }
 
 /// What a robot message is (`RobotHeader::kind`): the bridge's Zenoh key it went out on.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct RobotKind(pub u32);
 
@@ -210,7 +220,8 @@ impl RobotKind {
 
 /// Header of a robot message (`evgest/robot`): a bridge's derived JSON sample exactly as it
 /// went out on Zenoh, so a recorder keeps what robots were told. The payload is the JSON.
-#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct RobotHeader {
     pub kind: RobotKind,
@@ -224,7 +235,8 @@ pub struct RobotHeader {
 }
 
 /// Which stage a stats sample comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct StageId(pub u32);
 
@@ -257,7 +269,8 @@ pub const MAX_COUNTERS: usize = 32;
 pub const MAX_TIMINGS: usize = 8;
 
 /// A named, monotonically growing count (events in, drops of one kind, ...).
-#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct Counter {
     pub name: Name,
@@ -265,7 +278,8 @@ pub struct Counter {
 }
 
 /// The distribution of one step's duration over the last interval, µs.
-#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct Timing {
     pub name: Name,
@@ -277,7 +291,8 @@ pub struct Timing {
 }
 
 /// What a stage reports about itself about once a second (`evgest/stats`).
-#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[derive(Clone, Copy, Debug)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct StageStats {
     pub stage: StageId,
@@ -318,7 +333,8 @@ impl StageStats {
 
 /// One processing cycle of one stage (`evgest/trace`): what the paper's per-step timing
 /// plots are made of. Step `k` has the name of the stage's timing `k`.
-#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[derive(Clone, Copy, Debug)]
+#[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct TraceRecord {
     pub stage: StageId,
