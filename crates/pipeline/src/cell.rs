@@ -429,35 +429,13 @@ fn clap_message(e: &clap::Error) -> String {
     text.trim().replace('\n', " ")
 }
 
-/// Parses a stage's command line with its cell file: clap's parse first (help, version,
-/// flag errors), then, in the service mode with `--config`, again with the file's values
-/// as defaults. `check` runs the stage's own checks of its settings (a model that must
-/// load, a robot config) at `--check-config`. Exits with status 2 and the message on an
-/// error, as clap does, and with 0 after `--check-config`.
-pub fn parse_args<C: Parser>(stage: StageName, check: impl FnOnce(&C) -> Result<(), String>) -> C {
-    let common: Vec<String> =
-        <crate::runtime::IpcArgs as clap::Args>::augment_args(Command::new("ids"))
-            .get_arguments()
-            .map(|a| a.get_id().to_string())
-            .collect();
-    match try_parse_from::<C>(stage, std::env::args_os().collect(), &common) {
-        Ok(Parsed::Run(cli)) => cli,
-        Ok(Parsed::Check(cli, report)) => match check(&cli) {
-            Ok(()) => {
-                print!("{report}");
-                std::process::exit(0)
-            }
-            Err(e) => {
-                eprintln!("{}: error: {e}", stage.binary());
-                std::process::exit(2)
-            }
-        },
-        Err(ParseError::Clap(e)) => e.exit(),
-        Err(ParseError::Cell(e)) => {
-            eprintln!("{}: error: {e}", stage.binary());
-            std::process::exit(2)
-        }
-    }
+/// The ids of the options every stage shares ([`crate::runtime::IpcArgs`]), which the cell
+/// file holds in [`COMMON_SECTION`].
+pub fn common_options() -> Vec<String> {
+    <crate::runtime::IpcArgs as clap::Args>::augment_args(Command::new("ids"))
+        .get_arguments()
+        .map(|a| a.get_id().to_string())
+        .collect()
 }
 
 /// What a parse gave: arguments to run with, or (`--check-config`) those and the report.
@@ -474,7 +452,11 @@ pub enum ParseError {
     Cell(#[from] CellError),
 }
 
-/// [`parse_args`] without the exits: the command line `argv` (program name first).
+/// Parses a stage's command line `argv` (program name first) with its cell file: clap's
+/// parse first (help, version, flag errors), then, in the service mode with `--config`,
+/// again with the file's values as defaults. `common` names the options of [`COMMON_SECTION`]
+/// ([`common_options`]). The stage's `main` ([`crate::runtime::stage_main`]) reports the
+/// error or runs the result.
 pub fn try_parse_from<C: Parser>(
     stage: StageName,
     argv: Vec<OsString>,

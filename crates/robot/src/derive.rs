@@ -20,6 +20,9 @@ pub struct Derived {
     /// The stream started over (time went back, or a new segment): the evidence and the
     /// plan's position were forgotten before this classification (counted).
     pub restarted: bool,
+    /// What the operator should be told, each said once when it happens (a model newly
+    /// followed, classes the plan does not know, another stride); the bridge logs them.
+    pub notices: Vec<String>,
 }
 
 /// Turns each raw classification into optional `action` and `next` payloads. The bridge
@@ -63,6 +66,8 @@ pub struct Validating {
     reported_stride: Option<u32>,
     /// The followed stream's segment and the end of its newest window.
     position: Option<(u32, i64)>,
+    /// Notices since the last classification returned.
+    notices: Vec<String>,
 }
 
 impl Validating {
@@ -77,6 +82,7 @@ impl Validating {
             next_seq: 0,
             reported_stride: None,
             position: None,
+            notices: Vec::new(),
         }
     }
 
@@ -107,10 +113,10 @@ impl Validating {
             Some((_, last)) if c.produced_ns.saturating_sub(*last) < SWITCH_AFTER_NS => false,
             _ => {
                 if self.model.is_some() {
-                    eprintln!(
-                        "evgest-bridge: validating the classifications of model '{model}' now; \
-                         its evidence starts over"
-                    );
+                    self.notices.push(format!(
+                        "validating the classifications of model '{model}' now; its evidence \
+                         starts over"
+                    ));
                     self.validator.reset();
                 }
                 self.model = Some((model.to_string(), c.produced_ns));
@@ -138,7 +144,7 @@ impl Validating {
             && let Err(e) = t.plan().check_classes(&self.classes)
         {
             // Not fatal: a model swap may bring the classes back; the plan just cannot move.
-            eprintln!("evgest-bridge: warning: {e}");
+            self.notices.push(format!("warning: {e}"));
         }
     }
 
@@ -152,10 +158,10 @@ impl Validating {
         if self.reported_stride != Some(c.stride) {
             self.reported_stride = Some(c.stride);
             let why = config.stride_mismatch(c.stride).unwrap_or_default();
-            eprintln!(
-                "evgest-bridge: warning: {why} (each such classification is counted as \
+            self.notices.push(format!(
+                "warning: {why} (each such classification is counted as \
                  validated_at_other_stride)"
-            );
+            ));
         }
         true
     }
@@ -166,6 +172,7 @@ impl Derive for Validating {
         if !self.follows(c) {
             return Derived {
                 other_model: true,
+                notices: std::mem::take(&mut self.notices),
                 ..Derived::default()
             };
         }
@@ -228,6 +235,7 @@ impl Derive for Validating {
             other_model: false,
             other_stride,
             restarted,
+            notices: std::mem::take(&mut self.notices),
         }
     }
 
@@ -317,8 +325,15 @@ mod tests {
         b.produced_ns = 1_100_000_000;
         let skipped = d.push(&b, 0);
         assert!(skipped.action.is_none() && skipped.other_model);
+        assert!(skipped.notices.is_empty());
         b.produced_ns = 2_500_000_000;
-        let out = d.push(&b, 0).action.unwrap();
+        let taken = d.push(&b, 0);
+        assert!(
+            taken.notices[0].contains("model 'model-b' now"),
+            "{:?}",
+            taken.notices
+        );
+        let out = taken.action.unwrap();
         assert_eq!(out.source.model, "model-b");
         assert!(d.next_seq == 0 && d.publishes() == (true, false));
     }
@@ -333,9 +348,14 @@ mod tests {
         // The test classifications come at stride 2.
         let out = d.push(&classification(0, 1, 0.9), 0);
         assert!(out.action.is_some() && out.other_stride);
+        assert_eq!(out.notices.len(), 1, "said once: {:?}", out.notices);
+        assert!(out.notices[0].contains("validated_at_other_stride"));
+        let again = d.push(&classification(1, 1, 0.9), 0);
+        assert!(again.other_stride && again.notices.is_empty());
         let mut at_1 = classification(1, 1, 0.9);
         at_1.stride = 1;
-        assert!(!d.push(&at_1, 0).other_stride);
+        let out = d.push(&at_1, 0);
+        assert!(!out.other_stride && out.notices.is_empty());
         // A classifier that does not say its stride is not flagged.
         at_1.stride = 0;
         assert!(!d.push(&at_1, 0).other_stride);

@@ -36,8 +36,9 @@ pub mod derive;
 pub mod evaluate;
 pub mod payload;
 pub mod plan;
-/// The JSON Schema subset checker the payload tests (and the integration tests) use.
-#[doc(hidden)]
+/// Test support, not the robot API: the JSON Schema subset checker the payload tests use,
+/// and with the `schema-check` feature the integration tests.
+#[cfg(any(test, feature = "schema-check"))]
 pub mod schema_check;
 pub mod validate;
 

@@ -6,7 +6,7 @@
 //! `strict` also refuses payload fields a schema does not describe: the published schemas
 //! stay open (consumers ignore unknown fields, so a new field keeps the major version), but
 //! the bridge never sends an undocumented one. Used by the bridge's unit tests and by
-//! `tests/tests/bridge.rs` (through `#[path]`), with serde_json only.
+//! `tests/tests/bridge.rs` (the `schema-check` feature), with serde_json only.
 
 use serde_json::Value;
 

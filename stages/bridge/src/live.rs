@@ -336,6 +336,9 @@ impl Bridge<'_> {
                 .add(ros_count(ros.classification(&c, now_ns())), 1);
         }
         let derived = self.derive.push(&c, now_ns());
+        for notice in &derived.notices {
+            eprintln!("evgest-bridge: {notice}");
+        }
         self.stats
             .add(Count::OtherModel, derived.other_model as u64);
         self.stats

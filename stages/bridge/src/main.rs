@@ -1,32 +1,6 @@
-//! `evgest-bridge`: the classifier's classifications (iceoryx2) → JSON samples on Zenoh,
-//! for robot controllers (directly, or ROS 2 through rmw_zenoh).
-
-mod access;
-mod keys;
-mod live;
-mod ros2;
-mod session;
-
-use evgest_pipeline::cell::CellFile;
-use evgest_wire::StageName;
+//! The `evgest-bridge` executable: the stage's library ([`evgest_bridge`]) run by the stage
+//! runtime's one `main`.
 
 fn main() -> std::process::ExitCode {
-    let args = evgest_pipeline::cell::parse_args::<live::Args>(StageName::Bridge, |args| {
-        live::check(args).map_err(|e| format!("{e:#}"))
-    });
-    // A cell without a robot: its file has the other stages' sections but no [bridge].
-    // Nothing to publish, and nothing failed (its unit stays inactive; `evgest up` does
-    // not start it). A file of the robot side alone ([validation], plan) is the bridge's.
-    if let Some(path) = &args.cell_file.config
-        && let Ok(file) = CellFile::read(path)
-        && !file.has_section(StageName::Bridge.section())
-        && StageName::ALL.iter().any(|s| file.has_section(s.section()))
-    {
-        eprintln!(
-            "evgest-bridge: {} has no [bridge] section: this cell publishes to no robot; exiting",
-            path.display()
-        );
-        return std::process::ExitCode::SUCCESS;
-    }
-    evgest_pipeline::runtime::exit_code("evgest-bridge", live::run(args))
+    evgest_pipeline::runtime::stage_main::<evgest_bridge::Cli>()
 }

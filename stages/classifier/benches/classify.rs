@@ -3,18 +3,9 @@
 //! `cargo bench -p evgest-classifier --bench classify`; `EVGEST_BENCH_QUICK=1` for a short
 //! run (CI). Results: docs/PERFORMANCE.md.
 
-// The classifier is a binary crate; its network module only needs evgest, tract-onnx and
-// ndarray, so the bench compiles it in. Parts of it the bench does not call are allowed.
-#[allow(dead_code, unused_imports)]
-#[path = "../src/network.rs"]
-mod network;
-#[allow(dead_code)]
-#[path = "../src/stream.rs"]
-mod stream;
-
 use criterion::{Criterion, criterion_group, criterion_main};
+use evgest_classifier::{Inference, Network, WindowKey};
 use ndarray::{Array2, Array5};
-use network::Network;
 use std::hint::black_box;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -78,7 +69,7 @@ fn classify(c: &mut Criterion) {
     // windows back to back, repeated), a window every `stride` frames, each reusing what the
     // previous ones computed.
     assert!(
-        matches!(net.inference, network::Inference::Incremental { .. }),
+        matches!(net.inference, Inference::Incremental { .. }),
         "the default model streams: {}",
         net.inference
     );
@@ -101,7 +92,7 @@ fn classify(c: &mut Criterion) {
                     let picked: Vec<&[f32]> = (first..first + 15)
                         .map(|i| sequence[i as usize % sequence.len()].as_slice())
                         .collect();
-                    let key = stream::WindowKey { run: 0, first };
+                    let key = WindowKey { run: 0, first };
                     first += stride as u64;
                     worker
                         .classify_window(Some(key), black_box(&picked), false)

@@ -1,5 +1,5 @@
 //! The parts of a stage's life that face the operating system: signals, systemd's readiness,
-//! watchdog and stopping notifications, the common command-line options, the exit status.
+//! watchdog and stopping notifications, and the common command-line options.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -101,19 +101,5 @@ impl IpcArgs {
     }
     pub fn stats_interval(&self) -> std::time::Duration {
         std::time::Duration::from_millis(self.stats_interval_ms.max(10))
-    }
-}
-
-/// The exit status of a stage's `main`: 0, or 2 with the error (and its causes) on stderr.
-pub fn exit_code<E: std::fmt::Display>(
-    binary: &str,
-    result: Result<(), E>,
-) -> std::process::ExitCode {
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("{binary}: error: {e:#}");
-            std::process::ExitCode::from(2)
-        }
     }
 }

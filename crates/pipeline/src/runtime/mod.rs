@@ -60,7 +60,9 @@
 
 mod lifecycle;
 
-pub use lifecycle::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping, exit_code};
+pub use lifecycle::{IpcArgs, Shutdown, Watchdog, announce_ready, announce_stopping};
+mod shell;
+pub use shell::{StageMain, stage_main};
 
 use crate::ipc::{self, IpcError, Names, StageOutputs};
 use crate::stats::StatsRecorder;
