@@ -1,6 +1,8 @@
 //! Test harness: starts the real stage binaries as child processes, waits until each says
 //! it is ready, and stops them with SIGTERM (checking they exit cleanly).
 
+#![warn(missing_docs)]
+
 use evgest_pipeline::ipc;
 use evgest_wire::{FrameHeader, StageStats};
 use std::io::{BufRead, BufReader};

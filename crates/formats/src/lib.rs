@@ -43,6 +43,8 @@
 //! assert_eq!(events[1].t - events[0].t, 500);
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod aedat;
 pub mod aedat4;
 pub mod capture;

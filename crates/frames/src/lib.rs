@@ -34,6 +34,8 @@
 //! assert_eq!(made, [0, 1]);
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod accumulate;
 pub mod colormap;
 pub mod fit;

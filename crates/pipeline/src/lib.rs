@@ -40,6 +40,8 @@
 //! # Ok::<(), evgest_pipeline::ipc::IpcError>(())
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod camera;
 pub mod cell;
 pub mod gaps;

@@ -22,6 +22,8 @@
 //! assert!(png.starts_with(b"\x89PNG"));
 //! ```
 
+#![warn(missing_docs)]
+
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::Path;

@@ -31,6 +31,8 @@
 //! assert_eq!(plan.position().expected_next.as_deref(), Some("place"));
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod config;
 pub mod derive;
 pub mod evaluate;

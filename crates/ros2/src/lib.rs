@@ -33,6 +33,8 @@
 //! assert_eq!(bytes.len(), 44);
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod attachment;
 pub mod messages;
 pub mod names;

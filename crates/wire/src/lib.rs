@@ -5,6 +5,8 @@
 //! it. (The stages still copy into and out of samples; docs/ARCHITECTURE.md lists where.) Times: `*_ns` are wall-clock UNIX-epoch
 //! nanoseconds (comparable across processes); `t_*` are sensor µs.
 
+#![warn(missing_docs)]
+
 #[cfg(feature = "zero-copy")]
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 

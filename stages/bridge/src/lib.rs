@@ -1,6 +1,8 @@
 //! `evgest-bridge`: the classifier's classifications (iceoryx2) → JSON samples on Zenoh,
 //! for robot controllers (directly, or ROS 2 through rmw_zenoh).
 
+#![warn(missing_docs)]
+
 mod access;
 mod keys;
 mod live;

@@ -1,6 +1,8 @@
 //! `evgest-framer`: event batches → TBR frames → 64×64×3 model frames on `evgest/frames`;
 //! `evgest-framer offline`: the same frames from a recording, written as `.npy`.
 
+#![warn(missing_docs)]
+
 mod dataset;
 mod live;
 mod offline;
