@@ -1,7 +1,7 @@
 //! Test harness: starts the real stage binaries as child processes, waits until each says
 //! it is ready, and stops them with SIGTERM (checking they exit cleanly).
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 use evgest_pipeline::ipc;
 use evgest_wire::{FrameHeader, StageStats};
@@ -137,6 +137,7 @@ pub fn free_port() -> u16 {
 
 /// A running stage process with its stderr collected.
 pub struct Stage {
+    /// The binary's name (or the tool's program), as messages name it.
     pub name: String,
     child: Option<Child>,
     log: Arc<Mutex<Vec<String>>>,
@@ -221,10 +222,12 @@ impl Stage {
             .is_some_and(|c| c.try_wait().unwrap().is_none())
     }
 
+    /// The process id.
     pub fn pid(&self) -> u32 {
         self.child.as_ref().unwrap().id()
     }
 
+    /// The stderr lines so far, joined by newlines.
     pub fn log(&self) -> String {
         self.log.lock().unwrap().join("\n")
     }
@@ -352,10 +355,13 @@ pub fn run(binary: &str, args: &[&str]) -> String {
 /// The front of the pipeline most tests feed: acquire on a free loopback port and a framer,
 /// under a fresh prefix, both with stats every 100 ms.
 pub struct Front {
+    /// The service prefix both stages run under, fresh for the test.
     pub prefix: String,
     /// acquire's UDP address.
     pub to: String,
+    /// `evgest-acquire`, listening on `to`.
     pub acquire: Stage,
+    /// `evgest-framer`, framing what acquire publishes.
     pub framer: Stage,
 }
 
@@ -457,11 +463,17 @@ pub fn temp_dir(test: &str) -> PathBuf {
 
 /// Offline frames as `evgest-framer offline` writes them.
 pub struct OfflineFrames {
+    /// `frames.npy`: the model frames, `n × 64 × 64 × 3`.
     pub values: ndarray::Array4<f32>,
+    /// `tbr.npy`: the grey TBR images, `n × height × width`.
     pub tbr: ndarray::Array3<u8>,
+    /// `frames.json`: the sensor, fit, parameters, and each frame's `t_start`, `t_end` and
+    /// `events`.
     pub meta: serde_json::Value,
 }
 
+/// Runs `evgest-framer offline` on `recordings` (with the `extra` options) into a fresh
+/// temporary folder and reads back what it wrote; panics if it fails.
 pub fn offline_frames(recordings: &[&Path], extra: &[&str]) -> OfflineFrames {
     let out = temp_dir("offline");
     let mut args: Vec<String> = vec!["offline".into()];
@@ -479,7 +491,9 @@ pub fn offline_frames(recordings: &[&Path], extra: &[&str]) -> OfflineFrames {
 
 /// One datagram of a jAER stream, with the sensor time of its last event.
 pub struct Datagram {
+    /// Its last event's time in the recording, µs (before any time offset).
     pub last_t: i64,
+    /// The datagram as jAER sends it: sequence number, then address and timestamp words.
     pub bytes: Vec<u8>,
 }
 
@@ -552,9 +566,13 @@ pub fn latest_counter(stats: &[StageStats], stage: u32, name: &str) -> u64 {
 
 /// What a test subscriber saw of frames and stats.
 pub struct Received {
+    /// Each frame's header, in the order received.
     pub headers: Vec<FrameHeader>,
+    /// Each frame's model values (64 × 64 × 3).
     pub values: Vec<Vec<f32>>,
+    /// Each frame's grey TBR image.
     pub tbr: Vec<Vec<u8>>,
+    /// The stats samples of every stage, in the order they came.
     pub stats: Vec<StageStats>,
 }
 

@@ -52,10 +52,17 @@ pub const MAX_EVENTS: usize = 1 << 27;
 /// How the packets of a file are compressed (the `Ioheader`'s `compression` field).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Compression {
+    /// Code 0: packets are stored uncompressed.
     None,
+    /// Code 1: each packet is an LZ4 frame.
     Lz4,
+    /// Code 2: an LZ4 frame written at a higher compression level; read as
+    /// [`Compression::Lz4`] is.
     Lz4High,
+    /// Code 3: each packet is a zstd frame.
     Zstd,
+    /// Code 4: a zstd frame written at a higher compression level; read as
+    /// [`Compression::Zstd`] is.
     ZstdHigh,
 }
 
@@ -75,6 +82,8 @@ impl Compression {
 /// One stream of the file's description.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Stream {
+    /// The stream's id: the name of its `outInfo` node, and the int32 that starts each of
+    /// its packets.
     pub id: i32,
     /// `EVTS` (events), `FRME` (frames), `IMUS`, `TRIG`, …
     pub type_identifier: String,
@@ -85,10 +94,14 @@ pub struct Stream {
 /// What [`parse`] found besides the events.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Parsed {
+    /// The events of the event stream (the lowest `EVTS` id), in file order: raw address
+    /// fields (`Sensor::to_raw` of DV's image coordinates) and DV's absolute µs times.
     pub events: Vec<RawEvent>,
     /// The event stream's resolution, as the file gives it.
     pub sensor: Sensor,
+    /// How the header says every packet is compressed.
     pub compression: Compression,
+    /// Every stream the header's description lists, in the order it lists them.
     pub streams: Vec<Stream>,
     /// Packets of other streams (frames, IMU, triggers, further event streams), not read.
     pub skipped_packets: u64,

@@ -15,8 +15,11 @@ use crate::time::{Pixel, StreamClock, TimeBase};
 /// Words of a datagram that did not become events, by kind.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Skipped {
+    /// DVS events whose raw address lies outside the sensor's width × height.
     pub outside: u64,
+    /// APS (frame) and IMU samples (bit 31 set on DAVIS chips).
     pub aps_imu: u64,
+    /// External input events (bit 10 on DAVIS chips, bit 15 on the DVS128).
     pub external: u64,
 }
 
@@ -132,6 +135,7 @@ fn decode_words<const SWAP_BYTES: bool, const ADDRESS_FIRST: bool>(
 /// Events of a SPIF datagram from AEStream, and how many carried no timestamp.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct SpifDecoded {
+    /// Events whose coordinates lie outside the sensor's width × height, dropped.
     pub outside: u64,
     /// Events stamped with `recv_us`, the datagram's arrival, for want of their own time.
     pub receive_timed: u64,

@@ -35,7 +35,9 @@ pub struct Broken(pub String);
 /// What the header said.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct StreamInfo {
+    /// The camera the event stream's `sizeX`/`sizeY` describe.
     pub sensor: Sensor,
+    /// How every packet of the stream is compressed.
     pub compression: Compression,
     /// The id of the event stream's packets.
     pub events_id: i32,
@@ -44,6 +46,7 @@ pub struct StreamInfo {
 /// Packets seen, by what became of them.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct PacketCounts {
+    /// Event packets read whole, their events delivered.
     pub event_packets: u64,
     /// Packets of the description's other streams (frames, IMU, triggers).
     pub skipped_packets: u64,
@@ -58,12 +61,14 @@ pub struct NetworkStream {
     known_ids: Vec<i32>,
     buf: Vec<u8>,
     raw: Vec<RawEvent>,
+    /// The packets seen since the stream began, by what became of them.
     pub counts: PacketCounts,
     /// The last damaged packet's reason, for a message.
     pub last_damage: Option<String>,
 }
 
 impl NetworkStream {
+    /// A stream before its first byte: it waits for the header.
     pub fn new() -> NetworkStream {
         NetworkStream::default()
     }

@@ -14,14 +14,18 @@ use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 pub struct Event {
     /// Unwrapped sensor time in µs within the batch's epoch.
     pub t: i64,
+    /// Column in pixels, 0 at the left.
     pub x: u16,
+    /// Row in pixels, 0 at the top.
     pub y: u16,
     /// 1 = ON, 0 = OFF.
     pub on: u8,
+    /// Explicit padding to 16 bytes, so none is hidden; [`Event::new`] sets it to zero.
     pub _pad: [u8; 3],
 }
 
 impl Event {
+    /// An event at time `t` (µs) and pixel (`x`, `y`); `on` is the polarity, true = ON.
     pub fn new(t: i64, x: u16, y: u16, on: bool) -> Event {
         Event {
             t,

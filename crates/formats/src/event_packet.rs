@@ -29,13 +29,18 @@ use crate::sensor::Sensor;
 /// An encoding evgest reads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Encoding {
+    /// `evt3`: Prophesee EVT 3.0 words (metavision_driver).
     Evt3,
+    /// `mono`: 8-byte words, each an event `dt` ns after the packet's time base.
     Mono,
+    /// `libcaer`: libcaer's 8-byte polarity events (libcaer_driver).
     Libcaer,
+    /// `libcaer_cmp`: libcaer_driver's 16-bit tokens, its default encoding.
     LibcaerCmp,
 }
 
 impl Encoding {
+    /// Every encoding evgest reads.
     pub const ALL: [Encoding; 4] = [
         Encoding::Evt3,
         Encoding::Mono,
@@ -53,6 +58,7 @@ impl Encoding {
         }
     }
 
+    /// The encoding an `EventPacket::encoding` names, or `None` for one evgest does not read.
     pub fn from_name(name: &str) -> Option<Encoding> {
         Encoding::ALL.into_iter().find(|e| e.name() == name)
     }
@@ -80,6 +86,8 @@ pub struct PacketDecoder {
 }
 
 impl PacketDecoder {
+    /// A decoder for one stream's packets in `encoding` from a camera of `sensor`'s size;
+    /// an `evt3` stream starts with no time or address known yet.
     pub fn new(encoding: Encoding, sensor: Sensor) -> PacketDecoder {
         PacketDecoder {
             encoding,
@@ -88,10 +96,12 @@ impl PacketDecoder {
         }
     }
 
+    /// The encoding it decodes.
     pub fn encoding(&self) -> Encoding {
         self.encoding
     }
 
+    /// The geometry events are checked against.
     pub fn sensor(&self) -> Sensor {
         self.sensor
     }

@@ -40,25 +40,42 @@ impl Default for DatagramFormat {
 /// Why a datagram could not be decoded. The whole datagram is then dropped and counted.
 #[derive(Debug, Error, PartialEq, Eq)]
 pub enum DatagramError {
+    /// The datagram has no bytes.
     #[error("empty datagram")]
     Empty,
+    /// The format expects a sequence number, but the datagram is shorter than 4 bytes.
     #[error("datagram of {len} bytes is too short for its 4-byte sequence number")]
-    NoSequenceNumber { len: usize },
+    NoSequenceNumber {
+        /// The datagram's length in bytes (1–3).
+        len: usize,
+    },
+    /// Larger than [`MAX_DATAGRAM_BYTES`]: jAER never sends such a datagram.
     #[error(
         "datagram of {len} bytes is larger than jAER ever sends ({MAX_DATAGRAM_BYTES} bytes); \
          it is not from jAER's AEUnicastOutput"
     )]
-    Oversize { len: usize },
+    Oversize {
+        /// The datagram's length in bytes.
+        len: usize,
+    },
+    /// The bytes after the sequence number (if any) are not a whole number of 8-byte
+    /// events: usually the sender's jAER format options differ from the receiver's.
     #[error(
         "datagram of {len} bytes is not a whole number of 8-byte events after the header \
          ({trailing} bytes left over); check the sender's jAER format options"
     )]
-    PartialEvent { len: usize, trailing: usize },
+    PartialEvent {
+        /// The datagram's length in bytes.
+        len: usize,
+        /// The bytes left over after the whole events (1–7).
+        trailing: usize,
+    },
 }
 
 /// A decoded datagram: its sequence number and its event words, still raw.
 #[derive(Debug, Clone, Copy)]
 pub struct Datagram<'a> {
+    /// The sequence number, or `None` when the format sends none.
     pub sequence: Option<u32>,
     body: &'a [u8],
     format: DatagramFormat,
@@ -144,7 +161,6 @@ impl<'a> Datagram<'a> {
         self.body.is_empty()
     }
 
-    /// The `(address, timestamp)` pairs in order.
     /// The events' bytes (after the sequence number), whole events only.
     pub fn body(&self) -> &'a [u8] {
         self.body
@@ -155,6 +171,7 @@ impl<'a> Datagram<'a> {
         self.format
     }
 
+    /// The `(address, timestamp)` pairs in order; timestamps in µs.
     pub fn events(&self) -> impl Iterator<Item = (u32, i32)> + 'a {
         let f = self.format;
         self.body.chunks_exact(EVENT_BYTES).map(move |c| {

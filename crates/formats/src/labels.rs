@@ -12,8 +12,11 @@ use std::fmt::Write as _;
 /// A labelled stretch `[t_start, t_end)`, µs.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Labelled {
+    /// The action's name, as the file writes it.
     pub label: String,
+    /// The first µs of the stretch, in the recording's timestamps.
     pub t_start: i64,
+    /// The µs just after the stretch; [`parse`] refuses an end not after `t_start`.
     pub t_end: i64,
 }
 
@@ -21,7 +24,9 @@ pub struct Labelled {
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error("line {line}: {why}")]
 pub struct LabelsError {
+    /// The line of the file, from 1.
     pub line: usize,
+    /// What is wrong with it.
     pub why: String,
 }
 

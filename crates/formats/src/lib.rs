@@ -4,6 +4,8 @@
 //! crate alone.
 //!
 //! How the parts connect:
+//! - [`event`] is the event every decoder produces: a pixel in image coordinates, its
+//!   polarity and its µs time, 16 bytes with no padding.
 //! - [`sensor`] is a camera's geometry as data (presets for the cameras teams buy, or any
 //!   `WxH`) and the one place where raw address fields become image coordinates (jAER
 //!   shows `x = 239 − raw_x` on a DAVIS240C; EDAT24 `.npy` files hold raw x).
@@ -17,9 +19,12 @@
 //!   `libcaer`, `libcaer_cmp`).
 //! - Files: [`recording`] opens `.npy` ([`npy`]), AEDAT 2.0 ([`aedat`], which also writes
 //!   what jAER reads), AEDAT 4.0 ([`aedat4`]) and Prophesee EVT 2.0/3.0 `.raw`
-//!   ([`prophesee`]) recordings as raw events; [`pacing`] cuts a
+//!   ([`prophesee`]) recordings, and the event channel of `.mcap` files
+//!   ([`mcap_events`]), as raw events; [`pacing`] cuts a
 //!   recording into datagrams and paces them as jAER would stream them; [`capture`] reads
-//!   recorded datagrams back.
+//!   recorded datagrams back; [`labels`] reads and writes the files that say which action
+//!   happens when; [`huge`] allocates large event buffers on transparent huge pages where
+//!   Linux offers them.
 //!
 //! ```
 //! use evgest_formats::decode::decode_events;
@@ -43,7 +48,7 @@
 //! assert_eq!(events[1].t - events[0].t, 500);
 //! ```
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 pub mod aedat;
 pub mod aedat4;

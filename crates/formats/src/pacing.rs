@@ -10,7 +10,11 @@ use std::ops::Range;
 /// Datagram cutting options.
 #[derive(Clone, Copy, Debug)]
 pub struct Packing {
+    /// The most events in one datagram (default 1000, the paper's buffer), taken as
+    /// 1..=[`crate::jaer::MAX_EVENTS_PER_DATAGRAM`].
     pub events_per_datagram: usize,
+    /// A datagram ends before an event more than this many µs after its first one (default
+    /// 10 000).
     pub max_span_us: i64,
 }
 

@@ -67,6 +67,7 @@ impl EvtVersion {
 /// What a `.raw` file's header says.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct RawHeader {
+    /// The word format, from `% evt` or `% format`.
     pub version: EvtVersion,
     /// `(width, height)` from `% geometry` or `% format`, if the header gives one.
     pub size: Option<(u16, u16)>,
@@ -446,10 +447,14 @@ pub struct Decoder {
     /// Bytes of a word cut at a packet's end, kept for the next packet.
     partial: [u8; 4],
     partial_len: usize,
+    /// What the decoder framed, passed over and counted since it was made; kept across
+    /// [`Decoder::reset`].
     pub counts: DecodeCounts,
 }
 
 impl Decoder {
+    /// A decoder of `version` words from a camera of `sensor`'s size. It knows no time yet:
+    /// events before the first time high are dropped and counted.
     pub fn new(version: EvtVersion, sensor: Sensor) -> Decoder {
         Decoder {
             version,
@@ -479,6 +484,7 @@ impl Decoder {
         Decoder { offset, ..self }
     }
 
+    /// The word format it decodes.
     pub fn version(&self) -> EvtVersion {
         self.version
     }
@@ -749,9 +755,14 @@ impl Decoder {
 /// passed over.
 #[derive(Clone, Debug)]
 pub struct RawFile {
+    /// What the file's header said.
     pub header: RawHeader,
+    /// The sensor it was read as (the header's size, where it gives one, is the same).
     pub sensor: Sensor,
+    /// The events in file order, in image coordinates, µs time with the header's `t0`
+    /// added.
     pub events: Vec<Event>,
+    /// What the decoder framed, passed over and counted.
     pub counts: DecodeCounts,
 }
 
@@ -761,8 +772,11 @@ const CHUNK_BYTES: usize = 1 << 20;
 /// Why a `.raw` stream could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum RawError {
+    /// The bytes are not a `.raw` file evgest reads (header, a cut word, too many events):
+    /// the message says what.
     #[error(transparent)]
     Malformed(#[from] Malformed),
+    /// Reading the input failed.
     #[error("cannot read it")]
     Io(#[from] std::io::Error),
 }
@@ -988,6 +1002,7 @@ impl<W: std::io::Write> RawWriter<W> {
         Ok(())
     }
 
+    /// Events written so far (events outside the sensor are dropped, not counted).
     pub fn written(&self) -> u64 {
         self.written
     }

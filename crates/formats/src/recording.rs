@@ -16,16 +16,24 @@ use thiserror::Error;
 pub struct RawEvent {
     /// Sensor time in µs.
     pub t: i64,
+    /// jAER's raw x address field; the image column is `width − 1 − raw_x`
+    /// ([`Sensor::to_image`]).
     pub raw_x: u16,
+    /// jAER's raw y address field (0 = bottom row); the image row is `height − 1 − raw_y`.
     pub raw_y: u16,
+    /// Polarity: true = ON, false = OFF.
     pub on: bool,
 }
 
 /// A recording held in memory.
 #[derive(Clone, Debug)]
 pub struct Recording {
+    /// The camera the file was read as.
     pub sensor: Sensor,
+    /// The DVS events in file order; [`Recording::open`] checks that they lie inside the
+    /// sensor and that time never goes back.
     pub events: Vec<RawEvent>,
+    /// The file it was read from.
     pub source: PathBuf,
     /// Non-DVS words (APS, IMU, external) that the reader skipped.
     pub skipped_words: u64,
@@ -34,17 +42,31 @@ pub struct Recording {
 /// Why a recording could not be read. Every message names the file and what to do.
 #[derive(Debug, Error)]
 pub enum RecordingError {
+    /// The file could not be read (missing, a directory, no permission): `source` says why.
     #[error("{path}: cannot read the file")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// What the operating system reported.
         source: std::io::Error,
     },
+    /// The file was read but its bytes are not a recording evgest can use.
     #[error("{path}: {msg}")]
-    Format { path: PathBuf, msg: String },
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong and where, and what to do when something can be done.
+        msg: String,
+    },
+    /// The extension is not one of `.npy`, `.aedat`, `.aedat4`, `.raw`, `.mcap`: rename or
+    /// convert the file.
     #[error(
         "{path}: unknown recording type; expected a .npy (EDAT24 events), .aedat (jAER AEDAT 2.0), .aedat4 (iniVation DV AEDAT 4.0), .raw (Prophesee EVT 2.0/3.0) or .mcap (dvs_msgs/msg/EventArray events) file"
     )]
-    UnknownType { path: PathBuf },
+    UnknownType {
+        /// The file.
+        path: PathBuf,
+    },
 }
 
 impl RecordingError {
@@ -159,8 +181,11 @@ pub fn open_all(paths: &[PathBuf], sensor: Sensor) -> Result<Vec<Recording>, Rec
 /// Where each recording of a back-to-back sequence starts and ends in the joined timeline.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Segment {
+    /// The recording's file.
     pub source: PathBuf,
+    /// Its first event's time in the joined timeline, µs.
     pub t_start: i64,
+    /// Its last event's time in the joined timeline, µs (that event included).
     pub t_end: i64,
 }
 

@@ -45,9 +45,13 @@ impl AddressLayout {
 /// A camera with a preset: its name, size, address layout and what it is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Preset {
+    /// The name `--sensor` and files use, in lower case (`davis240c`).
     pub name: &'static str,
+    /// Columns, in pixels.
     pub width: u16,
+    /// Rows, in pixels.
     pub height: u16,
+    /// How its jAER address words hold an event.
     pub layout: AddressLayout,
     /// Who makes it and how it usually reaches evgest.
     pub about: &'static str,
@@ -129,7 +133,10 @@ pub enum AddressKind {
 /// The raw address fields of a DVS event, before any coordinate flip.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct RawDvs {
+    /// The x field of the address word (DAVIS: bits 21–12), counted from the side jAER
+    /// mirrors.
     pub raw_x: u16,
+    /// The y field of the address word (DAVIS: bits 30–22), 0 = bottom row.
     pub raw_y: u16,
     /// true = ON (brightness increase).
     pub on: bool,

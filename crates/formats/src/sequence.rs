@@ -27,7 +27,10 @@ const HALF: u32 = 1 << 30;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Verdict {
     /// Newer than anything before; `lost` datagrams were skipped over.
-    InOrder { lost: u64 },
+    InOrder {
+        /// Numbers between the previous highest and this one (0..[`WINDOW`]).
+        lost: u64,
+    },
     /// Older than the newest, not seen before: deliver it; it fills one gap.
     Reordered,
     /// Seen before: drop it.
@@ -47,7 +50,10 @@ pub enum Verdict {
     /// first, then this one. `skipped` numbers lie between the old highest and them; they
     /// are not counted as lost, since a renumbering (a restarted sender) and a long outage
     /// look the same.
-    JumpConfirmed { skipped: u64 },
+    JumpConfirmed {
+        /// Numbers strictly between the old highest and this one, the held one left out.
+        skipped: u64,
+    },
     /// Bit 31 set: jAER never sends such a number. Drop it.
     Invalid,
 }
@@ -121,6 +127,8 @@ impl SequenceTracker {
         self.mark(0);
     }
 
+    /// Judges the next datagram's number `seq` and remembers it; the first number a tracker
+    /// sees is `InOrder { lost: 0 }`.
     pub fn check(&mut self, seq: u32) -> Verdict {
         if seq > MODULUS_MASK {
             return Verdict::Invalid;

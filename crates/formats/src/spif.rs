@@ -29,6 +29,7 @@ pub struct SpifEvent {
     pub x: u16,
     /// Row, from the top.
     pub y: u16,
+    /// Polarity (bit 15): true = ON.
     pub on: bool,
     /// The sender's µs timestamp, if it sent one.
     pub t: Option<u32>,
@@ -37,13 +38,19 @@ pub struct SpifEvent {
 /// Why a datagram could not be decoded; the whole datagram is then dropped and counted.
 #[derive(Debug, Error, PartialEq, Eq)]
 pub enum SpifError {
+    /// The datagram has no bytes.
     #[error("empty datagram")]
     Empty,
+    /// The length is not a multiple of 4: not SPIF words (perhaps a jAER sender).
     #[error(
         "SPIF datagram of {len} bytes is not a whole number of 4-byte words; is the sender \
          AEStream's `output udp` (or jAER: then use --format jaer)?"
     )]
-    PartialWord { len: usize },
+    PartialWord {
+        /// The datagram's length in bytes.
+        len: usize,
+    },
+    /// The last word is an event with bit 31 clear, but no timestamp word follows it.
     #[error(
         "SPIF datagram ends with an event whose timestamp word is missing (bit 31 clear on \
          the last word); the sender cut the datagram short"

@@ -42,6 +42,8 @@ impl Default for TimeUnwrapper {
 }
 
 impl TimeUnwrapper {
+    /// An unwrapper that starts a new epoch on a step of more than `max_backward_us` back or
+    /// `max_forward_us` forward (µs); the first timestamp gives the first time.
     pub fn new(max_backward_us: i64, max_forward_us: i64) -> Self {
         TimeUnwrapper {
             last_raw: None,
@@ -114,8 +116,11 @@ pub enum TimeBase {
 /// 16-byte load stalled store forwarding: decoding ran 2–3× slower).
 #[derive(Clone, Copy, Debug)]
 pub struct Pixel {
+    /// Column in image coordinates, 0 at the left.
     pub x: u16,
+    /// Row in image coordinates, 0 at the top.
     pub y: u16,
+    /// Polarity: true = ON.
     pub on: bool,
 }
 

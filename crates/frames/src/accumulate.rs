@@ -49,9 +49,17 @@ pub enum Accumulation {
     #[default]
     Time,
     /// Frames of `events_per_frame` events, N bins of equal event counts.
-    Count { events_per_frame: u32 },
+    Count {
+        /// Events per frame; [`Accumulation::validate`] wants at least one per bin.
+        events_per_frame: u32,
+    },
     /// A bin ends when any `area_px × area_px` block received `area_events` events.
-    Area { area_px: u16, area_events: u32 },
+    Area {
+        /// The side of a square block, pixels (1..=1024).
+        area_px: u16,
+        /// The events one block must receive in a bin to end it (at least 1).
+        area_events: u32,
+    },
 }
 
 /// The variant alone, as the command line names it.
@@ -59,13 +67,17 @@ pub enum Accumulation {
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
+    /// Bins of equal time: [`Accumulation::Time`].
     #[default]
     Time,
+    /// Frames of a fixed event count: [`Accumulation::Count`].
     Count,
+    /// Bins that end on one block's event count: [`Accumulation::Area`].
     Area,
 }
 
 impl Mode {
+    /// The name the command line and configuration use: `time`, `count` or `area`.
     pub fn name(self) -> &'static str {
         match self {
             Mode::Time => "time",
@@ -137,6 +149,7 @@ impl Accumulation {
         })
     }
 
+    /// The variant without its parameters.
     pub fn mode(&self) -> Mode {
         match self {
             Accumulation::Time => Mode::Time,
@@ -145,6 +158,7 @@ impl Accumulation {
         }
     }
 
+    /// Whether bins end by time (the default).
     pub fn is_time(&self) -> bool {
         *self == Accumulation::Time
     }

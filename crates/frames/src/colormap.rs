@@ -11,8 +11,10 @@ use serde::{Deserialize, Serialize};
 /// The channel order a model was trained with (OpenCV's own order is BGR).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ChannelOrder {
+    /// Red, green, blue (`RGB`; tag 0).
     #[serde(rename = "RGB")]
     Rgb,
+    /// Blue, green, red, as OpenCV stores an image (`BGR`; tag 1); the default.
     #[default]
     #[serde(rename = "BGR")]
     Bgr,
@@ -27,6 +29,7 @@ impl ChannelOrder {
         }
     }
 
+    /// The order a frame header's tag names, or `None` for a tag other than 0 or 1.
     pub fn from_tag(tag: u8) -> Option<ChannelOrder> {
         match tag {
             0 => Some(ChannelOrder::Rgb),

@@ -12,8 +12,8 @@
 //! DAVIS346 for a 240×180 model), and otherwise maps the region onto the model's grid
 //! exactly (`N×N` bins where the ratio is a whole `N`, as 960×720 → 240×180; a rational
 //! scale where not, as 640×480 → 240×180, each TBR pixel taking 2 or 3 sensor columns).
-//! [`Fit::apply`] maps events, counting those outside the region. The fit for a camera of
-//! the model's own size is the identity, which [`Fit::apply`] passes through without
+//! [`FitMap::apply`] maps events, counting those outside the region. The fit for a camera of
+//! the model's own size is the identity, which [`FitMap::apply`] passes through without
 //! copying.
 
 use evgest_formats::event::Event;
@@ -21,9 +21,13 @@ use evgest_formats::event::Event;
 /// A rectangle of sensor pixels, in image coordinates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Roi {
+    /// The region's left column, pixels from the sensor's left edge.
     pub x: u16,
+    /// The region's top row, pixels from the sensor's top edge.
     pub y: u16,
+    /// Columns in the region, pixels.
     pub width: u16,
+    /// Rows in the region, pixels.
     pub height: u16,
 }
 
@@ -198,10 +202,12 @@ impl Fit {
         self.sensor
     }
 
+    /// The region of the sensor that events are cropped to.
     pub fn roi(&self) -> Roi {
         self.roi
     }
 
+    /// How the region's pixels become TBR pixels.
     pub fn scale(&self) -> Scale {
         self.scale
     }
@@ -276,6 +282,7 @@ pub struct FitMap {
 const OUTSIDE: u16 = u16::MAX;
 
 impl FitMap {
+    /// The tables of `fit`.
     pub fn new(fit: &Fit) -> FitMap {
         let roi = fit.roi;
         let axis = |end: u16, coordinate: &dyn Fn(u16) -> Option<u16>| -> Vec<u16> {

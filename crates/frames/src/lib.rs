@@ -34,7 +34,7 @@
 //! assert_eq!(made, [0, 1]);
 //! ```
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 pub mod accumulate;
 pub mod colormap;

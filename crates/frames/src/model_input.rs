@@ -20,6 +20,7 @@ pub struct FrameProcessor {
 }
 
 impl FrameProcessor {
+    /// A processor for grey TBR images of `width × height` pixels, coloured in `order`.
     pub fn new(width: u16, height: u16, order: ChannelOrder) -> Self {
         FrameProcessor {
             lut: colormap::jet(order),
@@ -35,6 +36,7 @@ impl FrameProcessor {
         }
     }
 
+    /// The channel order of the frames it makes.
     pub fn channel_order(&self) -> ChannelOrder {
         self.order
     }
@@ -52,7 +54,6 @@ impl FrameProcessor {
     }
 }
 
-/// Divides by the image's maximum; an all-zero image stays zero.
 /// The model frame of a TBR image without a single event: what a window is padded with
 /// where a sequence is shorter than the window (the dataset builder, the robustness
 /// evaluation).
@@ -63,6 +64,8 @@ pub fn empty_frame(width: u16, height: u16, order: ChannelOrder) -> Vec<f32> {
     out
 }
 
+/// Divides every value of `src` by the image's maximum into `out` (values in [0, 1], the
+/// f32 division's quotient bit for bit); an all-zero image gives zeros.
 pub fn normalize_by_max(src: &[u8], out: &mut [f32]) {
     let max = src.iter().copied().max().unwrap_or(0);
     if max == 0 {

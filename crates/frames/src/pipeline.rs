@@ -67,6 +67,8 @@ impl FramePipeline {
         }
     }
 
+    /// The fit events go through before TBR; the identity unless made by
+    /// [`FramePipeline::fitted`].
     pub fn fit(&self) -> &Fit {
         &self.fit
     }
@@ -76,10 +78,12 @@ impl FramePipeline {
         self.cropped
     }
 
+    /// The TBR framer the fitted events go to.
     pub fn tbr(&self) -> &TbrFramer {
         &self.tbr
     }
 
+    /// The channel order of the model frames.
     pub fn channel_order(&self) -> ChannelOrder {
         self.processor.channel_order()
     }
@@ -129,14 +133,18 @@ pub struct OfflineFrames {
     /// `(segment, index)` per frame, as a live framer numbers them: a skipped gap
     /// ([`crate::tbr::MAX_GAP_FRAMES`]) starts a new segment and passes over indices.
     pub positions: Vec<(u32, u64)>,
+    /// Columns of each TBR image (the fit's grid), pixels.
     pub width: u16,
+    /// Rows of each TBR image (the fit's grid), pixels.
     pub height: u16,
 }
 
 impl OfflineFrames {
+    /// The number of frames.
     pub fn len(&self) -> usize {
         self.spans.len()
     }
+    /// Whether there is no frame.
     pub fn is_empty(&self) -> bool {
         self.spans.is_empty()
     }

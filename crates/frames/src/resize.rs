@@ -89,6 +89,8 @@ struct Tap {
 }
 
 impl Resizer {
+    /// A resize from `src_w × src_h` to `dst_w × dst_h` pixels of `channels` bytes each.
+    /// Panics if any of them is 0.
     pub fn new(src_w: usize, src_h: usize, dst_w: usize, dst_h: usize, channels: usize) -> Self {
         assert!(src_w > 0 && src_h > 0 && dst_w > 0 && dst_h > 0 && channels > 0);
         let x = Axis::new(src_w, dst_w, true);
@@ -117,6 +119,7 @@ impl Resizer {
         r
     }
 
+    /// The source image's `(width, height)`, pixels.
     pub fn src_size(&self) -> (usize, usize) {
         (self.src_w, self.src_h)
     }

@@ -81,13 +81,17 @@ pub struct GreyFrame<'a> {
     pub index: u64,
     /// Sensor time covered: `[t_start, t_end)` µs.
     pub t_start: i64,
+    /// The µs just after the frame: `t_start + T` for time frames, the last event's
+    /// `t + 1` for count and area frames.
     pub t_end: i64,
     /// Events that fell into the frame.
     pub event_count: u32,
     /// Grows by one at every new stream or epoch ([`TbrFramer::finish`]) and every skipped
     /// gap: frames of one segment follow each other without a break.
     pub segment: u32,
+    /// Image columns, pixels.
     pub width: u16,
+    /// Image rows, pixels.
     pub height: u16,
     /// Row-major grey image, 0..=255.
     pub pixels: &'a [u8],
@@ -156,10 +160,12 @@ impl TbrFramer {
         }
     }
 
+    /// The frame period and bin count it frames with.
     pub fn params(&self) -> TbrParams {
         self.params
     }
 
+    /// How its bins end.
     pub fn accumulation(&self) -> Accumulation {
         self.accumulation
     }

@@ -225,38 +225,9 @@ pub fn run(args: UpArgs) -> Result<u8> {
         .filter(|s| *s != StageName::Bridge || file.has_section(s.section()))
         .filter(|s| !args.skip.contains(s))
         .collect();
-    let bin_dir = std::env::current_exe()?
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_default();
-    let binary = |s: StageName| {
-        let beside = bin_dir.join(s.binary());
-        if beside.exists() {
-            beside
-        } else {
-            PathBuf::from(s.binary())
-        }
-    };
+    let binaries = Binaries::beside_this_one()?;
     let user = run_as(&args.user, args.allow_root)?;
-
-    // Every stage's settings first: a broken file starts nothing.
-    for stage in &stages {
-        let out = as_user(Command::new(binary(*stage)), user.as_ref())
-            .arg("--config")
-            .arg(&cell_path)
-            .arg("--check-config")
-            .args(args.flags(*stage))
-            .stdin(Stdio::null())
-            .output()
-            .with_context(|| format!("starting {} --check-config", binary(*stage).display()))?;
-        if !out.status.success() {
-            bail!(
-                "{} refuses the cell file; nothing was started:\n{}",
-                stage.binary(),
-                String::from_utf8_lossy(&out.stderr).trim_end()
-            );
-        }
-    }
+    check_settings(&args, &stages, &binaries, &cell_path, user.as_ref())?;
 
     let dir = args.run.cell(&name);
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -269,38 +240,16 @@ pub fn run(args: UpArgs) -> Result<u8> {
         chown(&ipc_root, u)?;
     }
     let control_path = dir.join("control.sock");
-    if UnixStream::connect(&control_path).is_ok() {
-        bail!(
-            "cell {name} is already up (its launcher answers on {}); `evgest down {name}` first",
-            control_path.display()
-        );
-    }
-    let _ = std::fs::remove_file(&control_path);
-    let control = UnixListener::bind(&control_path)
-        .with_context(|| format!("listening on {}", control_path.display()))?;
-    control.set_nonblocking(true)?;
-
+    let control = listen_for_control(&control_path, &name)?;
     let mut supervised = Vec::new();
     for stage in &stages {
-        let path = dir.join(format!("{}.notify", stage.section()));
-        let _ = std::fs::remove_file(&path);
-        let notify = UnixDatagram::bind(&path)?;
-        notify.set_nonblocking(true)?;
-        if let Some(u) = &user {
-            chown(&path, u)?;
-        }
-        supervised.push(Supervised {
-            stage: *stage,
-            binary: binary(*stage),
-            flags: args.flags(*stage),
-            notify,
-            log: dir.join(format!("{}.log", stage.section())),
-            child: None,
-            state: State::Pending,
-            limit: StartLimit::default(),
-            restarts: 0,
-            last_exit: None,
-        });
+        supervised.push(Supervised::new(
+            *stage,
+            binaries.of(*stage),
+            args.flags(*stage),
+            &dir,
+            user.as_ref(),
+        )?);
     }
 
     let stop_signal = Arc::new(AtomicBool::new(false));
@@ -348,88 +297,15 @@ pub fn run(args: UpArgs) -> Result<u8> {
                 None => {}
             }
         }
-        // Notifications, exits, timeouts, starts.
+        // Notifications, exits, timeouts, starts; each stage starts once the one before
+        // it is ready.
         let mut previous_ready = true;
         for s in supervised.iter_mut() {
             s.read_notifications(now);
-            if let Some(status) = s.child.as_mut().and_then(|c| c.try_wait().ok().flatten()) {
-                s.child = None;
-                let what = describe_exit(status);
-                s.last_exit = Some(what.clone());
-                if status.success() {
-                    s.state = State::Stopped;
-                    ending = Some(if s.stage == StageName::Monitor {
-                        Ending::OperatorQuit
-                    } else {
-                        Ending::ExitedUnasked(format!(
-                            "{} {what} without being asked to stop; stopping the cell",
-                            s.stage.binary()
-                        ))
-                    });
-                } else if s.limit.try_start(now + policy.restart_after, &policy) {
-                    s.state = State::BackOff {
-                        at: now + policy.restart_after,
-                    };
-                    say(&format!(
-                        "{} {what}; starting it again in {} s (start {} of at most {} within {} s){}",
-                        s.stage.binary(),
-                        policy.restart_after.as_secs(),
-                        s.limit.recent(),
-                        policy.start_limit_burst,
-                        policy.start_limit_interval.as_secs(),
-                        last_words(&s.log, 1)
-                            .map(|w| format!("; the last line of its log: {w}"))
-                            .unwrap_or_default()
-                    ));
-                } else {
-                    s.state = State::Stopped;
-                    ending = Some(Ending::GaveUp(format!(
-                        "{} failed {} times within {} s ({what}); giving up on it and stopping the \
-                         cell. Its last words (log {}):\n{}",
-                        s.stage.binary(),
-                        policy.start_limit_burst,
-                        policy.start_limit_interval.as_secs(),
-                        s.log.display(),
-                        last_words(&s.log, 5).unwrap_or_else(|| "(nothing)".into())
-                    )));
-                }
+            if let Some(e) = s.reap(now, &policy) {
+                ending = Some(e);
             }
-            match s.state {
-                State::Starting { since } if now - since > policy.start_timeout => {
-                    say(&format!(
-                        "{} not ready after {} s: killing it",
-                        s.stage.binary(),
-                        policy.start_timeout.as_secs()
-                    ));
-                    s.signal(Signal::SIGKILL);
-                }
-                State::Running { beat, .. } if now - beat > policy.watchdog => {
-                    say(&format!(
-                        "{}: no watchdog heartbeat for {} s: aborting it (SIGABRT)",
-                        s.stage.binary(),
-                        policy.watchdog.as_secs()
-                    ));
-                    s.signal(Signal::SIGABRT);
-                    s.state = State::Aborting { since: now };
-                }
-                State::Aborting { since } if now - since > policy.stop_timeout => {
-                    say(&format!(
-                        "{} did not end {} s after SIGABRT: killing it (SIGKILL)",
-                        s.stage.binary(),
-                        policy.stop_timeout.as_secs()
-                    ));
-                    s.signal(Signal::SIGKILL);
-                    s.state = State::Aborting { since: now };
-                }
-                State::Pending if previous_ready && s.limit.try_start(now, &policy) => {
-                    s.start(&env, &policy)?;
-                }
-                State::BackOff { at } if now >= at => {
-                    s.restarts += 1;
-                    s.start(&env, &policy)?;
-                }
-                _ => {}
-            }
+            s.advance(now, previous_ready, &env, &policy)?;
             previous_ready = matches!(s.state, State::Running { .. });
             if ending.is_some() {
                 break;
@@ -466,6 +342,77 @@ pub fn run(args: UpArgs) -> Result<u8> {
     Ok(ending.code())
 }
 
+/// Where the stages' executables are: beside this one (an installed or built tree), else
+/// found on the `PATH`.
+struct Binaries {
+    dir: PathBuf,
+}
+
+impl Binaries {
+    fn beside_this_one() -> Result<Binaries> {
+        Ok(Binaries {
+            dir: std::env::current_exe()?
+                .parent()
+                .map(Path::to_path_buf)
+                .unwrap_or_default(),
+        })
+    }
+
+    fn of(&self, s: StageName) -> PathBuf {
+        let beside = self.dir.join(s.binary());
+        if beside.exists() {
+            beside
+        } else {
+            PathBuf::from(s.binary())
+        }
+    }
+}
+
+/// Every stage's settings first (`--check-config`): a broken file starts nothing.
+fn check_settings(
+    args: &UpArgs,
+    stages: &[StageName],
+    binaries: &Binaries,
+    cell_path: &Path,
+    user: Option<&User>,
+) -> Result<()> {
+    for stage in stages {
+        let binary = binaries.of(*stage);
+        let out = as_user(Command::new(&binary), user)
+            .arg("--config")
+            .arg(cell_path)
+            .arg("--check-config")
+            .args(args.flags(*stage))
+            .stdin(Stdio::null())
+            .output()
+            .with_context(|| format!("starting {} --check-config", binary.display()))?;
+        if !out.status.success() {
+            bail!(
+                "{} refuses the cell file; nothing was started:\n{}",
+                stage.binary(),
+                String::from_utf8_lossy(&out.stderr).trim_end()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The launcher's control socket (`evgest status` / `evgest down`), refused when a
+/// launcher of the cell already answers on it.
+fn listen_for_control(path: &Path, name: &str) -> Result<UnixListener> {
+    if UnixStream::connect(path).is_ok() {
+        bail!(
+            "cell {name} is already up (its launcher answers on {}); `evgest down {name}` first",
+            path.display()
+        );
+    }
+    let _ = std::fs::remove_file(path);
+    let control =
+        UnixListener::bind(path).with_context(|| format!("listening on {}", path.display()))?;
+    control.set_nonblocking(true)?;
+    Ok(control)
+}
+
 /// What every stage of the cell is started with.
 struct Launch<'a> {
     cell: &'a Path,
@@ -475,6 +422,131 @@ struct Launch<'a> {
 }
 
 impl Supervised {
+    /// A stage not started yet, with its notification socket bound in `dir`.
+    fn new(
+        stage: StageName,
+        binary: PathBuf,
+        flags: Vec<String>,
+        dir: &Path,
+        user: Option<&User>,
+    ) -> Result<Supervised> {
+        let path = dir.join(format!("{}.notify", stage.section()));
+        let _ = std::fs::remove_file(&path);
+        let notify = UnixDatagram::bind(&path)?;
+        notify.set_nonblocking(true)?;
+        if let Some(u) = user {
+            chown(&path, u)?;
+        }
+        Ok(Supervised {
+            stage,
+            binary,
+            flags,
+            notify,
+            log: dir.join(format!("{}.log", stage.section())),
+            child: None,
+            state: State::Pending,
+            limit: StartLimit::default(),
+            restarts: 0,
+            last_exit: None,
+        })
+    }
+
+    /// If the stage's process ended: a clean exit ends the cell (the monitor's is the
+    /// operator quitting), a failure is started again after a pause, until the start limit
+    /// is spent and the cell gives up.
+    fn reap(&mut self, now: Instant, policy: &Policy) -> Option<Ending> {
+        let status = self.child.as_mut()?.try_wait().ok().flatten()?;
+        self.child = None;
+        let what = describe_exit(status);
+        self.last_exit = Some(what.clone());
+        if status.success() {
+            self.state = State::Stopped;
+            return Some(if self.stage == StageName::Monitor {
+                Ending::OperatorQuit
+            } else {
+                Ending::ExitedUnasked(format!(
+                    "{} {what} without being asked to stop; stopping the cell",
+                    self.stage.binary()
+                ))
+            });
+        }
+        if self.limit.try_start(now + policy.restart_after, policy) {
+            self.state = State::BackOff {
+                at: now + policy.restart_after,
+            };
+            say(&format!(
+                "{} {what}; starting it again in {} s (start {} of at most {} within {} s){}",
+                self.stage.binary(),
+                policy.restart_after.as_secs(),
+                self.limit.recent(),
+                policy.start_limit_burst,
+                policy.start_limit_interval.as_secs(),
+                last_words(&self.log, 1)
+                    .map(|w| format!("; the last line of its log: {w}"))
+                    .unwrap_or_default()
+            ));
+            return None;
+        }
+        self.state = State::Stopped;
+        Some(Ending::GaveUp(format!(
+            "{} failed {} times within {} s ({what}); giving up on it and stopping the \
+             cell. Its last words (log {}):\n{}",
+            self.stage.binary(),
+            policy.start_limit_burst,
+            policy.start_limit_interval.as_secs(),
+            self.log.display(),
+            last_words(&self.log, 5).unwrap_or_else(|| "(nothing)".into())
+        )))
+    }
+
+    /// What time asks of the stage now: a start not ready in time is killed, a silent
+    /// watchdog aborts it, an abort that does not end is killed, a pending stage starts
+    /// when the one before is ready, a backed-off one when its pause is over.
+    fn advance(
+        &mut self,
+        now: Instant,
+        previous_ready: bool,
+        env: &Launch,
+        policy: &Policy,
+    ) -> Result<()> {
+        match self.state {
+            State::Starting { since } if now - since > policy.start_timeout => {
+                say(&format!(
+                    "{} not ready after {} s: killing it",
+                    self.stage.binary(),
+                    policy.start_timeout.as_secs()
+                ));
+                self.signal(Signal::SIGKILL);
+            }
+            State::Running { beat, .. } if now - beat > policy.watchdog => {
+                say(&format!(
+                    "{}: no watchdog heartbeat for {} s: aborting it (SIGABRT)",
+                    self.stage.binary(),
+                    policy.watchdog.as_secs()
+                ));
+                self.signal(Signal::SIGABRT);
+                self.state = State::Aborting { since: now };
+            }
+            State::Aborting { since } if now - since > policy.stop_timeout => {
+                say(&format!(
+                    "{} did not end {} s after SIGABRT: killing it (SIGKILL)",
+                    self.stage.binary(),
+                    policy.stop_timeout.as_secs()
+                ));
+                self.signal(Signal::SIGKILL);
+                self.state = State::Aborting { since: now };
+            }
+            State::Pending if previous_ready && self.limit.try_start(now, policy) => {
+                self.start(env, policy)?;
+            }
+            State::BackOff { at } if now >= at => {
+                self.restarts += 1;
+                self.start(env, policy)?;
+            }
+            _ => {}
+        }
+        Ok(())
+    }
     fn start(&mut self, env: &Launch<'_>, policy: &Policy) -> Result<()> {
         let log = File::options()
             .create(true)

@@ -11,7 +11,7 @@
 //! - [`training`]: the windows, splits and augmentations of a training set, shared by
 //!   `evgest-framer dataset` and the benchmarks.
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 pub mod frame_fit;
 pub mod sidecar;

@@ -18,7 +18,9 @@ pub const SCHEMA: &str = "evgest-model/1";
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum OutputKind {
+    /// Probabilities, used as they are.
     Probabilities,
+    /// Logits: the classifier puts them through softmax.
     Logits,
 }
 
@@ -26,17 +28,28 @@ pub enum OutputKind {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Sidecar {
+    /// The schema tag; must be [`SCHEMA`].
     pub schema: String,
+    /// The model's name, not empty: what classifications and stats call it.
     pub name: String,
+    /// Free text about the model, for people; absent = empty.
     #[serde(default)]
     pub description: String,
     /// False for test models with random weights: their predictions mean nothing.
     pub trained: bool,
+    /// The class names, in the order of the network's outputs; 1..=16
+    /// ([`evgest_wire::MAX_CLASSES`]).
     pub classes: Vec<String>,
+    /// The channel order of the frames it was trained on; the classifier swaps the channels
+    /// of frames made in the other order.
     pub channel_order: ChannelOrder,
+    /// What the network outputs: probabilities or logits.
     pub output: OutputKind,
+    /// Frames per window the model classifies, at least 1.
     pub window: usize,
+    /// Frames from one window to the next, 1..=`window`; the classifier's default stride.
     pub stride: usize,
+    /// The TBR parameters (period, bins) of the frames it was trained on.
     pub tbr: TbrParams,
     /// How the frames it was trained on were accumulated; absent = `time`, which is what
     /// every sidecar written before count and area existed means.
@@ -57,7 +70,9 @@ pub struct Sidecar {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Geometry {
+    /// Width, pixels.
     pub width: u16,
+    /// Height, pixels.
     pub height: u16,
 }
 
@@ -72,6 +87,7 @@ pub const DEFAULT_GEOMETRY: Geometry = Geometry {
 pub const GEOMETRY_TOLERANCE: f64 = 1.5;
 
 impl Geometry {
+    /// `(width, height)`, pixels.
     pub fn size(self) -> (u16, u16) {
         (self.width, self.height)
     }
@@ -99,8 +115,11 @@ impl std::fmt::Display for Geometry {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StreamSpec {
+    /// The convolution levels, input side first; at least one.
     pub levels: Vec<StreamLevel>,
+    /// File name of the head part, next to the model (no folders).
     pub head: String,
+    /// Steps the head takes: what a window leaves after every level's pooling.
     pub head_steps: usize,
     /// What the trainer measured: the parts composed (onnxruntime) against Keras.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -111,7 +130,9 @@ pub struct StreamSpec {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StreamLevel {
+    /// File name of the level's part, next to the model (no folders).
     pub model: String,
+    /// Steps whose maximum makes one step of the next level; at least 1.
     pub temporal_pool: usize,
 }
 
@@ -165,6 +186,7 @@ pub struct InvalidSidecar(pub String);
 /// Why a model's sidecar could not be used; each variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum SidecarError {
+    /// The sidecar file could not be read (missing, unreadable).
     #[error(
         "{}: cannot read the model's sidecar; every model needs a JSON file next to it naming \
          its classes, channel order, window, stride and TBR parameters (see docs/TRAINING.md, \
@@ -172,17 +194,26 @@ pub enum SidecarError {
         path.display()
     )]
     Read {
+        /// The sidecar's path.
         path: PathBuf,
+        /// Why reading failed.
         source: std::io::Error,
     },
+    /// The file is not a sidecar's JSON: malformed, a field missing, unknown or of the
+    /// wrong type.
     #[error("{}: not a valid sidecar", path.display())]
     Json {
+        /// The sidecar's path.
         path: PathBuf,
+        /// What the parser found.
         source: serde_json::Error,
     },
+    /// The sidecar parsed, but a setting cannot describe a model.
     #[error("{}: {reason}", path.display())]
     Invalid {
+        /// The sidecar's path.
         path: PathBuf,
+        /// The setting, and what is wrong with it.
         reason: InvalidSidecar,
     },
 }
@@ -209,6 +240,9 @@ impl Sidecar {
         Ok(card)
     }
 
+    /// Checks what parsing cannot: the schema, a name, 1..=16 classes, window and stride,
+    /// TBR, accumulation, the streaming parts and the geometry; the error names the first
+    /// setting that is wrong.
     pub fn validate(&self) -> Result<(), InvalidSidecar> {
         let invalid = |why: String| Err(InvalidSidecar(why));
         if self.schema != SCHEMA {
@@ -249,6 +283,7 @@ impl Sidecar {
         self.geometry.unwrap_or(DEFAULT_GEOMETRY)
     }
 
+    /// The window it names: `window` frames, every `stride` frames.
     pub fn window_spec(&self) -> WindowSpec {
         WindowSpec {
             length: self.window,

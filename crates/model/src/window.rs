@@ -14,11 +14,14 @@ pub struct InvalidWindow(pub String);
 /// A window length and stride; stride 1 = 93 % overlap at length 15, stride 2 = 87 %.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct WindowSpec {
+    /// Frames per window; at least 1.
     pub length: usize,
+    /// Frames from one window to the next; 1..=`length`.
     pub stride: usize,
 }
 
 impl WindowSpec {
+    /// Refuses a length of 0 or a stride outside 1..=`length`; the message says which.
     pub fn validate(&self) -> Result<(), InvalidWindow> {
         if self.length == 0 {
             return Err(InvalidWindow("window length must be at least 1".into()));
@@ -56,6 +59,7 @@ pub struct SlidingWindow<T> {
 }
 
 impl<T> SlidingWindow<T> {
+    /// An empty window of `spec`'s length and stride.
     pub fn new(spec: WindowSpec) -> Self {
         SlidingWindow {
             spec,
@@ -67,6 +71,7 @@ impl<T> SlidingWindow<T> {
         }
     }
 
+    /// Its length and stride.
     pub fn spec(&self) -> WindowSpec {
         self.spec
     }

@@ -37,6 +37,8 @@ use evgest_wire::{COMMON_SECTION, StageName};
 // The options a stage's service mode adds for the cell file (a plain comment: clap would
 // take a doc comment of a flattened struct for the stage's own description).
 #[derive(clap::Args, Clone, Debug, Default)]
+// Its field docs are --help text for a terminal ("[section]"), not rustdoc links.
+#[allow(missing_docs, rustdoc::broken_intra_doc_links)]
 pub struct CellArgs {
     /// The cell file (TOML): this stage's [section] and [cell]; flags given here override it.
     #[arg(long, value_name = "FILE")]
@@ -50,17 +52,31 @@ pub struct CellArgs {
 /// What is wrong with a cell file; the message names the file, the line and what is allowed.
 #[derive(Debug, thiserror::Error)]
 pub enum CellError {
+    /// The file could not be read.
     #[error("{}: cannot read the cell file", path.display())]
     Read {
+        /// The cell file.
         path: PathBuf,
+        /// Why reading failed.
         source: std::io::Error,
     },
+    /// The file is not valid TOML.
     #[error("{}: not valid TOML: {message}", path.display())]
-    Toml { path: PathBuf, message: String },
+    Toml {
+        /// The cell file.
+        path: PathBuf,
+        /// The TOML parser's message, on one line.
+        message: String,
+    },
+    /// A line of the file is refused: an unknown section or key, a key in the wrong
+    /// section or outside any, a value of the wrong type or one the option does not take.
     #[error("{}:{line}: {message}", path.display())]
     At {
+        /// The cell file.
         path: PathBuf,
+        /// The line, from 1.
         line: usize,
+        /// What is wrong, and what is allowed.
         message: String,
     },
 }
@@ -98,6 +114,7 @@ pub struct CellFile {
 }
 
 impl CellFile {
+    /// Reads the file at `path` and checks its shape ([`CellFile::parse`]).
     pub fn read(path: &Path) -> Result<CellFile, CellError> {
         let text = std::fs::read_to_string(path).map_err(|source| CellError::Read {
             path: path.to_path_buf(),
@@ -174,6 +191,7 @@ impl CellFile {
         })
     }
 
+    /// The file it was read from.
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -440,14 +458,21 @@ pub fn common_options() -> Vec<String> {
 
 /// What a parse gave: arguments to run with, or (`--check-config`) those and the report.
 pub enum Parsed<C> {
+    /// Run with these arguments.
     Run(C),
+    /// `--check-config`: the arguments, and the report to print: every setting as TOML
+    /// with where it came from.
     Check(C, String),
 }
 
+/// Why a stage's command line and cell file gave no arguments to run with.
 #[derive(Debug, thiserror::Error)]
 pub enum ParseError {
+    /// clap refused the command line, or it asked for `--help` or `--version` (clap's
+    /// error prints the text and gives the exit code).
     #[error(transparent)]
     Clap(#[from] clap::Error),
+    /// The cell file is wrong.
     #[error(transparent)]
     Cell(#[from] CellError),
 }

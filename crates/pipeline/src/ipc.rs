@@ -48,42 +48,59 @@ pub const FRAME_HISTORY: usize = 15;
 /// of iceoryx2 is kept as the source.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
+    /// iceoryx2 refused a node or service name.
     #[error("'{name}' is not a valid iceoryx2 name (check --ipc-prefix)")]
     Name {
+        /// The name refused.
         name: String,
+        /// iceoryx2's reason.
         #[source]
         source: Box<dyn Error + Send + Sync>,
     },
+    /// The process's iceoryx2 node could not be created.
     #[error("creating the iceoryx2 node (is /dev/shm writable and not full?)")]
     Node(#[source] iceoryx2::node::NodeCreationFailure),
+    /// A stream's service (pub-sub or event) could neither be opened nor created.
     #[error(
         "opening the shared-memory service '{service}' (another evgest of a different \
          version may hold it: stop that one, or use another --ipc-prefix)"
     )]
     Open {
+        /// The service's name (`NAME (event)` for the event service).
         service: String,
+        /// iceoryx2's error.
         #[source]
         source: Box<dyn Error + Send + Sync>,
     },
+    /// A port of a service could not be created.
     #[error(
         "creating the {port} on '{service}' (every port of the service may be taken: \
          stop a stage or tool that uses it, or use another --ipc-prefix)"
     )]
     Port {
+        /// Which port: `publisher`, `subscriber`, `notifier` or `listener`.
         port: &'static str,
+        /// The service's name.
         service: String,
+        /// iceoryx2's error.
         #[source]
         source: Box<dyn Error + Send + Sync>,
     },
+    /// The WaitSet could not be created.
     #[error("creating the WaitSet")]
     WaitSet(#[source] iceoryx2::waitset::WaitSetCreateError),
+    /// An input's listener could not be attached to the WaitSet.
     #[error("attaching an input to the WaitSet")]
     Attach(#[source] iceoryx2::waitset::WaitSetAttachmentError),
+    /// Waiting in the WaitSet failed.
     #[error("waiting for input")]
     Wait(#[source] iceoryx2::waitset::WaitSetRunError),
+    /// A subscriber could not take its next sample.
     #[error("receiving from '{service}'")]
     Receive {
+        /// The stream's service name.
         service: String,
+        /// iceoryx2's error.
         #[source]
         source: iceoryx2::port::ReceiveError,
     },
@@ -108,26 +125,33 @@ pub struct Names {
 }
 
 impl Names {
+    /// The names under `prefix` (trailing `/`s dropped).
     pub fn new(prefix: &str) -> Names {
         Names {
             prefix: prefix.trim_end_matches('/').to_string(),
         }
     }
+    /// `PREFIX/events`: event batches, a [`BatchHeader`] and its [`Event`]s.
     pub fn events(&self) -> String {
         format!("{}/events", self.prefix)
     }
+    /// `PREFIX/frames`: [`Frame`]s.
     pub fn frames(&self) -> String {
         format!("{}/frames", self.prefix)
     }
+    /// `PREFIX/classifications`: [`Classification`]s.
     pub fn classifications(&self) -> String {
         format!("{}/classifications", self.prefix)
     }
+    /// `PREFIX/stats`: every stage's [`StageStats`].
     pub fn stats(&self) -> String {
         format!("{}/stats", self.prefix)
     }
+    /// `PREFIX/trace`: every stage's [`TraceRecord`]s.
     pub fn trace(&self) -> String {
         format!("{}/trace", self.prefix)
     }
+    /// `PREFIX/robot`: what bridges told robots, a [`RobotHeader`] and its JSON bytes.
     pub fn robot(&self) -> String {
         format!("{}/robot", self.prefix)
     }
@@ -136,9 +160,14 @@ impl Names {
 /// Queue sizes of one stream.
 #[derive(Clone, Copy, Debug)]
 pub struct Qos {
+    /// The latest samples a subscriber that connects later is given (0: none).
     pub history: usize,
+    /// Samples a subscriber's queue holds unread (at least `history`); a sample that
+    /// finds the queue full is not delivered to that subscriber.
     pub buffer: usize,
+    /// Most publishers the service admits.
     pub max_publishers: usize,
+    /// Most subscribers the service admits.
     pub max_subscribers: usize,
 }
 
@@ -310,6 +339,7 @@ fn open_event(
 
 /// The sending half of a stream: publisher, its service (to count subscribers) and notifier.
 pub struct Sender<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'static> {
+    /// The iceoryx2 publisher, to loan and send samples with.
     pub publisher: Publisher<ipc::Service, P, H>,
     service: PubSubFactory<ipc::Service, P, H>,
     notifier: Notifier<ipc::Service>,
@@ -334,7 +364,9 @@ impl<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend> Sender<P, H> {
 
 /// The receiving half of a stream: subscriber and the listener a WaitSet waits on.
 pub struct Receiver<P: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend + 'static> {
+    /// The iceoryx2 subscriber the samples come from.
     pub subscriber: Subscriber<ipc::Service, P, H>,
+    /// The listener the sender notifies after sending; what a WaitSet waits on.
     pub listener: Listener,
     /// The stream's service name, for errors.
     name: String,
@@ -531,12 +563,15 @@ pub const SWEEP_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// The statistics and trace outputs every stage has.
 pub struct StageOutputs {
+    /// The stage's [`StageStats`], one per stats interval.
     pub stats: Sender<StageStats, ()>,
+    /// The stage's [`TraceRecord`]s, one per cycle while a recorder listens.
     pub trace: Sender<TraceRecord, ()>,
     swept: std::cell::Cell<std::time::Instant>,
 }
 
 impl StageOutputs {
+    /// Opens both senders on `node`, under `names`.
     pub fn open(node: &Node<ipc::Service>, names: &Names) -> Result<StageOutputs, IpcError> {
         Ok(StageOutputs {
             stats: stats_sender(node, names)?,

@@ -32,6 +32,7 @@ pub enum GraceMode {
 pub const MIN_GRACE: Duration = Duration::from_millis(2);
 /// What `auto` adds to the largest recent lateness: a quarter of it and 1 ms.
 pub const MARGIN_FACTOR: f64 = 1.25;
+/// The fixed part of that margin, added after [`MARGIN_FACTOR`]: 1 ms.
 pub const MARGIN: Duration = Duration::from_millis(1);
 /// How long one bucket of largest lateness lasts; the grace remembers one to two of them,
 /// and stays at the ceiling until the first is whole.
@@ -53,6 +54,8 @@ pub struct LateGrace {
 }
 
 impl LateGrace {
+    /// A grace of `mode` under `ceiling` (`--late-grace-ms`), at the ceiling until it has
+    /// measured a whole [`BUCKET`].
     pub fn new(mode: GraceMode, ceiling: Duration) -> LateGrace {
         LateGrace {
             mode,

@@ -40,7 +40,7 @@
 //! # Ok::<(), evgest_pipeline::ipc::IpcError>(())
 //! ```
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 pub mod camera;
 pub mod cell;

@@ -53,6 +53,7 @@ pub const CYCLE_TIMING: &str = "cycle";
 /// A list of counters or timed steps declared with [`declare_stats!`](crate::declare_stats): the enum's value is
 /// the index, `NAMES` holds the names in the same order.
 pub trait StatList: Copy + Into<usize> + 'static {
+    /// The entries' names, in the order of their indices (wire order).
     const NAMES: &'static [&'static str];
 }
 
@@ -179,6 +180,7 @@ impl StatsRecorder {
         self.instance = Name::new(instance);
     }
 
+    /// Adds `n` to a counter.
     #[inline]
     pub fn add(&mut self, counter: impl Into<usize>, n: u64) {
         self.counters[counter.into()] += n;
@@ -199,17 +201,18 @@ impl StatsRecorder {
         *c = c.saturating_sub(n);
     }
 
+    /// A counter's value now.
     pub fn get(&self, counter: impl Into<usize>) -> u64 {
         self.counters[counter.into()]
     }
 
-    /// Records one duration of step `timing`.
     /// Records one processing cycle ([`CYCLE_TIMING`], the last timing).
     #[inline]
     pub fn time_cycle(&mut self, d: Duration) {
         self.time(self.timing_names.len() - 1, d);
     }
 
+    /// Records one duration of step `timing`.
     #[inline]
     pub fn time(&mut self, timing: impl Into<usize>, d: Duration) {
         let timing = timing.into();

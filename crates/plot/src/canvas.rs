@@ -202,7 +202,7 @@ impl Canvas {
     }
 
     /// Draws `text` turned 90° anticlockwise (reading upwards), as for a y-axis label. Its
-    /// bounding box has its top-left corner at (x, y) and is [`text_height`] wide (plus
+    /// bounding box has its top-left corner at (x, y) and is [`text_height`](crate::text_height) wide (plus
     /// the descenders, on its right) and [`text_width`] tall.
     pub fn text_up(&mut self, x: i32, y: i32, text: &str, colour: Rgb, scale: u32) {
         let s = scale as i64;

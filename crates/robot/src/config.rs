@@ -103,32 +103,49 @@ impl Config {
 /// Why a config could not be used; the message names the setting, the chain the cause.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
+    /// The config file could not be read.
     #[error("{}: cannot read the config", path.display())]
     Read {
+        /// The config file.
         path: PathBuf,
+        /// Why it could not be read.
         source: std::io::Error,
     },
+    /// What was wrong in a config file ([`Config::from_path`]).
     #[error("{}", path.display())]
     In {
+        /// The config file.
         path: PathBuf,
+        /// What was wrong in it.
         source: Box<ConfigError>,
     },
+    /// A top-level key or section that is neither `plan` nor a section of a cell file: the
+    /// key, then the cell file's section names joined by `], [`.
     #[error(
         "unknown key or section `{0}`: a config has `plan`, [validation] and the cell file's [{1}]"
     )]
     Unknown(String, String),
+    /// Not TOML, or a `[validation]` setting that is unknown or of the wrong type.
     #[error("not a valid config")]
     Toml(#[source] toml::de::Error),
+    /// A `[validation]` value that cannot work.
     #[error(transparent)]
     Validation(#[from] InvalidValidation),
+    /// The plan file that `plan` names could not be used.
     #[error(transparent)]
     Plan(#[from] PlanError),
+    /// An inline `[plan]` table that is not a plan: a field missing, unknown or of the
+    /// wrong type.
     #[error("[plan]")]
     InlinePlan(#[source] toml::de::Error),
+    /// An inline `[plan]` that cannot be followed ([`Plan::validate`]).
     #[error("[plan]: {0}")]
     InlinePlanInvalid(InvalidPlan),
+    /// `plan` is neither a path string nor a table: the value as written.
     #[error("plan = {0}: give a plan file's path or a [plan] table with steps")]
     PlanValue(String),
+    /// A plan without validation, from the file or the flags: a plan follows validated
+    /// actions only.
     #[error(
         "a plan needs validated actions: add a [validation] section (the defaults are fine: \
          an empty [validation] line) or, for the bridge, --validate"

@@ -11,7 +11,10 @@ use evgest_wire::Classification;
 /// The payloads one classification gives, besides the raw one.
 #[derive(Debug, Default)]
 pub struct Derived {
+    /// The validated action; `None` without validation or for another model's
+    /// classification.
     pub action: Option<ActionMsg>,
+    /// The plan's position and next step; `None` without a plan or when `action` is `None`.
     pub next: Option<NextMsg>,
     /// Not validated: it came from another model than the one followed (counted).
     pub other_model: bool,
@@ -28,6 +31,8 @@ pub struct Derived {
 /// Turns each raw classification into optional `action` and `next` payloads. The bridge
 /// calls it once per classification, in order, and publishes what it returns.
 pub trait Derive {
+    /// Takes the next classification and returns the payloads it gives, stamped
+    /// `published_ns` (when the bridge puts them on Zenoh: wall clock, UNIX ns).
     fn push(&mut self, c: &Classification, published_ns: u64) -> Derived;
     /// Whether this gives `action` / `next` payloads (told in the status samples).
     fn publishes(&self) -> (bool, bool);
@@ -71,6 +76,8 @@ pub struct Validating {
 }
 
 impl Validating {
+    /// Validation with these parameters for `cell`, and next-step prediction when a plan
+    /// is given; no model is followed until the first classification.
     pub fn new(cell: &str, validation: ValidationConfig, plan: Option<Plan>) -> Validating {
         Validating {
             cell: cell.to_string(),

@@ -12,8 +12,11 @@ use serde::Serialize;
 /// A labelled stretch of sensor time, `[t_start, t_end)` in µs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Truth {
+    /// The class index being performed.
     pub class: usize,
+    /// Start of the stretch (inclusive), sensor µs.
     pub t_start: i64,
+    /// End of the stretch (exclusive), sensor µs.
     pub t_end: i64,
 }
 
@@ -38,7 +41,9 @@ pub fn truth_at(truth: &[Truth], t: i64) -> Option<usize> {
 /// One decision: at sensor time `t` (µs), a class, or `None` for uncertain.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Decision {
+    /// When it was made (a window's end), sensor µs.
     pub t: i64,
+    /// The class index decided; `None` = uncertain (abstained).
     pub label: Option<usize>,
 }
 
@@ -49,6 +54,7 @@ pub struct Score {
     pub decisions: usize,
     /// Of those, not uncertain.
     pub decided: usize,
+    /// Of the decided, those equal to the truth at their instant.
     pub correct: usize,
     /// correct / decided.
     pub accuracy: f64,
@@ -64,6 +70,7 @@ pub struct Score {
     pub transitions_followed: usize,
     /// From each followed change to the stream's first decision for it, ms.
     pub delay_ms_mean: f64,
+    /// The longest of those delays, ms (0 when no change was followed).
     pub delay_ms_max: f64,
 }
 

@@ -6,6 +6,10 @@
 //! trustworthy; [`plan::PlanTracker`] follows the validated actions through an assembly plan
 //! and says what comes next; [`config::Config`] reads both from one TOML file; [`evaluate`]
 //! scores a stream of decisions against ground truth as a robot lives it.
+//! [`derive`](mod@derive) runs the validator and the plan on the bridge's classification
+//! stream, one model's at a time, and makes the `action` and `next` payloads; [`payload`]
+//! holds every JSON payload the bridge publishes, with its schema. `schema_check` (test
+//! support, with the `schema-check` feature) checks payloads against those schemas.
 //!
 //! ```
 //! use evgest_robot::config::Config;
@@ -31,7 +35,7 @@
 //! assert_eq!(plan.position().expected_next.as_deref(), Some("place"));
 //! ```
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 pub mod config;
 pub mod derive;

@@ -8,9 +8,13 @@ use evgest_wire::Classification;
 use serde::Serialize;
 use serde::ser::SerializeMap;
 
+/// The `schema` of a [`ClassificationMsg`]: payload kind and major version.
 pub const CLASSIFICATION_SCHEMA: &str = "evgest-classification/1";
+/// The `schema` of an [`ActionMsg`]: payload kind and major version.
 pub const ACTION_SCHEMA: &str = "evgest-action/1";
+/// The `schema` of a [`NextMsg`]: payload kind and major version.
 pub const NEXT_SCHEMA: &str = "evgest-next/1";
+/// The `schema` of a [`StatusMsg`]: payload kind and major version.
 pub const STATUS_SCHEMA: &str = "evgest-status/1";
 
 /// The JSON Schema file of a payload kind (`classification`, `action`, `next`, `status`),
@@ -42,10 +46,13 @@ impl Serialize for Probabilities {
 /// The window a classification was made on: frame indices and sensor time.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Window {
+    /// Index of the window's first frame (inclusive).
     pub first_frame: u64,
+    /// Index of the window's last frame (inclusive).
     pub last_frame: u64,
-    /// Sensor time, µs, `[t_start_us, t_end_us)`.
+    /// Sensor time of the window's start, µs.
     pub t_start_us: i64,
+    /// Sensor time of the window's end (exclusive), µs.
     pub t_end_us: i64,
     /// New frames per classification (the classifier's stride): a window overlaps the
     /// previous one by `window - stride` frames; omitted when the classifier did not say.
@@ -56,18 +63,25 @@ pub struct Window {
 /// `<prefix>/<cell>/classification`: every raw classification, as the classifier made it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ClassificationMsg {
+    /// Payload kind and major version: [`CLASSIFICATION_SCHEMA`].
     pub schema: &'static str,
+    /// The work cell (the bridge's `--cell`).
     pub cell: String,
     /// The classifier's sequence number (per model; starts at 0 when a classifier starts).
     pub seq: u64,
+    /// The most probable class.
     pub label: String,
     /// The label's probability.
     pub confidence: f32,
+    /// Class name to probability (softmax output; they sum to 1).
     pub probabilities: Probabilities,
     /// The class names in the model's order.
     pub classes: Vec<String>,
+    /// The classified window.
     pub window: Window,
+    /// The model's name (from its sidecar).
     pub model: String,
+    /// Time spent in the network, µs.
     pub inference_us: u32,
     /// From the window's end (sensor time, mapped to the wall clock by the framer) to the
     /// classification, µs.
@@ -79,6 +93,8 @@ pub struct ClassificationMsg {
 }
 
 impl ClassificationMsg {
+    /// The payload for classification `c` in `cell`, put on Zenoh at `published_ns`
+    /// (wall clock, UNIX ns).
     pub fn new(cell: &str, c: &Classification, published_ns: u64) -> ClassificationMsg {
         let probs = c.probabilities();
         let classes: Vec<String> = c.class_names[..probs.len()]
@@ -105,7 +121,8 @@ impl ClassificationMsg {
     }
 }
 
-pub fn window(c: &Classification) -> Window {
+/// The window `c` was made on; a stride of 0 (not said) is left out.
+pub(crate) fn window(c: &Classification) -> Window {
     Window {
         first_frame: c.first_frame,
         last_frame: c.last_frame,
@@ -118,14 +135,20 @@ pub fn window(c: &Classification) -> Window {
 /// The classification an action or next step was derived from.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Source {
+    /// The classification's `seq`: its classifier's sequence number.
     pub seq: u64,
+    /// The model that made it.
     pub model: String,
+    /// Its most probable class (the raw label).
     pub label: String,
+    /// The window it was made on.
     pub window: Window,
+    /// When the classifier published it (wall clock, UNIX ns).
     pub produced_ns: u64,
 }
 
 impl Source {
+    /// The source record of classification `c`.
     pub fn new(c: &Classification) -> Source {
         Source {
             seq: c.seq,
@@ -140,12 +163,15 @@ impl Source {
 /// `<prefix>/<cell>/action`: the validated action, one per classification.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ActionMsg {
+    /// Payload kind and major version: [`ACTION_SCHEMA`].
     pub schema: &'static str,
+    /// The work cell (the bridge's `--cell`).
     pub cell: String,
     /// Action samples this bridge published before this one.
     pub seq: u64,
     /// A class name, or `uncertain` when no action is trustworthy now.
     pub action: String,
+    /// True exactly when `action` is `uncertain`.
     pub uncertain: bool,
     /// Smoothed probability of the action (of the best class when uncertain).
     pub confidence: f32,
@@ -155,15 +181,20 @@ pub struct ActionMsg {
     pub t_us: i64,
     /// The action differs from the previous sample's.
     pub changed: bool,
+    /// The raw classification this sample was derived from.
     pub source: Source,
+    /// When the bridge put it on Zenoh (wall clock, UNIX ns).
     pub published_ns: u64,
 }
 
 /// `<prefix>/<cell>/next`: where the assembly plan stands and the step expected next, one
-/// per classification (so a controller that subscribes late knows at once).
+/// per classification (so a controller that subscribes late knows at once). The position
+/// and the totals start over when the stream does ([`crate::derive::Derived::restarted`]).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct NextMsg {
+    /// Payload kind and major version: [`NEXT_SCHEMA`].
     pub schema: &'static str,
+    /// The work cell (the bridge's `--cell`).
     pub cell: String,
     /// Next samples this bridge published before this one.
     pub seq: u64,
@@ -171,15 +202,19 @@ pub struct NextMsg {
     pub plan: String,
     /// The action to prepare for; `null` when a non-cyclic plan is at its last step.
     pub expected: Option<String>,
-    /// The step in progress (0-based index and name); `null` before the first step.
+    /// 0-based index of the step in progress; `null` before the first step.
     pub step_index: Option<usize>,
+    /// The step in progress; `null` before the first step.
     pub step: Option<String>,
     /// Steps done of the plan, counting the one in progress, of `total`.
     pub done: usize,
+    /// Steps in the plan (at least 1).
     pub total: usize,
     /// Completed runs through a cyclic plan.
     pub cycles: u64,
+    /// Steps left out so far.
     pub skipped_total: u64,
+    /// Actions that fitted nowhere in the plan so far.
     pub off_plan_total: u64,
     /// What the validated action did to the plan in this sample (`{"kind": "advanced"}`,
     /// `{"kind": "skipped", "steps": 1}`, ...); `null` when the action did not change.
@@ -188,16 +223,22 @@ pub struct NextMsg {
     pub changed: bool,
     /// The validated action the position is based on (a class name or `uncertain`).
     pub action: String,
+    /// The raw classification this sample was derived from.
     pub source: Source,
+    /// When the bridge put it on Zenoh (wall clock, UNIX ns).
     pub published_ns: u64,
 }
 
 /// Samples published per key.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct Published {
+    /// Samples put on `<prefix>/<cell>/classification`.
     pub classification: u64,
+    /// Samples put on `<prefix>/<cell>/action`.
     pub action: u64,
+    /// Samples put on `<prefix>/<cell>/next`.
     pub next: u64,
+    /// Samples put on `<prefix>/<cell>/status`.
     pub status: u64,
 }
 
@@ -223,8 +264,11 @@ pub struct ValidationCounts {
 /// The newest classification the bridge saw.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct LastSeen {
+    /// The classification's `seq`: its classifier's sequence number.
     pub seq: u64,
+    /// The model that made it.
     pub model: String,
+    /// Its most probable class.
     pub label: String,
     /// Wall-clock time since the classifier produced it, ms.
     pub age_ms: u64,
@@ -234,30 +278,42 @@ pub struct LastSeen {
 /// once more with `state: "stopping"` when it stops.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct StatusMsg {
+    /// Payload kind and major version: [`STATUS_SCHEMA`].
     pub schema: &'static str,
+    /// The work cell (the bridge's `--cell`).
     pub cell: String,
     /// `running`, or `stopping` in the last sample.
     pub state: &'static str,
+    /// Status samples this bridge published before this one.
     pub seq: u64,
+    /// The bridge's process id.
     pub pid: u32,
     /// The bridge's Zenoh id.
     pub zid: String,
+    /// The bridge's Zenoh mode: `peer`, `client` or `router`.
     pub mode: String,
+    /// Time since the bridge started, ms.
     pub uptime_ms: u64,
-    /// Zenoh peers and routers connected to the bridge now.
+    /// Zenoh peers connected to the bridge now.
     pub peers: usize,
+    /// Zenoh routers connected to the bridge now.
     pub routers: usize,
     /// Classifications received from the classifier.
     pub received: u64,
+    /// Samples put on each key so far.
     pub published: Published,
+    /// Data lost so far, by cause.
     pub drops: Drops,
-    /// Whether `action` and `next` are published.
+    /// Validated actions are published on `<prefix>/<cell>/action`.
     pub action_enabled: bool,
+    /// The plan's next step is published on `<prefix>/<cell>/next`.
     pub next_enabled: bool,
     /// Present when `action` is published.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub validation: Option<ValidationCounts>,
+    /// The newest classification seen; `null` before the first.
     pub last_classification: Option<LastSeen>,
+    /// When the bridge put it on Zenoh (wall clock, UNIX ns).
     pub published_ns: u64,
 }
 
@@ -297,6 +353,7 @@ pub mod fixture {
     }
 }
 
+/// The payload tests, and the payloads other modules' tests build on.
 #[cfg(test)]
 pub mod tests {
     pub use super::fixture::classification;
@@ -332,6 +389,7 @@ pub mod tests {
         assert_eq!(v["schema"], format!("evgest-{kind}/1"));
     }
 
+    /// A running cell's status sample, with `last` as its newest classification.
     pub fn status(last: Option<LastSeen>) -> StatusMsg {
         StatusMsg {
             schema: STATUS_SCHEMA,

@@ -56,25 +56,46 @@ pub struct InvalidPlan(pub String);
 /// Why a plan file could not be used; each variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum PlanError {
+    /// The file could not be read.
     #[error("{}: cannot read the plan", path.display())]
     Read {
+        /// The plan file.
         path: PathBuf,
+        /// Why it could not be read.
         source: std::io::Error,
     },
+    /// A `.toml` file that is not a plan: bad TOML, or a field missing, unknown or of the
+    /// wrong type.
     #[error("{}: not a plan in TOML", path.display())]
     Toml {
+        /// The plan file.
         path: PathBuf,
+        /// What the parser found wrong, with the line.
         source: toml::de::Error,
     },
+    /// A `.json` file that is not a plan: bad JSON, or a field missing, unknown or of the
+    /// wrong type.
     #[error("{}: not a plan in JSON", path.display())]
     Json {
+        /// The plan file.
         path: PathBuf,
+        /// What the parser found wrong, with the line.
         source: serde_json::Error,
     },
+    /// The file's name ends in neither `.toml` nor `.json` (in any case).
     #[error("{}: a plan is a .toml or .json file with `steps = [\"pick\", ...]`", path.display())]
-    Extension { path: PathBuf },
+    Extension {
+        /// The plan file.
+        path: PathBuf,
+    },
+    /// The plan parsed but cannot be followed ([`Plan::validate`]).
     #[error("{}: {reason}", path.display())]
-    Invalid { path: PathBuf, reason: InvalidPlan },
+    Invalid {
+        /// The plan file.
+        path: PathBuf,
+        /// What is wrong with the plan.
+        reason: InvalidPlan,
+    },
 }
 
 impl Plan {
@@ -143,9 +164,15 @@ pub enum Progress {
     /// The step in progress again (a re-grasp, a second screw).
     Repeated,
     /// A later step: `steps` were left out.
-    Skipped { steps: usize },
+    Skipped {
+        /// Steps left out, at least 1.
+        steps: usize,
+    },
     /// An earlier step redone: the tracker went back `steps`.
-    WentBack { steps: usize },
+    WentBack {
+        /// Steps gone back, at least 1.
+        steps: usize,
+    },
     /// Not where the plan could be: counted, position kept.
     OffPlan,
     /// The first step again after the last one of a cyclic plan.
@@ -181,10 +208,13 @@ pub struct Position {
     pub expected_next: Option<String>,
     /// Steps done of the plan, counting the one in progress.
     pub done: usize,
+    /// Steps in the plan.
     pub total: usize,
     /// Completed runs through a cyclic plan.
     pub cycles: u64,
+    /// Steps left out so far.
     pub skipped_total: u64,
+    /// Actions that fitted nowhere in the plan so far.
     pub off_plan_total: u64,
 }
 
@@ -199,6 +229,7 @@ pub struct PlanTracker {
 }
 
 impl PlanTracker {
+    /// A tracker before the first step of `plan`.
     pub fn new(plan: Plan) -> Self {
         PlanTracker {
             plan,
@@ -209,6 +240,7 @@ impl PlanTracker {
         }
     }
 
+    /// The plan followed.
     pub fn plan(&self) -> &Plan {
         &self.plan
     }

@@ -142,6 +142,7 @@ pub const UNCERTAIN: &str = "uncertain";
 /// One validated step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Validated {
+    /// The reported state: an action that has held for the dwell time, or uncertain.
     pub state: State,
     /// Smoothed probability of the state's class (of the best class when uncertain).
     pub confidence: f32,
@@ -164,6 +165,7 @@ pub struct Validator {
 }
 
 impl Validator {
+    /// A validator with no evidence yet: uncertain until an action has held.
     pub fn new(config: ValidationConfig) -> Self {
         Validator {
             config,
@@ -175,6 +177,7 @@ impl Validator {
         }
     }
 
+    /// The parameters it validates with.
     pub fn config(&self) -> &ValidationConfig {
         &self.config
     }

@@ -12,12 +12,16 @@ pub const GID_LEN: usize = 16;
 /// One sample's attachment.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Attachment {
+    /// The publisher's sequence number of the sample, from 1.
     pub sequence_number: i64,
+    /// When the sample was published (source time), UNIX ns.
     pub source_timestamp_ns: i64,
+    /// The publisher's GID ([`gid()`]).
     pub gid: [u8; GID_LEN],
 }
 
 impl Attachment {
+    /// The attachment's [`ATTACHMENT_LEN`] bytes, laid out as rmw_zenoh reads them.
     pub fn to_bytes(&self) -> [u8; ATTACHMENT_LEN] {
         let mut b = [0u8; ATTACHMENT_LEN];
         b[..8].copy_from_slice(&self.sequence_number.to_le_bytes());

@@ -33,7 +33,7 @@
 //! assert_eq!(bytes.len(), 44);
 //! ```
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 pub mod attachment;
 pub mod messages;

@@ -8,7 +8,10 @@ use serde::{Deserialize, Serialize};
 /// `builtin_interfaces/msg/Time`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Time {
+    /// Whole seconds since the clock's 0 (for wall-clock times, the UNIX epoch); may be
+    /// negative.
     pub sec: i32,
+    /// Nanoseconds added to `sec`, in `[0, 1e9)`.
     pub nanosec: u32,
 }
 
@@ -28,39 +31,54 @@ impl Time {
 /// `std_msgs/msg/Header`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Header {
+    /// The time the data belongs to.
     pub stamp: Time,
+    /// The coordinate frame the data is associated with (a TF frame name).
     pub frame_id: String,
 }
 
 /// `vision_msgs/msg/ObjectHypothesis`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ObjectHypothesis {
+    /// The class's ID (evgest puts the class name).
     pub class_id: String,
+    /// The class's probability or confidence, by convention in `[0, 1]`.
     pub score: f64,
 }
 
 /// `vision_msgs/msg/Classification`: one hypothesis per class.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Classification {
+    /// The time stamp and frame of the data classified.
     pub header: Header,
+    /// Class probabilities; ROS allows a subset of the classes, evgest gives every class
+    /// in the model's order.
     pub results: Vec<ObjectHypothesis>,
 }
 
 /// `dvs_msgs/msg/Event`: image coordinates, sensor time, polarity (true = ON).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct DvsEvent {
+    /// Pixel column, 0 at the left.
     pub x: u16,
+    /// Pixel row, 0 at the top.
     pub y: u16,
+    /// When the event happened.
     pub ts: Time,
+    /// `true` = ON (brightness went up), `false` = OFF.
     pub polarity: bool,
 }
 
 /// `dvs_msgs/msg/EventArray`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct EventArray {
+    /// The time stamp and the camera's frame.
     pub header: Header,
+    /// Image height, pixels.
     pub height: u32,
+    /// Image width, pixels.
     pub width: u32,
+    /// The batch's events, each with its own time.
     pub events: Vec<DvsEvent>,
 }
 
@@ -69,13 +87,22 @@ pub struct EventArray {
 /// [`EventPacket::decode`]), so the packed bytes are copied once, not one by one.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct EventPacket {
+    /// The time stamp and the camera's frame.
     pub header: Header,
+    /// Image height (rows), pixels.
     pub height: u32,
+    /// Image width (columns), pixels.
     pub width: u32,
+    /// The packet's sequence number, to detect lost packets.
     pub seq: u64,
+    /// The time, ns, that the events' decoded times are added to; how depends on
+    /// `encoding` (`evt3` does not use it).
     pub time_base: u64,
+    /// The encoding scheme of `events`.
     pub encoding: String,
+    /// The packed data is big-endian (the sender machine's order).
     pub is_bigendian: bool,
+    /// The packed events, in `encoding`.
     pub events: Vec<u8>,
 }
 
@@ -229,6 +256,7 @@ impl EventPacket {
 /// `std_msgs/msg/String`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StringMsg {
+    /// The text (in the bridge's messages, one JSON payload).
     pub data: String,
 }
 
@@ -238,10 +266,14 @@ pub const CDR_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 /// A message that could not be encoded or decoded, with the reason.
 #[derive(Debug, thiserror::Error)]
 pub enum CdrError {
+    /// The serialiser refused the message; its reason.
     #[error("CDR encoding failed: {0}")]
     Encode(String),
+    /// The bytes do not start with [`CDR_LE`]: their first bytes (up to 4).
     #[error("not little-endian plain CDR (encapsulation {0:02x?}, want 00 01 00 00)")]
     Encapsulation(Vec<u8>),
+    /// The body is not the message (too short, a string not UTF-8, a packet too large);
+    /// the reason.
     #[error("CDR decoding failed: {0}")]
     Decode(String),
 }

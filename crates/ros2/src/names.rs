@@ -13,7 +13,9 @@ use crate::types::MessageType;
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 #[error("ROS name '{name}': {reason}")]
 pub struct InvalidName {
+    /// The name checked (for a topic, its full name).
     pub name: String,
+    /// What ROS refuses in it.
     pub reason: String,
 }
 
@@ -91,6 +93,7 @@ fn mangle(s: &str) -> String {
 pub struct Topic(String);
 
 impl Topic {
+    /// The full name, from the root: `/evgest/cell1/classification`.
     pub fn as_str(&self) -> &str {
         &self.0
     }
@@ -101,8 +104,11 @@ impl Topic {
 /// volatile, keep last 10.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Qos {
+    /// Reliable delivery; `false` = best effort.
     pub reliable: bool,
+    /// Transient-local durability (samples kept for late subscribers); `false` = volatile.
     pub transient_local: bool,
+    /// The history depth: keep the last `depth` samples.
     pub depth: u32,
 }
 
@@ -131,8 +137,11 @@ impl Qos {
 /// has id 0 and its publishers 1, 2, ...
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Node {
+    /// The ROS domain id, the first part of every key and token.
     pub domain_id: u32,
+    /// The absolute namespace: `/`, or `/a/b`.
     pub namespace: String,
+    /// The node name: one token (letters, digits and `_`, not first a digit).
     pub name: String,
 }
 
@@ -142,6 +151,8 @@ const ENCLAVE: &str = "/";
 pub const NODE_ID: u32 = 0;
 
 impl Node {
+    /// A node, when ROS accepts its namespace and name; the domain id is taken as given
+    /// ([`domain_id()`] checks one).
     pub fn new(domain_id: u32, namespace: &str, name: &str) -> Result<Node, InvalidName> {
         check_namespace(namespace)?;
         check_node_name(name)?;

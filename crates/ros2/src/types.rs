@@ -13,13 +13,21 @@ use sha2::Digest;
 /// A field's type (the subset of ROS IDL these messages use).
 #[derive(Clone, Copy, Debug)]
 pub enum FieldType {
+    /// `bool`: one byte in CDR, 0 or 1.
     Bool,
+    /// `uint16`: an unsigned 16-bit integer.
     Uint16,
+    /// `int32`: a signed 32-bit integer.
     Int32,
+    /// `uint32`: an unsigned 32-bit integer.
     Uint32,
+    /// `uint64`: an unsigned 64-bit integer.
     Uint64,
+    /// `float64`: an IEEE 754 double.
     Float64,
+    /// `string`: UTF-8 text of any length.
     String,
+    /// One message of a nested type.
     Nested(&'static MessageType),
     /// An unbounded sequence of a nested type (`Type[]`).
     NestedSequence(&'static MessageType),
@@ -52,16 +60,21 @@ impl FieldType {
     }
 }
 
+/// One field of a message type.
 #[derive(Clone, Copy, Debug)]
 pub struct Field {
+    /// The field's name, as in the `.msg` file.
     pub name: &'static str,
+    /// The field's type.
     pub ty: FieldType,
 }
 
 /// A ROS 2 message type: `package/msg/Name` and its fields in declaration order.
 #[derive(Debug)]
 pub struct MessageType {
+    /// The full type name, `package/msg/Name`.
     pub name: &'static str,
+    /// The fields, in declaration order (the order of the CDR encoding too).
     pub fields: &'static [Field],
 }
 
@@ -160,6 +173,7 @@ fn msg_text(t: &MessageType) -> String {
         .collect()
 }
 
+/// `builtin_interfaces/msg/Time`: seconds and nanoseconds.
 pub static TIME: MessageType = MessageType {
     name: "builtin_interfaces/msg/Time",
     fields: &[
@@ -174,6 +188,7 @@ pub static TIME: MessageType = MessageType {
     ],
 };
 
+/// `std_msgs/msg/Header`: a time stamp and a frame id.
 pub static HEADER: MessageType = MessageType {
     name: "std_msgs/msg/Header",
     fields: &[
@@ -188,6 +203,7 @@ pub static HEADER: MessageType = MessageType {
     ],
 };
 
+/// `std_msgs/msg/String`: one string (the bridge sends its JSON payloads in it).
 pub static STRING: MessageType = MessageType {
     name: "std_msgs/msg/String",
     fields: &[Field {
@@ -196,6 +212,7 @@ pub static STRING: MessageType = MessageType {
     }],
 };
 
+/// `vision_msgs/msg/ObjectHypothesis`: a class id and its score.
 pub static OBJECT_HYPOTHESIS: MessageType = MessageType {
     name: "vision_msgs/msg/ObjectHypothesis",
     fields: &[
@@ -210,6 +227,7 @@ pub static OBJECT_HYPOTHESIS: MessageType = MessageType {
     ],
 };
 
+/// `vision_msgs/msg/Classification`: a header and a sequence of object hypotheses.
 pub static CLASSIFICATION: MessageType = MessageType {
     name: "vision_msgs/msg/Classification",
     fields: &[

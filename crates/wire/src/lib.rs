@@ -4,8 +4,11 @@
 //! shared memory without serialising: a receiver reads the sample where the sender wrote
 //! it. (The stages still copy into and out of samples; docs/ARCHITECTURE.md lists where.) Times: `*_ns` are wall-clock UNIX-epoch
 //! nanoseconds (comparable across processes); `t_*` are sensor µs.
+//!
+//! Beside the types, the names every process of a cell agrees on: its stages
+//! ([`StageName`]) and the cell file's sections ([`cell_sections`]).
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 #[cfg(feature = "zero-copy")]
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
@@ -42,6 +45,7 @@ impl Name {
         Name(buf)
     }
 
+    /// The text up to the first zero byte; `"?"` if those bytes are not UTF-8.
     pub fn as_str(&self) -> &str {
         let n = self.0.iter().position(|&b| b == 0).unwrap_or(NAME_LEN);
         std::str::from_utf8(&self.0[..n]).unwrap_or("?")
@@ -71,14 +75,17 @@ pub use evgest_formats::event::Event;
 pub struct BatchHeader {
     /// Batches published since acquire started.
     pub batch_seq: u64,
-    /// jAER sequence numbers of the first and last datagram in the batch (0 when off).
+    /// jAER sequence number of the first datagram in the batch (0 when off).
     pub first_udp_seq: u32,
+    /// jAER sequence number of the last datagram in the batch (0 when off).
     pub last_udp_seq: u32,
     /// Datagrams lost (sequence gaps) just before this batch.
     pub datagrams_lost_before: u64,
     /// When the datagram arrived (wall clock, ns).
     pub recv_ns: u64,
+    /// Width of the sensor the events come from, pixels.
     pub sensor_width: u16,
+    /// Height of the sensor the events come from, pixels.
     pub sensor_height: u16,
     /// Time epoch: grows by one when the camera is reset (time jumps back).
     pub epoch: u32,
@@ -92,11 +99,17 @@ pub struct BatchHeader {
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct FrameHeader {
+    /// The frame's number: 0 for the first, one more per frame (a skipped gap skips
+    /// numbers); it goes on across epochs and streams, and starts again at 0 only when the
+    /// sensor size changes (or the framer restarts).
     pub index: u64,
     /// Sensor time covered, `[t_start, t_end)` µs.
     pub t_start: i64,
+    /// End of the sensor time covered (exclusive), µs.
     pub t_end: i64,
+    /// Events that fell into the frame.
     pub event_count: u32,
+    /// The epoch ([`BatchHeader::epoch`]) of the batches it was made from.
     pub epoch: u32,
     /// When the latest batch feeding this frame arrived at acquire (wall ns; 0 for none).
     pub input_recv_ns: u64,
@@ -108,8 +121,10 @@ pub struct FrameHeader {
     /// A classification's latency counts from it, so an idle frame (no events near its end)
     /// is measured from its end, not from its last event.
     pub end_wall_ns: u64,
-    /// TBR parameters it was made with, so a classifier can refuse a mismatch.
+    /// TBR parameters it was made with, so a classifier can refuse a mismatch: the frame
+    /// period T, µs (and `tbr_bins`).
     pub tbr_period_us: i64,
+    /// Bins per frame (N, 1..=8).
     pub tbr_bins: u32,
     /// 0 = RGB, 1 = BGR.
     pub channel_order: u8,
@@ -117,13 +132,18 @@ pub struct FrameHeader {
     /// `accumulation_area_px` (area) and `accumulation_events` (count: events per frame;
     /// area: events per block that end a bin). See [`FrameHeader::accumulation`].
     pub accumulation: u8,
+    /// Area: the side of the square block whose events end a bin, pixels; 0 otherwise.
     pub accumulation_area_px: u16,
+    /// Width of the TBR grid (and of the image in [`Frame::tbr`]), pixels.
     pub tbr_width: u16,
+    /// Height of the TBR grid (and of the image in [`Frame::tbr`]), pixels.
     pub tbr_height: u16,
+    /// Count: events per frame; area: events in one block that end a bin; 0 for time.
     pub accumulation_events: u32,
     /// The framer's segment: frames of one segment follow each other in one time base;
     /// a new stream, epoch or skipped gap starts the next ([`evgest_frames::tbr`]).
     pub segment: u32,
+    /// Unused, always 0: keeps the header free of padding.
     pub _reserved: u32,
 }
 
@@ -143,7 +163,10 @@ impl FrameHeader {
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct Frame {
+    /// What the frame covers and how it was made.
     pub header: FrameHeader,
+    /// The model's input: 64×64×3 f32, HWC, in [0, 1], channels in the order
+    /// `header.channel_order` names.
     pub values: [f32; FRAME_VALUES],
     /// Row-major grey TBR image, `tbr_width × tbr_height` bytes used.
     pub tbr: [u8; MAX_TBR_PIXELS],
@@ -162,17 +185,24 @@ impl Frame {
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct Classification {
-    /// Frame indices of the window, inclusive.
+    /// Index ([`FrameHeader::index`]) of the window's first frame.
     pub first_frame: u64,
+    /// Index of the window's last (newest) frame, inclusive.
     pub last_frame: u64,
-    /// Sensor time spanned by the window, µs.
+    /// Sensor time spanned by the window, µs: its first frame's `t_start`.
     pub t_start: i64,
+    /// End of the window's sensor time, µs: its last frame's `t_end` (exclusive).
     pub t_end: i64,
+    /// The model's classes: how many entries of `probabilities` and `class_names` are used.
     pub n_classes: u32,
     /// Index of the most probable class.
     pub label: u32,
+    /// Each class's probability, in the model's class order (a model's logits are put
+    /// through softmax first); entries past `n_classes` are 0.
     pub probabilities: [f32; MAX_CLASSES],
+    /// The model's class names, in its class order; entries past `n_classes` are empty.
     pub class_names: [Name; MAX_CLASSES],
+    /// The name of the model that classified the window (its sidecar's `name`).
     pub model: Name,
     /// Time spent in the network, µs.
     pub inference_us: u32,
@@ -180,19 +210,23 @@ pub struct Classification {
     pub stride: u32,
     /// The framer's segment of the window's frames (a window never spans two).
     pub segment: u32,
+    /// Unused, always 0: keeps the type free of padding.
     pub _reserved: u32,
     /// From the window's end (its newest frame's `end_wall_ns`: sensor time mapped to the
     /// wall clock; else the arrival of its newest data at acquire) to publication, µs.
     pub latency_us: u64,
+    /// When the classifier published it (wall ns).
     pub produced_ns: u64,
     /// Classifications this classifier published before this one.
     pub seq: u64,
 }
 
 impl Classification {
+    /// The name of the most probable class (`label`).
     pub fn label_name(&self) -> &str {
         self.class_names[self.label as usize % MAX_CLASSES].as_str()
     }
+    /// The probabilities of the model's classes: the first `n_classes` entries.
     pub fn probabilities(&self) -> &[f32] {
         &self.probabilities[..(self.n_classes as usize).min(MAX_CLASSES)]
     }
@@ -205,8 +239,11 @@ impl Classification {
 pub struct RobotKind(pub u32);
 
 impl RobotKind {
+    /// The validated action (`evgest/<cell>/action`).
     pub const ACTION: RobotKind = RobotKind(1);
+    /// Where the assembly plan is and the action expected next (`evgest/<cell>/next`).
     pub const NEXT: RobotKind = RobotKind(2);
+    /// The bridge's own state: alive, counters, drops (`evgest/<cell>/status`).
     pub const STATUS: RobotKind = RobotKind(3);
 
     /// The key's last chunk and the payload's schema file (`action`, `next`, `status`).
@@ -226,7 +263,9 @@ impl RobotKind {
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct RobotHeader {
+    /// Which of the bridge's outputs the payload went out on.
     pub kind: RobotKind,
+    /// Unused, always 0: keeps the header free of padding.
     pub _reserved: u32,
     /// The bridge's cell.
     pub cell: Name,
@@ -243,14 +282,24 @@ pub struct RobotHeader {
 pub struct StageId(pub u32);
 
 impl StageId {
+    /// `evgest-acquire`: the camera's events in, event batches out.
     pub const ACQUIRE: StageId = StageId(1);
+    /// `evgest-framer`: event batches to frames.
     pub const FRAMER: StageId = StageId(2);
+    /// `evgest-classifier`: windows of frames to classifications.
     pub const CLASSIFIER: StageId = StageId(3);
+    /// `evgest-acquire replay`, which plays a recording over UDP (no stage sends stats
+    /// under this id at present).
     pub const REPLAY: StageId = StageId(4);
+    /// `evgest-monitor`: watches the other stages.
     pub const MONITOR: StageId = StageId(5);
+    /// `evgest-bridge`: classifications out to robots (Zenoh, ROS 2).
     pub const BRIDGE: StageId = StageId(6);
+    /// The recorders: `evgest-acquire record` and the labelled recording at the bench.
     pub const RECORD: StageId = StageId(7);
 
+    /// The stage's lower-case name (`acquire`, `framer`, ...); `unknown` for an id this
+    /// build does not know.
     pub fn name(self) -> &'static str {
         match self {
             StageId::ACQUIRE => "acquire",
@@ -275,7 +324,9 @@ pub const MAX_TIMINGS: usize = 8;
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct Counter {
+    /// What it counts; a `drop_` prefix marks data lost (`evgest_pipeline::stats::is_drop`).
     pub name: Name,
+    /// The total so far.
     pub value: u64,
 }
 
@@ -284,11 +335,17 @@ pub struct Counter {
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct Timing {
+    /// The step timed (`cycle`: a whole processing cycle).
     pub name: Name,
+    /// Durations recorded over the interval; the durations below are 0 when none was.
     pub count: u64,
+    /// Median duration, µs (of at most the interval's first 65 536 durations).
     pub p50_us: f32,
+    /// 99th-percentile duration, µs (of the same durations as `p50_us`).
     pub p99_us: f32,
+    /// Longest duration, µs (of every duration of the interval).
     pub max_us: f32,
+    /// Mean duration, µs (of the same durations as `p50_us`).
     pub mean_us: f32,
 }
 
@@ -297,11 +354,15 @@ pub struct Timing {
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct StageStats {
+    /// The stage that reports.
     pub stage: StageId,
+    /// Its process id.
     pub pid: u32,
     /// A name that tells instances apart (the model for a classifier).
     pub instance: Name,
+    /// Stats samples the stage has taken, this one included (1 for the first).
     pub seq: u64,
+    /// When the sample was taken (wall ns).
     pub produced_ns: u64,
     /// Length of the interval the rates and timings cover, ms.
     pub interval_ms: u32,
@@ -309,22 +370,30 @@ pub struct StageStats {
     pub backlog: u32,
     /// Wall clock now minus the wall-clock arrival of the newest data processed, µs.
     pub lag_us: i64,
-    /// Items in and out per second over the interval.
+    /// Items in per second over the interval.
     pub rate_in: f32,
+    /// Items out per second over the interval.
     pub rate_out: f32,
+    /// How many entries of `counters` are used.
     pub n_counters: u32,
+    /// How many entries of `timings` are used.
     pub n_timings: u32,
+    /// The stage's counters; the first `n_counters` are used.
     pub counters: [Counter; MAX_COUNTERS],
+    /// The stage's step timings over the interval; the first `n_timings` are used.
     pub timings: [Timing; MAX_TIMINGS],
 }
 
 impl StageStats {
+    /// The counters in use.
     pub fn counters(&self) -> &[Counter] {
         &self.counters[..(self.n_counters as usize).min(MAX_COUNTERS)]
     }
+    /// The timings in use.
     pub fn timings(&self) -> &[Timing] {
         &self.timings[..(self.n_timings as usize).min(MAX_TIMINGS)]
     }
+    /// The value of the counter called `name`; `None` if the stage has none of that name.
     pub fn counter(&self, name: &str) -> Option<u64> {
         self.counters()
             .iter()
@@ -339,21 +408,31 @@ impl StageStats {
 #[cfg_attr(feature = "zero-copy", derive(iceoryx2_bb_derive_macros::ZeroCopySend))]
 #[repr(C)]
 pub struct TraceRecord {
+    /// The stage that ran the cycle.
     pub stage: StageId,
+    /// Its process id.
     pub pid: u32,
+    /// A name that tells instances apart, as in [`StageStats::instance`].
     pub instance: Name,
+    /// The cycle's number since the stage started (1 for the first), untraced cycles
+    /// counted too.
     pub cycle: u64,
+    /// When the cycle ended (wall ns).
     pub wall_ns: u64,
     /// Samples waiting at the input when the cycle began.
     pub backlog: u32,
+    /// How many entries of `steps_us` and `step_names` are used.
     pub n_steps: u32,
+    /// Wall clock now minus the wall-clock arrival of the newest data processed, µs.
     pub lag_us: i64,
     /// Time spent in each step during the cycle, µs.
     pub steps_us: [f32; MAX_TIMINGS],
+    /// The steps' names: the stage's timing names, in the same order.
     pub step_names: [Name; MAX_TIMINGS],
 }
 
 impl TraceRecord {
+    /// Each step in use with its time in the cycle, µs.
     pub fn steps(&self) -> impl Iterator<Item = (&str, f32)> {
         let n = (self.n_steps as usize).min(MAX_TIMINGS);
         self.step_names[..n]

@@ -7,10 +7,15 @@
 /// ready); the monitor comes last because it is what the operator sees.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum StageName {
+    /// `evgest-acquire`: the camera's events in, event batches out.
     Acquire,
+    /// `evgest-framer`: event batches to frames.
     Framer,
+    /// `evgest-classifier`: windows of frames to classifications.
     Classifier,
+    /// `evgest-bridge`: classifications out to robots (Zenoh, ROS 2).
     Bridge,
+    /// `evgest-monitor`: watches the other stages.
     Monitor,
 }
 

@@ -4,7 +4,7 @@
 //! `evgest-acquire record`: writes the live event stream to AEDAT 2.0 files;
 //! `evgest-acquire takes` / `session` / `labels`: labelled recording at the bench.
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 mod dv;
 mod kernel_drops;

@@ -118,32 +118,8 @@ pub fn run(args: ListenArgs) -> Result<()> {
         ros.zenoh_connect.join(", "),
         names_.events()
     ));
-    // A client cannot open without its router: wait for it, saying so once.
-    let mut waiting_said = false;
-    let session = loop {
-        match zenoh::open(config.clone()).wait() {
-            Ok(s) => break s,
-            Err(e) if rt.running() => {
-                if !std::mem::replace(&mut waiting_said, true) {
-                    eprintln!(
-                        "evgest-acquire: no Zenoh router at {} ({e}); trying again every {} ms \
-                         (start rmw_zenohd or the camera driver's router, or pass \
-                         --zenoh-connect)",
-                        ros.zenoh_connect.join(", "),
-                        RETRY.as_millis()
-                    );
-                }
-                rt.stats_if_due(&mut acq.stats, 0);
-                std::thread::sleep(RETRY);
-            }
-            Err(_) => {
-                rt.stop(
-                    Some(&mut acq.stats),
-                    "stopped before a Zenoh router was found",
-                );
-                return Ok(());
-            }
-        }
+    let Some(session) = wait_for_router(&config, &ros.zenoh_connect, &mut rt, &mut acq)? else {
+        return Ok(());
     };
     eprintln!(
         "evgest-acquire: connected to Zenoh at {}",
@@ -168,17 +144,7 @@ pub fn run(args: ListenArgs) -> Result<()> {
         node.subscription_token(&zid, 1, &topic, &EVENT_PACKET, Qos::default()),
     ]
     .map(|key| liveliness.declare_token(key).wait());
-    let mut stream: Option<Stream> = None;
-    let mut next_epoch = 0u32;
-    // A message Zenoh delivers in fragments is joined here, in a buffer kept from one
-    // message to the next (a fresh one a packet cost a page fault per 4 KiB of it).
-    let mut reassembled = Vec::new();
-    let mut said = std::collections::BTreeSet::new();
-    let mut say_once = |what: &str, line: String| {
-        if said.insert(what.to_string()) {
-            eprintln!("evgest-acquire: {line}");
-        }
-    };
+    let mut reader = Reader::new(hash);
     while rt.running() {
         let sample = match subscriber.recv_timeout(RECV_TIMEOUT) {
             Ok(Some(s)) => s,
@@ -191,99 +157,9 @@ pub fn run(args: ListenArgs) -> Result<()> {
         let t0 = Instant::now();
         let recv_ns = now_ns();
         acq.stats.add(Count::Datagrams, 1);
-        if !sample.key_expr().as_str().ends_with(&hash) {
-            say_once(
-                "hash",
-                format!(
-                    "reading '{}', whose type hash is not the one computed here ({hash}): \
-                     check that it is event_camera_msgs/msg/EventPacket",
-                    sample.key_expr()
-                ),
-            );
+        if let Some(epoch) = reader.read(&sample, &mut acq) {
+            acq.publish_decoded(recv_ns, epoch);
         }
-        let bytes = contiguous(sample.payload(), &mut reassembled);
-        let (packet, packed) = match EventPacket::decode_borrowed(bytes) {
-            Ok(p) => p,
-            Err(e) => {
-                acq.stats.add(Count::Malformed, 1);
-                say_once(
-                    "cdr",
-                    format!("dropped an EventPacket that does not decode (drop_malformed): {e}"),
-                );
-                continue;
-            }
-        };
-        let Some(encoding) = Encoding::from_name(&packet.encoding) else {
-            acq.stats.add(Count::Malformed, 1);
-            say_once(
-                &format!("enc-{}", packet.encoding),
-                format!(
-                    "dropped packets of encoding '{}' (drop_malformed): evgest reads evt3, \
-                     mono, libcaer and libcaer_cmp",
-                    packet.encoding
-                ),
-            );
-            continue;
-        };
-        let sensor = match u16::try_from(packet.width)
-            .ok()
-            .zip(u16::try_from(packet.height).ok())
-            .map(|(w, h)| Sensor::of_size(w, h))
-        {
-            Some(Ok(s)) => s,
-            _ => {
-                acq.stats.add(Count::Malformed, 1);
-                say_once(
-                    "size",
-                    format!(
-                        "dropped packets of a {}×{} sensor (drop_malformed): not a size a \
-                         sensor can have",
-                        packet.width, packet.height
-                    ),
-                );
-                continue;
-            }
-        };
-        let fresh = match &stream {
-            None => true,
-            Some(s) if s.decoder.encoding() != encoding || s.decoder.sensor() != sensor => true,
-            Some(s) if packet.seq <= s.last_seq => {
-                acq.stats.add(Count::StreamRestarts, 1);
-                true
-            }
-            Some(s) => {
-                acq.stats.add(Count::Lost, packet.seq - s.last_seq - 1);
-                false
-            }
-        };
-        if fresh {
-            say_once(
-                &format!("stream-{encoding:?}-{sensor}"),
-                format!(
-                    "ROS 2 stream of a {}×{} camera, encoding {}",
-                    sensor.width(),
-                    sensor.height(),
-                    encoding.name()
-                ),
-            );
-            acq.sensor = sensor;
-            stream = Some(Stream {
-                decoder: PacketDecoder::new(encoding, sensor),
-                last_seq: packet.seq,
-                epoch: next_epoch,
-            });
-            next_epoch += 1;
-        }
-        let s = stream.as_mut().expect("set above");
-        s.last_seq = packet.seq;
-        let counts = s.decoder.decode(packet.time_base, packed, &mut acq.events);
-        acq.stats.add(Count::Outside, counts.outside);
-        acq.stats.add(Count::External, counts.other);
-        acq.stats
-            .add(Count::Malformed, (counts.partial_bytes > 0) as u64);
-        acq.stats.add(Count::TimeOutliers, counts.no_state);
-        let epoch = s.epoch;
-        acq.publish_decoded(recv_ns, epoch);
         let lag_us = t0.elapsed().as_micros() as i64;
         rt.end_cycle(&mut acq.stats, Cycle { backlog: 0, lag_us }, t0);
     }
@@ -296,6 +172,179 @@ pub fn run(args: ListenArgs) -> Result<()> {
     );
     rt.stop(Some(&mut acq.stats), &summary);
     Ok(())
+}
+
+/// Opens the Zenoh session; a client cannot open without its router, so this waits for it,
+/// saying so once and keeping the stats going. `None`: the stage was stopped meanwhile.
+fn wait_for_router(
+    config: &zenoh::Config,
+    connect: &[String],
+    rt: &mut StageRuntime,
+    acq: &mut Acquire,
+) -> Result<Option<zenoh::Session>> {
+    let mut waiting_said = false;
+    loop {
+        match zenoh::open(config.clone()).wait() {
+            Ok(s) => return Ok(Some(s)),
+            Err(e) if rt.running() => {
+                if !std::mem::replace(&mut waiting_said, true) {
+                    eprintln!(
+                        "evgest-acquire: no Zenoh router at {} ({e}); trying again every {} ms \
+                         (start rmw_zenohd or the camera driver's router, or pass \
+                         --zenoh-connect)",
+                        connect.join(", "),
+                        RETRY.as_millis()
+                    );
+                }
+                rt.stats_if_due(&mut acq.stats, 0);
+                std::thread::sleep(RETRY);
+            }
+            Err(_) => {
+                rt.stop(
+                    Some(&mut acq.stats),
+                    "stopped before a Zenoh router was found",
+                );
+                return Ok(None);
+            }
+        }
+    }
+}
+
+/// Lines said once each (keyed by what they are about), so a stream of bad packets is
+/// reported once and counted always.
+#[derive(Default)]
+struct SaidOnce(std::collections::BTreeSet<String>);
+
+impl SaidOnce {
+    fn say(&mut self, what: &str, line: String) {
+        if self.0.insert(what.to_string()) {
+            eprintln!("evgest-acquire: {line}");
+        }
+    }
+}
+
+/// The topic's packets as they arrive: the stream they continue (a new camera size,
+/// encoding or sequence start begins a new epoch), and the buffer fragmented messages are
+/// joined in.
+struct Reader {
+    /// The type hash of event_camera_msgs/msg/EventPacket as computed here.
+    hash: String,
+    stream: Option<Stream>,
+    next_epoch: u32,
+    /// A message Zenoh delivers in fragments is joined here, in a buffer kept from one
+    /// message to the next (a fresh one a packet cost a page fault per 4 KiB of it).
+    reassembled: Vec<u8>,
+    said: SaidOnce,
+}
+
+impl Reader {
+    fn new(hash: String) -> Reader {
+        Reader {
+            hash,
+            stream: None,
+            next_epoch: 0,
+            reassembled: Vec::new(),
+            said: SaidOnce::default(),
+        }
+    }
+
+    /// Decodes one sample's events into `acq.events` and counts what it lost or dropped;
+    /// the epoch of its stream, or `None` for a packet dropped as malformed.
+    fn read(&mut self, sample: &zenoh::sample::Sample, acq: &mut Acquire) -> Option<u32> {
+        if !sample.key_expr().as_str().ends_with(&self.hash) {
+            self.said.say(
+                "hash",
+                format!(
+                    "reading '{}', whose type hash is not the one computed here ({}): \
+                 check that it is event_camera_msgs/msg/EventPacket",
+                    sample.key_expr(),
+                    self.hash
+                ),
+            );
+        }
+        let bytes = contiguous(sample.payload(), &mut self.reassembled);
+        let (packet, packed) = match EventPacket::decode_borrowed(bytes) {
+            Ok(p) => p,
+            Err(e) => {
+                acq.stats.add(Count::Malformed, 1);
+                self.said.say(
+                    "cdr",
+                    format!("dropped an EventPacket that does not decode (drop_malformed): {e}"),
+                );
+                return None;
+            }
+        };
+        let Some(encoding) = Encoding::from_name(&packet.encoding) else {
+            acq.stats.add(Count::Malformed, 1);
+            self.said.say(
+                &format!("enc-{}", packet.encoding),
+                format!(
+                    "dropped packets of encoding '{}' (drop_malformed): evgest reads evt3, \
+                 mono, libcaer and libcaer_cmp",
+                    packet.encoding
+                ),
+            );
+            return None;
+        };
+        let sensor = match u16::try_from(packet.width)
+            .ok()
+            .zip(u16::try_from(packet.height).ok())
+            .map(|(w, h)| Sensor::of_size(w, h))
+        {
+            Some(Ok(s)) => s,
+            _ => {
+                acq.stats.add(Count::Malformed, 1);
+                self.said.say(
+                    "size",
+                    format!(
+                        "dropped packets of a {}×{} sensor (drop_malformed): not a size a \
+                     sensor can have",
+                        packet.width, packet.height
+                    ),
+                );
+                return None;
+            }
+        };
+        let fresh = match &self.stream {
+            None => true,
+            Some(s) if s.decoder.encoding() != encoding || s.decoder.sensor() != sensor => true,
+            Some(s) if packet.seq <= s.last_seq => {
+                acq.stats.add(Count::StreamRestarts, 1);
+                true
+            }
+            Some(s) => {
+                acq.stats.add(Count::Lost, packet.seq - s.last_seq - 1);
+                false
+            }
+        };
+        if fresh {
+            self.said.say(
+                &format!("stream-{encoding:?}-{sensor}"),
+                format!(
+                    "ROS 2 stream of a {}×{} camera, encoding {}",
+                    sensor.width(),
+                    sensor.height(),
+                    encoding.name()
+                ),
+            );
+            acq.sensor = sensor;
+            self.stream = Some(Stream {
+                decoder: PacketDecoder::new(encoding, sensor),
+                last_seq: packet.seq,
+                epoch: self.next_epoch,
+            });
+            self.next_epoch += 1;
+        }
+        let s = self.stream.as_mut().expect("set above");
+        s.last_seq = packet.seq;
+        let counts = s.decoder.decode(packet.time_base, packed, &mut acq.events);
+        acq.stats.add(Count::Outside, counts.outside);
+        acq.stats.add(Count::External, counts.other);
+        acq.stats
+            .add(Count::Malformed, (counts.partial_bytes > 0) as u64);
+        acq.stats.add(Count::TimeOutliers, counts.no_state);
+        Some(s.epoch)
+    }
 }
 
 /// A message's bytes in one piece: the payload itself when Zenoh delivered it in one slice,

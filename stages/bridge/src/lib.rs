@@ -1,7 +1,7 @@
 //! `evgest-bridge`: the classifier's classifications (iceoryx2) → JSON samples on Zenoh,
 //! for robot controllers (directly, or ROS 2 through rmw_zenoh).
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 mod access;
 mod keys;

@@ -27,6 +27,13 @@ use zenoh::qos::{CongestionControl, Priority};
 
 #[derive(clap::Parser, Clone, Debug)]
 #[command(name = "evgest-bridge", version, about)]
+// A plain comment: clap would show a doc comment as the stage's --help text. The field
+// docs are --help text for a terminal ("[validation]", "<cell>"), not rustdoc markup.
+#[allow(
+    missing_docs,
+    rustdoc::broken_intra_doc_links,
+    rustdoc::invalid_html_tags
+)]
 pub struct Args {
     /// The work cell this pipeline watches: one Zenoh key chunk (no / * $ ? #).
     #[arg(long, default_value = "cell1", value_name = "NAME")]
@@ -46,11 +53,11 @@ pub struct Args {
     #[arg(long, default_value_t = 1000, value_name = "MS")]
     pub status_interval_ms: u64,
     #[command(flatten)]
-    pub zenoh: ZenohArgs,
+    pub(crate) zenoh: ZenohArgs,
     #[command(flatten)]
-    pub ros: RosArgs,
+    pub(crate) ros: RosArgs,
     #[command(flatten)]
-    pub ipc: IpcArgs,
+    pub(crate) ipc: IpcArgs,
     /// The cell file: its [bridge] and [cell] sections, and the robot side (a [validation]
     /// section publishes validated actions on `action`, a plan the expected next step on
     /// `next`).

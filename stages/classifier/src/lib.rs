@@ -1,7 +1,7 @@
 //! `evgest-classifier`: sliding windows of frames → a 3D CNN (tract-onnx) → classifications;
 //! `evgest-classifier offline`: the same on a recording, against ground truth.
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 mod live;
 mod network;

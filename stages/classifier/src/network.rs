@@ -67,9 +67,13 @@ pub enum Inference {
     /// Streaming parts, checked at load against the full window on consecutive synthetic
     /// windows: the largest difference seen.
     Incremental {
+        /// The largest absolute difference of the probabilities from the full window's.
         checked_max_abs_diff: f32,
     },
+    /// The whole window through the network each time (`--inference full`, or a model
+    /// whose streaming parts are missing or did not pass the load check).
     Full {
+        /// Why the window is classified whole.
         why: String,
     },
 }
@@ -95,11 +99,14 @@ pub const STREAM_TOLERANCE: f32 = 1e-4;
 /// A loaded, optimised model and its contract.
 pub struct Network {
     plan: Arc<TypedRunnableModel>,
+    /// How the model wants the window laid out.
     pub layout: Layout,
+    /// Its sidecar: classes, window, frame making, geometry.
     pub card: Sidecar,
     input: Vec<f32>,
     stream: Option<StreamParts>,
     cache: StreamCache,
+    /// Whether windows are classified incrementally or whole, and why.
     pub inference: Inference,
     audit: Audit,
 }
@@ -177,7 +184,7 @@ impl Network {
         }
     }
 
-    /// Loads `path` the `auto` way ([`InferenceMode`]).
+    /// Loads `path` the `auto` way (`InferenceMode`).
     pub fn load(path: &Path) -> Result<Network, NetworkError> {
         Network::load_as(path, InferenceMode::Auto)
     }
@@ -286,6 +293,8 @@ impl Network {
         self.audit.every = every;
     }
 
+    /// How many incremental windows were audited against the full window, and how many
+    /// differed by more than the tolerance.
     pub fn audits(&self) -> Audit {
         self.audit
     }
@@ -304,7 +313,7 @@ impl Network {
     }
 
     /// Computes `frames` whole and compares with `got`, what the incremental path gave for
-    /// them: the largest difference, or, beyond [`STREAM_TOLERANCE`], why; then the
+    /// them: the largest difference, or, beyond `STREAM_TOLERANCE`, why; then the
     /// network computes full windows for the rest of its life (the reference), and says so
     /// in [`Network::inference`].
     pub fn audit(

@@ -211,97 +211,14 @@ pub fn parse_labels(text: &str, classes: &[String], path: &Path) -> Result<Vec<T
         .collect()
 }
 
+/// Classifies the recordings (every window, on every core), scores them against the
+/// ground truth and, with a robot config, validates them as the bridge would; then writes
+/// `windows.csv`, `summary.json`, `timeline.png` (and `validated.csv`) and prints the
+/// summary.
 pub fn run(args: OfflineArgs) -> Result<()> {
     let started = Instant::now();
-    let mut net = Network::load_as(&args.model, args.inference)?;
-    net.set_audit_every(args.audit_every);
-    eprintln!("evgest-classifier: inference {}", net.inference);
-    let classes = net.card.classes.clone();
-    let spec = WindowSpec {
-        length: net.card.window,
-        stride: args.stride,
-    };
-    spec.validate().context("--stride")?;
-    let config = match &args.config {
-        Some(p) => Config::from_path(p)?,
-        None => Config::default(),
-    };
-    if let Some(plan) = &config.plan {
-        plan.check_classes(&classes)?;
-    }
-    // Evaluating a config at another stride than it was tuned for is allowed (that is how
-    // one compares), but said, and recorded in the summary.
-    let stride_mismatch = config
-        .validation
-        .as_ref()
-        .and_then(|v| v.stride_mismatch(spec.stride as u32));
-    if let Some(why) = &stride_mismatch {
-        eprintln!("evgest-classifier: warning: {why}");
-    }
-    let mut validator = config.validation.clone().map(Validator::new);
-    let mut tracker = config.plan.clone().map(PlanTracker::new);
-    let sensor = args.camera.sensor();
-    let fit = args.fit.fit(sensor, net.card.geometry().size())?;
-    if !fit.is_identity() {
-        eprintln!("evgest-classifier offline: TBR on {}", fit.describe());
-    }
-    let mut recordings = open_all(&args.recordings, sensor)?;
-    args.degrade.apply(&mut recordings)?;
-    let (events, segments) = concatenate(&recordings, 0);
-    let truth = match &args.labels {
-        Some(p) => parse_labels(
-            &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-            &classes,
-            p,
-        )?,
-        None => truth_from_segments(&segments, &classes)?,
-    };
-    // Framed the way the model's sidecar says (time, count or area), as its training frames were.
-    let frames = frame_events_fitted(
-        &events,
-        sensor,
-        fit,
-        net.card.tbr,
-        net.card.accumulation,
-        net.card.channel_order,
-    );
-    if !(0.0..=1.0).contains(&args.uncertain_below) {
-        bail!(
-            "--uncertain-below {}: give a probability 0..1",
-            args.uncertain_below
-        );
-    }
-    let mut boundaries = Boundaries {
-        threshold: args.uncertain_below,
-        ..Boundaries::default()
-    };
-    let mut window: SlidingWindow<usize> = SlidingWindow::new(spec);
-    let n = classes.len();
-    let mut confusion = vec![vec![0u64; n]; n];
-    let mut csv =
-        String::from("window_start_us,window_end_us,first_frame,last_frame,predicted,truth");
-    for c in &classes {
-        let _ = write!(csv, ",p_{c}");
-    }
-    csv.push('\n');
-    let (mut predicted_spans, mut truth_spans) = (Vec::new(), Vec::new());
-    let t_origin = frames.spans.first().map(|s| s.0).unwrap_or(0);
-    let secs = |t: i64| (t - t_origin) as f64 / 1e6;
-    let mut inference = std::time::Duration::ZERO;
-    let (mut raw_stream, mut validated_stream) = (Vec::new(), Vec::new());
-    let mut validated_spans = Vec::new();
-    let mut validated_csv = String::from(
-        "window_end_us,truth_now,raw,raw_p,validated,confidence,plan_step,expected_next,progress\n",
-    );
-    // The windows first (positions in `frames`, which are frame indices until a skipped
-    // gap), then their probabilities on every core, then everything else in order.
-    let mut windows: Vec<Vec<usize>> = Vec::new();
-    for i in 0..frames.len() {
-        let (segment, index) = frames.positions[i];
-        if window.push_in(segment, index, i).0 {
-            windows.push(window.frames().copied().collect());
-        }
-    }
+    let input = Input::prepare(&args)?;
+    let windows = input.windows();
     // No more workers than windows.
     let threads = args
         .threads
@@ -311,37 +228,209 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         )
         .clamp(1, windows.len().max(1));
     let t0 = Instant::now();
-    let mut classified = classify_all(&net, &windows, &frames, threads)?;
-    inference += t0.elapsed();
+    let mut classified = classify_all(&input.net, &windows, &input.frames, threads)?;
+    let inference = t0.elapsed();
+    let mut eval = Evaluation::new(&args, &input)?;
     for (held, probs) in windows.iter().zip(std::mem::take(&mut classified.probs)) {
+        eval.window(&input, held, &probs);
+    }
+    let timing = Timing {
+        wall_s: started.elapsed().as_secs_f64(),
+        inference_s: inference.as_secs_f64(),
+        threads,
+        windows: windows.len(),
+    };
+    write_report(&args, &input, eval, &classified, &timing)
+}
+
+/// What is classified: the model, its window at the asked stride, the robot config, and
+/// the recordings framed as the model's training frames were, with their ground truth.
+struct Input {
+    net: Network,
+    classes: Vec<String>,
+    spec: WindowSpec,
+    config: Config,
+    /// Why the config's validation was tuned for another stride, if it was.
+    stride_mismatch: Option<String>,
+    events: Vec<evgest_formats::recording::RawEvent>,
+    frames: OfflineFrames,
+    truth: Vec<Truth>,
+}
+
+impl Input {
+    fn prepare(args: &OfflineArgs) -> Result<Input> {
+        let mut net = Network::load_as(&args.model, args.inference)?;
+        net.set_audit_every(args.audit_every);
+        eprintln!("evgest-classifier: inference {}", net.inference);
+        let classes = net.card.classes.clone();
+        let spec = WindowSpec {
+            length: net.card.window,
+            stride: args.stride,
+        };
+        spec.validate().context("--stride")?;
+        let config = match &args.config {
+            Some(p) => Config::from_path(p)?,
+            None => Config::default(),
+        };
+        if let Some(plan) = &config.plan {
+            plan.check_classes(&classes)?;
+        }
+        // Evaluating a config at another stride than it was tuned for is allowed (that is
+        // how one compares), but said, and recorded in the summary.
+        let stride_mismatch = config
+            .validation
+            .as_ref()
+            .and_then(|v| v.stride_mismatch(spec.stride as u32));
+        if let Some(why) = &stride_mismatch {
+            eprintln!("evgest-classifier: warning: {why}");
+        }
+        if !(0.0..=1.0).contains(&args.uncertain_below) {
+            bail!(
+                "--uncertain-below {}: give a probability 0..1",
+                args.uncertain_below
+            );
+        }
+        let sensor = args.camera.sensor();
+        let fit = args.fit.fit(sensor, net.card.geometry().size())?;
+        if !fit.is_identity() {
+            eprintln!("evgest-classifier offline: TBR on {}", fit.describe());
+        }
+        let mut recordings = open_all(&args.recordings, sensor)?;
+        args.degrade.apply(&mut recordings)?;
+        let (events, segments) = concatenate(&recordings, 0);
+        let truth = match &args.labels {
+            Some(p) => parse_labels(
+                &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+                &classes,
+                p,
+            )?,
+            None => truth_from_segments(&segments, &classes)?,
+        };
+        // Framed the way the model's sidecar says (time, count or area), as its training
+        // frames were.
+        let frames = frame_events_fitted(
+            &events,
+            sensor,
+            fit,
+            net.card.tbr,
+            net.card.accumulation,
+            net.card.channel_order,
+        );
+        Ok(Input {
+            net,
+            classes,
+            spec,
+            config,
+            stride_mismatch,
+            events,
+            frames,
+            truth,
+        })
+    }
+
+    /// Every window, as the positions of its frames in `frames` (frame indices until a
+    /// skipped gap), in the order the live classifier would take them.
+    fn windows(&self) -> Vec<Vec<usize>> {
+        let mut window: SlidingWindow<usize> = SlidingWindow::new(self.spec);
+        let mut windows = Vec::new();
+        for i in 0..self.frames.len() {
+            let (segment, index) = self.frames.positions[i];
+            if window.push_in(segment, index, i).0 {
+                windows.push(window.frames().copied().collect());
+            }
+        }
+        windows
+    }
+
+    /// Seconds from the first frame's start.
+    fn secs(&self, t: i64) -> f64 {
+        let t_origin = self.frames.spans.first().map(|s| s.0).unwrap_or(0);
+        (t - t_origin) as f64 / 1e6
+    }
+}
+
+/// How long the run took: all of it, and the network's share.
+struct Timing {
+    wall_s: f64,
+    inference_s: f64,
+    threads: usize,
+    windows: usize,
+}
+
+/// The scores and rows of the windows so far: the confusion matrix, the boundary windows,
+/// the raw and validated decisions, the CSV rows and the timeline's spans.
+struct Evaluation {
+    validator: Option<Validator>,
+    tracker: Option<PlanTracker>,
+    boundaries: Boundaries,
+    confusion: Vec<Vec<u64>>,
+    csv: String,
+    validated_csv: String,
+    raw_stream: Vec<Decision>,
+    validated_stream: Vec<Decision>,
+    predicted_spans: Vec<Span>,
+    validated_spans: Vec<Span>,
+}
+
+impl Evaluation {
+    fn new(args: &OfflineArgs, input: &Input) -> Result<Evaluation> {
+        let mut csv =
+            String::from("window_start_us,window_end_us,first_frame,last_frame,predicted,truth");
+        for c in &input.classes {
+            let _ = write!(csv, ",p_{c}");
+        }
+        csv.push('\n');
+        let n = input.classes.len();
+        Ok(Evaluation {
+            validator: input.config.validation.clone().map(Validator::new),
+            tracker: input.config.plan.clone().map(PlanTracker::new),
+            boundaries: Boundaries {
+                threshold: args.uncertain_below,
+                ..Boundaries::default()
+            },
+            confusion: vec![vec![0u64; n]; n],
+            csv,
+            validated_csv: String::from(
+                "window_end_us,truth_now,raw,raw_p,validated,confidence,plan_step,expected_next,progress\n",
+            ),
+            raw_stream: Vec::new(),
+            validated_stream: Vec::new(),
+            predicted_spans: Vec::new(),
+            validated_spans: Vec::new(),
+        })
+    }
+
+    /// Scores one window (frame positions `held`, probabilities `probs`), in order.
+    fn window(&mut self, input: &Input, held: &[usize], probs: &[f32]) {
+        let (classes, frames, truth) = (&input.classes, &input.frames, &input.truth);
         let (first, last) = (held[0] as u64, *held.last().unwrap() as u64);
-        let pred = argmax(&probs);
+        let pred = argmax(probs);
         let (t_start, t_end) = (
             frames.spans[first as usize].0,
             frames.spans[last as usize].1,
         );
-        let gt = truth_of(&truth, t_start, t_end);
-        boundaries.push(&truth, t_start, t_end, &probs);
-        raw_stream.push(Decision {
+        let gt = truth_of(truth, t_start, t_end);
+        self.boundaries.push(truth, t_start, t_end, probs);
+        self.raw_stream.push(Decision {
             t: t_end,
             label: Some(pred),
         });
-        if let Some(v) = validator.as_mut() {
-            let out = v.push(t_end, &probs);
-            validated_stream.push(Decision {
+        if let Some(v) = self.validator.as_mut() {
+            let out = v.push(t_end, probs);
+            self.validated_stream.push(Decision {
                 t: t_end,
                 label: out.state.action(),
             });
-            let name = out.state.name(&classes);
-            let progress = match tracker.as_mut() {
+            let name = out.state.name(classes);
+            let progress = match self.tracker.as_mut() {
                 Some(tr) if out.changed => tr.observe(name).to_string(),
                 _ => String::new(),
             };
-            let position = tracker.as_ref().map(|t| t.position());
+            let position = self.tracker.as_ref().map(|t| t.position());
             let _ = writeln!(
-                validated_csv,
+                self.validated_csv,
                 "{t_end},{},{},{:.4},{name},{:.4},{},{},{progress}",
-                truth_at(&truth, t_end).map_or("", |g| classes[g].as_str()),
+                truth_at(truth, t_end).map_or("", |g| classes[g].as_str()),
                 classes[pred],
                 probs[pred],
                 out.confidence,
@@ -356,49 +445,62 @@ pub fn run(args: OfflineArgs) -> Result<()> {
             );
         }
         if let Some(g) = gt {
-            confusion[g][pred] += 1;
+            self.confusion[g][pred] += 1;
         }
         let _ = write!(
-            csv,
+            self.csv,
             "{t_start},{t_end},{first},{last},{},{}",
             classes[pred],
             gt.map(|g| classes[g].as_str()).unwrap_or("")
         );
-        for p in &probs {
-            let _ = write!(csv, ",{p:.6}");
+        for p in probs {
+            let _ = write!(self.csv, ",{p:.6}");
         }
-        csv.push('\n');
+        self.csv.push('\n');
         // On the timeline a window's label is drawn over its newest `stride` frames.
-        let newest = frames.spans[(last as usize + 1).saturating_sub(spec.stride)].0;
-        predicted_spans.push(Span {
-            t_start: secs(newest),
-            t_end: secs(t_end),
+        let newest = frames.spans[(last as usize + 1).saturating_sub(input.spec.stride)].0;
+        self.predicted_spans.push(Span {
+            t_start: input.secs(newest),
+            t_end: input.secs(t_end),
             class: pred,
         });
-        if let Some(d) = validated_stream.last() {
-            validated_spans.push(Span {
-                t_start: secs(newest),
-                t_end: secs(t_end),
+        if let Some(d) = self.validated_stream.last() {
+            self.validated_spans.push(Span {
+                t_start: input.secs(newest),
+                t_end: input.secs(t_end),
                 // Uncertain is drawn as one more class after the model's.
                 class: d.label.unwrap_or(classes.len()),
             });
         }
     }
-    for t in &truth {
-        truth_spans.push(Span {
-            t_start: secs(t.t_start),
-            t_end: secs(t.t_end),
+}
+
+/// Writes the CSVs, the timeline and `summary.json`, and prints the summary.
+fn write_report(
+    args: &OfflineArgs,
+    input: &Input,
+    eval: Evaluation,
+    classified: &Classified,
+    timing: &Timing,
+) -> Result<()> {
+    let (net, classes, frames) = (&input.net, &input.classes, &input.frames);
+    let truth_spans: Vec<Span> = input
+        .truth
+        .iter()
+        .map(|t| Span {
+            t_start: input.secs(t.t_start),
+            t_end: input.secs(t.t_end),
             class: t.class,
-        });
-    }
+        })
+        .collect();
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    std::fs::write(args.out.join("windows.csv"), &csv)?;
-    let t_max = frames.spans.last().map(|s| secs(s.1)).unwrap_or(0.0);
-    let mut rows = vec![("prediction", predicted_spans)];
+    std::fs::write(args.out.join("windows.csv"), &eval.csv)?;
+    let t_max = frames.spans.last().map(|s| input.secs(s.1)).unwrap_or(0.0);
+    let mut rows = vec![("prediction", eval.predicted_spans)];
     let mut legend = classes.clone();
-    if validator.is_some() {
-        rows.push(("validated", validated_spans));
+    if eval.validator.is_some() {
+        rows.push(("validated", eval.validated_spans));
         legend.push(evgest_robot::validate::UNCERTAIN.to_string());
     }
     rows.push(("ground truth", truth_spans));
@@ -406,18 +508,21 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         &args.out.join("timeline.png"),
         &format!(
             "{}: prediction vs ground truth (stride {})",
-            net.card.name, spec.stride
+            net.card.name, input.spec.stride
         ),
         &legend,
         &rows,
         0.0,
         t_max,
     )?;
-    let wall = started.elapsed().as_secs_f64();
+    let events = &input.events;
+    let wall = timing.wall_s;
     let sensor_s = (events.last().map(|e| e.t).unwrap_or(0)
         - events.first().map(|e| e.t).unwrap_or(0)) as f64
         / 1e6;
-    let summary = summarise(&classes, &confusion);
+    let confusion = &eval.confusion;
+    let boundaries = &eval.boundaries;
+    let summary = summarise(classes, confusion);
     let windows_n: u64 = confusion.iter().flatten().sum();
     println!("{}", summary.text);
     println!(
@@ -428,8 +533,8 @@ pub fn run(args: OfflineArgs) -> Result<()> {
         sensor_s,
         wall,
         sensor_s / wall,
-        inference.as_secs_f64() * 1e3 * threads as f64 / windows.len().max(1) as f64,
-        threads
+        timing.inference_s * 1e3 * timing.threads as f64 / timing.windows.max(1) as f64,
+        timing.threads
     );
     println!("{}", boundaries.text());
     if !net.card.trained {
@@ -438,26 +543,29 @@ pub fn run(args: OfflineArgs) -> Result<()> {
             net.card.name
         );
     }
-    let validation = validator.as_ref().map(|v| {
-        let (raw, val) = (score(&raw_stream, &truth), score(&validated_stream, &truth));
+    let validation = eval.validator.as_ref().map(|v| {
+        let (raw, val) = (
+            score(&eval.raw_stream, &input.truth),
+            score(&eval.validated_stream, &input.truth),
+        );
         println!("{}", validation_table(&raw, &val));
         serde_json::json!({
             "config": v.config(), "raw": raw, "validated": val,
             "added_delay_ms_mean": val.delay_ms_mean - raw.delay_ms_mean,
-            "stride_mismatch": stride_mismatch,
-            "plan": tracker.as_ref().map(|t| serde_json::json!({
+            "stride_mismatch": input.stride_mismatch,
+            "plan": eval.tracker.as_ref().map(|t| serde_json::json!({
                 "name": t.plan().name, "final": t.position(),
             })),
         })
     });
-    if validator.is_some() {
-        std::fs::write(args.out.join("validated.csv"), &validated_csv)?;
+    if eval.validator.is_some() {
+        std::fs::write(args.out.join("validated.csv"), &eval.validated_csv)?;
     }
     let json = serde_json::json!({
-        "model": net.card.name, "trained": net.card.trained, "stride": spec.stride, "classes": classes,
+        "model": net.card.name, "trained": net.card.trained, "stride": input.spec.stride, "classes": classes,
         "confusion": confusion, "accuracy": summary.accuracy, "per_class_recall": summary.recall,
         "frames": frames.len(), "windows": windows_n, "recording_s": sensor_s, "wall_s": wall,
-        "realtime_factor": sensor_s / wall, "threads": threads,
+        "realtime_factor": sensor_s / wall, "threads": timing.threads,
         "inference": net.inference.to_string(),
         "stream_audits": {"done": classified.audits, "mismatches": classified.audit_failures},
         "boundaries": boundaries,
@@ -478,7 +586,6 @@ pub fn run(args: OfflineArgs) -> Result<()> {
     Ok(())
 }
 
-/// The raw and validated streams side by side, judged at each window's end.
 fn validation_table(
     raw: &evgest_robot::evaluate::Score,
     val: &evgest_robot::evaluate::Score,

@@ -28,7 +28,9 @@ use tract_onnx::tract_hir::infer::Factoid;
 /// caller guarantees that a run never shows two different frames under one index.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct WindowKey {
+    /// The unbroken run of frames the window belongs to.
     pub run: u64,
+    /// The index of its first frame in that run.
     pub first: u64,
 }
 

@@ -5,8 +5,13 @@ use crate::FrameArgs;
 use anyhow::{Context, Result, bail};
 use evgest_formats::npy::F32Writer;
 use evgest_formats::recording::{RawEvent, Recording};
+use evgest_formats::sensor::Sensor;
+use evgest_frames::accumulate::Accumulation;
+use evgest_frames::colormap::ChannelOrder;
+use evgest_frames::fit::Fit;
 use evgest_frames::frame_events_fitted;
 use evgest_frames::model_input::empty_frame;
+use evgest_frames::tbr::TbrParams;
 use evgest_model::training::augment::{Augment, AugmentRanges};
 use evgest_model::training::corpus::Corpus;
 use evgest_model::training::{
@@ -21,7 +26,7 @@ use rand::RngExt;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::io::BufWriter;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct DatasetArgs {
@@ -157,18 +162,40 @@ fn is_held_out(source: &str, hold_out: &[String]) -> bool {
     hold_out.iter().any(|h| source.contains(h.as_str()))
 }
 
+/// How every recording of the set is framed, derived once from the options.
+struct Framing {
+    sensor: Sensor,
+    fit: Fit,
+    tbr: TbrParams,
+    accumulation: Accumulation,
+    order: ChannelOrder,
+}
+
+/// The windows of a set as they are written: chosen per side (train, test), and for the
+/// training side the soft labels (a one-hot row per window, shares for a transition).
+struct ChosenSet {
+    sides: [Vec<Chosen>; 2],
+    soft: Vec<Vec<f32>>,
+}
+
+/// Frames every recording of a corpus, takes windows from them, balances and splits them,
+/// and writes `{train,test}_{x,y}.npy` (and `train_p.npy` with transitions) and a manifest.
+/// The random draws come in one order from `--seed`, so a set can be made again exactly.
 pub fn run(args: DatasetArgs) -> Result<()> {
-    let tbr = args.frame.tbr()?;
-    let accumulation = args.frame.accumulation()?;
-    let order = args.frame.channel_order;
+    let framing = Framing {
+        sensor: args.camera.sensor(),
+        fit: args.frame.fit(args.camera.sensor())?,
+        tbr: args.frame.tbr()?,
+        accumulation: args.frame.accumulation()?,
+        order: args.frame.channel_order,
+    };
     if !(0.0..=1.0).contains(&args.crop_share) {
         bail!("--crop-share {}: give a share from 0 to 1", args.crop_share);
     }
     let corpus = Corpus::find(&args.root, &args.classes)?;
-    let classes = corpus.classes.clone();
     if args.list {
         for s in &corpus.sources {
-            println!("{}\t{}", classes[s.class], s.path.display());
+            println!("{}\t{}", corpus.classes[s.class], s.path.display());
         }
         return Ok(());
     }
@@ -176,6 +203,83 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         .out
         .clone()
         .expect("clap requires --out without --list");
+    check_split(&args, &corpus)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let mut ranges = args.augment_ranges.ranges();
+    if let Some(px) = args.max_shift_px {
+        ranges.max_shift_px = px;
+    }
+    let (parts, skipped_short) = frame_parts(&args, &corpus, &framing, &ranges, &mut rng)?;
+    let n_classes = corpus.classes.len();
+    let mut chosen = ChosenSet {
+        sides: choose_windows(&args, &parts, n_classes, &mut rng),
+        soft: Vec::new(),
+    };
+    chosen.soft = chosen.sides[0]
+        .iter()
+        .map(|w| {
+            (0..n_classes)
+                .map(|c| (c == w.class) as u8 as f32)
+                .collect()
+        })
+        .collect();
+    add_transitions(&args, &parts, n_classes, &mut chosen, &mut rng)?;
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let (grid_w, grid_h) = framing.fit.output_size();
+    let empty = empty_frame(grid_w, grid_h, framing.order);
+    for (side, name) in [(0, "train"), (1, "test")] {
+        write_side(&out, name, &chosen.sides[side], &parts, args.window, &empty)?;
+    }
+    if args.transitions > 0 {
+        let soft = std::mem::take(&mut chosen.soft);
+        let p = ndarray::Array2::from_shape_vec(
+            (soft.len(), n_classes),
+            soft.into_iter().flatten().collect(),
+        )?;
+        write_npy(out.join("train_p.npy"), &p)?;
+    }
+    let manifest = manifest(&args, &corpus.classes, &framing, &ranges, &parts, &chosen);
+    std::fs::write(
+        out.join("manifest.json"),
+        serde_json::to_string_pretty(&manifest)?,
+    )?;
+    eprintln!(
+        "evgest-framer dataset: {} recordings of {n_classes} classes → {}",
+        corpus.sources.len(),
+        out.display()
+    );
+    for (c, name) in corpus.classes.iter().enumerate() {
+        eprintln!(
+            "  {name:>8}: {} train, {} test windows",
+            chosen.count(0, c),
+            chosen.count(1, c)
+        );
+    }
+    if args.transitions > 0 {
+        eprintln!(
+            "  {} of the training windows straddle two actions (train_p.npy)",
+            args.transitions
+        );
+    }
+    if skipped_short > 0 {
+        eprintln!(
+            "  {skipped_short} sequences shorter than {} frames were skipped (--short skip)",
+            args.window
+        );
+    }
+    Ok(())
+}
+
+impl ChosenSet {
+    /// The windows of class `c` on `side` (0 train, 1 test).
+    fn count(&self, side: usize, c: usize) -> usize {
+        self.sides[side].iter().filter(|w| w.class == c).count()
+    }
+}
+
+/// Refuses a split and hold-out that do not go together, or a hold-out that names no
+/// recording of the corpus.
+fn check_split(args: &DatasetArgs, corpus: &Corpus) -> Result<()> {
     match (args.split, args.hold_out.is_empty()) {
         (Split::Recording, true) => bail!(
             "--split recording needs --hold-out NAME: the recording(s) to keep out of training"
@@ -197,15 +301,19 @@ pub fn run(args: DatasetArgs) -> Result<()> {
             );
         }
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let mut ranges = args.augment_ranges.ranges();
-    if let Some(px) = args.max_shift_px {
-        ranges.max_shift_px = px;
-    }
-    let sensor = args.camera.sensor();
-    let fit = args.frame.fit(sensor)?;
-    let (grid_w, grid_h) = fit.output_size();
-    let empty = empty_frame(grid_w, grid_h, order);
+    Ok(())
+}
+
+/// Frames each recording, split into its training and test parts (by time, or a held-out
+/// recording), and `--augment` augmented copies of its training part; with the windows of
+/// each. Also how many sequences were too short for a window.
+fn frame_parts(
+    args: &DatasetArgs,
+    corpus: &Corpus,
+    framing: &Framing,
+    ranges: &AugmentRanges,
+    rng: &mut ChaCha8Rng,
+) -> Result<(Vec<Part>, usize)> {
     let bar = ProgressBar::new(corpus.sources.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{prefix:>8} [{bar:30}] {pos}/{len} recordings {msg}")?
@@ -217,7 +325,7 @@ pub fn run(args: DatasetArgs) -> Result<()> {
     for src in &corpus.sources {
         let (class, path) = (&src.class, &src.path);
         bar.set_message(path.file_name().unwrap().to_string_lossy().into_owned());
-        let rec = Recording::open(path, args.camera.sensor())?;
+        let rec = Recording::open(path, framing.sensor)?;
         let events = rec.events;
         let source = path.display().to_string();
         let (train_ev, test_ev): (Vec<RawEvent>, Vec<RawEvent>) =
@@ -233,7 +341,14 @@ pub fn run(args: DatasetArgs) -> Result<()> {
             };
         let mut add =
             |events: &[RawEvent], test: bool, variant: Option<Augment>, parts: &mut Vec<Part>| {
-                let f = frame_events_fitted(events, sensor, fit, tbr, accumulation, order);
+                let f = frame_events_fitted(
+                    events,
+                    framing.sensor,
+                    framing.fit,
+                    framing.tbr,
+                    framing.accumulation,
+                    framing.order,
+                );
                 let ws = windows(f.len(), args.window, args.step, args.short);
                 if ws.is_empty() && !f.is_empty() {
                     skipped_short += 1;
@@ -256,10 +371,10 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         }
         if !train_ev.is_empty() {
             for _ in 0..args.augment {
-                let a = Augment::draw(&ranges, &mut rng);
-                let mut augmented = a.apply(&train_ev, args.camera.sensor(), &mut rng);
+                let a = Augment::draw(ranges, rng);
+                let mut augmented = a.apply(&train_ev, framing.sensor, rng);
                 if rng.random::<f64>() < args.crop_share {
-                    crop(&mut augmented, &mut rng);
+                    crop(&mut augmented, rng);
                 }
                 add(&augmented, false, Some(a), &mut parts);
             }
@@ -267,9 +382,18 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         bar.inc(1);
     }
     bar.finish_with_message("done");
+    Ok((parts, skipped_short))
+}
 
+/// The windows of each side (0 train, 1 test), per class: with `--balance` as many of each
+/// class as the rarest has; `--split windows` draws the test windows from the same pool.
+fn choose_windows(
+    args: &DatasetArgs,
+    parts: &[Part],
+    n_classes: usize,
+    rng: &mut ChaCha8Rng,
+) -> [Vec<Chosen>; 2] {
     // Every window as (part, start), per class and side.
-    let n_classes = classes.len();
     let mut pools: Vec<[Vec<(usize, WindowAt)>; 2]> =
         (0..n_classes).map(|_| [vec![], vec![]]).collect();
     for (i, p) in parts.iter().enumerate() {
@@ -293,7 +417,7 @@ pub fn run(args: DatasetArgs) -> Result<()> {
                     } else {
                         pool[side].len()
                     };
-                    for j in subset(pool[side].len(), k, &mut rng) {
+                    for j in subset(pool[side].len(), k, rng) {
                         chosen[side].push(window_of(class, pool[side][j]));
                     }
                 }
@@ -303,9 +427,9 @@ pub fn run(args: DatasetArgs) -> Result<()> {
             let min = pools.iter().map(|p| p[0].len()).min().unwrap_or(0);
             for (class, pool) in pools.iter().enumerate() {
                 let k = if args.balance { min } else { pool[0].len() };
-                let picked = subset(pool[0].len(), k, &mut rng);
+                let picked = subset(pool[0].len(), k, rng);
                 let n_test = test_count(picked.len(), args.test_fraction);
-                let test: Vec<usize> = subset(picked.len(), n_test, &mut rng);
+                let test: Vec<usize> = subset(picked.len(), n_test, rng);
                 for (j, &w) in picked.iter().enumerate() {
                     let side = test.binary_search(&j).is_ok() as usize;
                     chosen[side].push(window_of(class, pool[0][w]));
@@ -313,7 +437,22 @@ pub fn run(args: DatasetArgs) -> Result<()> {
             }
         }
     }
-    // Transition windows from training parts (clean and augmented) of two classes.
+    chosen
+}
+
+/// `--transitions` training windows that straddle two actions: the end of a training part
+/// of one class then the start of one of another, labelled with the share of each.
+fn add_transitions(
+    args: &DatasetArgs,
+    parts: &[Part],
+    n_classes: usize,
+    chosen: &mut ChosenSet,
+    rng: &mut ChaCha8Rng,
+) -> Result<()> {
+    if args.transitions == 0 {
+        return Ok(());
+    }
+    // Training parts (clean and augmented) with frames, per class.
     let train_parts: Vec<Vec<usize>> = (0..n_classes)
         .map(|c| {
             (0..parts.len())
@@ -321,102 +460,106 @@ pub fn run(args: DatasetArgs) -> Result<()> {
                 .collect()
         })
         .collect();
-    let mut soft: Vec<Vec<f32>> = chosen[0]
-        .iter()
-        .map(|w| {
-            (0..n_classes)
-                .map(|c| (c == w.class) as u8 as f32)
-                .collect()
-        })
+    let usable: Vec<usize> = (0..n_classes)
+        .filter(|&c| !train_parts[c].is_empty())
         .collect();
-    if args.transitions > 0 {
-        let usable: Vec<usize> = (0..n_classes)
-            .filter(|&c| !train_parts[c].is_empty())
-            .collect();
-        if usable.len() < 2 {
-            bail!("--transitions needs training data of at least two classes");
-        }
-        for _ in 0..args.transitions {
-            let ca = usable[rng.random_range(0..usable.len())];
-            let cb = loop {
-                let c = usable[rng.random_range(0..usable.len())];
-                if c != ca {
-                    break c;
-                }
-            };
-            let a = train_parts[ca][rng.random_range(0..train_parts[ca].len())];
-            let b = train_parts[cb][rng.random_range(0..train_parts[cb].len())];
-            let from_a = rng.random_range(1..args.window);
-            let share = from_a as f32 / args.window as f32;
-            let mut p = vec![0.0f32; n_classes];
-            p[ca] = share;
-            p[cb] = 1.0 - share;
-            chosen[0].push(Chosen {
-                class: if share > 0.5 { ca } else { cb },
-                take: Take::Transition { a, b, from_a },
-            });
-            soft.push(p);
-        }
+    if usable.len() < 2 {
+        bail!("--transitions needs training data of at least two classes");
     }
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let window = args.window;
-    for (side, name) in [(0, "train"), (1, "test")] {
-        let ws = &chosen[side];
-        let path = out.join(format!("{name}_x.npy"));
-        let file =
-            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-        let mut x = F32Writer::new(
-            BufWriter::with_capacity(1 << 20, file),
-            &[ws.len(), window, FRAME_SIDE, FRAME_SIDE, 3],
-        )?;
-        let mut y = Vec::with_capacity(ws.len());
-        for w in ws {
-            match w.take {
-                Take::Window { part, at } => {
-                    let p = &parts[part];
-                    for f in window_frames(at, p.n_frames, window) {
-                        x.write(f.map_or(&empty[..], |i| p.frame(i)))?;
-                    }
-                }
-                Take::Transition { a, b, from_a } => {
-                    let (a, b) = (&parts[a], &parts[b]);
-                    // Empty frames before A when A is shorter than its share, after B likewise.
-                    for i in 0..from_a {
-                        let back = from_a - i;
-                        let f = (back <= a.n_frames).then(|| a.frame(a.n_frames - back));
-                        x.write(f.unwrap_or(&empty))?;
-                    }
-                    for i in 0..window - from_a {
-                        let f = (i < b.n_frames).then(|| b.frame(i));
-                        x.write(f.unwrap_or(&empty))?;
-                    }
+    for _ in 0..args.transitions {
+        let ca = usable[rng.random_range(0..usable.len())];
+        let cb = loop {
+            let c = usable[rng.random_range(0..usable.len())];
+            if c != ca {
+                break c;
+            }
+        };
+        let a = train_parts[ca][rng.random_range(0..train_parts[ca].len())];
+        let b = train_parts[cb][rng.random_range(0..train_parts[cb].len())];
+        let from_a = rng.random_range(1..args.window);
+        let share = from_a as f32 / args.window as f32;
+        let mut p = vec![0.0f32; n_classes];
+        p[ca] = share;
+        p[cb] = 1.0 - share;
+        chosen.sides[0].push(Chosen {
+            class: if share > 0.5 { ca } else { cb },
+            take: Take::Transition { a, b, from_a },
+        });
+        chosen.soft.push(p);
+    }
+    Ok(())
+}
+
+/// Writes one side's windows (`NAME_x.npy`, streamed, and `NAME_y.npy`); a window that runs
+/// past its part's frames is filled with the empty frame.
+fn write_side(
+    out: &Path,
+    name: &str,
+    ws: &[Chosen],
+    parts: &[Part],
+    window: usize,
+    empty: &[f32],
+) -> Result<()> {
+    let path = out.join(format!("{name}_x.npy"));
+    let file =
+        std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+    let mut x = F32Writer::new(
+        BufWriter::with_capacity(1 << 20, file),
+        &[ws.len(), window, FRAME_SIDE, FRAME_SIDE, 3],
+    )?;
+    let mut y = Vec::with_capacity(ws.len());
+    for w in ws {
+        match w.take {
+            Take::Window { part, at } => {
+                let p = &parts[part];
+                for f in window_frames(at, p.n_frames, window) {
+                    x.write(f.map_or(empty, |i| p.frame(i)))?;
                 }
             }
-            x.end_row();
-            y.push(w.class as i64);
+            Take::Transition { a, b, from_a } => {
+                let (a, b) = (&parts[a], &parts[b]);
+                // Empty frames before A when A is shorter than its share, after B likewise.
+                for i in 0..from_a {
+                    let back = from_a - i;
+                    let f = (back <= a.n_frames).then(|| a.frame(a.n_frames - back));
+                    x.write(f.unwrap_or(empty))?;
+                }
+                for i in 0..window - from_a {
+                    let f = (i < b.n_frames).then(|| b.frame(i));
+                    x.write(f.unwrap_or(empty))?;
+                }
+            }
         }
-        x.finish()
-            .with_context(|| format!("writing {}", path.display()))?;
-        write_npy(out.join(format!("{name}_y.npy")), &Array1::from_vec(y))?;
+        x.end_row();
+        y.push(w.class as i64);
     }
-    if args.transitions > 0 {
-        let p = ndarray::Array2::from_shape_vec(
-            (soft.len(), n_classes),
-            soft.into_iter().flatten().collect(),
-        )?;
-        write_npy(out.join("train_p.npy"), &p)?;
-    }
-    let count = |side: usize, c: usize| chosen[side].iter().filter(|w| w.class == c).count();
-    let manifest = serde_json::json!({
+    x.finish()
+        .with_context(|| format!("writing {}", path.display()))?;
+    write_npy(out.join(format!("{name}_y.npy")), &Array1::from_vec(y))?;
+    Ok(())
+}
+
+/// The set's `manifest.json`: how it was made (every option that shapes it), its counts
+/// per class and side, and every part it was taken from.
+fn manifest(
+    args: &DatasetArgs,
+    classes: &[String],
+    framing: &Framing,
+    ranges: &AugmentRanges,
+    parts: &[Part],
+    chosen: &ChosenSet,
+) -> serde_json::Value {
+    let (grid_w, grid_h) = framing.fit.output_size();
+    serde_json::json!({
         "schema": "evgest-dataset/1",
         "classes": classes,
         "window": args.window,
         "step": args.step,
         "stride": args.step,
-        "channel_order": order,
-        "tbr": tbr,
-        "accumulation": accumulation,
-        "sensor": sensor.name(),
+        "channel_order": framing.order,
+        "tbr": framing.tbr,
+        "accumulation": framing.accumulation,
+        "sensor": framing.sensor.name(),
         "geometry": {"width": grid_w, "height": grid_h},
         "seed": args.seed,
         "split": args.split,
@@ -427,39 +570,10 @@ pub fn run(args: DatasetArgs) -> Result<()> {
         "augment": {"copies": args.augment, "ranges": ranges},
         "transitions": args.transitions,
         "crop_share": args.crop_share,
-        "counts": classes.iter().enumerate().map(|(c, name)| (name.clone(), serde_json::json!({"train": count(0, c), "test": count(1, c)}))).collect::<serde_json::Map<_, _>>(),
+        "counts": classes.iter().enumerate().map(|(c, name)| (name.clone(), serde_json::json!({"train": chosen.count(0, c), "test": chosen.count(1, c)}))).collect::<serde_json::Map<_, _>>(),
         "sources": parts.iter().map(|p| serde_json::json!({
             "source": p.source, "class": classes[p.class], "test": p.test, "augment": p.variant,
             "frames": p.n_frames, "windows": p.windows.len(),
         })).collect::<Vec<_>>(),
-    });
-    std::fs::write(
-        out.join("manifest.json"),
-        serde_json::to_string_pretty(&manifest)?,
-    )?;
-    eprintln!(
-        "evgest-framer dataset: {} recordings of {n_classes} classes → {}",
-        corpus.sources.len(),
-        out.display()
-    );
-    for (c, name) in classes.iter().enumerate() {
-        eprintln!(
-            "  {name:>8}: {} train, {} test windows",
-            count(0, c),
-            count(1, c)
-        );
-    }
-    if args.transitions > 0 {
-        eprintln!(
-            "  {} of the training windows straddle two actions (train_p.npy)",
-            args.transitions
-        );
-    }
-    if skipped_short > 0 {
-        eprintln!(
-            "  {skipped_short} sequences shorter than {} frames were skipped (--short skip)",
-            args.window
-        );
-    }
-    Ok(())
+    })
 }

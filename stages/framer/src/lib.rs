@@ -1,7 +1,7 @@
 //! `evgest-framer`: event batches → TBR frames → 64×64×3 model frames on `evgest/frames`;
 //! `evgest-framer offline`: the same frames from a recording, written as `.npy`.
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 mod dataset;
 mod live;
@@ -50,7 +50,7 @@ enum Command {
 
 /// How frames are made; shared by the live framer, `offline` and `dataset`.
 #[derive(clap::Args, Clone, Debug)]
-pub struct FrameArgs {
+pub(crate) struct FrameArgs {
     /// TBR frame period T, µs (time accumulation only) [default: 100000].
     #[arg(long, value_name = "US")]
     pub period_us: Option<i64>,
@@ -84,7 +84,7 @@ pub struct FrameArgs {
 }
 
 impl FrameArgs {
-    pub fn tbr(&self) -> anyhow::Result<TbrParams> {
+    pub(crate) fn tbr(&self) -> anyhow::Result<TbrParams> {
         let p = TbrParams {
             period_us: self.period_us.unwrap_or(TbrParams::default().period_us),
             bins: self.bins,
@@ -95,7 +95,7 @@ impl FrameArgs {
 
     /// How a `sensor` is fitted to the model, refused when the grid it gives is larger
     /// than a frame carries.
-    pub fn fit(&self, sensor: Sensor) -> anyhow::Result<Fit> {
+    pub(crate) fn fit(&self, sensor: Sensor) -> anyhow::Result<Fit> {
         let model = (self.model_geometry.width(), self.model_geometry.height());
         let fit = self.fit.fit(sensor, model)?;
         let (w, h) = fit.output_size();
@@ -110,7 +110,7 @@ impl FrameArgs {
     }
 
     /// The accumulation, checked against the number of bins.
-    pub fn accumulation(&self) -> anyhow::Result<Accumulation> {
+    pub(crate) fn accumulation(&self) -> anyhow::Result<Accumulation> {
         if self.accumulate != Mode::Time && self.period_us.is_some() {
             anyhow::bail!(
                 "--period-us sets time frames; --accumulate {} frames end by events: \

@@ -1,7 +1,7 @@
 //! `evgest-monitor`: watches every stage: a live terminal view, JSON lines, a per-cycle
 //! trace, Prometheus metrics and a summary; `evgest-monitor plot` draws recorded traces.
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 mod bench;
 mod channels;

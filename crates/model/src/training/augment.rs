@@ -29,6 +29,7 @@ pub struct AugmentRanges {
     /// Time scale drawn log-uniformly from [min, max] (a gesture at 0.7–1.4× speed is a
     /// time scale of 1/1.4–1/0.7).
     pub min_time_scale: f64,
+    /// Largest time scale (see `min_time_scale`).
     pub max_time_scale: f64,
     /// Drop-out probability drawn from [0, max].
     pub max_dropout: f64,
@@ -84,7 +85,9 @@ impl Default for AugmentRanges {
 pub struct Augment {
     /// Mirrored left-right (before the other geometric transforms).
     pub mirror: bool,
+    /// Shift along x, pixels (positive: towards larger x), after mirror, scale and rotation.
     pub shift_x: i32,
+    /// Shift along y, pixels (positive: towards larger y), after mirror, scale and rotation.
     pub shift_y: i32,
     /// Scale about the sensor centre (> 1: the camera nearer).
     pub scale: f64,
@@ -92,7 +95,10 @@ pub struct Augment {
     pub rotate_deg: f64,
     /// Time scale (> 1: the gesture slower).
     pub time_scale: f64,
+    /// Probability that an event is dropped, 0..=1.
     pub dropout: f64,
+    /// Uniform background noise added, events per pixel per second (over the
+    /// time-scaled duration).
     pub noise_rate: f64,
     /// Pixels that fire by themselves at [`HOT_PIXEL_RATE_HZ`].
     pub hot_pixels: u32,

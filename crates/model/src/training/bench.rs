@@ -14,7 +14,10 @@ use std::path::{Path, PathBuf};
 pub enum Command {
     /// Start a take (after the countdown), or stop the one running.
     Toggle,
+    /// Start a take (after the countdown) when none is running or counting down; a session
+    /// ignores it.
     Start,
+    /// Stop the take running; in a session, stop and exit (as [`Command::Quit`]).
     Stop,
     /// From now on the operator does this class (`None`: nothing, or a transition).
     Label(Option<usize>),

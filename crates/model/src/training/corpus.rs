@@ -11,33 +11,48 @@ use std::path::{Path, PathBuf};
 /// One recording and the index of its class.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Source {
+    /// Index of its class in [`Corpus::classes`].
     pub class: usize,
+    /// The recording's file.
     pub path: PathBuf,
 }
 
 /// The classes (in label order) and every recording of each.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Corpus {
+    /// The class names (their folders' names), in label order.
     pub classes: Vec<String>,
+    /// Every recording: class by class, each class's sorted by path.
     pub sources: Vec<Source>,
 }
 
+/// Why a corpus could not be found.
 #[derive(Debug, thiserror::Error)]
 pub enum CorpusError {
+    /// A folder could not be listed.
     #[error("reading {path}: {source}")]
     Read {
+        /// The folder.
         path: PathBuf,
+        /// Why listing it failed.
         source: std::io::Error,
     },
+    /// The corpus root (the path) holds no class folders, and no classes were named.
     #[error(
         "{0}: no class folders; expected ROOT/<class>/<name>_events.npy (or .aedat, .aedat4, .raw)"
     )]
     NoClasses(PathBuf),
+    /// A class folder holds no recording.
     #[error(
         "{dir}: no recordings for class '{class}' (<name>_events.npy, <name>.aedat, \
          <name>.aedat4 or <name>.raw); record some, or leave the class out with --classes"
     )]
-    Empty { dir: PathBuf, class: String },
+    Empty {
+        /// The class folder.
+        dir: PathBuf,
+        /// The class's name.
+        class: String,
+    },
 }
 
 /// The recordings in one class folder, sorted: `<name>_events.npy`, `<name>.aedat4`,

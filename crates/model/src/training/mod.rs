@@ -45,7 +45,9 @@ pub enum Short {
 /// frames up to the window length.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct WindowAt {
+    /// Empty frames before the sequence's first frame in the window.
     pub lead: usize,
+    /// Index in the sequence of the first frame after the lead.
     pub start: usize,
 }
 

@@ -10,6 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 pub struct Shutdown(Arc<AtomicBool>);
 
 impl Shutdown {
+    /// Installs the SIGINT and SIGTERM handlers; the flag they set starts clear.
     pub fn install() -> std::io::Result<Shutdown> {
         let flag = Arc::new(AtomicBool::new(false));
         for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -20,6 +21,7 @@ impl Shutdown {
         Ok(Shutdown(flag))
     }
 
+    /// Whether a signal, or [`Shutdown::request`], asked the loop to stop.
     pub fn requested(&self) -> bool {
         self.0.load(Ordering::Relaxed)
     }
@@ -54,6 +56,7 @@ pub struct Watchdog {
 }
 
 impl Watchdog {
+    /// The watchdog systemd's environment asks for; without one, ticks do nothing.
     pub fn from_env() -> Watchdog {
         Watchdog {
             every: sd_notify::watchdog_enabled().map(|d| d / 2),
@@ -67,6 +70,7 @@ impl Watchdog {
         self.every.map_or(wait, |every| wait.min(every / 2))
     }
 
+    /// Sends a heartbeat when one is due (every half of `WatchdogSec=`); otherwise nothing.
     #[inline]
     pub fn tick(&mut self) {
         if let Some(every) = self.every
@@ -81,6 +85,7 @@ impl Watchdog {
 // The common command-line options of the stages (a plain comment: clap would take a doc
 // comment of a flattened struct for the stage's own description).
 #[derive(clap::Args, Clone, Debug)]
+#[allow(missing_docs)]
 pub struct IpcArgs {
     /// Prefix of the shared-memory service names; pipelines with different prefixes on one
     /// host never see each other.
@@ -96,9 +101,11 @@ pub struct IpcArgs {
 }
 
 impl IpcArgs {
+    /// The stream names under `--ipc-prefix`.
     pub fn names(&self) -> crate::ipc::Names {
         crate::ipc::Names::new(&self.ipc_prefix)
     }
+    /// `--stats-interval-ms` as a duration, at least 10 ms.
     pub fn stats_interval(&self) -> std::time::Duration {
         std::time::Duration::from_millis(self.stats_interval_ms.max(10))
     }

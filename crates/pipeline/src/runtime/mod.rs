@@ -74,8 +74,10 @@ use std::time::{Duration, Instant};
 /// What the runtime could not do; every variant keeps its cause.
 #[derive(Debug, thiserror::Error)]
 pub enum RuntimeError {
+    /// The SIGINT and SIGTERM handlers could not be installed.
     #[error("installing the SIGINT/SIGTERM handlers")]
     Signals(#[source] std::io::Error),
+    /// A shared-memory step failed: the node, a service, a port or the WaitSet.
     #[error(transparent)]
     Ipc(#[from] IpcError),
 }
@@ -190,10 +192,12 @@ impl StageRuntime {
         })
     }
 
+    /// The process's iceoryx2 node, to open the stage's streams on.
     pub fn node(&self) -> &Node<ipc::Service> {
         &self.node
     }
 
+    /// The stream names under the stage's `--ipc-prefix`.
     pub fn names(&self) -> &Names {
         &self.names
     }
