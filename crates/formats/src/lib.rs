@@ -17,10 +17,11 @@
 //!   event stream (AEDAT 4.0 framing), [`prophesee`] decodes EVT 2.0/3.0 words in any
 //!   packets, and [`event_packet`] the payloads of ROS 2 event packets (`evt3`, `mono`,
 //!   `libcaer`, `libcaer_cmp`).
-//! - Files: [`recording`] opens `.npy` ([`npy`]), AEDAT 2.0 ([`aedat`], which also writes
-//!   what jAER reads), AEDAT 4.0 ([`aedat4`]) and Prophesee EVT 2.0/3.0 `.raw`
-//!   ([`prophesee`]) recordings, and the event channel of `.mcap` files
-//!   ([`mcap_events`]), as raw events; [`pacing`] cuts a
+//! - Files: [`recording`] is what every reader gives (raw events, the sensor, the errors)
+//!   and how recordings are joined back to back; [`files`] opens any of them by extension:
+//!   `.npy` ([`npy`]), AEDAT 2.0 ([`aedat`], which also writes what jAER reads), AEDAT 4.0
+//!   ([`aedat4`]) and Prophesee EVT 2.0/3.0 `.raw` ([`prophesee`]) recordings, and the event
+//!   channel of `.mcap` files ([`mcap_events`]), as raw events; [`pacing`] cuts a
 //!   recording into datagrams and paces them as jAER would stream them; [`capture`] reads
 //!   recorded datagrams back; [`labels`] reads and writes the files that say which action
 //!   happens when; [`huge`] allocates large event buffers on transparent huge pages where
@@ -57,6 +58,7 @@ pub mod decode;
 pub mod dv_network;
 pub mod event;
 pub mod event_packet;
+pub mod files;
 pub mod huge;
 pub mod jaer;
 pub mod labels;

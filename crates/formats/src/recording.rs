@@ -111,30 +111,6 @@ pub(crate) fn check_recorded_size(recorded: Sensor, given: Sensor) -> Result<(),
 }
 
 impl Recording {
-    /// Reads a `.npy`, `.aedat`, `.aedat4`, `.raw` or `.mcap` recording, chosen by the file
-    /// extension.
-    pub fn open(path: &Path, sensor: Sensor) -> Result<Recording, RecordingError> {
-        let ext = path
-            .extension()
-            .and_then(|e| e.to_str())
-            .unwrap_or("")
-            .to_ascii_lowercase();
-        let rec = match ext.as_str() {
-            "npy" => crate::npy::read_events(path, sensor)?,
-            "aedat" => crate::aedat::read(path, sensor)?,
-            "aedat4" => crate::aedat4::read(path, sensor)?,
-            "mcap" => crate::mcap_events::read(path, sensor)?,
-            "raw" => crate::prophesee::read(path, sensor)?,
-            _ => {
-                return Err(RecordingError::UnknownType {
-                    path: path.to_path_buf(),
-                });
-            }
-        };
-        rec.check()?;
-        Ok(rec)
-    }
-
     /// Duration from first to last event in µs (0 for fewer than two events).
     pub fn duration_us(&self) -> i64 {
         match (self.events.first(), self.events.last()) {
@@ -144,7 +120,7 @@ impl Recording {
     }
 
     /// Coordinates inside the sensor and time never going back: what replay and framing need.
-    fn check(&self) -> Result<(), RecordingError> {
+    pub(crate) fn check(&self) -> Result<(), RecordingError> {
         let (w, h) = (self.sensor.width(), self.sensor.height());
         for (i, e) in self.events.iter().enumerate() {
             if e.raw_x >= w || e.raw_y >= h {
@@ -171,11 +147,6 @@ impl Recording {
         }
         Ok(())
     }
-}
-
-/// Reads every recording of a list, in order (the first bad one stops it with its error).
-pub fn open_all(paths: &[PathBuf], sensor: Sensor) -> Result<Vec<Recording>, RecordingError> {
-    paths.iter().map(|p| Recording::open(p, sensor)).collect()
 }
 
 /// Where each recording of a back-to-back sequence starts and ends in the joined timeline.
@@ -257,11 +228,5 @@ mod tests {
         assert!(r.check().unwrap_err().to_string().contains("outside"));
         let r = rec(&[5, 0]);
         assert!(r.check().unwrap_err().to_string().contains("go back"));
-    }
-
-    #[test]
-    fn unknown_extension_is_refused() {
-        let err = Recording::open(Path::new("x.txt"), Sensor::DAVIS240C).unwrap_err();
-        assert!(err.to_string().contains("unknown recording type"));
     }
 }

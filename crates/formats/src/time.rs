@@ -528,7 +528,10 @@ mod tests {
         let mut c = StreamClock::default();
         place(&mut c, &[&[(0, 0)]]);
         // Steps of 0.9 s: each needs a confirmation that never comes.
-        let steps: Vec<(i32, u16)> = (1..=7874).map(|k| (k * 900_000, 1)).collect();
+        // (They wrap past 2^31 µs, as jAER's int32 timestamps do.)
+        let steps: Vec<(i32, u16)> = (1..=7874)
+            .map(|k: i32| (k.wrapping_mul(900_000), 1))
+            .collect();
         let (got, epochs) = place(&mut c, &[&steps]);
         assert!(got.is_empty() && epochs.is_empty(), "{got:?}");
         assert_eq!(c.outliers(), 7874);

@@ -189,7 +189,7 @@ pub struct ActionMsg {
 
 /// `<prefix>/<cell>/next`: where the assembly plan stands and the step expected next, one
 /// per classification (so a controller that subscribes late knows at once). The position
-/// and the totals start over when the stream does ([`crate::derive::Derived::restarted`]).
+/// and the totals start over when the stream does (`Derived::restarted`).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct NextMsg {
     /// Payload kind and major version: [`NEXT_SCHEMA`].

@@ -71,7 +71,14 @@ impl StageMain for Cli {
             Some(Command::Takes(args)) => labelled::run_takes(args),
             Some(Command::Session(args)) => labelled::run_session(args),
             Some(Command::Labels(args)) => labelled::run_labels(args),
-            None => listen::run(self.listen),
+            None => {
+                self.listen.check()?;
+                match self.listen.format {
+                    listen::WireFormat::Dv => dv::run(self.listen),
+                    listen::WireFormat::Ros2 => ros2_in::run(self.listen),
+                    listen::WireFormat::Jaer | listen::WireFormat::Spif => listen::run(self.listen),
+                }
+            }
         }
     }
 }

@@ -534,13 +534,9 @@ fn open_socket(args: &ListenArgs) -> Result<UdpSocket> {
     Ok(socket)
 }
 
+/// Receives UDP datagrams (jAER or SPIF) and publishes their events, until stopped. DV's
+/// TCP stream and ROS 2 event packets have their own loops ([`crate::Cli`] picks one).
 pub fn run(args: ListenArgs) -> Result<()> {
-    args.check()?;
-    match args.format {
-        WireFormat::Dv => return crate::dv::run(args),
-        WireFormat::Ros2 => return crate::ros2_in::run(args),
-        WireFormat::Jaer | WireFormat::Spif => {}
-    }
     let bind = args.bind();
     if !bind.ip().is_loopback() && args.allow_any_sender {
         eprintln!(

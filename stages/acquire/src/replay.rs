@@ -2,8 +2,9 @@
 
 use crate::listen::FormatArgs;
 use anyhow::{Context, Result};
+use evgest_formats::files::open_all;
 use evgest_formats::pacing::{Packing, datagrams, due_after};
-use evgest_formats::recording::{concatenate, open_all};
+use evgest_formats::recording::concatenate;
 use evgest_formats::sensor::RawDvs;
 use evgest_formats::spif::{self, SpifEvent};
 use evgest_pipeline::camera::SensorArgs;

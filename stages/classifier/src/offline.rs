@@ -6,7 +6,8 @@
 use crate::network::{InferenceMode, Network, argmax};
 use crate::stream::WindowKey;
 use anyhow::{Context, Result, bail};
-use evgest_formats::recording::{Recording, Segment, concatenate, open_all};
+use evgest_formats::files::open_all;
+use evgest_formats::recording::{RawEvent, Recording, Segment, concatenate};
 use evgest_frames::{OfflineFrames, frame_events_fitted};
 use evgest_model::training::augment::Augment;
 use evgest_model::window::{SlidingWindow, WindowSpec};
@@ -252,7 +253,7 @@ struct Input {
     config: Config,
     /// Why the config's validation was tuned for another stride, if it was.
     stride_mismatch: Option<String>,
-    events: Vec<evgest_formats::recording::RawEvent>,
+    events: Vec<RawEvent>,
     frames: OfflineFrames,
     truth: Vec<Truth>,
 }

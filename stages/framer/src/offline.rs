@@ -3,7 +3,8 @@
 
 use crate::FrameArgs;
 use anyhow::{Context, Result};
-use evgest_formats::recording::{concatenate, open_all};
+use evgest_formats::files::open_all;
+use evgest_formats::recording::concatenate;
 use evgest_frames::frame_events_fitted;
 use evgest_pipeline::camera::SensorArgs;
 use evgest_wire::FRAME_SIDE;

@@ -5,6 +5,7 @@
 
 mod bench;
 mod channels;
+mod histogram;
 mod metrics;
 mod plot;
 mod sinks;

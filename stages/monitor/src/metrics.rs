@@ -1,35 +1,10 @@
 //! `--prometheus ADDR`: the Prometheus text exposition of every stage's counters, gauges and
 //! step-time histograms, served over HTTP at `/metrics`.
 
+use crate::histogram::{BUCKETS, Histogram};
 use crate::state::State;
 use std::fmt::Write;
 use std::sync::{Arc, Mutex};
-
-/// Histogram bucket bounds in seconds: 10 µs to 1 s.
-pub const BUCKETS: [f64; 16] = [
-    1e-5, 2.5e-5, 5e-5, 1e-4, 2.5e-4, 5e-4, 1e-3, 2.5e-3, 5e-3, 1e-2, 2.5e-2, 5e-2, 0.1, 0.25, 0.5,
-    1.0,
-];
-
-/// A cumulative histogram in Prometheus' sense.
-#[derive(Clone, Debug, Default)]
-pub struct Histogram {
-    pub counts: [u64; BUCKETS.len()],
-    pub count: u64,
-    pub sum: f64,
-}
-
-impl Histogram {
-    pub fn observe(&mut self, seconds: f64) {
-        for (c, b) in self.counts.iter_mut().zip(BUCKETS) {
-            if seconds <= b {
-                *c += 1;
-            }
-        }
-        self.count += 1;
-        self.sum += seconds;
-    }
-}
 
 /// How a gauge is read off a stage's stats.
 type Gauge = fn(&evgest_wire::StageStats) -> f64;

@@ -1,6 +1,6 @@
 //! What the monitor knows: the latest stats of every stage, classifications, totals.
 
-use crate::metrics::Histogram;
+use crate::histogram::Histogram;
 use evgest_pipeline::report::total_drops;
 use evgest_wire::{Classification, Frame, StageStats, TraceRecord, now_ns};
 use std::collections::{BTreeMap, VecDeque};

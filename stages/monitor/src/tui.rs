@@ -4,7 +4,7 @@ use crate::state::State;
 use anyhow::Result;
 use crossterm::event::{self, Event, KeyCode, KeyModifiers};
 use ratatui::DefaultTerminal;
-use ratatui::layout::{Constraint, Layout};
+use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style};
 use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Cell, Gauge, Paragraph, Row, Table};
@@ -144,34 +144,64 @@ fn whole_entries(entries: &[String], width: usize) -> String {
     out
 }
 
-/// The whole view into `f`'s area.
-fn render(f: &mut ratatui::Frame, state: &State) {
-    let names: Vec<String> = state
+/// How wide the stage table's name column is and whether the step timings fit beside
+/// the numbers (in a column of their own when at least [`STEPS_INLINE`] columns are left
+/// for them) or go on a line below each stage.
+struct StageLayout {
+    name_width: usize,
+    inner_width: usize,
+    steps_inline: bool,
+}
+
+impl StageLayout {
+    fn of(state: &State, width: u16) -> StageLayout {
+        let name_width = state
+            .stages
+            .values()
+            .map(|s| stage_name(s).chars().count())
+            .chain([5])
+            .max()
+            .map_or(5, |w| w.min(32));
+        let inner_width = (width as usize).saturating_sub(2);
+        let fixed = name_width + FIXED_COLUMNS + COLUMNS.len();
+        StageLayout {
+            name_width,
+            inner_width,
+            steps_inline: inner_width.saturating_sub(fixed) >= STEPS_INLINE,
+        }
+    }
+
+    /// Lines of the table a stage takes.
+    fn per_stage(&self) -> u16 {
+        if self.steps_inline { 1 } else { 2 }
+    }
+}
+
+/// A stage's name in the table: its kind and its instance (the model, the input).
+fn stage_name(s: &evgest_wire::StageStats) -> String {
+    format!("{} {}", s.stage.name(), s.instance.as_str())
+}
+
+/// The class names of the newest classification, in its order.
+fn class_names(state: &State) -> Vec<String> {
+    state
         .latest
         .map(|c| {
             (0..c.n_classes as usize)
                 .map(|i| c.class_names[i].as_str().to_string())
                 .collect()
         })
-        .unwrap_or_default();
+        .unwrap_or_default()
+}
+
+/// The whole view into `f`'s area: the stage table on top, the classification and its
+/// timeline below with the TBR frame beside them (when there is room), the keys last.
+fn render(f: &mut ratatui::Frame, state: &State) {
+    let names = class_names(state);
     let n_classes = names.len().max(1) as u16;
-    // Each stage's name in full; its step timings in a column of their own when at
-    // least [`STEPS_INLINE`] columns are left for them, else on a line below it.
-    let name_of =
-        |s: &evgest_wire::StageStats| format!("{} {}", s.stage.name(), s.instance.as_str());
-    let name_width = state
-        .stages
-        .values()
-        .map(|s| name_of(s).chars().count())
-        .chain([5])
-        .max()
-        .map_or(5, |w| w.min(32));
-    let inner_width = (f.area().width as usize).saturating_sub(2);
-    let fixed = name_width + FIXED_COLUMNS + COLUMNS.len();
-    let steps_inline = inner_width.saturating_sub(fixed) >= STEPS_INLINE;
-    let per_stage = if steps_inline { 1 } else { 2 };
+    let layout = StageLayout::of(state, f.area().width);
     let [stages_area, middle, help] = Layout::vertical([
-        Constraint::Length(state.stages.len() as u16 * per_stage + 3),
+        Constraint::Length(state.stages.len() as u16 * layout.per_stage() + 3),
         Constraint::Min(n_classes + 5),
         Constraint::Length(1),
     ])
@@ -187,14 +217,23 @@ fn render(f: &mut ratatui::Frame, state: &State) {
         Constraint::Min(0),
     ])
     .areas(left);
+    render_picture(f, state, picture_area);
+    render_stages(f, state, &layout, stages_area);
+    render_classification(f, state, &names, class_area);
+    render_timeline(f, state, &names, timeline_area);
+    f.render_widget(Paragraph::new(" q / Esc / Ctrl-C: quit"), help);
+}
+
+/// The newest TBR frame in half-block characters, titled with its index and size.
+fn render_picture(f: &mut ratatui::Frame, state: &State, area: Rect) {
     let title = match &state.picture {
         Some((w, h, _, i)) => format!(" TBR frame {i} ({w}×{h}) "),
         None => " TBR frame: waiting ".to_string(),
     };
     let block = Block::default().borders(Borders::ALL).title(title);
-    let inner = block.inner(picture_area);
-    if picture_area.width > 0 {
-        f.render_widget(block, picture_area);
+    let inner = block.inner(area);
+    if area.width > 0 {
+        f.render_widget(block, area);
     }
     if let Some((w, h, pixels, _)) = state.picture.as_ref().filter(|_| inner.width > 0) {
         f.render_widget(
@@ -208,6 +247,22 @@ fn render(f: &mut ratatui::Frame, state: &State) {
             inner,
         );
     }
+}
+
+/// The headers of the stage table after the stage's name.
+const HEADER: [&str; 7] = [
+    "pid",
+    "in/s",
+    "out/s",
+    "backlog",
+    "lag ms",
+    "drops",
+    "steps p50/p99",
+];
+
+/// The stage table: a stage per row (the bottleneck in red), its rates, backlog, lag and
+/// drops, and its step timings as whole entries.
+fn render_stages(f: &mut ratatui::Frame, state: &State, layout: &StageLayout, area: Rect) {
     let bottleneck = state.bottleneck();
     let block = Block::default()
         .borders(Borders::ALL)
@@ -237,19 +292,11 @@ fn render(f: &mut ratatui::Frame, state: &State) {
             Style::default()
         }
     };
-    const HEADER: [&str; 7] = [
-        "pid",
-        "in/s",
-        "out/s",
-        "backlog",
-        "lag ms",
-        "drops",
-        "steps p50/p99",
-    ];
-    if steps_inline {
-        let steps_width = inner_width - fixed;
+    let (name_width, inner_width) = (layout.name_width, layout.inner_width);
+    if layout.steps_inline {
+        let steps_width = inner_width - (name_width + FIXED_COLUMNS + COLUMNS.len());
         let rows = state.stages.iter().map(|(key, s)| {
-            let mut cells = vec![Cell::from(name_of(s))];
+            let mut cells = vec![Cell::from(stage_name(s))];
             cells.extend(fields(s).into_iter().map(Cell::from));
             cells.push(Cell::from(whole_entries(&steps_of(s), steps_width)));
             Row::new(cells).style(style_of(key))
@@ -260,7 +307,7 @@ fn render(f: &mut ratatui::Frame, state: &State) {
         let table = Table::new(rows, widths)
             .header(Row::new(std::iter::once("stage").chain(HEADER)).style(bold))
             .block(block);
-        f.render_widget(table, stages_area);
+        f.render_widget(table, area);
     } else {
         // Narrow: the numbers on one line, the steps on the next, each whole.
         let row = |name: &str, f: &[String]| {
@@ -273,7 +320,7 @@ fn render(f: &mut ratatui::Frame, state: &State) {
         let header: Vec<String> = HEADER[..6].iter().map(|h| h.to_string()).collect();
         let mut lines = vec![Line::styled(row("stage", &header), bold)];
         for (key, s) in &state.stages {
-            lines.push(Line::styled(row(&name_of(s), &fields(s)), style_of(key)));
+            lines.push(Line::styled(row(&stage_name(s), &fields(s)), style_of(key)));
             lines.push(Line::styled(
                 format!(
                     "  {}",
@@ -282,10 +329,14 @@ fn render(f: &mut ratatui::Frame, state: &State) {
                 style_of(key),
             ));
         }
-        f.render_widget(Paragraph::new(lines).block(block), stages_area);
+        f.render_widget(Paragraph::new(lines).block(block), area);
     }
+}
 
-    // The model's name below, so the title keeps the times at 80 columns.
+/// The newest classification: its label, frames, inference time and latency in the title,
+/// a bar per class, the model's name at the bottom (so the title keeps the times at 80
+/// columns).
+fn render_classification(f: &mut ratatui::Frame, state: &State, names: &[String], area: Rect) {
     let mut block = Block::default()
         .borders(Borders::ALL)
         .title(match &state.latest {
@@ -303,30 +354,33 @@ fn render(f: &mut ratatui::Frame, state: &State) {
         block =
             block.title_bottom(Line::from(format!(" model {} ", c.model.as_str())).right_aligned());
     }
-    let inner = block.inner(class_area);
-    f.render_widget(block, class_area);
+    let inner = block.inner(area);
+    f.render_widget(block, area);
     if let Some(c) = &state.latest {
         let rows = Layout::vertical(vec![Constraint::Length(1); c.n_classes as usize]).split(inner);
         for (i, p) in c.probabilities().iter().enumerate() {
             let name = c.class_names[i].as_str();
             let g = Gauge::default()
-                .gauge_style(Style::default().fg(colour_of(name, &names)))
+                .gauge_style(Style::default().fg(colour_of(name, names)))
                 .ratio(p.clamp(0.0, 1.0) as f64)
                 .label(format!("{name:>8} {p:.2}"));
             f.render_widget(g, rows[i]);
         }
     }
-    // One coloured cell per classification; the title is the colour legend.
+}
+
+/// One coloured cell per classification, newest right; the title is the colour legend.
+fn render_timeline(f: &mut ratatui::Frame, state: &State, names: &[String], area: Rect) {
     let spans: Vec<Span> = state
         .timeline
         .iter()
-        .map(|(l, _)| Span::styled("█", Style::default().fg(colour_of(l, &names))))
+        .map(|(l, _)| Span::styled("█", Style::default().fg(colour_of(l, names))))
         .collect();
     let mut legend = vec![Span::raw(" timeline, newest right: ")];
-    for n in &names {
+    for n in names {
         legend.push(Span::styled(
             format!("█ {n} "),
-            Style::default().fg(colour_of(n, &names)),
+            Style::default().fg(colour_of(n, names)),
         ));
     }
     f.render_widget(
@@ -335,9 +389,8 @@ fn render(f: &mut ratatui::Frame, state: &State) {
                 .borders(Borders::ALL)
                 .title(Line::from(legend)),
         ),
-        timeline_area,
+        area,
     );
-    f.render_widget(Paragraph::new(" q / Esc / Ctrl-C: quit"), help);
 }
 
 /// The stage table's fixed columns after the stage's name: pid, in/s, out/s, backlog,
