@@ -5,7 +5,7 @@
 
 use evgest_pipeline::ipc;
 use evgest_wire::{FrameHeader, StageStats};
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Write};
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -23,13 +23,50 @@ pub fn repo() -> PathBuf {
 }
 
 /// A test whose outside tool is missing: under CI (`CI` set, as `.ci/run` runs) that is a
-/// failure, since CI installs every tool its tests use; elsewhere the test says it skipped.
+/// failure, since CI installs every tool its tests use; elsewhere the test says it skipped,
+/// at once and past the test harness's output capture, and the test binary's last line
+/// names every test that skipped this way and how to install what it needed.
 pub fn skip_or_fail_without(tool: &str, install: &str) {
     assert!(
         std::env::var_os("CI").is_none(),
         "{tool} is not installed but CI is set: CI must install it ({install})"
     );
-    eprintln!("SKIPPED: {tool} is not installed ({install})");
+    let test = std::thread::current()
+        .name()
+        .unwrap_or("a test")
+        .to_string();
+    // Written to the stream itself: the harness captures only print!/eprint!.
+    let _ = writeln!(
+        std::io::stderr(),
+        "SKIPPED: {test}: {tool} is not installed ({install})"
+    );
+    SKIPPED
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .push(format!("{test} ({tool}: {install})"));
+    static REPORT: std::sync::Once = std::sync::Once::new();
+    // SAFETY: `report_skipped` is a plain function that only locks a static and writes.
+    REPORT.call_once(|| unsafe {
+        libc::atexit(report_skipped);
+    });
+}
+
+/// The tests that skipped for want of a tool, said once more when the test binary exits.
+static SKIPPED: Mutex<Vec<String>> = Mutex::new(Vec::new());
+
+/// The one line after the harness's summary: how many real-client tests did not run and
+/// what each needs.
+extern "C" fn report_skipped() {
+    let list = SKIPPED.lock().unwrap_or_else(|e| e.into_inner());
+    if !list.is_empty() {
+        let _ = writeln!(
+            std::io::stderr(),
+            "SKIPPED {} test(s) whose real client is not installed (they passed without \
+             running; CI fails them): {}",
+            list.len(),
+            list.join("; ")
+        );
+    }
 }
 
 /// How to install the Python tools of the event-camera tests (faery, evt3, dv-processing,
@@ -692,5 +729,66 @@ pub fn assert_same_frames(live: &Received, offline: &OfflineFrames, same_time: b
     // Past the recording the framer keeps its beat with empty frames.
     for h in &live.headers[n..] {
         assert_eq!(h.event_count, 0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::process::Command;
+
+    #[test]
+    #[ignore = "run by the tests below, in a child process with or without CI"]
+    fn skips_for_want_of_a_tool() {
+        super::skip_or_fail_without("a tool no one has", "install it with: true");
+    }
+
+    fn run_the_skipping_test(ci: bool) -> std::process::Output {
+        let mut child = Command::new(std::env::current_exe().unwrap());
+        child.args([
+            "--ignored",
+            "--exact",
+            "tests::skips_for_want_of_a_tool",
+            "--test-threads",
+            "1",
+        ]);
+        if ci {
+            child.env("CI", "1");
+        } else {
+            child.env_remove("CI");
+        }
+        child.output().unwrap()
+    }
+
+    #[test]
+    fn a_skipped_test_is_named_on_the_last_line_with_its_install() {
+        let out = run_the_skipping_test(false);
+        let (stdout, stderr) = (
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr),
+        );
+        assert!(out.status.success(), "{stdout}{stderr}");
+        assert!(stdout.contains("test result: ok. 1 passed"), "{stdout}");
+        let last = stderr.trim_end().lines().last().unwrap_or_default();
+        assert!(
+            last.starts_with("SKIPPED 1 test(s)")
+                && last.contains(
+                    "tests::skips_for_want_of_a_tool (a tool no one has: install it with: true)"
+                ),
+            "{stderr}"
+        );
+        // Also said when it happened, past the harness's capture.
+        assert!(
+            stderr.contains("SKIPPED: tests::skips_for_want_of_a_tool: a tool no one has"),
+            "{stderr}"
+        );
+    }
+
+    #[test]
+    fn under_ci_a_missing_tool_fails_the_test() {
+        let out = run_the_skipping_test(true);
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(!out.status.success(), "{stdout}");
+        assert!(stdout.contains("CI must install it"), "{stdout}");
+        assert!(!String::from_utf8_lossy(&out.stderr).contains("SKIPPED"));
     }
 }
