@@ -101,6 +101,30 @@ def card(model_dir: str, name: str, command: str) -> str:
                   "| held out | class | windows | accuracy |", "|---|---|---:|---:|"]
         for f in lo["folds"]:
             lines.append(f"| `{f['held_out']}` | {f['class']} | {f['windows']} | {pct(f['accuracy'])} |")
+    op = d / "online.json"
+    if op.is_file():
+        on = json.loads(op.read_text())
+        tg = on["targets"]
+        lines += ["", "### Online: continuous held-out streams", "",
+                  f"`evgest-classifier online` ({on['streams']} streams of {on['episodes']} "
+                  f"actions from the held-out parts, in seeded orders with idle stretches, "
+                  f"repeated and partial actions; stride {on['stride']}; the temperature fitted "
+                  f"on the first {pct(on['calibration_share'])} of each held-out part, "
+                  f"the figures measured on the rest). Targets: raw accuracy ≥ {pct(tg['raw_accuracy'])}, "
+                  f"false triggers ≤ {tg['false_triggers_per_min']}/min, onset-to-decision p95 ≤ "
+                  f"{tg['onset_p95_ms']:.0f} ms, ECE ≤ {tg['ece']}.", "",
+                  "| temperature | raw accuracy | false triggers / min | onset p50 / p95 | ECE | missed | uncertain |",
+                  "|---|---:|---:|---:|---:|---:|---:|"]
+        ms = lambda v: "-" if v is None else f"{v:.0f} ms"
+        for r in on["results"]:
+            s = r["summary"]
+            lines.append(f"| {r['temperature']:.2f} ({r['calibration']}) | {pct(s['raw_accuracy'])} | "
+                         f"{s['false_triggers_per_min']:.1f} | {ms(s['onset_p50_ms'])} / {ms(s['onset_p95_ms'])} | "
+                         f"{r['ece']:.3f} | {s['missed']} of {s['episodes']} | {pct(s['uncertain_share'])} |")
+        cal = sidecar.get("calibration")
+        if cal:
+            lines += ["", f"The sidecar carries temperature {cal['temperature']:.2f}; the classifier "
+                          "applies it before anything reads the probabilities."]
     stream = sidecar.get("stream")
     if stream:
         lines += ["", f"**Streaming parts** ({len(stream['levels'])} levels and a head, "

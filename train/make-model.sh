@@ -11,13 +11,14 @@
 # --split windows --test-fraction 0.1 for the paper's split of the full EDAT24).
 # Environment:
 #   EPOCHS (25), SEED (7), DESCRIPTION, TRAIN_ARGS (more train.py options)
+#   CALIBRATE=0  leave the temperature the online report fits out of the sidecar
 #   INIT_FROM=models/evgest-default/evgest-default.onnx  fine-tune that model (learning
 #            rate 3e-4 unless TRAIN_ARGS sets --lr)
 #   LORO=1   first evaluate leave-one-recording-out: every recording once held out, a model
 #            trained on the others (LORO_EPOCHS, default EPOCHS); needs 2+ recordings a class
 #   MODELS_DIR (models): where NAME/ is installed; EVGEST_BIN: built binaries (skips cargo)
 set -euo pipefail
-[ $# -ge 2 ] || { sed -n '2,19p' "$0" >&2; exit 2; }
+[ $# -ge 2 ] || { sed -n '2,20p' "$0" >&2; exit 2; }
 given_root=$1; root=$(realpath "$1"); name=$2; shift 2
 models=$(realpath -m "${MODELS_DIR:-$(dirname "$0")/../models}")
 [ -z "${INIT_FROM:-}" ] || INIT_FROM=$(realpath "$INIT_FROM")
@@ -31,7 +32,7 @@ bash train/setup.sh >/dev/null
 if [ -n "${EVGEST_BIN:-}" ]; then
     bin=$EVGEST_BIN
 else
-    cargo build --release -p evgest-framer --quiet
+    cargo build --release -p evgest-framer -p evgest-classifier --quiet
     bin="${CARGO_TARGET_DIR:-target}/release"
 fi
 py=train/.venv/bin/python
@@ -93,9 +94,22 @@ if acc.get("mode", "time") != "time":
     sidecar["accumulation"] = acc
     open(sys.argv[2], "w").write(json.dumps(sidecar, indent=2) + "\n")
 PY
+# The online report (continuous held-out streams: onset-to-decision time, false triggers,
+# calibration) goes into the card; its fitted temperature into the sidecar, unless
+# CALIBRATE=0. A split without held-out parts in time has nothing to stream.
+online_args=(--calibrate)
+[ "${CALIBRATE:-1}" = 0 ] || online_args+=(--write-calibration)
+if "$py" -c "import json,sys; sys.exit(json.load(open(sys.argv[1])).get('split') != 'time')" "$work/dataset/manifest.json"; then
+    "$bin/evgest-classifier" online "$root" --model "$work/model/$name.onnx" "${online_args[@]}" \
+        --test-fraction "$("$py" -c "import json,sys; print(json.load(open(sys.argv[1]))['test_fraction'])" "$work/dataset/manifest.json")" \
+        --out "$work/online" > "$work/online.log" 2>&1 \
+        || { cat "$work/online.log" >&2; echo "make-model.sh: the online report failed (above)" >&2; exit 1; }
+    cp "$work/online/online.json" "$work/online/online.md" "$work/online/reliability.png" "$work/model/"
+    sed "s|^|[make-model]   |" "$work/online/online.md"
+fi
 command="train/make-model.sh $given_root $name $*"
 env_used=""
-for v in EPOCHS SEED INIT_FROM LORO LORO_EPOCHS TRAIN_ARGS; do
+for v in EPOCHS SEED INIT_FROM LORO LORO_EPOCHS TRAIN_ARGS CALIBRATE; do
     if [ -n "${!v:-}" ]; then env_used+="$v=${!v} "; fi
 done
 "$py" train/card.py card "$work/model" "$name" "${env_used}${command}" > "$work/model/MODEL_CARD.md"

@@ -8,6 +8,7 @@ mod aedat4;
 mod arm64;
 mod bench;
 mod bridge;
+mod calibration;
 mod crash;
 mod dataset;
 mod dv;

@@ -149,6 +149,15 @@ fn from_an_empty_folder_to_a_swapped_in_model_of_ones_own() {
         card.contains("Leave-one-recording-out") && card.contains("fine-tuned"),
         "{card}"
     );
+    // The online report on the takes' held-out parts, in the card; its temperature in the
+    // sidecar, which the classifier applies.
+    assert!(
+        card.contains("Online: continuous held-out streams") && card.contains("(fitted)"),
+        "{card}"
+    );
+    let t = sidecar["calibration"]["temperature"].as_f64().unwrap();
+    assert!((0.05..=20.0).contains(&t), "{sidecar}");
+    assert!(mine.join("online.json").is_file() && mine.join("reliability.png").is_file());
 
     // Swap: SIGHUP while the camera streams; acquisition never stops.
     let names = ipc::Names::new(p);

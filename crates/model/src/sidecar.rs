@@ -4,6 +4,7 @@
 //! TBR parameters and accumulation (time by default), and whether the output is probabilities or logits. The classifier refuses
 //! a model whose sidecar is missing, malformed or does not match the frames it receives.
 
+use crate::calibration::{Calibration, TEMPERATURE_RANGE};
 use crate::window::WindowSpec;
 use evgest_frames::accumulate::Accumulation;
 use evgest_frames::colormap::ChannelOrder;
@@ -64,6 +65,10 @@ pub struct Sidecar {
     /// overlapping windows (the trainer writes it); absent = the full window only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stream: Option<StreamSpec>,
+    /// The temperature the classifier applies to the network's output before it publishes
+    /// it ([`crate::calibration`]); absent = the output as it is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<Calibration>,
 }
 
 /// A TBR grid's size in pixels.
@@ -275,7 +280,22 @@ impl Sidecar {
         {
             return invalid(format!("geometry: {g} has no pixels"));
         }
+        if let Some(c) = &self.calibration
+            && !TEMPERATURE_RANGE.contains(&c.temperature)
+        {
+            return invalid(format!(
+                "calibration: temperature {} is outside {}..={}",
+                c.temperature,
+                TEMPERATURE_RANGE.start(),
+                TEMPERATURE_RANGE.end()
+            ));
+        }
         Ok(())
+    }
+
+    /// The temperature to apply to its output (1: none).
+    pub fn temperature(&self) -> f32 {
+        self.calibration.as_ref().map_or(1.0, |c| c.temperature)
     }
 
     /// The TBR grid it was trained on ([`DEFAULT_GEOMETRY`] when the sidecar names none).

@@ -5,7 +5,9 @@
 //! them on confidence and a minimum dwell time, and says `uncertain` when no action is
 //! trustworthy; [`plan::PlanTracker`] follows the validated actions through an assembly plan
 //! and says what comes next; [`config::Config`] reads both from one TOML file; [`evaluate`]
-//! scores a stream of decisions against ground truth as a robot lives it.
+//! scores a stream of decisions against ground truth as a robot lives it, and [`online`]
+//! a continuous stream's episodes (onset-to-decision latency, false triggers, flicker,
+//! uncertain time) and the calibration of its confidences.
 //! [`derive`](mod@derive) runs the validator and the plan on the bridge's classification
 //! stream, one model's at a time, and makes the `action` and `next` payloads; [`payload`]
 //! holds every JSON payload the bridge publishes, with its schema. `schema_check` (test
@@ -40,6 +42,7 @@
 pub mod config;
 pub mod derive;
 pub mod evaluate;
+pub mod online;
 pub mod payload;
 pub mod plan;
 /// Test support, not the robot API: the JSON Schema subset checker the payload tests use,

@@ -6,6 +6,7 @@
 mod live;
 mod network;
 mod offline;
+mod online;
 mod robustness;
 mod stream;
 
@@ -38,6 +39,9 @@ pub struct Cli {
 enum Command {
     /// Classify recordings offline (stride 1 by default) against ground truth.
     Offline(offline::OfflineArgs),
+    /// Models (side by side) on continuous held-out streams as a robot lives them:
+    /// onset-to-decision time, false triggers per minute, calibration (and a temperature).
+    Online(online::OnlineArgs),
     /// Accuracy of models (side by side) on held-out recordings under perturbations:
     /// the scene mirrored, shifted, scaled, rolled; faster, slower; events lost, noise, hot pixels.
     Robustness(robustness::RobustnessArgs),
@@ -56,6 +60,7 @@ impl StageMain for Cli {
     fn run(self) -> anyhow::Result<()> {
         match self.command {
             Some(Command::Offline(args)) => offline::run(args),
+            Some(Command::Online(args)) => online::run(args),
             Some(Command::Robustness(args)) => robustness::run(args),
             None => live::run(self.live),
         }

@@ -6,6 +6,7 @@
 //! number of classes. Running only fills the input tensor and reads the probabilities.
 
 use crate::stream::{StreamCache, StreamParts, WindowKey};
+use evgest_model::calibration;
 use evgest_model::sidecar::{OutputKind, Sidecar, SidecarError};
 use evgest_wire::{FRAME_CHANNELS, FRAME_SIDE, FRAME_VALUES};
 use std::path::{Path, PathBuf};
@@ -109,6 +110,8 @@ pub struct Network {
     /// Whether windows are classified incrementally or whole, and why.
     pub inference: Inference,
     audit: Audit,
+    /// Applied to every output ([`Network::set_temperature`]); the sidecar's at load.
+    temperature: f32,
 }
 
 /// Incremental windows checked against the full window while running: every `every`-th
@@ -181,6 +184,7 @@ impl Network {
             cache: StreamCache::default(),
             inference: self.inference.clone(),
             audit: Audit::every(self.audit.every),
+            temperature: self.temperature,
         }
     }
 
@@ -376,9 +380,7 @@ impl Network {
         let mut values = parts
             .run(&mut self.cache, key, frames, swap_channels)
             .map_err(|e| NetworkError::Run(e.into()))?;
-        if self.card.output == OutputKind::Logits {
-            softmax(&mut values);
-        }
+        self.to_probabilities(&mut values);
         Ok(values)
     }
 
@@ -421,6 +423,7 @@ impl Network {
             .and_then(|m| m.into_optimized())
             .and_then(|m| m.into_runnable())
             .map_err(fail("optimise the model for one window"))?;
+        let temperature = card.temperature();
         let mut net = Network {
             plan,
             layout,
@@ -432,6 +435,7 @@ impl Network {
                 why: "not loaded yet".into(),
             },
             audit: Audit::every(DEFAULT_AUDIT_EVERY),
+            temperature,
         };
         // One dry run proves the output matches the classes before any frame arrives.
         let out = net.run().map_err(|e| NetworkError::TestRun {
@@ -494,6 +498,28 @@ impl Network {
         self.run()
     }
 
+    /// The network's output as the classifier publishes it: logits through softmax, and
+    /// the temperature applied ([`evgest_model::calibration`]).
+    fn to_probabilities(&self, values: &mut [f32]) {
+        match self.card.output {
+            OutputKind::Logits => calibration::apply_to_logits(self.temperature, values),
+            OutputKind::Probabilities => {
+                calibration::apply_to_probabilities(self.temperature, values)
+            }
+        }
+    }
+
+    /// Applies temperature `t` from now on instead of the sidecar's (1: the network's
+    /// output as it is); the offline reports measure with and without it.
+    pub fn set_temperature(&mut self, t: f32) {
+        self.temperature = t;
+    }
+
+    /// The temperature applied to the output.
+    pub fn temperature(&self) -> f32 {
+        self.temperature
+    }
+
     fn run(&mut self) -> Result<Vec<f32>, NetworkError> {
         let shape: &[usize] = match self.layout {
             Layout::Ndhwc => &[1, self.card.window, FRAME_SIDE, FRAME_SIDE, FRAME_CHANNELS],
@@ -504,23 +530,8 @@ impl Network {
         let out = self.plan.run(tvec!(input.into())).map_err(run_error)?;
         let view = out[0].to_plain_array_view::<f32>().map_err(run_error)?;
         let mut values: Vec<f32> = view.iter().copied().collect();
-        if self.card.output == OutputKind::Logits {
-            softmax(&mut values);
-        }
+        self.to_probabilities(&mut values);
         Ok(values)
-    }
-}
-
-/// Turns logits into probabilities.
-pub fn softmax(v: &mut [f32]) {
-    let max = v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let mut sum = 0.0;
-    for x in v.iter_mut() {
-        *x = (*x - max).exp();
-        sum += *x;
-    }
-    for x in v.iter_mut() {
-        *x /= sum;
     }
 }
 
@@ -562,7 +573,7 @@ mod tests {
     #[test]
     fn softmax_and_argmax() {
         let mut v = [0.0f32, (2.0f32).ln()];
-        softmax(&mut v);
+        evgest_model::calibration::softmax(&mut v);
         assert!((v[0] - 1.0 / 3.0).abs() < 1e-6 && (v[1] - 2.0 / 3.0).abs() < 1e-6);
         assert_eq!(argmax(&[0.1, 0.7, 0.2]), 1);
     }

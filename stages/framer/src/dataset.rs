@@ -85,6 +85,11 @@ pub struct DatasetArgs {
     /// do not mean "the class whose recording is short".
     #[arg(long, default_value_t = 0.0, value_name = "SHARE")]
     pub crop_share: f64,
+    /// The share of augmented copies partly occluded (a hand, an arm, a tool or a second
+    /// person over 20–50 % of each side of the scene, for 30–100 % of the copy; its edges
+    /// fire as it comes and goes).
+    #[arg(long, default_value_t = 0.0, value_name = "SHARE")]
+    pub occlude_share: f64,
     /// Keep the same number of windows of every class (a seeded random subset).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub balance: bool,
@@ -192,6 +197,12 @@ pub fn run(args: DatasetArgs) -> Result<()> {
     if !(0.0..=1.0).contains(&args.crop_share) {
         bail!("--crop-share {}: give a share from 0 to 1", args.crop_share);
     }
+    if !(0.0..=1.0).contains(&args.occlude_share) {
+        bail!(
+            "--occlude-share {}: give a share from 0 to 1",
+            args.occlude_share
+        );
+    }
     let corpus = Corpus::find(&args.root, &args.classes)?;
     if args.list {
         for s in &corpus.sources {
@@ -209,6 +220,7 @@ pub fn run(args: DatasetArgs) -> Result<()> {
     if let Some(px) = args.max_shift_px {
         ranges.max_shift_px = px;
     }
+    ranges.occlude_probability = args.occlude_share;
     let (parts, skipped_short) = frame_parts(&args, &corpus, &framing, &ranges, &mut rng)?;
     let n_classes = corpus.classes.len();
     let mut chosen = ChosenSet {

@@ -8,6 +8,9 @@
 //! about it (the camera rolled). The temporal part scales time (the same gesture faster or
 //! slower). The sensor part drops events (a less sensitive bias), adds uniform background
 //! noise (a noisier sensor) and hot pixels (pixels that fire on their own at a steady rate).
+//! An occluder (a hand, an arm, a tool or a second person over part of the work area)
+//! hides a rectangle of the scene for a while: its events are lost, and its edges fire as
+//! it comes and goes.
 //!
 //! The same [`Augment`] serves training ([`Augment::draw`] from [`AugmentRanges`]) and the
 //! robustness evaluation (parsed from a spec such as `mirror+scale=0.8`, [`Augment::from_str`]),
@@ -43,6 +46,10 @@ pub struct AugmentRanges {
     pub max_rotate_deg: f64,
     /// Hot pixels drawn from 0..=max.
     pub max_hot_pixels: u32,
+    /// Probability that a copy is partly occluded (0: never, and nothing is drawn for it,
+    /// so the other draws stay those of a seed without occlusion).
+    #[serde(default)]
+    pub occlude_probability: f64,
 }
 
 impl AugmentRanges {
@@ -58,6 +65,7 @@ impl AugmentRanges {
             max_scale: 1.0,
             max_rotate_deg: 0.0,
             max_hot_pixels: 0,
+            occlude_probability: 0.0,
         }
     }
 }
@@ -76,6 +84,7 @@ impl Default for AugmentRanges {
             max_scale: 1.2,
             max_rotate_deg: 10.0,
             max_hot_pixels: 20,
+            occlude_probability: 0.0,
         }
     }
 }
@@ -102,6 +111,37 @@ pub struct Augment {
     pub noise_rate: f64,
     /// Pixels that fire by themselves at [`HOT_PIXEL_RATE_HZ`].
     pub hot_pixels: u32,
+    /// What covers part of the scene, if anything.
+    pub occluder: Option<Occluder>,
+}
+
+/// A rectangle of the scene hidden for a stretch of the recording: no event inside it gets
+/// through, and its border fires once per pixel over [`EDGE_BURST_US`] as it arrives (ON)
+/// and as it leaves (OFF), as the edges of a hand or a tool do.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Occluder {
+    /// Its side as a share of the sensor's width and height, 0..=1.
+    pub size: f64,
+    /// Its centre as shares of the sensor's width and height.
+    pub centre: (f64, f64),
+    /// When it covers the scene, as shares of the recording's (time-scaled) duration.
+    pub during: (f64, f64),
+}
+
+/// How long an occluder's edges take to fire as it comes or goes, µs.
+pub const EDGE_BURST_US: i64 = 50_000;
+
+impl Occluder {
+    /// Its pixel rectangle on a `w` × `h` sensor: `[x0, x1) × [y0, y1)`.
+    fn rect(&self, w: i32, h: i32) -> (i32, i32, i32, i32) {
+        let (rw, rh) = (self.size * w as f64, self.size * h as f64);
+        let (cx, cy) = (self.centre.0 * w as f64, self.centre.1 * h as f64);
+        let x0 = ((cx - rw / 2.0).round() as i32).clamp(0, w);
+        let y0 = ((cy - rh / 2.0).round() as i32).clamp(0, h);
+        let x1 = ((cx + rw / 2.0).round() as i32).clamp(x0, w);
+        let y1 = ((cy + rh / 2.0).round() as i32).clamp(y0, h);
+        (x0, x1, y0, y1)
+    }
 }
 
 impl Default for Augment {
@@ -117,6 +157,7 @@ impl Default for Augment {
             dropout: 0.0,
             noise_rate: 0.0,
             hot_pixels: 0,
+            occluder: None,
         }
     }
 }
@@ -126,7 +167,9 @@ impl Default for Augment {
 #[error(
     "perturbation '{spec}': {why}; write terms joined by '+', from: clean, mirror, \
      shift=PX, shift-y=PX, scale=F (0.25..4), rotate=DEG, speed=F (0.25..4, 1.4 = faster), \
-     dropout=P (0..1), noise=RATE (events/pixel/s), hot=N (hot pixels), e.g. mirror+scale=0.8"
+     dropout=P (0..1), noise=RATE (events/pixel/s), hot=N (hot pixels), occlude=SIZE (0..1, \
+     a centred occluder of that share of each side, all the time; occlude-x=F, occlude-y=F \
+     move its centre), e.g. mirror+scale=0.8"
 )]
 pub struct SpecError {
     spec: String,
@@ -171,11 +214,74 @@ impl FromStr for Augment {
                 "dropout" => a.dropout = number(0.0, 1.0)?,
                 "noise" => a.noise_rate = number(0.0, 100.0)?,
                 "hot" => a.hot_pixels = number(0.0, 10_000.0)?.round() as u32,
+                "occlude" => {
+                    let size = number(0.0, 1.0)?;
+                    let o = a.occluder.get_or_insert(Occluder {
+                        size,
+                        centre: (0.5, 0.5),
+                        during: (0.0, 1.0),
+                    });
+                    o.size = size;
+                }
+                "occlude-x" | "occlude-y" => {
+                    let v = number(0.0, 1.0)?;
+                    let Some(o) = a.occluder.as_mut() else {
+                        return Err(err(format!(
+                            "'{key}' moves an occluder: give occlude=SIZE first"
+                        )));
+                    };
+                    if key == "occlude-x" {
+                        o.centre.0 = v;
+                    } else {
+                        o.centre.1 = v;
+                    }
+                }
                 "" => return Err(err("an empty term".into())),
                 _ => return Err(err(format!("unknown term '{term}'"))),
             }
         }
         Ok(a)
+    }
+}
+
+/// Hides what `o` covers during its stretch of `[t0, t1]` and adds its border's events as it
+/// arrives and leaves (not at the recording's own edges: it was there before, or stays).
+fn occlude(
+    o: &Occluder,
+    events: &mut Vec<RawEvent>,
+    (w, h): (i32, i32),
+    (t0, t1): (i64, i64),
+    rng: &mut impl Rng,
+) {
+    let (x0, x1, y0, y1) = o.rect(w, h);
+    let span = (t1 - t0) as f64;
+    let (from, to) = (
+        t0 + (o.during.0 * span).round() as i64,
+        t0 + (o.during.1 * span).round() as i64,
+    );
+    events.retain(|e| {
+        let inside = (x0..x1).contains(&(e.raw_x as i32)) && (y0..y1).contains(&(e.raw_y as i32));
+        !(inside && e.t >= from && e.t <= to)
+    });
+    if x1 <= x0 || y1 <= y0 {
+        return;
+    }
+    let border = (x0..x1)
+        .flat_map(|x| [(x, y0), (x, y1 - 1)])
+        .chain((y0..y1).flat_map(|y| [(x0, y), (x1 - 1, y)]));
+    let border: Vec<(i32, i32)> = border.collect();
+    for (at, on) in [(from, true), (to, false)] {
+        if (at == t0 && on) || (at == t1 && !on) {
+            continue;
+        }
+        for &(x, y) in &border {
+            events.push(RawEvent {
+                t: (at + rng.random_range(0..EDGE_BURST_US)).min(t1),
+                raw_x: x as u16,
+                raw_y: y as u16,
+                on,
+            });
+        }
     }
 }
 
@@ -197,8 +303,28 @@ pub const DEFAULT_PERTURBATIONS: &[&str] = &[
     "noise=0.2",
     "noise=3",
     "hot=20",
+    "occlude=0.3+occlude-x=0.3",
+    "occlude=0.5",
     "mirror+shift=15+scale=0.85+rotate=8+speed=1.2+dropout=0.2+noise=0.1+hot=10",
 ];
+
+impl Occluder {
+    /// With probability `p`: a rectangle of 20–50 % of each side, anywhere on the sensor,
+    /// for a random 30–100 % of the recording. Draws nothing when `p` is 0.
+    fn draw(p: f64, rng: &mut impl Rng) -> Option<Occluder> {
+        if p <= 0.0 || rng.random::<f64>() >= p {
+            return None;
+        }
+        let size = rng.random_range(0.2..=0.5);
+        let length = rng.random_range(0.3..=1.0);
+        let start = rng.random_range(0.0..=1.0 - length);
+        Some(Occluder {
+            size,
+            centre: (rng.random_range(0.0..=1.0), rng.random_range(0.0..=1.0)),
+            during: (start, start + length),
+        })
+    }
+}
 
 impl Augment {
     /// Draws one augmentation from `ranges`.
@@ -226,6 +352,7 @@ impl Augment {
             dropout,
             noise_rate,
             hot_pixels: rng.random_range(0..=ranges.max_hot_pixels),
+            occluder: Occluder::draw(ranges.occlude_probability, rng),
         }
     }
 
@@ -310,6 +437,9 @@ impl Augment {
                 });
                 t += period_us;
             }
+        }
+        if let Some(o) = &self.occluder {
+            occlude(o, &mut out, (w, h), (t0, t0 + duration), rng);
         }
         out.sort_by_key(|e| e.t);
         out
@@ -476,5 +606,78 @@ mod tests {
         for spec in DEFAULT_PERTURBATIONS {
             spec.parse::<Augment>().unwrap();
         }
+    }
+
+    #[test]
+    fn an_occluder_hides_its_rectangle_while_there_and_its_edges_fire_as_it_comes_and_goes() {
+        let a: Augment = "occlude=0.5".parse().unwrap();
+        assert_eq!(
+            a.occluder,
+            Some(Occluder {
+                size: 0.5,
+                centre: (0.5, 0.5),
+                during: (0.0, 1.0)
+            })
+        );
+        // A 240×180 sensor: the occluder covers x 60..180, y 45..135 for the whole clip.
+        let events = [ev(0, 10, 10), ev(100_000, 120, 90), ev(200_000, 200, 90)];
+        let out = a.apply_seeded(&events, Sensor::DAVIS240C, 1);
+        assert!(
+            out.iter().all(|e| !(e.raw_x == 120 && e.raw_y == 90)),
+            "inside: hidden"
+        );
+        assert!(out.contains(&ev(0, 10, 10)) && out.contains(&ev(200_000, 200, 90)));
+        // There from the first event to the last: no edge bursts at the clip's own ends.
+        assert_eq!(out.len(), 2);
+        // For the middle of the clip only: the border (2 × 120 + 2 × 90 pixels) fires ON as it
+        // arrives and OFF as it leaves, each within EDGE_BURST_US.
+        let mut late = a;
+        late.occluder.as_mut().unwrap().during = (0.25, 0.75);
+        let out = late.apply_seeded(&events, Sensor::DAVIS240C, 1);
+        let border = 2 * 120 + 2 * 90;
+        let on: Vec<_> = out
+            .iter()
+            .filter(|e| e.on && e.raw_x != 10 && e.raw_x != 200)
+            .collect();
+        let off: Vec<_> = out.iter().filter(|e| !e.on).collect();
+        assert_eq!((on.len(), off.len()), (border, border));
+        assert!(
+            on.iter()
+                .all(|e| (50_000..50_000 + EDGE_BURST_US).contains(&e.t))
+        );
+        assert!(
+            off.iter()
+                .all(|e| (150_000..150_000 + EDGE_BURST_US).contains(&e.t))
+        );
+        assert!(
+            on.iter()
+                .all(|e| e.raw_x == 60 || e.raw_x == 179 || e.raw_y == 45 || e.raw_y == 134)
+        );
+        assert!(out.windows(2).all(|w| w[0].t <= w[1].t), "sorted in time");
+        assert!(
+            "occlude-x=0.2".parse::<Augment>().is_err(),
+            "needs occlude= first"
+        );
+    }
+
+    #[test]
+    fn occlusion_is_drawn_only_when_asked_and_leaves_the_other_draws_alone() {
+        let ranges = AugmentRanges::default();
+        let mut with = ranges;
+        with.occlude_probability = 1.0;
+        let (mut a, mut b) = (ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(3));
+        let plain = Augment::draw(&ranges, &mut a);
+        let occluded = Augment::draw(&with, &mut b);
+        assert_eq!(plain.occluder, None);
+        let o = occluded.occluder.expect("drawn with probability 1");
+        assert!((0.2..=0.5).contains(&o.size) && o.during.1 - o.during.0 >= 0.3 - 1e-12);
+        assert_eq!(
+            Augment {
+                occluder: None,
+                ..occluded
+            },
+            plain,
+            "the draws before it are those of the seed without occlusion"
+        );
     }
 }
