@@ -631,3 +631,22 @@ fn the_cell_files_ipc_root_holds_the_stages_iceoryx2_files_and_beats_the_environ
     );
     framer.stop();
 }
+
+#[test]
+fn an_ipc_root_iceoryx2_cannot_take_is_refused_not_replaced_by_its_default() {
+    // A path over iceoryx2's 255 bytes: the stage must not quietly run on iceoryx2's
+    // default folder, where the rest of its pipeline would never see it.
+    let prefix = unique_prefix("bad-root");
+    let root = format!("/tmp/{}", "x".repeat(300));
+    let (code, out) = run_status(
+        "evgest-framer",
+        &["--ipc-root", &root, "--ipc-prefix", &prefix],
+    );
+    assert_eq!(code, 2, "{out}");
+    assert!(
+        out.contains(&format!("the iceoryx2 folder '{root}/'"))
+            && out.contains("ExceedsMaximumLength")
+            && out.contains("at most 255 bytes"),
+        "{out}"
+    );
+}

@@ -57,6 +57,18 @@ pub enum IpcError {
         #[source]
         source: Box<dyn Error + Send + Sync>,
     },
+    /// The iceoryx2 folder named for this process is not a path iceoryx2 takes.
+    #[error(
+        "the iceoryx2 folder '{root}' (--ipc-root, the cell file's ipc_root or \
+         {IPC_ROOT_ENV}) is not a path iceoryx2 takes ({why}): name a folder of at most 255 \
+         bytes, the same for every stage of the pipeline"
+    )]
+    Root {
+        /// The folder as given.
+        root: String,
+        /// iceoryx2's reason.
+        why: String,
+    },
     /// The process's iceoryx2 node could not be created.
     #[error("creating the iceoryx2 node (is /dev/shm writable and not full?)")]
     Node(#[source] iceoryx2::node::NodeCreationFailure),
@@ -234,10 +246,14 @@ pub fn set_root(root: &std::path::Path) {
 }
 
 /// iceoryx2's configuration for this process: the global one, with the root folder of
-/// [`set_root`] or, else, [`IPC_ROOT_ENV`] when either is set.
-pub fn config() -> &'static Config {
-    static CONFIG: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
-    CONFIG.get_or_init(|| {
+/// [`set_root`] or, else, [`IPC_ROOT_ENV`] when either is set. A folder iceoryx2 cannot
+/// take is an error, not a fallback to its default: stages on different folders never see
+/// each other.
+pub fn config() -> Result<&'static Config, IpcError> {
+    // The folder refused and why, as the error is made again for every caller.
+    static CONFIG: std::sync::OnceLock<Result<Config, (String, String)>> =
+        std::sync::OnceLock::new();
+    let made = CONFIG.get_or_init(|| {
         let mut config = Config::global_config().clone();
         let root = ROOT
             .get()
@@ -250,13 +266,14 @@ pub fn config() -> &'static Config {
             }
             match iceoryx2::prelude::Path::new(root.as_bytes()) {
                 Ok(path) => config.global.set_root_path(&path),
-                Err(e) => eprintln!(
-                    "evgest: warning: {IPC_ROOT_ENV}={root} is not a usable path ({e:?}); \
-                     using iceoryx2's default"
-                ),
+                Err(e) => return Err((root, format!("{e:?}"))),
             }
         }
-        config
+        Ok(config)
+    });
+    made.as_ref().map_err(|(root, why)| IpcError::Root {
+        root: root.clone(),
+        why: why.clone(),
     })
 }
 
@@ -272,7 +289,7 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
     })?;
     let node = NodeBuilder::new()
         .name(&node_name)
-        .config(config())
+        .config(config()?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(IpcError::Node)?;
@@ -285,7 +302,9 @@ pub fn node(name: &str) -> Result<Node<ipc::Service>, IpcError> {
 /// every sample. Every stage calls it at each stats interval; returns the nodes removed.
 pub fn sweep_dead_nodes() -> usize {
     let mut removed = 0;
-    let _ = Node::<ipc::Service>::list(config(), |state| {
+    // Without a configuration there is no node of this process, and nothing to sweep.
+    let Ok(config) = config() else { return 0 };
+    let _ = Node::<ipc::Service>::list(config, |state| {
         if let NodeState::Dead(view) = state
             && view.try_remove_stale_resources().is_ok()
         {
@@ -303,7 +322,8 @@ pub fn sweep_dead_nodes() -> usize {
 pub fn dead_node_pids() -> Vec<u32> {
     use iceoryx2::node::NodeView;
     let mut dead = Vec::new();
-    let _ = Node::<ipc::Service>::list(config(), |state| {
+    let Ok(config) = config() else { return dead };
+    let _ = Node::<ipc::Service>::list(config, |state| {
         if let NodeState::Dead(view) = state
             && view.details().is_some()
         {
@@ -581,33 +601,40 @@ impl StageOutputs {
     }
 
     /// Ends a cycle: its trace record goes out when a recorder listens (otherwise this costs
-    /// one look at the subscriber count), and the interval's stats when they are due.
-    pub fn cycle(&self, stats: &mut crate::stats::StatsRecorder, backlog: u32, lag_us: i64) {
+    /// one look at the subscriber count), and the interval's stats when they are due;
+    /// returns the dead nodes swept ([`StageOutputs::stats_if_due`]).
+    pub fn cycle(
+        &self,
+        stats: &mut crate::stats::StatsRecorder,
+        backlog: u32,
+        lag_us: i64,
+    ) -> usize {
         if self.trace.subscribers() > 0 {
             self.trace.send_value(stats.end_cycle(backlog, lag_us));
         } else {
             stats.reset_cycle();
         }
-        self.stats_if_due(stats, backlog, lag_us);
+        self.stats_if_due(stats, backlog, lag_us)
     }
 
     /// Sends the interval's stats when they are due (also when no cycle ran), and then,
-    /// at most once every [`SWEEP_EVERY`], sweeps away dead nodes ([`sweep_dead_nodes`]).
-    pub fn stats_if_due(&self, stats: &mut crate::stats::StatsRecorder, backlog: u32, lag_us: i64) {
-        if stats.due() {
-            self.stats.send_value(stats.snapshot(backlog, lag_us));
-            if self.swept.get().elapsed() < SWEEP_EVERY {
-                return;
-            }
-            self.swept.set(std::time::Instant::now());
-            let removed = sweep_dead_nodes();
-            if removed > 0 {
-                eprintln!(
-                    "evgest: removed {removed} dead iceoryx2 node(s) (a stage or tool that was \
-                     killed); their queues no longer count as undelivered"
-                );
-            }
+    /// at most once every [`SWEEP_EVERY`], sweeps away dead nodes ([`sweep_dead_nodes`]);
+    /// returns how many it removed, for the stage to say.
+    pub fn stats_if_due(
+        &self,
+        stats: &mut crate::stats::StatsRecorder,
+        backlog: u32,
+        lag_us: i64,
+    ) -> usize {
+        if !stats.due() {
+            return 0;
         }
+        self.stats.send_value(stats.snapshot(backlog, lag_us));
+        if self.swept.get().elapsed() < SWEEP_EVERY {
+            return 0;
+        }
+        self.swept.set(std::time::Instant::now());
+        sweep_dead_nodes()
     }
 }
 

@@ -191,6 +191,9 @@ fn make_stream(
     };
     let mut cursor = 0i64;
     let mut previous: Option<usize> = None;
+    if usable.is_empty() {
+        return stream;
+    }
     for _ in 0..episodes {
         let idle_next = idle.is_some_and(|i| usable.contains(&i))
             && previous.is_some_and(|p| Some(p) != idle)
@@ -417,6 +420,15 @@ pub fn run(args: OnlineArgs) -> Result<()> {
     } else {
         Vec::new()
     };
+    if eval.iter().all(|s| s.events.is_empty()) {
+        bail!(
+            "the held-out parts of {} hold no events to stream (--test-fraction {}, \
+             --calibration-share {})",
+            args.root.display(),
+            args.test_fraction,
+            args.calibration_share
+        );
+    }
     if args.calibrate && cal.iter().all(|s| s.events.is_empty()) {
         bail!("--calibrate: the calibration share of the held-out parts holds no events");
     }

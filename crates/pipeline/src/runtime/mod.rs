@@ -65,6 +65,16 @@ mod shell;
 pub use shell::{StageMain, stage_main};
 
 use crate::ipc::{self, IpcError, Names, StageOutputs};
+
+/// Says that dead nodes were swept, if any were.
+fn say_swept(removed: usize) {
+    if removed > 0 {
+        eprintln!(
+            "evgest: removed {removed} dead iceoryx2 node(s) (a stage or tool that was killed); \
+             their queues no longer count as undelivered"
+        );
+    }
+}
 use crate::stats::StatsRecorder;
 use evgest_wire::now_ns;
 use iceoryx2::node::Node;
@@ -224,14 +234,14 @@ impl StageRuntime {
     pub fn end_cycle(&self, stats: &mut StatsRecorder, cycle: Cycle, started: Instant) {
         if let Some(outputs) = &self.outputs {
             stats.time_cycle(started.elapsed());
-            outputs.cycle(stats, cycle.backlog, cycle.lag_us);
+            say_swept(outputs.cycle(stats, cycle.backlog, cycle.lag_us));
         }
     }
 
     /// The stats when due, after a wake that found nothing to do.
     pub fn stats_if_due(&self, stats: &mut StatsRecorder, lag_us: i64) {
         if let Some(outputs) = &self.outputs {
-            outputs.stats_if_due(stats, 0, lag_us);
+            say_swept(outputs.stats_if_due(stats, 0, lag_us));
         }
     }
 
