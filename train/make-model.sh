@@ -99,9 +99,10 @@ PY
 # CALIBRATE=0. A split without held-out parts in time has nothing to stream.
 online_args=(--calibrate)
 [ "${CALIBRATE:-1}" = 0 ] || online_args+=(--write-calibration)
-if "$py" -c "import json,sys; sys.exit(json.load(open(sys.argv[1])).get('split') != 'time')" "$work/dataset/manifest.json"; then
+test_fraction=$("$py" -c "import json,sys; m = json.load(open(sys.argv[1])); print(m['test_fraction'] if m.get('split') == 'time' else '')" "$work/dataset/manifest.json")
+if [ -n "$test_fraction" ]; then
     "$bin/evgest-classifier" online "$root" --model "$work/model/$name.onnx" "${online_args[@]}" \
-        --test-fraction "$("$py" -c "import json,sys; print(json.load(open(sys.argv[1]))['test_fraction'])" "$work/dataset/manifest.json")" \
+        --test-fraction "$test_fraction" \
         --out "$work/online" > "$work/online.log" 2>&1 \
         || { cat "$work/online.log" >&2; echo "make-model.sh: the online report failed (above)" >&2; exit 1; }
     cp "$work/online/online.json" "$work/online/online.md" "$work/online/reliability.png" "$work/model/"

@@ -136,26 +136,29 @@ fn a_calibrated_sidecar_changes_the_published_probabilities_as_the_offline_repor
     assert!(compared >= 5, "only {compared} windows compared");
 }
 
+/// `evgest-classifier online` on the bundled recordings: 3 streams of 4 actions.
+fn online_report(model: &std::path::Path, out: &std::path::Path, extra: &[&str]) {
+    let mut args = vec![
+        "online",
+        "data/edat24",
+        "--model",
+        model.to_str().unwrap(),
+        "--streams",
+        "3",
+        "--episodes",
+        "4",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    run("evgest-classifier", &args);
+}
+
 #[test]
 fn the_online_report_measures_a_model_with_and_without_its_temperature() {
     let model = calibrated_copy(T);
     let out = temp_dir("online-report");
-    run(
-        "evgest-classifier",
-        &[
-            "online",
-            "data/edat24",
-            "--model",
-            model.to_str().unwrap(),
-            "--streams",
-            "3",
-            "--episodes",
-            "4",
-            "--calibrate",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    online_report(&model, &out, &["--calibrate"]);
     let report: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("online.json")).unwrap()).unwrap();
     let rows = report["results"].as_array().unwrap();
@@ -193,21 +196,7 @@ fn the_online_report_measures_a_model_with_and_without_its_temperature() {
     assert!(out.join("reliability.png").is_file() && out.join("stream-0-calibrated.png").is_file());
     // The same seed makes the same streams.
     let again = temp_dir("online-report-again");
-    run(
-        "evgest-classifier",
-        &[
-            "online",
-            "data/edat24",
-            "--model",
-            model.to_str().unwrap(),
-            "--streams",
-            "3",
-            "--episodes",
-            "4",
-            "--out",
-            again.to_str().unwrap(),
-        ],
-    );
+    online_report(&model, &again, &[]);
     for k in 0..3 {
         let f = format!("stream-{k}_events.npy");
         assert_eq!(

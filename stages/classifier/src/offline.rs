@@ -219,15 +219,8 @@ pub fn parse_labels(text: &str, classes: &[String], path: &Path) -> Result<Vec<T
 pub fn run(args: OfflineArgs) -> Result<()> {
     let started = Instant::now();
     let input = Input::prepare(&args)?;
-    let windows = input.windows();
-    // No more workers than windows.
-    let threads = args
-        .threads
-        .map_or_else(
-            || std::thread::available_parallelism().map_or(1, |n| n.get()),
-            usize::from,
-        )
-        .clamp(1, windows.len().max(1));
+    let windows = live_windows(&input.frames, input.spec);
+    let threads = worker_threads(args.threads.map(usize::from), windows.len());
     let t0 = Instant::now();
     let mut classified = classify_all(&input.net, &windows, &input.frames, threads)?;
     let inference = t0.elapsed();
@@ -329,25 +322,32 @@ impl Input {
         })
     }
 
-    /// Every window, as the positions of its frames in `frames` (frame indices until a
-    /// skipped gap), in the order the live classifier would take them.
-    fn windows(&self) -> Vec<Vec<usize>> {
-        let mut window: SlidingWindow<usize> = SlidingWindow::new(self.spec);
-        let mut windows = Vec::new();
-        for i in 0..self.frames.len() {
-            let (segment, index) = self.frames.positions[i];
-            if window.push_in(segment, index, i).0 {
-                windows.push(window.frames().copied().collect());
-            }
-        }
-        windows
-    }
-
     /// Seconds from the first frame's start.
     fn secs(&self, t: i64) -> f64 {
         let t_origin = self.frames.spans.first().map(|s| s.0).unwrap_or(0);
         (t - t_origin) as f64 / 1e6
     }
+}
+
+/// Every window of `frames` at `spec`, as the positions of its frames in `frames` (frame
+/// indices until a skipped gap), in the order the live classifier would take them.
+pub(crate) fn live_windows(frames: &OfflineFrames, spec: WindowSpec) -> Vec<Vec<usize>> {
+    let mut window: SlidingWindow<usize> = SlidingWindow::new(spec);
+    let mut windows = Vec::new();
+    for i in 0..frames.len() {
+        let (segment, index) = frames.positions[i];
+        if window.push_in(segment, index, i).0 {
+            windows.push(window.frames().copied().collect());
+        }
+    }
+    windows
+}
+
+/// The workers [`classify_all`] runs on: `asked`, else one per core; no more than windows.
+pub(crate) fn worker_threads(asked: Option<usize>, windows: usize) -> usize {
+    asked
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .clamp(1, windows.max(1))
 }
 
 /// How long the run took: all of it, and the network's share.

@@ -19,18 +19,17 @@
 //! seed are written out, so a run can be repeated (or a stream replayed live).
 
 use crate::network::{Network, argmax};
-use crate::offline::classify_all;
+use crate::offline::{classify_all, live_windows, worker_threads};
+use crate::robustness::model_frames;
 use anyhow::{Context, Result, bail};
 use evgest_formats::labels::{self, Labelled};
 use evgest_formats::npy::write_events;
 use evgest_formats::recording::{RawEvent, Recording};
 use evgest_formats::sensor::Sensor;
-use evgest_frames::fit::{Downscale, Fit, RoiChoice};
-use evgest_frames::{OfflineFrames, frame_events_fitted};
 use evgest_model::calibration::{self, fit_temperature};
 use evgest_model::training::corpus::Corpus;
 use evgest_model::training::time_cut;
-use evgest_model::window::{SlidingWindow, WindowSpec};
+use evgest_model::window::WindowSpec;
 use evgest_pipeline::camera::SensorArgs;
 use evgest_plot::{Span, line_chart_png, timeline_png};
 use evgest_robot::config::Config;
@@ -255,43 +254,16 @@ fn classify_stream(
     sensor: Sensor,
     stride: usize,
 ) -> Result<Classified> {
-    let c = &net.card;
-    let fit = Fit::resolve(
-        (sensor.width(), sensor.height()),
-        RoiChoice::Auto,
-        Downscale::Auto,
-        c.geometry().size(),
-    )?;
-    let frames: OfflineFrames = frame_events_fitted(
-        &stream.events,
-        sensor,
-        fit,
-        c.tbr,
-        c.accumulation,
-        c.channel_order,
-    );
+    let frames = model_frames(&net.card, &stream.events, sensor)?;
     let spec = WindowSpec {
-        length: c.window,
+        length: net.card.window,
         stride,
     };
     spec.validate().context("--stride")?;
-    let mut window: SlidingWindow<usize> = SlidingWindow::new(spec);
-    let mut windows = Vec::new();
-    for i in 0..frames.len() {
-        let (segment, index) = frames.positions[i];
-        if window.push_in(segment, index, i).0 {
-            windows.push(window.frames().copied().collect::<Vec<usize>>());
-        }
-    }
+    let windows = live_windows(&frames, spec);
     let saved = net.temperature();
     net.set_temperature(1.0);
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let result = classify_all(
-        net,
-        &windows,
-        &frames,
-        threads.clamp(1, windows.len().max(1)),
-    );
+    let result = classify_all(net, &windows, &frames, worker_threads(None, windows.len()));
     net.set_temperature(saved);
     Ok(Classified {
         ends: windows

@@ -14,8 +14,9 @@ use anyhow::{Context, Result, bail};
 use evgest_formats::recording::{RawEvent, Recording};
 use evgest_formats::sensor::Sensor;
 use evgest_frames::fit::{Downscale, Fit, RoiChoice};
-use evgest_frames::frame_events_fitted;
 use evgest_frames::model_input::empty_frame;
+use evgest_frames::{OfflineFrames, frame_events_fitted};
+use evgest_model::sidecar::Sidecar;
 use evgest_model::training::augment::{Augment, DEFAULT_PERTURBATIONS};
 use evgest_model::training::corpus::Corpus;
 use evgest_model::training::resample::to_geometry;
@@ -100,6 +101,30 @@ impl Cell {
     }
 }
 
+/// `events` of `sensor` framed as `card`'s training frames were, the camera fitted to its
+/// grid as the framer's `--roi auto --downscale auto` would.
+pub(crate) fn model_frames(
+    card: &Sidecar,
+    events: &[RawEvent],
+    sensor: Sensor,
+) -> Result<OfflineFrames> {
+    let size = (sensor.width(), sensor.height());
+    let fit = Fit::resolve(
+        size,
+        RoiChoice::Auto,
+        Downscale::Auto,
+        card.geometry().size(),
+    )?;
+    Ok(frame_events_fitted(
+        events,
+        sensor,
+        fit,
+        card.tbr,
+        card.accumulation,
+        card.channel_order,
+    ))
+}
+
 /// The frames of one (perturbed) part, and the windows over it.
 fn classify_part(
     net: &mut Network,
@@ -109,11 +134,8 @@ fn classify_part(
     confusion: &mut [Vec<u64>],
     class: usize,
 ) -> Result<()> {
-    let c = &net.card;
-    let window = c.window;
-    let size = (sensor.width(), sensor.height());
-    let fit = Fit::resolve(size, RoiChoice::Auto, Downscale::Auto, c.geometry().size())?;
-    let frames = frame_events_fitted(events, sensor, fit, c.tbr, c.accumulation, c.channel_order);
+    let window = net.card.window;
+    let frames = model_frames(&net.card, events, sensor)?;
     for at in windows(frames.len(), window, 1, Short::Pad) {
         let ids: Vec<Option<usize>> = window_frames(at, frames.len(), window).collect();
         let probs = net
