@@ -5,6 +5,7 @@
 use evgest_formats::jaer::DatagramFormat;
 use evgest_formats::recording::{RawEvent, Recording};
 use evgest_formats::sensor::Sensor;
+use evgest_pipeline::ipc::EVENTS_QOS;
 use evgest_tests::*;
 use evgest_wire::{StageId, StageStats};
 use std::net::UdpSocket;
@@ -174,8 +175,9 @@ fn batches_a_stalled_recorder_misses_are_counted_on_both_sides() {
     let recorder = start_recorder(&front, &out);
     let original = recording("screw");
     let datagrams = jaer_datagrams(&original, 0, 1);
+    let queue = EVENTS_QOS.buffer as u64;
     assert!(
-        datagrams.len() > 100,
+        datagrams.len() as u64 > queue,
         "more batches than the recorder's queue holds"
     );
     // The recorder stops taking batches while the whole recording streams in.
@@ -184,6 +186,17 @@ fn batches_a_stalled_recorder_misses_are_counted_on_both_sides() {
     send_paced(&socket, &front.to, &datagrams, 8.0);
     std::thread::sleep(std::time::Duration::from_millis(300));
     recorder.signal("CONT");
+    // It drains its full queue before the next batch comes: one sent while the queue is
+    // still full would be dropped too, and nothing after it would show the recorder the
+    // gap (acquire would still count it, as `drop_ipc_undelivered`).
+    let drained = collect(&front.prefix, |r| {
+        counter(&r.stats, StageId::RECORD, "batches") >= queue
+    });
+    assert_eq!(
+        counter(&drained.stats, StageId::RECORD, "batches"),
+        queue,
+        "the recorder took its whole queue after the stall, and no more"
+    );
     // One more datagram after the stall, 0.1 s after the recording's end (no camera reset):
     // only a later batch shows the gap.
     let events = events_of(&original);
