@@ -247,7 +247,14 @@ fn datagrams_the_kernel_drops_are_counted() {
         socket.send_to(&d.bytes, &front.to).unwrap();
     }
     front.acquire.signal("CONT");
-    // One more after the burst: only a later datagram shows a sequence gap.
+    // One more after the burst, once acquire runs again and has emptied its socket (a
+    // datagram that found the buffer still full would be dropped too): only a later
+    // datagram shows a sequence gap.
+    let resumed = collect(&front.prefix, |r| counter(r, 1, "datagrams") > 0);
+    assert!(
+        counter(&resumed, 1, "datagrams") > 0,
+        "acquire read the burst"
+    );
     std::thread::sleep(std::time::Duration::from_millis(300));
     socket.send_to(&last.bytes, &front.to).unwrap();
     let sent = datagrams.len() as u64;
