@@ -267,6 +267,18 @@ impl Acquire {
         }
     }
 
+    /// The line the stage stops with: what came in (`unit`: datagrams, packets), the events
+    /// it held, and what was lost or malformed.
+    pub(crate) fn summary(&self, unit: &str) -> String {
+        format!(
+            "{} {unit}, {} events, {} lost, {} malformed",
+            self.stats.get(Count::Datagrams),
+            self.stats.get(Count::Events),
+            self.stats.get(Count::Lost),
+            self.stats.get(Count::Malformed)
+        )
+    }
+
     /// Publishes `self.events` (already decoded, in one time epoch) as one batch.
     pub(crate) fn publish_decoded(&mut self, recv_ns: u64, epoch: u32) {
         let n = self.events.len();
@@ -577,13 +589,7 @@ pub fn run(args: ListenArgs) -> Result<()> {
             rt.stats_if_due(&mut acq.stats, 0);
         }
     }
-    let summary = format!(
-        "{} datagrams, {} events, {} lost, {} malformed",
-        acq.stats.get(Count::Datagrams),
-        acq.stats.get(Count::Events),
-        acq.stats.get(Count::Lost),
-        acq.stats.get(Count::Malformed)
-    );
+    let summary = acq.summary("datagrams");
     rt.stop(Some(&mut acq.stats), &summary);
     Ok(())
 }

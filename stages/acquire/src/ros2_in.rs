@@ -163,13 +163,7 @@ pub fn run(args: ListenArgs) -> Result<()> {
         let lag_us = t0.elapsed().as_micros() as i64;
         rt.end_cycle(&mut acq.stats, Cycle { backlog: 0, lag_us }, t0);
     }
-    let summary = format!(
-        "{} packets, {} events, {} lost, {} malformed",
-        acq.stats.get(Count::Datagrams),
-        acq.stats.get(Count::Events),
-        acq.stats.get(Count::Lost),
-        acq.stats.get(Count::Malformed)
-    );
+    let summary = acq.summary("packets");
     rt.stop(Some(&mut acq.stats), &summary);
     Ok(())
 }
