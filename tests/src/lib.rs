@@ -123,9 +123,18 @@ pub fn image_events(class: &str) -> Vec<ImageEvent> {
         .collect()
 }
 
+/// The classes of the bundled recordings, one recording each, in the order they are replayed.
+pub const CLASSES: [&str; 4] = ["idle", "pick", "place", "screw"];
+
 /// A bundled EDAT24 recording by class name.
 pub fn recording(class: &str) -> PathBuf {
     repo().join(format!("data/edat24/{class}/{class}_example_events.npy"))
+}
+
+/// The four bundled recordings as command-line arguments, in [`CLASSES`] order (back to
+/// back, the changes between them give windows that are not sure).
+pub fn recording_args() -> Vec<String> {
+    CLASSES.map(|c| recording(c).display().to_string()).to_vec()
 }
 
 /// A path of a built binary (`cargo build --release` puts them beside the test's deps/).
@@ -465,7 +474,7 @@ pub fn loop_replay_with(to: &str, speed: &str, extra: &[&str]) -> Child {
     Command::new(bin("evgest-acquire"))
         .args(["replay", "--loop", "--speed", speed, "--to", to])
         .args(extra)
-        .args(["idle", "pick", "place", "screw"].map(|c| recording(c).display().to_string()))
+        .args(recording_args())
         .current_dir(repo())
         .stderr(Stdio::null())
         .spawn()

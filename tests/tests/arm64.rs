@@ -46,20 +46,13 @@ fn run_arm(bin: &Path, args: &[&str]) -> String {
     text
 }
 
-fn recordings() -> Vec<String> {
-    ["idle", "pick", "place", "screw"]
-        .iter()
-        .map(|c| recording(c).display().to_string())
-        .collect()
-}
-
 #[test]
 fn aarch64_offline_frames_equal_x86_64s_and_probabilities_agree() {
     let (Some(framer), Some(classifier)) = (arm_bin("evgest-framer"), arm_bin("evgest-classifier"))
     else {
         return skip_or_fail_without("the aarch64 build and qemu-user", BUILD);
     };
-    let recs = recordings();
+    let recs = recording_args();
     let recs: Vec<&str> = recs.iter().map(|s| s.as_str()).collect();
     let dir = temp_dir("arm64-offline");
     let (x86_out, arm_out) = (dir.join("x86"), dir.join("arm"));
@@ -172,7 +165,7 @@ fn aarch64_stages_under_qemu_classify_the_recordings_live() {
     // bounded): what emulation keeps up with on 2 shared cores (the classifier's inference runs
     // some ten times slower under qemu).
     let t0 = Instant::now();
-    let recs = recordings();
+    let recs = recording_args();
     let replay_args: Vec<&str> = [
         &["replay"][..],
         &recs.iter().map(|s| s.as_str()).collect::<Vec<_>>(),

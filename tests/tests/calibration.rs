@@ -34,16 +34,8 @@ fn at_temperature(p: &[f64], t: f64) -> Vec<f64> {
     logs.iter().map(|l| (l - max).exp() / sum).collect()
 }
 
-/// The four bundled recordings, back to back (the changes between them give windows that
-/// are not sure).
-fn recordings() -> Vec<String> {
-    ["idle", "pick", "place", "screw"]
-        .map(|c| recording(c).to_str().unwrap().to_string())
-        .to_vec()
-}
-
 fn offline(model: &str, out: &std::path::Path) -> String {
-    let recordings = recordings();
+    let recordings = recording_args();
     let mut args: Vec<&str> = vec!["offline"];
     args.extend(recordings.iter().map(String::as_str));
     args.extend([
@@ -92,28 +84,21 @@ fn a_calibrated_sidecar_changes_the_published_probabilities_as_the_offline_repor
     assert!(softened > 0, "T = {T} softened no window");
 
     // Live: the classifier publishes the calibrated probabilities.
-    let prefix = unique_prefix("calibration");
-    let addr = format!("127.0.0.1:{}", free_port());
-    let common = ["--ipc-prefix", prefix.as_str()];
+    let front = Front::start("calibration", &[], &[]);
+    let common = ["--ipc-prefix", front.prefix.as_str()];
     let monitor = Stage::start("evgest-monitor", &[&["--json"][..], &common].concat());
-    let acquire = Stage::start(
-        "evgest-acquire",
-        &[&["--bind", addr.as_str()][..], &common].concat(),
-    );
-    let framer = Stage::start("evgest-framer", &common);
     let classifier = Stage::start(
         "evgest-classifier",
         &[&["--model", model][..], &common].concat(),
     );
-    let recordings = recordings();
+    let recordings = recording_args();
     let mut replay: Vec<&str> = vec!["replay"];
     replay.extend(recordings.iter().map(String::as_str));
-    replay.extend(["--to", &addr, "--speed", "1"]);
+    replay.extend(["--to", &front.to, "--speed", "1"]);
     run("evgest-acquire", &replay);
     std::thread::sleep(std::time::Duration::from_millis(800));
-    for s in [classifier, framer, acquire] {
-        s.stop();
-    }
+    classifier.stop();
+    front.stop();
     let mut compared = 0;
     for line in monitor.stop() {
         let c: Value = serde_json::from_str(&line).unwrap();

@@ -6,10 +6,7 @@ use evgest_tests::*;
 #[test]
 fn offline_evaluation_writes_windows_summary_and_timeline() {
     let out = temp_dir("offline-eval");
-    let recs: Vec<String> = ["idle", "pick", "place", "screw"]
-        .iter()
-        .map(|c| recording(c).display().to_string())
-        .collect();
+    let recs = recording_args();
     let mut args: Vec<&str> = vec!["offline"];
     args.extend(recs.iter().map(|s| s.as_str()));
     args.extend(["--out", out.to_str().unwrap()]);

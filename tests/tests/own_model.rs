@@ -12,8 +12,6 @@ use std::net::UdpSocket;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-const CLASSES: [&str; 4] = ["idle", "pick", "place", "screw"];
-
 /// Sends a command to the recorder's control port and returns its answer.
 fn command(control: &str, text: &str) -> String {
     let s = UdpSocket::bind("127.0.0.1:0").unwrap();
